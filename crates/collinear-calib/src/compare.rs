@@ -1,0 +1,189 @@
+//! How far apart two calibrations of the same camera project: sample pixels over the image,
+//! unproject them with one camera, project with the other, and measure the pixel difference.
+//!
+//! Intrinsics trade off against the pose: a principal point shifted by 2 px is largely absorbed
+//! by a rotation of the camera frame, and so is invisible in any reconstruction. Like mrcal's
+//! projection diff, the comparison can first fit the rotation `b_from_a` that best aligns the two
+//! camera frames (least squares over the grid), and report what remains.
+
+use collinear_camera::Camera;
+use collinear_geom::rotation::{angle_axis_to_matrix, rotate_point_with_jacobians};
+use collinear_geom::{levenberg_marquardt, LeastSquaresProblem, LmOptions};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
+
+use crate::{CalibError, Result};
+
+/// The projection difference of two cameras over the image.
+#[derive(Clone, Debug)]
+pub struct ProjectionDifference {
+    /// RMS of |project_b(R ray_a(px)) - px| over the grid, pixels.
+    pub rms_px: f64,
+    pub max_px: f64,
+    /// The rotation `b_from_a` used (identity when not fitted).
+    pub b_from_a: Matrix3<f64>,
+    /// Grid size (columns, rows) and the pixels it sampled.
+    pub grid: (usize, usize),
+    pub pixels: Vec<Vector2<f64>>,
+    /// Difference at each sampled pixel, in the order of `pixels`.
+    pub differences_px: Vec<f64>,
+}
+
+/// Compares `a` and `b` on a `cols` x `rows` grid of pixel centres spread over a's image.
+/// With `fit_rotation`, the rotation between the two camera frames is fitted first.
+pub fn projection_difference(
+    a: &Camera,
+    b: &Camera,
+    cols: usize,
+    rows: usize,
+    fit_rotation: bool,
+) -> Result<ProjectionDifference> {
+    if cols < 2 || rows < 2 {
+        return Err(CalibError::InvalidInput(
+            "the comparison grid needs at least 2 x 2 pixels".into(),
+        ));
+    }
+    let (w, h) = (
+        f64::from(a.image_size.width),
+        f64::from(a.image_size.height),
+    );
+    let mut pixels = Vec::with_capacity(cols * rows);
+    let mut rays = Vec::with_capacity(cols * rows);
+    for r in 0..rows {
+        for c in 0..cols {
+            let px = Vector2::new(
+                (c as f64 + 0.5) / cols as f64 * w - 0.5,
+                (r as f64 + 0.5) / rows as f64 * h - 0.5,
+            );
+            // Pixels outside a's valid region have no ray to compare.
+            if let Ok(ray) = a.unproject(&px) {
+                pixels.push(px);
+                rays.push(ray);
+            }
+        }
+    }
+    if pixels.len() < 3 {
+        return Err(CalibError::InvalidInput(
+            "fewer than 3 pixels of the grid can be unprojected with the first camera".into(),
+        ));
+    }
+    let b_from_a = if fit_rotation {
+        let problem = RotationFit {
+            camera: b,
+            pixels: &pixels,
+            rays: &rays,
+        };
+        let summary = levenberg_marquardt(&problem, DVector::zeros(3), &LmOptions::default())?;
+        angle_axis_to_matrix(&Vector3::new(summary.x[0], summary.x[1], summary.x[2]))
+    } else {
+        Matrix3::identity()
+    };
+    let differences_px = pixels
+        .iter()
+        .zip(&rays)
+        .map(|(px, ray)| Ok((b.project(&(b_from_a * ray))? - px).norm()))
+        .collect::<Result<Vec<f64>>>()?;
+    let rms_px =
+        (differences_px.iter().map(|d| d * d).sum::<f64>() / differences_px.len() as f64).sqrt();
+    let max_px = differences_px.iter().copied().fold(0.0, f64::max);
+    Ok(ProjectionDifference {
+        rms_px,
+        max_px,
+        b_from_a,
+        grid: (cols, rows),
+        pixels,
+        differences_px,
+    })
+}
+
+struct RotationFit<'a> {
+    camera: &'a Camera,
+    pixels: &'a [Vector2<f64>],
+    rays: &'a [Vector3<f64>],
+}
+
+impl LeastSquaresProblem for RotationFit<'_> {
+    fn num_params(&self) -> usize {
+        3
+    }
+
+    fn num_residuals(&self) -> usize {
+        2 * self.pixels.len()
+    }
+
+    fn evaluate(
+        &self,
+        x: &DVector<f64>,
+        residuals: &mut DVector<f64>,
+        mut jacobian: Option<&mut DMatrix<f64>>,
+    ) -> collinear_geom::Result<()> {
+        let r = Vector3::new(x[0], x[1], x[2]);
+        for (k, (px, ray)) in self.pixels.iter().zip(self.rays).enumerate() {
+            let (rotated, d_rotated_d_r, _) = rotate_point_with_jacobians(&r, ray);
+            match self.camera.project_with_jacobians(&rotated) {
+                Ok(p) => {
+                    residuals[2 * k] = p.px.x - px.x;
+                    residuals[2 * k + 1] = p.px.y - px.y;
+                    if let Some(j) = jacobian.as_deref_mut() {
+                        j.fixed_view_mut::<2, 3>(2 * k, 0)
+                            .copy_from(&(p.d_px_d_point * d_rotated_d_r));
+                    }
+                }
+                Err(_) => {
+                    residuals[2 * k] = f64::NAN;
+                    residuals[2 * k + 1] = f64::NAN;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use collinear_camera::{ImageSize, LensModel, OpenCvTerms};
+
+    fn camera(cx: f64) -> Camera {
+        let model = LensModel::OpenCv(OpenCvTerms {
+            k3: true,
+            rational: false,
+            thin_prism: false,
+            tilt: false,
+        });
+        Camera::new(
+            model,
+            vec![600.0, 600.0, cx, 380.0, -0.18, 0.05, 0.0, 0.0, -0.005],
+            ImageSize {
+                width: 1024,
+                height: 768,
+            },
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn identical_cameras_do_not_differ() {
+        let d = projection_difference(&camera(512.0), &camera(512.0), 16, 12, true).unwrap();
+        assert!(d.rms_px < 1e-9 && d.max_px < 1e-9);
+    }
+
+    /// A principal point moved by 2 px differs by ~2 px without the rotation fit, and mostly
+    /// vanishes with it: what is left is the distortion now centred 2 px away, which over this
+    /// lens changes projections by a few hundredths of a pixel.
+    #[test]
+    fn a_rotation_absorbs_most_of_a_principal_point_shift() {
+        let raw = projection_difference(&camera(512.0), &camera(514.0), 16, 12, false).unwrap();
+        let fitted = projection_difference(&camera(512.0), &camera(514.0), 16, 12, true).unwrap();
+        assert!((raw.rms_px - 2.0).abs() < 0.1, "raw {}", raw.rms_px);
+        assert!(fitted.rms_px < 0.2 * raw.rms_px, "fitted {}", fitted.rms_px);
+    }
+
+    #[test]
+    fn a_focal_length_change_is_not_absorbed() {
+        let mut b = camera(512.0);
+        b.params[0] = 606.0;
+        let d = projection_difference(&camera(512.0), &b, 16, 12, true).unwrap();
+        // fx 1% larger: at the image edge (|u - cx| ~ 500 px) about 5 px, less after the fit.
+        assert!(d.max_px > 1.0, "{}", d.max_px);
+    }
+}

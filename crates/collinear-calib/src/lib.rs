@@ -1,0 +1,36 @@
+//! Calibration workflows built on the geometry and lens-model crates.
+//!
+//! Today: the planar-target path of the main job,
+//! observations + target -> [`initialise_planar`] (per-image homographies, Zhang's closed form,
+//! per-image poses) -> [`refine_calibration`] (joint Levenberg-Marquardt over intrinsics and poses,
+//! with a posteriori sigma0 and parameter standard deviations) -> [`Calibration`].
+//! [`calibrate_planar`] runs the two in a line. Each stage takes and returns plain data.
+
+mod compare;
+mod error;
+mod init;
+mod problem;
+mod refine;
+mod zhang;
+
+pub use compare::{projection_difference, ProjectionDifference};
+pub use error::{CalibError, Result};
+pub use init::{camera_from_pinhole, initialise_planar, PlanarInit};
+pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOptions};
+pub use zhang::{intrinsics_from_homographies, pose_from_homography};
+
+use collinear_camera::LensModel;
+use collinear_io::{ObservationSet, TargetField};
+
+/// Calibrates one camera from observations of a planar target: closed-form initialisation, then
+/// a joint refinement of the chosen lens model and all poses.
+pub fn calibrate_planar(
+    observations: &ObservationSet,
+    target: &TargetField,
+    model: LensModel,
+    options: &RefineOptions,
+) -> Result<Calibration> {
+    let init = initialise_planar(observations, target, 0)?;
+    let camera = camera_from_pinhole(model, &init.k, observations.cameras[0].image_size)?;
+    refine_calibration(observations, target, camera, &init.cam_from_target, options)
+}

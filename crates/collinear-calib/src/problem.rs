@@ -1,0 +1,195 @@
+//! The joint least-squares problem of a single-camera calibration with a known target:
+//! state x = [free intrinsics (in the model's parameter order) | per image: angle-axis (3),
+//! translation (3) of cam_from_target], residuals (u_obs - u, v_obs - v) / sigma per observation.
+//! Jacobians are analytic: lens-model Jacobians chained with the angle-axis derivative.
+
+use collinear_camera::Camera;
+use collinear_geom::rotation::rotate_point_with_jacobians;
+use collinear_geom::transform::Rigid3;
+use collinear_geom::LeastSquaresProblem;
+use nalgebra::{DMatrix, DVector, Vector2, Vector3};
+
+/// One observation resolved against the target: which posed image, where the point is on the
+/// target, where it was measured, and its weight.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Observation {
+    pub pose: usize,
+    pub p_in_target: Vector3<f64>,
+    pub px: Vector2<f64>,
+    pub sigma_px: f64,
+}
+
+pub(crate) struct CalibrationProblem<'a> {
+    pub camera: &'a Camera,
+    pub free_intrinsics: Vec<usize>,
+    pub num_poses: usize,
+    pub observations: &'a [Observation],
+}
+
+pub(crate) const POSE_DOF: usize = 6;
+
+impl CalibrationProblem<'_> {
+    /// The state vector for a camera and poses.
+    pub fn pack(&self, camera: &Camera, poses: &[Rigid3]) -> DVector<f64> {
+        let mut x = DVector::zeros(self.num_params());
+        for (slot, &index) in self.free_intrinsics.iter().enumerate() {
+            x[slot] = camera.params[index];
+        }
+        for (i, pose) in poses.iter().enumerate() {
+            let base = self.pose_offset(i);
+            x.fixed_rows_mut::<3>(base).copy_from(&pose.angle_axis());
+            x.fixed_rows_mut::<3>(base + 3).copy_from(&pose.translation);
+        }
+        x
+    }
+
+    /// Camera parameters and poses from a state vector.
+    pub fn unpack(&self, x: &DVector<f64>) -> (Vec<f64>, Vec<Rigid3>) {
+        let mut params = self.camera.params.clone();
+        for (slot, &index) in self.free_intrinsics.iter().enumerate() {
+            params[index] = x[slot];
+        }
+        let poses = (0..self.num_poses)
+            .map(|i| {
+                let base = self.pose_offset(i);
+                Rigid3::from_angle_axis(
+                    &x.fixed_rows::<3>(base).into_owned(),
+                    &x.fixed_rows::<3>(base + 3).into_owned(),
+                )
+            })
+            .collect();
+        (params, poses)
+    }
+
+    fn pose_offset(&self, pose: usize) -> usize {
+        self.free_intrinsics.len() + POSE_DOF * pose
+    }
+}
+
+impl LeastSquaresProblem for CalibrationProblem<'_> {
+    fn num_params(&self) -> usize {
+        self.free_intrinsics.len() + POSE_DOF * self.num_poses
+    }
+
+    fn num_residuals(&self) -> usize {
+        2 * self.observations.len()
+    }
+
+    fn evaluate(
+        &self,
+        x: &DVector<f64>,
+        residuals: &mut DVector<f64>,
+        mut jacobian: Option<&mut DMatrix<f64>>,
+    ) -> collinear_geom::Result<()> {
+        let (params, _) = self.unpack(x);
+        let camera = Camera {
+            params,
+            ..self.camera.clone()
+        };
+        if let Some(j) = jacobian.as_deref_mut() {
+            j.fill(0.0);
+        }
+        for (k, obs) in self.observations.iter().enumerate() {
+            let base = self.pose_offset(obs.pose);
+            let angle_axis = x.fixed_rows::<3>(base).into_owned();
+            let translation = x.fixed_rows::<3>(base + 3).into_owned();
+            let (rotated, d_rotated_d_aa, _) =
+                rotate_point_with_jacobians(&angle_axis, &obs.p_in_target);
+            let p_in_cam = rotated + translation;
+            let row = 2 * k;
+            let Ok(projection) = camera.project_with_jacobians(&p_in_cam) else {
+                // A step that moves a point behind the camera is a bad step: a NaN cost makes
+                // the minimiser reject it and shorten the step.
+                residuals[row] = f64::NAN;
+                residuals[row + 1] = f64::NAN;
+                continue;
+            };
+            let weight = 1.0 / obs.sigma_px;
+            residuals[row] = (projection.px.x - obs.px.x) * weight;
+            residuals[row + 1] = (projection.px.y - obs.px.y) * weight;
+            if let Some(j) = jacobian.as_deref_mut() {
+                for (slot, &index) in self.free_intrinsics.iter().enumerate() {
+                    j[(row, slot)] = projection.d_px_d_params[(0, index)] * weight;
+                    j[(row + 1, slot)] = projection.d_px_d_params[(1, index)] * weight;
+                }
+                let d_px_d_aa = projection.d_px_d_point * d_rotated_d_aa * weight;
+                let d_px_d_t = projection.d_px_d_point * weight;
+                j.fixed_view_mut::<2, 3>(row, base).copy_from(&d_px_d_aa);
+                j.fixed_view_mut::<2, 3>(row, base + 3).copy_from(&d_px_d_t);
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use collinear_camera::{ImageSize, LensModel, OpenCvTerms};
+
+    /// The assembled Jacobian (lens model chained with the pose) against central differences.
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let model = LensModel::OpenCv(OpenCvTerms {
+            k3: true,
+            rational: false,
+            thin_prism: false,
+            tilt: false,
+        });
+        let camera = Camera::new(
+            model,
+            vec![800.0, 790.0, 320.0, 240.0, -0.2, 0.05, 1e-3, -5e-4, 0.01],
+            ImageSize {
+                width: 640,
+                height: 480,
+            },
+        )
+        .unwrap();
+        let observations: Vec<Observation> = (0..12)
+            .map(|i| Observation {
+                pose: i % 2,
+                p_in_target: Vector3::new(0.03 * (i % 4) as f64, 0.02 * (i / 4) as f64, 0.0),
+                px: Vector2::new(300.0, 200.0),
+                sigma_px: 0.5,
+            })
+            .collect();
+        let problem = CalibrationProblem {
+            camera: &camera,
+            free_intrinsics: (0..camera.params.len()).collect(),
+            num_poses: 2,
+            observations: &observations,
+        };
+        let poses = [
+            Rigid3::from_angle_axis(
+                &Vector3::new(0.1, -0.2, 0.05),
+                &Vector3::new(-0.05, -0.03, 0.5),
+            ),
+            Rigid3::from_angle_axis(
+                &Vector3::new(-0.3, 0.1, 1.2),
+                &Vector3::new(0.02, -0.01, 0.6),
+            ),
+        ];
+        let x = problem.pack(&camera, &poses);
+        let (m, n) = (problem.num_residuals(), problem.num_params());
+        let mut r = DVector::zeros(m);
+        let mut j = DMatrix::zeros(m, n);
+        problem.evaluate(&x, &mut r, Some(&mut j)).unwrap();
+        for col in 0..n {
+            let h = 1e-6 * x[col].abs().max(1e-3);
+            let (mut xp, mut xm) = (x.clone(), x.clone());
+            xp[col] += h;
+            xm[col] -= h;
+            let (mut rp, mut rm) = (DVector::zeros(m), DVector::zeros(m));
+            problem.evaluate(&xp, &mut rp, None).unwrap();
+            problem.evaluate(&xm, &mut rm, None).unwrap();
+            let fd = (rp - rm) / (2.0 * h);
+            let analytic = j.column(col);
+            // Central differences are accurate to O(h^2) truncation plus ~1e-16 |r| / h rounding.
+            let scale = analytic.amax().max(1.0);
+            assert!(
+                (fd - analytic).amax() < 1e-5 * scale,
+                "column {col}: analytic and numeric Jacobians differ"
+            );
+        }
+    }
+}

@@ -1,0 +1,294 @@
+//! Joint refinement of intrinsics and poses, with the precision of the result.
+//!
+//! Gauss-Markov statistics: residuals are weighted by 1/sigma_px, so with cost = 0.5 r^T r,
+//! the a posteriori variance factor is sigma0^2 = 2 cost / (m - n) (m residuals, n unknowns) and
+//! the covariance of the estimates is sigma0^2 (J^T J)^-1.
+
+use collinear_camera::Camera;
+use collinear_geom::transform::Rigid3;
+use collinear_geom::{levenberg_marquardt, LmOptions};
+use collinear_io::{ObservationSet, TargetField};
+use nalgebra::{DMatrix, Vector2, Vector3};
+
+use crate::problem::{CalibrationProblem, Observation};
+use crate::{CalibError, Result};
+
+/// How to refine.
+#[derive(Clone, Debug)]
+pub struct RefineOptions {
+    /// Names of intrinsic parameters held at their initial values (e.g. `["k3"]`).
+    pub fixed: Vec<String>,
+    /// Standard deviation assumed for observations without their own sigma, pixels.
+    pub default_sigma_px: f64,
+    pub lm: LmOptions,
+}
+
+impl Default for RefineOptions {
+    fn default() -> Self {
+        RefineOptions {
+            fixed: Vec::new(),
+            default_sigma_px: 1.0,
+            lm: LmOptions::default(),
+        }
+    }
+}
+
+/// Residual statistics of one image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImageResidualStats {
+    pub name: String,
+    pub num_points: usize,
+    pub rms_px: f64,
+}
+
+/// A refined calibration with its precision.
+#[derive(Clone, Debug)]
+pub struct Calibration {
+    pub camera: Camera,
+    /// `cam_from_target` per image of the observation set (`None`: left out).
+    pub cam_from_target: Vec<Option<Rigid3>>,
+    /// Standard deviation of each intrinsic parameter (model order; 0 for fixed ones), in the
+    /// parameter's units, from sigma0^2 (J^T J)^-1.
+    pub param_sigmas: Vec<f64>,
+    /// Correlation matrix of the intrinsic parameters (model order; fixed ones have 0 rows).
+    pub correlations: DMatrix<f64>,
+    /// A posteriori standard deviation of unit weight (1 when the sigmas were right).
+    pub sigma0: f64,
+    /// Degrees of freedom m - n.
+    pub redundancy: usize,
+    /// RMS of the unweighted pixel residual lengths over all observations,
+    /// sqrt(sum |d|^2 / N) as OpenCV's calibrateCamera reports it.
+    pub rms_px: f64,
+    pub per_image: Vec<ImageResidualStats>,
+    pub initial_cost: f64,
+    pub final_cost: f64,
+    pub iterations: usize,
+}
+
+/// Refines `camera` and the initial poses (one per image, `None` to leave an image out) on the
+/// observations of `target`.
+pub fn refine_calibration(
+    observations: &ObservationSet,
+    target: &TargetField,
+    camera: Camera,
+    initial_poses: &[Option<Rigid3>],
+    options: &RefineOptions,
+) -> Result<Calibration> {
+    let names = camera.model.param_names();
+    if let Some(unknown) = options.fixed.iter().find(|f| !names.contains(&f.as_str())) {
+        return Err(CalibError::InvalidInput(format!(
+            "cannot fix \"{unknown}\": model {} has parameters {}",
+            camera.model.name(),
+            names.join(", ")
+        )));
+    }
+    if !(options.default_sigma_px.is_finite() && options.default_sigma_px > 0.0) {
+        return Err(CalibError::InvalidInput(
+            "default_sigma_px must be positive".into(),
+        ));
+    }
+    let free_intrinsics: Vec<usize> = (0..names.len())
+        .filter(|&i| !options.fixed.iter().any(|f| f == names[i]))
+        .collect();
+    let (image_of_pose, poses, resolved) = resolve_observations(
+        observations,
+        target,
+        initial_poses,
+        options.default_sigma_px,
+    );
+    let problem = CalibrationProblem {
+        camera: &camera,
+        free_intrinsics,
+        num_poses: poses.len(),
+        observations: &resolved,
+    };
+    let (m, n) = (
+        collinear_geom::LeastSquaresProblem::num_residuals(&problem),
+        collinear_geom::LeastSquaresProblem::num_params(&problem),
+    );
+    if m <= n {
+        return Err(CalibError::TooFewImages {
+            usable: poses.len(),
+            total: observations.images.len(),
+            needed: 3,
+            hint: format!("{m} residuals cannot determine {n} unknowns"),
+        });
+    }
+    let x0 = problem.pack(&camera, &poses);
+    let summary = levenberg_marquardt(&problem, x0, &options.lm)?;
+    let (params, refined_poses) = problem.unpack(&summary.x);
+    let refined = Camera {
+        params,
+        ..camera.clone()
+    };
+    let redundancy = m - n;
+    let sigma0 = (2.0 * summary.final_cost / redundancy as f64).sqrt();
+    let (param_sigmas, correlations) = intrinsic_precision(
+        &summary.normal_matrix,
+        &problem.free_intrinsics,
+        names.len(),
+        sigma0,
+    )?;
+    let mut cam_from_target = vec![None; observations.images.len()];
+    for (pose, &image) in refined_poses.iter().zip(&image_of_pose) {
+        cam_from_target[image] = Some(*pose);
+    }
+    let (rms_px, per_image) = residual_stats(
+        observations,
+        &refined,
+        &cam_from_target,
+        &resolved,
+        &image_of_pose,
+    );
+    Ok(Calibration {
+        camera: refined,
+        cam_from_target,
+        param_sigmas,
+        correlations,
+        sigma0,
+        redundancy,
+        rms_px,
+        per_image,
+        initial_cost: summary.initial_cost,
+        final_cost: summary.final_cost,
+        iterations: summary.iterations,
+    })
+}
+
+/// Observations of initialised images whose ids are in the target, numbered by pose.
+fn resolve_observations(
+    observations: &ObservationSet,
+    target: &TargetField,
+    initial_poses: &[Option<Rigid3>],
+    default_sigma_px: f64,
+) -> (Vec<usize>, Vec<Rigid3>, Vec<Observation>) {
+    let mut image_of_pose = Vec::new();
+    let mut poses = Vec::new();
+    let mut resolved = Vec::new();
+    for (image_index, image) in observations.images.iter().enumerate() {
+        let Some(Some(pose)) = initial_poses.get(image_index) else {
+            continue;
+        };
+        let pose_index = poses.len();
+        image_of_pose.push(image_index);
+        poses.push(*pose);
+        for obs in &image.points {
+            if let Some(p) = target.point(obs.id) {
+                resolved.push(Observation {
+                    pose: pose_index,
+                    p_in_target: Vector3::from(p.xyz),
+                    px: Vector2::new(obs.u, obs.v),
+                    sigma_px: obs.sigma_px.unwrap_or(default_sigma_px),
+                });
+            }
+        }
+    }
+    (image_of_pose, poses, resolved)
+}
+
+/// Standard deviations and correlations of the intrinsics from the normal matrix.
+fn intrinsic_precision(
+    normal: &DMatrix<f64>,
+    free: &[usize],
+    num_intrinsics: usize,
+    sigma0: f64,
+) -> Result<(Vec<f64>, DMatrix<f64>)> {
+    let inverse = normal.clone().cholesky().map(|c| c.inverse()).ok_or_else(|| {
+        CalibError::Undetermined(
+            "the normal matrix is singular: some parameters are not determined by these images; fix them (e.g. k3, the tilt terms) or add images with more tilt and coverage of the sensor corners"
+                .into(),
+        )
+    })?;
+    let mut sigmas = vec![0.0; num_intrinsics];
+    let mut correlations = DMatrix::zeros(num_intrinsics, num_intrinsics);
+    for (a, &ia) in free.iter().enumerate() {
+        sigmas[ia] = sigma0 * inverse[(a, a)].sqrt();
+        for (b, &ib) in free.iter().enumerate() {
+            correlations[(ia, ib)] = inverse[(a, b)] / (inverse[(a, a)] * inverse[(b, b)]).sqrt();
+        }
+    }
+    Ok((sigmas, correlations))
+}
+
+fn residual_stats(
+    observations: &ObservationSet,
+    camera: &Camera,
+    cam_from_target: &[Option<Rigid3>],
+    resolved: &[Observation],
+    image_of_pose: &[usize],
+) -> (f64, Vec<ImageResidualStats>) {
+    let mut sums = vec![(0usize, 0.0f64); observations.images.len()];
+    for obs in resolved {
+        let image = image_of_pose[obs.pose];
+        let Some(pose) = cam_from_target[image] else {
+            continue;
+        };
+        if let Ok(px) = camera.project(&pose.apply(&obs.p_in_target)) {
+            let entry = &mut sums[image];
+            entry.0 += 1;
+            entry.1 += (px - obs.px).norm_squared();
+        }
+    }
+    let per_image = observations
+        .images
+        .iter()
+        .zip(&sums)
+        .map(|(image, &(count, sum))| ImageResidualStats {
+            name: image.name.clone(),
+            num_points: count,
+            rms_px: if count > 0 {
+                (sum / count as f64).sqrt()
+            } else {
+                0.0
+            },
+        })
+        .collect();
+    let (count, sum) = sums
+        .iter()
+        .fold((0, 0.0), |acc, s| (acc.0 + s.0, acc.1 + s.1));
+    let rms = if count > 0 {
+        (sum / count as f64).sqrt()
+    } else {
+        0.0
+    };
+    (rms, per_image)
+}
+
+impl Calibration {
+    /// The result file's view of this calibration.
+    pub fn to_result(
+        &self,
+        observations: &ObservationSet,
+        units: &str,
+    ) -> collinear_io::CalibrationResult {
+        let sigmas = self
+            .camera
+            .model
+            .param_names()
+            .iter()
+            .zip(&self.param_sigmas)
+            .map(|(name, sigma)| (name.to_string(), serde_json::Value::from(*sigma)))
+            .collect();
+        let images = observations
+            .images
+            .iter()
+            .zip(&self.per_image)
+            .zip(&self.cam_from_target)
+            .map(|((image, stats), pose)| collinear_io::CalibratedImage {
+                name: image.name.clone(),
+                cam_from_world: pose.as_ref().map(collinear_io::PoseRecord::from),
+                num_points: stats.num_points,
+                rms_px: stats.rms_px,
+            })
+            .collect();
+        collinear_io::CalibrationResult {
+            units: units.to_string(),
+            camera: collinear_io::CameraRecord::from(&self.camera),
+            sigmas,
+            sigma0: self.sigma0,
+            redundancy: self.redundancy,
+            rms_px: self.rms_px,
+            images,
+        }
+    }
+}

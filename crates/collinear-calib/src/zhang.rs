@@ -1,0 +1,128 @@
+//! Zhang's closed-form intrinsics from plane-to-image homographies.
+//!
+//! Each homography H = K [r1 r2 t] (up to scale) of a plane z = 0 gives two linear constraints on
+//! the symmetric B = K^-T K^-1 (h1^T B h2 = 0, h1^T B h1 = h2^T B h2). Stacked for all images,
+//! b = (B11, B12, B22, B13, B23, B33) is the null vector of V, and K follows from B in closed form.
+//! With two images only, zero skew (B12 = 0) is added as a constraint.
+
+use collinear_geom::transform::Rigid3;
+use nalgebra::{DMatrix, Matrix3, Vector3, Vector6};
+
+use crate::{CalibError, Result};
+
+fn v_row(h: &Matrix3<f64>, i: usize, j: usize) -> Vector6<f64> {
+    let (hi, hj) = (h.column(i), h.column(j));
+    Vector6::new(
+        hi[0] * hj[0],
+        hi[0] * hj[1] + hi[1] * hj[0],
+        hi[1] * hj[1],
+        hi[2] * hj[0] + hi[0] * hj[2],
+        hi[2] * hj[1] + hi[1] * hj[2],
+        hi[2] * hj[2],
+    )
+}
+
+/// Upper-triangular K (pixels, K[(2,2)] = 1) from the homographies (target plane -> pixels) of at
+/// least two images of a plane in different orientations.
+pub fn intrinsics_from_homographies(homographies: &[Matrix3<f64>]) -> Result<Matrix3<f64>> {
+    if homographies.len() < 2 {
+        return Err(CalibError::TooFewImages {
+            usable: homographies.len(),
+            total: homographies.len(),
+            needed: 2,
+            hint:
+                "a planar target needs at least two (better ten or more) views at different tilts"
+                    .into(),
+        });
+    }
+    let zero_skew_rows = usize::from(homographies.len() < 3);
+    let mut v = DMatrix::zeros(2 * homographies.len() + zero_skew_rows, 6);
+    for (k, h) in homographies.iter().enumerate() {
+        // Scale each homography to unit norm so that every image weighs the same.
+        let h = h / h.norm();
+        v.row_mut(2 * k).copy_from(&v_row(&h, 0, 1).transpose());
+        v.row_mut(2 * k + 1)
+            .copy_from(&(v_row(&h, 0, 0) - v_row(&h, 1, 1)).transpose());
+    }
+    if zero_skew_rows == 1 {
+        v[(2 * homographies.len(), 1)] = 1.0;
+    }
+    let b = null_vector(&v)?;
+    k_from_b(&b)
+}
+
+fn null_vector(v: &DMatrix<f64>) -> Result<Vector6<f64>> {
+    let vtv = v.transpose() * v;
+    let eig = vtv.symmetric_eigen();
+    let (imin, _) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .ok_or_else(|| CalibError::Undetermined("empty constraint system".into()))?;
+    let col = eig.eigenvectors.column(imin);
+    Ok(Vector6::new(col[0], col[1], col[2], col[3], col[4], col[5]))
+}
+
+fn k_from_b(b: &Vector6<f64>) -> Result<Matrix3<f64>> {
+    let (b11, b12, b22, b13, b23, b33) = (b[0], b[1], b[2], b[3], b[4], b[5]);
+    let undetermined = || {
+        CalibError::Undetermined(
+            "the views of the plane do not constrain the focal length (are they all parallel to each other? tilt the target by 20 degrees or more in different directions)"
+                .into(),
+        )
+    };
+    let denom = b11 * b22 - b12 * b12;
+    if denom.abs() < f64::EPSILON * (b11 * b22).abs() || b11 == 0.0 {
+        return Err(undetermined());
+    }
+    let v0 = (b12 * b13 - b11 * b23) / denom;
+    let lambda = b33 - (b13 * b13 + v0 * (b12 * b13 - b11 * b23)) / b11;
+    let alpha_sq = lambda / b11;
+    let beta_sq = lambda * b11 / denom;
+    if !(alpha_sq > 0.0 && beta_sq > 0.0) {
+        return Err(undetermined());
+    }
+    let (alpha, beta) = (alpha_sq.sqrt(), beta_sq.sqrt());
+    let gamma = -b12 * alpha * alpha * beta / lambda;
+    let u0 = gamma * v0 / beta - b13 * alpha * alpha / lambda;
+    let k = Matrix3::new(alpha, gamma, u0, 0.0, beta, v0, 0.0, 0.0, 1.0);
+    if k.iter().all(|x| x.is_finite()) {
+        Ok(k)
+    } else {
+        Err(undetermined())
+    }
+}
+
+/// `cam_from_target` from K and the homography (target plane z = 0 -> pixels), with the rotation
+/// projected onto the nearest orthonormal matrix and the plane in front of the camera.
+pub fn pose_from_homography(k: &Matrix3<f64>, h: &Matrix3<f64>) -> Result<Rigid3> {
+    let k_inv = k
+        .try_inverse()
+        .ok_or_else(|| CalibError::InvalidInput("the camera matrix K is singular".into()))?;
+    let m = k_inv * h;
+    let scale = 2.0 / (m.column(0).norm() + m.column(1).norm());
+    if !scale.is_finite() {
+        return Err(CalibError::Undetermined("degenerate homography".into()));
+    }
+    // The target must lie in front of the camera (t_z > 0); pick the sign of the scale for that.
+    let scale = if m[(2, 2)] < 0.0 { -scale } else { scale };
+    let r1: Vector3<f64> = m.column(0) * scale;
+    let r2: Vector3<f64> = m.column(1) * scale;
+    let t: Vector3<f64> = m.column(2) * scale;
+    let approx = Matrix3::from_columns(&[r1, r2, r1.cross(&r2)]);
+    let svd = approx.svd(true, true);
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+        return Err(CalibError::Undetermined("degenerate homography".into()));
+    };
+    let mut rotation = u * v_t;
+    if rotation.determinant() < 0.0 {
+        let mut u = u;
+        u.column_mut(2).neg_mut();
+        rotation = u * v_t;
+    }
+    Ok(Rigid3 {
+        rotation,
+        translation: t,
+    })
+}

@@ -1,0 +1,90 @@
+//! Representative cameras for the tests: one per lens-model family member the acceptance tests
+//! name, with realistic parameters (a 4000 x 3000 sensor for the perspective models, a
+//! 1280 x 960 fisheye whose corners look about 106 degrees off-axis).
+
+use crate::model::{LensModel, OpenCvTerms};
+use crate::{Camera, ImageSize};
+
+pub(crate) const BIG: ImageSize = ImageSize {
+    width: 4000,
+    height: 3000,
+};
+pub(crate) const FISHEYE: ImageSize = ImageSize {
+    width: 1280,
+    height: 960,
+};
+
+pub(crate) fn opencv(n: usize) -> LensModel {
+    LensModel::OpenCv(OpenCvTerms::from_num_coeffs(n).unwrap_or(OpenCvTerms {
+        k3: false,
+        rational: false,
+        thin_prism: false,
+        tilt: false,
+    }))
+}
+
+pub(crate) fn brown(radial: u8, decentering: bool, affinity: bool) -> LensModel {
+    LensModel::Brown {
+        radial,
+        decentering,
+        affinity,
+    }
+}
+
+/// The model table of the generic tests.
+pub(crate) fn representative_cameras() -> Vec<Camera> {
+    let core = [3021.5, 3018.2, 2003.7, 1497.1];
+    let ocv = |n: usize, dist: &[f64]| {
+        let mut p = core.to_vec();
+        p.extend_from_slice(dist);
+        Camera::new(opencv(n), p, BIG).unwrap()
+    };
+    let ocv4 = [-0.118, 0.052, 4.1e-4, -2.7e-4];
+    let ocv5 = [-0.118, 0.052, 4.1e-4, -2.7e-4, -0.011];
+    let ocv8 = [0.31, -0.048, 4.1e-4, -2.7e-4, 0.012, 0.43, -0.031, 0.021];
+    let mut ocv12 = ocv8.to_vec();
+    ocv12.extend_from_slice(&[1.1e-3, -2.3e-4, -5.2e-4, 1.4e-4]);
+    let mut ocv14 = ocv12.clone();
+    ocv14.extend_from_slice(&[0.012, -0.0065]);
+    let bc = [3019.0, 2003.7, 1497.1];
+    let brown_cam = |m: LensModel, extra: &[f64]| {
+        let mut p = bc.to_vec();
+        p.extend_from_slice(extra);
+        Camera::new(m, p, BIG).unwrap()
+    };
+    vec![
+        Camera::new(LensModel::Pinhole { skew: false }, core.to_vec(), BIG).unwrap(),
+        Camera::new(
+            LensModel::Pinhole { skew: true },
+            vec![3021.5, 3018.2, 2003.7, 1497.1, 2.3],
+            BIG,
+        )
+        .unwrap(),
+        Camera::new(LensModel::PinholeSquare, bc.to_vec(), BIG).unwrap(),
+        ocv(4, &ocv4),
+        ocv(5, &ocv5),
+        ocv(8, &ocv8),
+        ocv(12, &ocv12),
+        ocv(14, &ocv14),
+        brown_cam(brown(3, false, false), &[-0.121, 0.047, -0.0093]),
+        brown_cam(
+            brown(5, true, true),
+            &[
+                -0.121, 0.047, -0.0093, 0.0021, -3.1e-4, -2.9e-4, 3.8e-4, 1.2e-4, -6.0e-5,
+            ],
+        ),
+        brown_cam(
+            brown(7, true, true),
+            &[
+                -0.121, 0.047, -0.0093, 0.0021, -3.1e-4, 4.0e-5, -3.0e-6, -2.9e-4, 3.8e-4, 1.2e-4,
+                -6.0e-5,
+            ],
+        ),
+        Camera::new(
+            LensModel::KannalaBrandt,
+            vec![401.3, 400.6, 639.2, 481.4, 0.021, -0.0032, 4.1e-4, -2.8e-5],
+            FISHEYE,
+        )
+        .unwrap(),
+    ]
+}

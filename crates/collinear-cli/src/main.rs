@@ -1,0 +1,54 @@
+//! `collinear`: metrically rigorous camera calibration and photogrammetric bundle adjustment.
+//!
+//! Exit codes: 0 success; 1 the command ran but its result is unusable; 2 error (bad input,
+//! I/O). Errors print their whole cause chain and, where one exists, the fix.
+
+mod demo;
+mod models;
+mod scenes;
+mod simulate;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "collinear",
+    version,
+    about = "Metrically rigorous camera calibration and photogrammetric bundle adjustment",
+    long_about = "Metrically rigorous camera calibration and photogrammetric bundle adjustment.\n\n\
+        Start with `collinear demo`: it simulates a capture, calibrates it, and compares the result with the truth.\n\
+        Conventions: pixel (0,0) is the centre of the top-left pixel; camera x right, y down, z forward;\n\
+        poses are cam_from_world (p_cam = R p_world + t); angles in radians inside, degrees when printed."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate a chessboard capture (rendered images), calibrate it, and compare with the truth.
+    Demo(demo::DemoArgs),
+    /// Make calibration problems with known truth: observations, target and truth as JSON.
+    Simulate(simulate::SimulateArgs),
+    /// List the lens models and their parameters.
+    Models(models::ModelsArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Demo(args) => demo::run(&args),
+        Command::Simulate(args) => simulate::run(&args),
+        Command::Models(args) => models::run(&args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            ExitCode::from(2)
+        }
+    }
+}

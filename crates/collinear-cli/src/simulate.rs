@@ -1,0 +1,276 @@
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use clap::{Args, Subcommand};
+use collinear_camera::{ImageSize, LensModel};
+use collinear_geom::transform::Rigid3;
+use collinear_io::{read_json_value, write_atomic, write_json};
+use collinear_sim::{
+    render_board, simulate_network, simulate_planar, BoardWarp, NetworkSpec, PlanarSpec, RayMap,
+    RenderOptions, Simulation,
+};
+
+use crate::scenes;
+
+#[derive(Args)]
+pub struct SimulateArgs {
+    #[command(subcommand)]
+    kind: SimulateKind,
+}
+
+#[derive(Subcommand)]
+enum SimulateKind {
+    /// A planar board (chessboard or circle grid) seen from N poses.
+    Planar(PlanarArgs),
+    /// A convergent photogrammetric network around a 3D field with control and check points.
+    Network(NetworkArgs),
+}
+
+/// Flags shared by both kinds of simulation.
+#[derive(Args)]
+struct CommonArgs {
+    /// Output folder (created if missing; its parent must exist). Receives observations.json,
+    /// target.json, truth.json and spec.json (the full spec, editable and reusable with --spec).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Read the whole simulation spec from this JSON file (as written to spec.json); the other
+    /// scene flags are then ignored.
+    #[arg(long)]
+    spec: Option<PathBuf>,
+    /// Lens model of the true camera (see `collinear models`).
+    #[arg(long, default_value = "opencv5")]
+    model: String,
+    /// Override true camera parameters by name, e.g. "fx=900,k1=-0.3".
+    #[arg(long, default_value = "")]
+    params: String,
+    /// Image width and height in pixels.
+    #[arg(long, default_value_t = 1280)]
+    width: u32,
+    #[arg(long, default_value_t = 960)]
+    height: u32,
+    /// Standard deviation of the Gaussian pixel noise.
+    #[arg(long)]
+    noise_px: Option<f64>,
+    /// Fraction of observations replaced by gross errors of 5 to 30 px.
+    #[arg(long, default_value_t = 0.0)]
+    outliers: f64,
+    /// Random seed: the same seed gives the same simulation.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+#[derive(Args)]
+struct PlanarArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// chessboard:COLSxROWS:SQUARE (inner corners) or circles:COLSxROWS:SPACING:RADIUS, in mm.
+    #[arg(long, default_value = "chessboard:10x7:25")]
+    board: String,
+    /// Number of images.
+    #[arg(long, default_value_t = 20)]
+    images: usize,
+    /// Largest tilt of the board from fronto-parallel, degrees.
+    #[arg(long, default_value_t = 45.0)]
+    max_tilt_deg: f64,
+    /// Do not roll the board by 90 degrees between images.
+    #[arg(long)]
+    no_rolls: bool,
+    /// Board non-flatness: sag along x and along y in mm, e.g. "0.5,0.2".
+    #[arg(long)]
+    warp: Option<String>,
+    /// Also render 8-bit PNG images of the board (img_000.png, ...).
+    #[arg(long)]
+    render: bool,
+    /// Gaussian blur of the rendered images, pixels.
+    #[arg(long, default_value_t = 0.0)]
+    blur_px: f64,
+    /// Grey-level noise of the rendered images.
+    #[arg(long, default_value_t = 0.0)]
+    image_noise: f64,
+}
+
+#[derive(Args)]
+struct NetworkArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Number of camera stations on the ring.
+    #[arg(long, default_value_t = 12)]
+    stations: usize,
+    /// Number of target points.
+    #[arg(long, default_value_t = 150)]
+    points: usize,
+    /// Number of control points and of check points.
+    #[arg(long, default_value_t = 8)]
+    control: usize,
+    #[arg(long, default_value_t = 8)]
+    check: usize,
+}
+
+pub fn run(args: &SimulateArgs) -> anyhow::Result<ExitCode> {
+    match &args.kind {
+        SimulateKind::Planar(a) => run_planar(a),
+        SimulateKind::Network(a) => run_network(a),
+    }
+}
+
+fn true_camera(common: &CommonArgs) -> anyhow::Result<collinear_camera::Camera> {
+    let model = LensModel::from_name(&common.model)?;
+    let size = ImageSize {
+        width: common.width,
+        height: common.height,
+    };
+    let mut camera = scenes::default_camera(model, size)?;
+    scenes::override_params(&mut camera, &common.params)?;
+    Ok(camera)
+}
+
+fn run_planar(args: &PlanarArgs) -> anyhow::Result<ExitCode> {
+    let common = &args.common;
+    let spec: PlanarSpec = match &common.spec {
+        Some(path) => read_json_value(path)?,
+        None => {
+            let mut spec = scenes::default_planar(true_camera(common)?, common.seed);
+            spec.board = scenes::parse_board(&args.board)?;
+            spec.num_images = args.images;
+            spec.max_tilt_deg = args.max_tilt_deg;
+            spec.rolls = !args.no_rolls;
+            spec.noise.outlier_fraction = common.outliers;
+            if let Some(sigma) = common.noise_px {
+                spec.noise.sigma_px = sigma;
+            }
+            if let Some(w) = &args.warp {
+                spec.warp = parse_warp(w)?;
+            }
+            spec
+        }
+    };
+    let sim = simulate_planar(&spec)?;
+    let images = if args.render {
+        let options = RenderOptions {
+            blur_sigma_px: args.blur_px,
+            noise_sigma: args.image_noise,
+            seed: spec.seed,
+            ..RenderOptions::default()
+        };
+        render_all(&spec, &sim, &options)?
+    } else {
+        Vec::new()
+    };
+    let dir = prepare_output(&common.output)?;
+    write_simulation(&dir, &sim, &serde_json::to_string_pretty(&spec)?)?;
+    for (name, png) in &images {
+        write_atomic(&dir.join(name), png)?;
+    }
+    print_summary(&dir, &sim, images.len());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_network(args: &NetworkArgs) -> anyhow::Result<ExitCode> {
+    let common = &args.common;
+    let spec: NetworkSpec = match &common.spec {
+        Some(path) => read_json_value(path)?,
+        None => {
+            let mut spec = scenes::default_network(true_camera(common)?, common.seed);
+            spec.num_stations = args.stations;
+            spec.num_points = args.points;
+            spec.num_control = args.control;
+            spec.num_check = args.check;
+            spec.noise.outlier_fraction = common.outliers;
+            if let Some(sigma) = common.noise_px {
+                spec.noise.sigma_px = sigma;
+            }
+            spec
+        }
+    };
+    let sim = simulate_network(&spec)?;
+    let dir = prepare_output(&common.output)?;
+    write_simulation(&dir, &sim, &serde_json::to_string_pretty(&spec)?)?;
+    print_summary(&dir, &sim, 0);
+    Ok(ExitCode::SUCCESS)
+}
+
+fn parse_warp(text: &str) -> anyhow::Result<BoardWarp> {
+    let (x, y) = text
+        .split_once(',')
+        .with_context(|| format!("--warp \"{text}\" should be X_SAG,Y_SAG, e.g. 0.5,0.2"))?;
+    Ok(BoardWarp {
+        x_sag: x.trim().parse().context("--warp x sag")?,
+        y_sag: y.trim().parse().context("--warp y sag")?,
+    })
+}
+
+/// Renders every image of a planar simulation to PNG bytes in memory.
+pub fn render_all(
+    spec: &PlanarSpec,
+    sim: &Simulation,
+    options: &RenderOptions,
+) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
+    let rays = RayMap::new(&spec.camera);
+    sim.truth
+        .images
+        .iter()
+        .enumerate()
+        .map(|(i, image)| {
+            let pose = Rigid3::from(&image.cam_from_world);
+            let options = RenderOptions {
+                seed: options.seed.wrapping_add(i as u64),
+                ..*options
+            };
+            let grey = render_board(&spec.board, &spec.warp, &rays, &pose, &options)?;
+            let mut png = Vec::new();
+            grey.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+                .with_context(|| format!("encoding {}", image.name))?;
+            Ok((image.name.clone(), png))
+        })
+        .collect()
+}
+
+/// Creates the output folder if needed; its parent must exist so that a mistyped path is caught.
+pub fn prepare_output(dir: &Path) -> anyhow::Result<PathBuf> {
+    if dir.is_dir() {
+        return Ok(dir.to_path_buf());
+    }
+    if dir.exists() {
+        bail!("output {} exists and is not a folder", dir.display());
+    }
+    if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
+        if !parent.is_dir() {
+            bail!(
+                "the folder {} (parent of the output {}) does not exist; create it first or choose another output",
+                parent.display(),
+                dir.display()
+            );
+        }
+    }
+    std::fs::create_dir(dir).with_context(|| format!("creating {}", dir.display()))?;
+    Ok(dir.to_path_buf())
+}
+
+pub fn write_simulation(dir: &Path, sim: &Simulation, spec_json: &str) -> anyhow::Result<()> {
+    write_json(&dir.join("observations.json"), &sim.observations)?;
+    write_json(&dir.join("target.json"), &sim.target)?;
+    write_json(&dir.join("truth.json"), &sim.truth)?;
+    write_atomic(&dir.join("spec.json"), format!("{spec_json}\n").as_bytes())?;
+    Ok(())
+}
+
+fn print_summary(dir: &Path, sim: &Simulation, rendered: usize) {
+    println!(
+        "simulated {} images, {} observations of {} target points ({} gross outliers, noise {} px)",
+        sim.observations.images.len(),
+        sim.observations.num_observations(),
+        sim.target.points.len(),
+        sim.truth.outliers.len(),
+        sim.truth.noise_sigma_px
+    );
+    println!(
+        "wrote {}/{{observations,target,truth,spec}}.json{}",
+        dir.display(),
+        if rendered > 0 {
+            format!(" and {rendered} PNG images")
+        } else {
+            String::new()
+        }
+    );
+}

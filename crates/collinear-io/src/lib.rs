@@ -1,0 +1,29 @@
+//! File formats and the plain data passed between collinear's stages.
+//!
+//! Every JSON file collinear writes has a top-level `"format"` naming its kind and an integer
+//! `"version"`; readers refuse other kinds and newer versions with an error that says so. Files are
+//! written whole or not at all ([`write_atomic`]). Cameras are stored with named parameters, never
+//! bare indices (`{"model": "opencv5", "parameters": {"fx": 800.0, ...}}`), and poses as
+//! `cam_from_world` angle-axis + translation. See `docs/formats.md` for every field.
+
+mod atomic;
+mod calibration;
+mod camera_record;
+mod error;
+mod json;
+mod observations;
+mod pose_record;
+mod target;
+mod truth;
+
+pub use atomic::write_atomic;
+pub use calibration::{CalibratedImage, CalibrationResult};
+pub use camera_record::{camera_as_record, CameraRecord};
+pub use error::{IoError, Result};
+pub use json::{
+    from_json_str, read_json, read_json_value, to_json_string, write_json, JsonDocument,
+};
+pub use observations::{CameraInfo, ImageObservations, ObservationSet, PointObservation};
+pub use pose_record::PoseRecord;
+pub use target::{PointRole, TargetField, TargetGeometry, TargetPoint};
+pub use truth::{Outlier, SimulationTruth, TrueImage, TruePoint};

@@ -1,0 +1,99 @@
+use collinear_io::{PointRole, TargetField, TargetGeometry, TargetPoint};
+use serde::{Deserialize, Serialize};
+
+use crate::{Result, SimError};
+
+/// Non-flatness of a board, as mrcal models it: a bowl (or dome) along each axis,
+/// `dz = x_sag * (1 - xr^2) + y_sag * (1 - yr^2)` with `xr`, `yr` in [-1, 1] across the span of the
+/// points. `dz` is along the board's +z (away from a camera that faces it); units of the board.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BoardWarp {
+    pub x_sag: f64,
+    pub y_sag: f64,
+}
+
+impl BoardWarp {
+    /// Height of the warped board at board coordinates (x, y), for points spanning
+    /// [0, span_x] x [0, span_y].
+    pub fn dz(&self, x: f64, y: f64, span_x: f64, span_y: f64) -> f64 {
+        let xr = if span_x > 0.0 {
+            2.0 * x / span_x - 1.0
+        } else {
+            0.0
+        };
+        let yr = if span_y > 0.0 {
+            2.0 * y / span_y - 1.0
+        } else {
+            0.0
+        };
+        self.x_sag * (1.0 - xr * xr) + self.y_sag * (1.0 - yr * yr)
+    }
+}
+
+/// The nominal (flat) target of a planar board: its points in row-major order, ids 0.., in the
+/// board frame (x along columns, y along rows, z = 0, origin at the first point).
+pub fn board_target(geometry: &TargetGeometry, units: &str) -> Result<TargetField> {
+    let (cols, rows, pitch) = board_grid(geometry)?;
+    let points = (0..rows)
+        .flat_map(|r| (0..cols).map(move |c| (r, c)))
+        .map(|(r, c)| TargetPoint {
+            id: r * cols + c,
+            xyz: [f64::from(c) * pitch, f64::from(r) * pitch, 0.0],
+            sigma: None,
+            role: PointRole::Free,
+        })
+        .collect();
+    Ok(TargetField {
+        units: units.to_string(),
+        geometry: geometry.clone(),
+        points,
+    })
+}
+
+/// (cols, rows, pitch) of a planar board, validated.
+pub(crate) fn board_grid(geometry: &TargetGeometry) -> Result<(u32, u32, f64)> {
+    let (cols, rows, pitch) = match *geometry {
+        TargetGeometry::Chessboard { cols, rows, square } => (cols, rows, square),
+        TargetGeometry::CircleGrid {
+            cols,
+            rows,
+            spacing,
+            radius,
+        } => {
+            if !(radius > 0.0 && 2.0 * radius < spacing) {
+                return Err(SimError::InvalidSpec(format!(
+                    "circle radius {radius} must be positive and less than half the spacing {spacing}"
+                )));
+            }
+            (cols, rows, spacing)
+        }
+        TargetGeometry::Field3d => {
+            return Err(SimError::InvalidSpec(
+                "a planar board is needed here, not a 3D field".into(),
+            ))
+        }
+    };
+    if cols < 2 || rows < 2 {
+        return Err(SimError::InvalidSpec(format!(
+            "a board needs at least 2 x 2 points, got {cols} x {rows}"
+        )));
+    }
+    if !(pitch.is_finite() && pitch > 0.0) {
+        return Err(SimError::InvalidSpec(format!(
+            "the board's square size / spacing must be positive, got {pitch}"
+        )));
+    }
+    Ok((cols, rows, pitch))
+}
+
+/// The printed board's outline in board coordinates (x_min, y_min, x_max, y_max): one pitch of
+/// pattern plus one pitch of white border beyond the outer points.
+pub(crate) fn board_outline(cols: u32, rows: u32, pitch: f64) -> [f64; 4] {
+    let margin = 2.0 * pitch;
+    [
+        -margin,
+        -margin,
+        f64::from(cols - 1) * pitch + margin,
+        f64::from(rows - 1) * pitch + margin,
+    ]
+}

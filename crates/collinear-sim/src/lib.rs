@@ -1,0 +1,37 @@
+//! Calibration problems with known truth, for tests, benchmarks and users.
+//!
+//! - [`simulate_planar`]: a planar board (chessboard or circle grid), optionally warped, seen from
+//!   N poses that vary tilt and roll and cover the sensor.
+//! - [`simulate_network`]: a photogrammetric network: convergent stations around a 3D target field
+//!   with control and check points.
+//! - [`render_board`]: 8-bit grey images of a planar target as a camera sees it (anti-aliased by
+//!   supersampling, optional blur and noise), for sub-pixel detection tests.
+//!
+//! Both simulators return a [`Simulation`]: the observations and target a user would have, and,
+//! separately, the truth. Noise is Gaussian on u and v; gross outliers are listed in the truth.
+//! Everything is reproducible from the spec's seed.
+
+mod board;
+mod error;
+mod network;
+mod noise;
+mod planar;
+mod render;
+
+pub use board::{board_target, BoardWarp};
+pub use error::{Result, SimError};
+pub use network::{simulate_network, NetworkSpec};
+pub use noise::NoiseSpec;
+pub use planar::{simulate_planar, PlanarSpec};
+pub use render::{render_board, RayMap, RenderOptions};
+
+use collinear_io::{ObservationSet, SimulationTruth, TargetField};
+
+/// A simulated capture: what an estimator may read (`observations`, `target`) and what it must
+/// not (`truth`).
+#[derive(Clone, Debug)]
+pub struct Simulation {
+    pub observations: ObservationSet,
+    pub target: TargetField,
+    pub truth: SimulationTruth,
+}
