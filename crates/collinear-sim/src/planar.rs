@@ -422,16 +422,16 @@ pub(crate) mod tests {
     fn warp_moves_the_true_points_not_the_target() {
         let sim = simulate_planar(&test_spec()).unwrap();
         assert!(sim.target.points.iter().all(|p| p.xyz[2] == 0.0));
-        // Corners do not move. The highest points are in the middle column (xr = 0) and the two
-        // middle rows (yr = +-0.2): 1.5 * 1 - 0.5 * (1 - 0.04) = 1.02.
+        // Corners do not move. With x_sag = 1.5 and y_sag = -0.5 the highest points are in the
+        // middle column (xr = 0) on the first and last rows (yr = +-1): 1.5. The lowest are on
+        // the first and last columns (xr = +-1) in the two middle rows (yr = +-0.2):
+        // -0.5 * (1 - 0.04) = -0.48.
         assert_eq!(sim.truth.points[0].xyz[2], 0.0);
-        let max_z = sim
-            .truth
-            .points
-            .iter()
-            .map(|p| p.xyz[2])
-            .fold(f64::MIN, f64::max);
-        assert!((max_z - 1.02).abs() < 1e-12, "max z {max_z}");
+        let z = sim.truth.points.iter().map(|p| p.xyz[2]);
+        let max_z = z.clone().fold(f64::MIN, f64::max);
+        let min_z = z.fold(f64::MAX, f64::min);
+        assert!((max_z - 1.5).abs() < 1e-12, "max z {max_z}");
+        assert!((min_z + 0.48).abs() < 1e-12, "min z {min_z}");
     }
 
     #[test]
