@@ -2,18 +2,19 @@
 //! errors), Zhang's intrinsics, and a pose per image.
 
 use collinear_camera::{Camera, ImageSize, LensModel};
-use collinear_geom::homography::ransac_homography;
+use collinear_geom::homography::{apply_homography, ransac_homography, refine_homography};
 use collinear_geom::ransac::RansacOptions;
 use collinear_geom::transform::Rigid3;
 use collinear_io::{ImageObservations, ObservationSet, TargetField};
 use nalgebra::{Matrix3, Vector2};
 
-use crate::{intrinsics_from_homographies, pose_from_homography, CalibError, Result};
+use crate::{focal_from_homographies, pose_from_homography, CalibError, Result};
 
 /// Starting values for a planar calibration.
 #[derive(Clone, Debug)]
 pub struct PlanarInit {
-    /// Pinhole camera matrix (pixels), distortion ignored.
+    /// Pinhole camera matrix (pixels): focal lengths from the closed form, principal point at
+    /// the image centre, distortion ignored.
     pub k: Matrix3<f64>,
     /// `cam_from_target` of each image of the observation set; `None` for images that could not
     /// be initialised (too few points), which refinement then leaves out.
@@ -56,7 +57,11 @@ pub fn initialise_planar(
             ),
         });
     }
-    let k = intrinsics_from_homographies(&usable)?;
+    let centre = (
+        0.5 * (f64::from(size.width) - 1.0),
+        0.5 * (f64::from(size.height) - 1.0),
+    );
+    let k = focal_from_homographies(&usable, centre)?;
     let cam_from_target = homographies
         .iter()
         .map(|h| h.and_then(|h| pose_from_homography(&k, &h).ok()))
@@ -105,9 +110,39 @@ fn image_homography(
         threshold: threshold_px,
         ..RansacOptions::default()
     };
-    ransac_homography(&plane, &pixels, &options)
+    let (h, _) = ransac_homography(&plane, &pixels, &options).ok()?;
+    tighten(&plane, &pixels, h)
+}
+
+/// The first threshold must be loose, since a homography cannot follow lens distortion; it
+/// also lets moderate gross errors in. Refit on the points within 3 times the median transfer
+/// error (the 99% point of a Rayleigh distribution is 2.6 medians), which rejects those.
+fn tighten(
+    plane: &[Vector2<f64>],
+    pixels: &[Vector2<f64>],
+    h: Matrix3<f64>,
+) -> Option<Matrix3<f64>> {
+    let errors: Vec<f64> = plane
+        .iter()
+        .zip(pixels)
+        .map(|(p, q)| apply_homography(&h, p).map_or(f64::INFINITY, |m| (m - q).norm()))
+        .collect();
+    let mut sorted = errors.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted.get(sorted.len() / 2).copied()?;
+    let threshold = (3.0 * median).max(0.5);
+    let (kept_plane, kept_pixels): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) = errors
+        .iter()
+        .zip(plane.iter().zip(pixels))
+        .filter(|(e, _)| **e <= threshold)
+        .map(|(_, (p, q))| (*p, *q))
+        .unzip();
+    if kept_plane.len() < MIN_POINTS_PER_IMAGE {
+        return Some(h);
+    }
+    refine_homography(&kept_plane, &kept_pixels, &h)
         .ok()
-        .map(|(h, _inliers)| h)
+        .or(Some(h))
 }
 
 /// A camera of `model` whose focal lengths and principal point come from K and whose other

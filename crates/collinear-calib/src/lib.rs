@@ -1,8 +1,8 @@
 //! Calibration workflows built on the geometry and lens-model crates.
 //!
 //! Today: the planar-target path of the main job,
-//! observations + target -> [`initialise_planar`] (per-image homographies, Zhang's closed form,
-//! per-image poses) -> [`refine_calibration`] (joint Levenberg-Marquardt over intrinsics and poses,
+//! observations + target -> [`initialise_planar`] (per-image homographies, Zhang's closed-form
+//! constraints, per-image poses) -> [`refine_calibration`] (joint Levenberg-Marquardt over intrinsics and poses,
 //! with a posteriori sigma0 and parameter standard deviations) -> [`Calibration`].
 //! [`calibrate_planar`] runs the two in a line. Each stage takes and returns plain data.
 
@@ -17,7 +17,7 @@ pub use compare::{projection_difference, ProjectionDifference};
 pub use error::{CalibError, Result};
 pub use init::{camera_from_pinhole, initialise_planar, PlanarInit};
 pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOptions};
-pub use zhang::{intrinsics_from_homographies, pose_from_homography};
+pub use zhang::{focal_from_homographies, intrinsics_from_homographies, pose_from_homography};
 
 use collinear_camera::LensModel;
 use collinear_io::{ObservationSet, TargetField};

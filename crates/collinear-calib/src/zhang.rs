@@ -126,3 +126,54 @@ pub fn pose_from_homography(k: &Matrix3<f64>, h: &Matrix3<f64>) -> Result<Rigid3
         translation: t,
     })
 }
+
+/// Focal lengths (fx, fy) from the homographies with the principal point held at `principal_point`
+/// and zero skew, as OpenCV's initialisation does: with B = K^-T K^-1 = diag(1/fx^2, 1/fy^2, 1)
+/// after moving the principal point to the origin, Zhang's two constraints per image are linear
+/// in (1/fx^2, 1/fy^2). Far steadier than the full closed form when the images are distorted, so
+/// it is the starting point of refinement; the principal point is then estimated there.
+pub fn focal_from_homographies(
+    homographies: &[Matrix3<f64>],
+    principal_point: (f64, f64),
+) -> Result<Matrix3<f64>> {
+    let (cx, cy) = principal_point;
+    let shift = Matrix3::new(1.0, 0.0, -cx, 0.0, 1.0, -cy, 0.0, 0.0, 1.0);
+    let mut a = DMatrix::zeros(2 * homographies.len(), 2);
+    let mut b = nalgebra::DVector::zeros(2 * homographies.len());
+    for (k, h) in homographies.iter().enumerate() {
+        let h = shift * h;
+        let h = h / h.norm();
+        let (h1, h2) = (h.column(0), h.column(1));
+        a[(2 * k, 0)] = h1[0] * h2[0];
+        a[(2 * k, 1)] = h1[1] * h2[1];
+        b[2 * k] = -h1[2] * h2[2];
+        a[(2 * k + 1, 0)] = h1[0] * h1[0] - h2[0] * h2[0];
+        a[(2 * k + 1, 1)] = h1[1] * h1[1] - h2[1] * h2[1];
+        b[2 * k + 1] = -(h1[2] * h1[2] - h2[2] * h2[2]);
+    }
+    let undetermined = || {
+        CalibError::Undetermined(
+            "the views of the plane do not constrain the focal length (are they all parallel to the image? tilt the target by 20 degrees or more in different directions)"
+                .into(),
+        )
+    };
+    let solution = (a.transpose() * &a)
+        .cholesky()
+        .map(|c| c.solve(&(a.transpose() * b)))
+        .ok_or_else(undetermined)?;
+    let (inv_fx2, inv_fy2) = (solution[0], solution[1]);
+    if !(inv_fx2 > 0.0 && inv_fy2 > 0.0) {
+        return Err(undetermined());
+    }
+    Ok(Matrix3::new(
+        inv_fx2.sqrt().recip(),
+        0.0,
+        cx,
+        0.0,
+        inv_fy2.sqrt().recip(),
+        cy,
+        0.0,
+        0.0,
+        1.0,
+    ))
+}
