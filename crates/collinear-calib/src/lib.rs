@@ -30,7 +30,12 @@ pub fn calibrate_planar(
     model: LensModel,
     options: &RefineOptions,
 ) -> Result<Calibration> {
-    let init = initialise_planar(observations, target, 0)?;
-    let camera = camera_from_pinhole(model, &init.k, observations.cameras[0].image_size)?;
-    refine_calibration(observations, target, camera, &init.cam_from_target, options)
+    let init = initialise_planar(observations, target, 0, model)?;
+    refine_calibration(
+        observations,
+        target,
+        init.camera,
+        &init.cam_from_target,
+        options,
+    )
 }

@@ -2,7 +2,7 @@
 
 use collinear_calib::{
     calibrate_planar, initialise_planar, intrinsics_from_homographies, pose_from_homography,
-    CalibError, RefineOptions,
+    refine_calibration, CalibError, RefineOptions,
 };
 use collinear_camera::{Camera, ImageSize, LensModel, OpenCvTerms};
 use collinear_geom::transform::Rigid3;
@@ -119,10 +119,9 @@ fn parallel_views_do_not_determine_the_focal_length() {
     ));
 }
 
-/// Gross errors (5% of the corners, 5 to 30 px) must not move the closed-form start: the same
-/// capture initialised with and without them gives focal lengths within 0.5% of each other,
-/// well inside the closed form's own error against the truth (it ignores distortion). Without
-/// the second, tightened homography fit the difference here is 0.7%.
+/// Gross errors (5% of the corners, 5 to 30 px) must not break the closed-form start: started
+/// from the initialisation of the corrupted observations, refinement on the clean ones reaches
+/// the same optimum as from the clean initialisation.
 #[test]
 fn initialisation_survives_gross_outliers() {
     let sim = simulate_planar(&spec(0.0, 0.0, 12, 21)).unwrap();
@@ -142,18 +141,34 @@ fn initialisation_survives_gross_outliers() {
         }
     }
     assert!(count > 20);
-    let reference = initialise_planar(&clean, &sim.target, 0).unwrap();
-    let init = initialise_planar(&corrupted, &sim.target, 0).unwrap();
-    for i in 0..2 {
-        let ratio = init.k[(i, i)] / reference.k[(i, i)];
+    let reference = initialise_planar(&clean, &sim.target, 0, OPENCV5).unwrap();
+    let init = initialise_planar(&corrupted, &sim.target, 0, OPENCV5).unwrap();
+    assert!(init.cam_from_target.iter().all(Option::is_some));
+    let options = RefineOptions::default();
+    let from_clean = refine_calibration(
+        &clean,
+        &sim.target,
+        reference.camera,
+        &reference.cam_from_target,
+        &options,
+    )
+    .unwrap();
+    let from_corrupted = refine_calibration(
+        &clean,
+        &sim.target,
+        init.camera,
+        &init.cam_from_target,
+        &options,
+    )
+    .unwrap();
+    for (i, name) in OPENCV5.param_names().iter().enumerate() {
+        let (a, b) = (from_clean.camera.params[i], from_corrupted.camera.params[i]);
+        // Both runs stop at the same optimum to the minimiser's tolerances, far below sigma.
         assert!(
-            (ratio - 1.0).abs() < 0.005,
-            "focal {i}: {} vs {}",
-            init.k[(i, i)],
-            reference.k[(i, i)]
+            (a - b).abs() < 1e-3 * from_clean.param_sigmas[i],
+            "{name}: {a} vs {b}"
         );
     }
-    assert!(init.cam_from_target.iter().all(Option::is_some));
 }
 
 /// Every parameter within 4 of its own predicted standard deviations of the truth, and sigma0
@@ -275,4 +290,47 @@ fn bad_requests_are_clear_errors() {
     let err =
         calibrate_planar(&empty, &sim.target, OPENCV5, &RefineOptions::default()).unwrap_err();
     assert!(matches!(err, CalibError::TooFewImages { .. }), "{err}");
+}
+
+/// A fisheye (about 190 degrees across the diagonal) from nothing but the image size: the
+/// focal search starts it, refinement brings every parameter within 4 predicted sigmas.
+#[test]
+fn fisheye_calibrates_from_nothing_but_the_image_size() {
+    let size = ImageSize {
+        width: 1024,
+        height: 768,
+    };
+    let truth = Camera::new(
+        LensModel::KannalaBrandt,
+        vec![318.0, 317.4, 524.8, 376.6, 0.02, -0.01, 0.003, -0.0005],
+        size,
+    )
+    .unwrap();
+    let spec = PlanarSpec {
+        camera: truth.clone(),
+        ..spec(0.3, 0.0, 16, 13)
+    };
+    let sim = simulate_planar(&spec).unwrap();
+    let init =
+        initialise_planar(&sim.observations, &sim.target, 0, LensModel::KannalaBrandt).unwrap();
+    assert!(
+        (init.camera.params[0] / 318.0 - 1.0).abs() < 0.1,
+        "start {}",
+        init.camera.params[0]
+    );
+    let calib = calibrate_planar(
+        &sim.observations,
+        &sim.target,
+        LensModel::KannalaBrandt,
+        &RefineOptions::default(),
+    )
+    .unwrap();
+    for (i, name) in LensModel::KannalaBrandt.param_names().iter().enumerate() {
+        let err = calib.camera.params[i] - truth.params[i];
+        assert!(
+            err.abs() < 4.0 * calib.param_sigmas[i],
+            "{name}: error {err}, sigma {}",
+            calib.param_sigmas[i]
+        );
+    }
 }

@@ -17,8 +17,9 @@ use crate::{BoardWarp, NoiseSpec, Result, SimError, Simulation};
 ///
 /// Poses follow good calibration practice (paper 001's network design): the board centre is put
 /// at a 3 x 3 pattern of places over the sensor, tilted about a random in-plane axis by up to
-/// `max_tilt_deg`, rolled by 0/90/180/270 degrees when `rolls` is set, and sized to span a
-/// fraction in `fill` of the horizontal field of view. Every pose shows all points and the pattern around them (the white border may be cut).
+/// `max_tilt_deg` from facing the camera along its line of sight, rolled by 0/90/180/270 degrees
+/// when `rolls` is set, and placed at the distance where it spans a fraction in `fill` of the
+/// horizontal field of view. Every pose shows all points and the pattern around them (the white border may be cut).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct PlanarSpec {
     /// The true camera.
@@ -161,6 +162,16 @@ fn inside_image(camera: &Camera, px: &Vector2<f64>, margin: f64) -> bool {
         && px.y <= h - 0.5 - margin
 }
 
+/// The smallest rotation that turns the camera's +z onto `ray` (a unit vector in front).
+fn facing(ray: &Vector3<f64>) -> nalgebra::Matrix3<f64> {
+    let axis = Vector3::z().cross(ray);
+    let sin = axis.norm();
+    if sin < 1e-12 {
+        return nalgebra::Matrix3::identity();
+    }
+    angle_axis_to_matrix(&(axis / sin * sin.atan2(ray.z)))
+}
+
 /// Chooses board poses that satisfy the spec.
 struct Placer<'a> {
     spec: &'a PlanarSpec,
@@ -229,15 +240,18 @@ impl<'a> Placer<'a> {
             let jitter_v = 0.04 * (2.0 * rng.random::<f64>() - 1.0);
             let u = (0.5 + (fu - 0.5) * pull + jitter_u) * (w - 1.0);
             let v = (0.5 + (fv - 0.5) * pull + jitter_v) * (h - 1.0);
-            let rotation = self.rotation(index, rng);
+            let tilted = self.rotation(index, rng);
             let width = self.outline[2] - self.outline[0];
             let distance = width / (2.0 * (0.5 * fill * self.horizontal_fov).tan());
-            let ray = self.spec.camera.unproject(&Vector2::new(u, v))?;
+            let ray = self.spec.camera.unproject(&Vector2::new(u, v))?.normalize();
             if ray.z <= 0.0 {
                 pull *= 0.9;
                 continue;
             }
-            let centre_in_cam = ray * (distance / ray.z);
+            // Face the board towards the camera along its line of sight, so that a board in the
+            // periphery of a wide lens is tilted by the chosen amount, not seen edge-on.
+            let rotation = facing(&ray) * tilted;
+            let centre_in_cam = ray * distance;
             let pose = Rigid3 {
                 rotation,
                 translation: centre_in_cam - rotation * self.centre,
@@ -255,8 +269,8 @@ impl<'a> Placer<'a> {
         })
     }
 
-    /// cam_from_board rotation: the board faces the camera (board z along camera z), rolled
-    /// about the optical axis, then tilted about a random in-plane axis.
+    /// The board's rotation relative to facing the camera squarely: rolled about the line of
+    /// sight, then tilted about a random in-plane axis.
     fn rotation(&self, index: usize, rng: &mut StdRng) -> nalgebra::Matrix3<f64> {
         let roll_steps = if self.spec.rolls { (index / 3) % 4 } else { 0 };
         let roll = roll_steps as f64 * std::f64::consts::FRAC_PI_2
@@ -392,8 +406,11 @@ pub(crate) mod tests {
         let mut quadrants = [false; 4];
         for (image, truth) in sim.observations.images.iter().zip(&sim.truth.images) {
             let pose = Rigid3::from(&truth.cam_from_world);
+            // Tilt: the board normal against the line of sight to the board's centre.
             let normal = pose.rotation * Vector3::z();
-            max_tilt = max_tilt.max(normal.z.clamp(-1.0, 1.0).acos().to_degrees());
+            let centre = pose.apply(&Vector3::new(120.0, 75.0, 0.0));
+            let sight = centre.normalize();
+            max_tilt = max_tilt.max(normal.dot(&sight).clamp(-1.0, 1.0).acos().to_degrees());
             let x_axis = pose.rotation * Vector3::x();
             let roll = x_axis.y.atan2(x_axis.x).to_degrees();
             rolls.insert(((roll / 90.0).round() as i64).rem_euclid(4));

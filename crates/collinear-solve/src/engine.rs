@@ -1,0 +1,539 @@
+//! Residual and Jacobian evaluation, and the Schur elimination of the points.
+//!
+//! Reprojection of observation o (whitened by its sigma; see [`crate::problem`]):
+//!
+//! ```text
+//! p_cam = R(r) X + t
+//! e     = (project_k(p_cam) - px) / sigma
+//! de/dr = A dRX/dr,  de/dt = A,  de/dX = A R,  de/dk = (d px / d k) / sigma,
+//! A     = (d px / d p_cam) / sigma
+//! ```
+//!
+//! `dRX/dr` is the exact derivative in the angle-axis components
+//! (`collinear_geom::rotate_point_with_jacobians`). Robust losses enter through the Triggs
+//! correction of [`crate::loss`]. Fixed parameters keep their slot but get a zero Jacobian
+//! column and a unit diagonal in the normal equations, so their step is exactly zero and
+//! every block keeps its fixed size (2x6 pose, 2x3 point, 2xn intrinsics).
+//!
+//! Schur elimination (see [`crate::structure`]) with Marquardt damping
+//! `D = clamp(diag(J^T J), 1e-6, 1e32)`:
+//!
+//! ```text
+//! V_j <- V_j + lambda D_j,   Y_bj = W_bj V_j^-1,
+//! S   = U + lambda D_c - sum_j Y_bj W_b'j^T,   rhs = -gc + sum_j Y_bj gp_j
+//! dp_j = -V_j^-1 (gp_j + sum_b W_bj^T dc_b)
+//! ```
+
+use collinear_camera::Camera;
+use collinear_geom::rotate_point_with_jacobians;
+use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
+
+use crate::error::BlockId;
+use crate::loss::{correction, Loss};
+use crate::problem::Problem;
+use crate::structure::{split_by, Structure};
+
+/// Marquardt scaling bounds (as Ceres: keeps D positive and finite).
+pub(crate) const MIN_DIAG: f64 = 1e-6;
+pub(crate) const MAX_DIAG: f64 = 1e32;
+
+/// The estimated values, in solver parameterisation.
+#[derive(Clone, Debug)]
+pub(crate) struct State {
+    pub cameras: Vec<Camera>,
+    /// `[r, t]`: angle-axis (radians) and translation of `cam_from_world`.
+    pub poses: Vec<[f64; 6]>,
+    pub points: Vec<Vector3<f64>>,
+}
+
+/// Fixed flags (true = fixed), per parameter.
+#[derive(Clone, Debug)]
+pub(crate) struct Masks {
+    pub intr: Vec<Vec<bool>>,
+    pub pose: Vec<[bool; 6]>,
+    pub point: Vec<[bool; 3]>,
+}
+
+/// Residual and Jacobians of one observation (corrected for the loss, fixed columns zero).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct ObsEval {
+    pub e: [f64; 2],
+    /// 2x6 row-major: d e / d [r, t].
+    pub jpose: [f64; 12],
+    /// 2x3 row-major: d e / d X.
+    pub jpoint: [f64; 6],
+    /// 2xn row-major: d e / d k.
+    pub ji: Vec<f64>,
+    /// `0.5 rho(|e|^2)`.
+    pub cost: f64,
+    /// `|e|^2` before the loss.
+    pub sq: f64,
+}
+
+/// Evaluates one observation; `None` when it cannot be projected.
+#[allow(clippy::too_many_arguments)]
+fn eval_one(
+    problem: &Problem,
+    state: &State,
+    masks: &Masks,
+    loss: &Loss,
+    o: usize,
+    jac: bool,
+    mask: bool,
+    out: &mut ObsEval,
+) -> Option<()> {
+    let obs = problem.observations.get(o)?;
+    let cam = state.cameras.get(obs.intrinsics)?;
+    let pose = state.poses.get(obs.pose)?;
+    let x = state.points.get(obs.point)?;
+    let r = Vector3::new(pose[0], pose[1], pose[2]);
+    let t = Vector3::new(pose[3], pose[4], pose[5]);
+    let inv_sigma = 1.0 / obs.sigma_px;
+    let (rx, d_rx_dr, rot) = rotate_point_with_jacobians(&r, x);
+    let p_cam = rx + t;
+    if !jac {
+        let px = cam.project(&p_cam).ok()?;
+        let e = [(px.x - obs.px.x) * inv_sigma, (px.y - obs.px.y) * inv_sigma];
+        let (_, _, _, v) = correction(loss, &e, obs.sigma_px);
+        out.e = e;
+        out.sq = e[0] * e[0] + e[1] * e[1];
+        out.cost = 0.5 * v.rho;
+        return out.cost.is_finite().then_some(());
+    }
+    let proj = cam.project_with_jacobians(&p_cam).ok()?;
+    let e = [
+        (proj.px.x - obs.px.x) * inv_sigma,
+        (proj.px.y - obs.px.y) * inv_sigma,
+    ];
+    let (rs, sqrt_d1, alpha, v) = correction(loss, &e, obs.sigma_px);
+    let s = e[0] * e[0] + e[1] * e[1];
+    // M = sqrt(rho') (I - alpha e e^T / s) applied to every Jacobian row pair.
+    let m = if alpha == 0.0 {
+        [sqrt_d1, 0.0, 0.0, sqrt_d1]
+    } else {
+        let k = alpha / s;
+        [
+            sqrt_d1 * (1.0 - k * e[0] * e[0]),
+            -sqrt_d1 * k * e[0] * e[1],
+            -sqrt_d1 * k * e[1] * e[0],
+            sqrt_d1 * (1.0 - k * e[1] * e[1]),
+        ]
+    };
+    let a = proj.d_px_d_point * inv_sigma;
+    let a = nalgebra::Matrix2::new(m[0], m[1], m[2], m[3]) * a;
+    let d_r = a * d_rx_dr;
+    let d_x = a * rot;
+    let pm = masks.pose.get(obs.pose)?;
+    let xm = masks.point.get(obs.point)?;
+    for row in 0..2 {
+        for c in 0..3 {
+            out.jpose[row * 6 + c] = if mask && pm[c] { 0.0 } else { d_r[(row, c)] };
+            out.jpose[row * 6 + 3 + c] = if mask && pm[3 + c] { 0.0 } else { a[(row, c)] };
+            out.jpoint[row * 3 + c] = if mask && xm[c] { 0.0 } else { d_x[(row, c)] };
+        }
+    }
+    let n = proj.d_px_d_params.ncols();
+    let im = masks.intr.get(obs.intrinsics)?;
+    out.ji.resize(2 * n, 0.0);
+    for c in 0..n {
+        let fixed = mask && im.get(c).copied().unwrap_or(true);
+        let (j0, j1) = (
+            proj.d_px_d_params[(0, c)] * inv_sigma,
+            proj.d_px_d_params[(1, c)] * inv_sigma,
+        );
+        out.ji[c] = if fixed { 0.0 } else { m[0] * j0 + m[1] * j1 };
+        out.ji[n + c] = if fixed { 0.0 } else { m[2] * j0 + m[3] * j1 };
+    }
+    out.e = [rs * e[0], rs * e[1]];
+    out.sq = s;
+    out.cost = 0.5 * v.rho;
+    out.cost.is_finite().then_some(())
+}
+
+/// Evaluates every observation in parallel. Returns the total cost (summed in observation
+/// order, so independent of the thread count) plus the prior cost, or the index of an
+/// observation that cannot be evaluated.
+pub(crate) fn evaluate(
+    problem: &Problem,
+    state: &State,
+    masks: &Masks,
+    loss: &Loss,
+    jac: bool,
+    mask: bool,
+    out: &mut [ObsEval],
+) -> Result<f64, usize> {
+    let failed: Option<usize> = out
+        .par_iter_mut()
+        .enumerate()
+        .filter_map(|(o, ev)| {
+            eval_one(problem, state, masks, loss, o, jac, mask, ev)
+                .is_none()
+                .then_some(o)
+        })
+        .min();
+    if let Some(o) = failed {
+        return Err(o);
+    }
+    let obs_cost: f64 = out.iter().map(|e| e.cost).sum();
+    Ok(obs_cost + prior_cost(problem, state, masks).0)
+}
+
+/// Visits every prior row: `(block, parameter index, whitened residual, 1 / sigma)`.
+pub(crate) fn for_each_prior(
+    problem: &Problem,
+    state: &State,
+    mut f: impl FnMut(BlockId, usize, f64, f64),
+) {
+    for (i, b) in problem.intrinsics.iter().enumerate() {
+        let (Some(p), Some(cam)) = (&b.prior, state.cameras.get(i)) else {
+            continue;
+        };
+        for (k, ((m, s), x)) in p.mean.iter().zip(&p.sigma).zip(&cam.params).enumerate() {
+            if s.is_finite() {
+                f(BlockId::Intrinsics(i), k, (x - m) / s, 1.0 / s);
+            }
+        }
+    }
+    for (i, b) in problem.poses.iter().enumerate() {
+        let (Some(p), Some(x)) = (&b.prior, state.poses.get(i)) else {
+            continue;
+        };
+        let r0 = p.mean.angle_axis();
+        let t0 = p.mean.translation;
+        for k in 0..6 {
+            let (m, s) = if k < 3 {
+                (r0[k], p.sigma_rotation_rad[k])
+            } else {
+                (t0[k - 3], p.sigma_translation[k - 3])
+            };
+            if s.is_finite() {
+                f(BlockId::Pose(i), k, (x[k] - m) / s, 1.0 / s);
+            }
+        }
+    }
+    for (i, b) in problem.points.iter().enumerate() {
+        let (Some(p), Some(x)) = (&b.prior, state.points.get(i)) else {
+            continue;
+        };
+        for k in 0..3 {
+            let s = p.sigma[k];
+            if s.is_finite() {
+                f(BlockId::Point(i), k, (x[k] - p.mean[k]) / s, 1.0 / s);
+            }
+        }
+    }
+}
+
+pub(crate) fn is_fixed(masks: &Masks, id: BlockId, k: usize) -> bool {
+    match id {
+        BlockId::Intrinsics(i) => masks
+            .intr
+            .get(i)
+            .and_then(|m| m.get(k))
+            .copied()
+            .unwrap_or(true),
+        BlockId::Pose(i) => masks.pose.get(i).and_then(|m| m.get(k)).copied().unwrap_or(true),
+        BlockId::Point(i) => masks.point.get(i).and_then(|m| m.get(k)).copied().unwrap_or(true),
+    }
+}
+
+/// `(0.5 sum r^2, number of rows, sum r^2)` of the priors on free parameters.
+pub(crate) fn prior_cost(problem: &Problem, state: &State, masks: &Masks) -> (f64, usize, f64) {
+    let mut sq = 0.0;
+    let mut n = 0;
+    for_each_prior(problem, state, |id, k, r, _| {
+        if !is_fixed(masks, id, k) {
+            sq += r * r;
+            n += 1;
+        }
+    });
+    (0.5 * sq, n, sq)
+}
+
+/// Buffers of the eliminated system, reused between iterations.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Schur {
+    /// Block rows of S (see [`Structure`]).
+    pub rows: Vec<Vec<f64>>,
+    pub rhs: Vec<f64>,
+    /// Camera-side gradient and undamped diagonal.
+    pub gc: Vec<f64>,
+    pub diag_c: Vec<f64>,
+    pub w: Vec<f64>,
+    pub y: Vec<f64>,
+    pub vinv: Vec<Matrix3<f64>>,
+    pub gp: Vec<Vector3<f64>>,
+    pub diag_p: Vec<Vector3<f64>>,
+    /// Start of each free point's W storage.
+    w_start: Vec<usize>,
+    c_start: Vec<usize>,
+}
+
+/// `out (n1 x n2) += a^T b` for `a` 2 x n1 and `b` 2 x n2, all row-major.
+#[inline]
+fn add_jtj(out: &mut [f64], a: &[f64], n1: usize, b: &[f64], n2: usize) {
+    for r in 0..n1 {
+        let (a0, a1) = (a[r], a[n1 + r]);
+        let row = &mut out[r * n2..(r + 1) * n2];
+        for (c, v) in row.iter_mut().enumerate() {
+            *v += a0 * b[c] + a1 * b[n2 + c];
+        }
+    }
+}
+
+/// The Jacobian of observation `ev` with respect to camera block `id` (2 x n row-major).
+#[inline]
+pub(crate) fn cam_jac(ev: &ObsEval, id: BlockId) -> &[f64] {
+    match id {
+        BlockId::Pose(_) => &ev.jpose,
+        _ => &ev.ji,
+    }
+}
+
+impl Schur {
+    pub fn new(st: &Structure) -> Schur {
+        let mut w_start = Vec::with_capacity(st.free_points.len() + 1);
+        for j in 0..st.free_points.len() {
+            let first = st.point_inc.get(j).first().copied();
+            w_start.push(first.and_then(|i| st.incidences.get(i)).map_or(0, |inc| inc.w_off));
+        }
+        // Points without incidences inherit the next start; fix them going backwards.
+        w_start.push(st.w_len);
+        for j in (0..st.free_points.len()).rev() {
+            if st.point_inc.get(j).is_empty() {
+                w_start[j] = w_start[j + 1];
+            }
+        }
+        let mut c_start: Vec<usize> = st.blocks.iter().map(|b| b.offset).collect();
+        c_start.push(st.num_cam_params);
+        let np = st.free_points.len();
+        Schur {
+            rows: st.row_len.iter().map(|&n| vec![0.0; n]).collect(),
+            rhs: vec![0.0; st.num_cam_params],
+            gc: vec![0.0; st.num_cam_params],
+            diag_c: vec![0.0; st.num_cam_params],
+            w: vec![0.0; st.w_len],
+            y: vec![0.0; st.w_len],
+            vinv: vec![Matrix3::zeros(); np],
+            gp: vec![Vector3::zeros(); np],
+            diag_p: vec![Vector3::zeros(); np],
+            w_start,
+            c_start,
+        }
+    }
+
+    /// Forms S and rhs for damping `lambda` from the evaluated Jacobians. Returns false when a
+    /// point block is not positive definite (the caller raises the damping).
+    pub fn build(
+        &mut self,
+        st: &Structure,
+        problem: &Problem,
+        state: &State,
+        masks: &Masks,
+        evals: &[ObsEval],
+        lambda: f64,
+    ) -> bool {
+        // Priors, gathered per block once (few).
+        let mut pt_prior: Vec<Vec<(usize, f64, f64)>> = vec![Vec::new(); st.free_points.len()];
+        let mut cam_prior: Vec<Vec<(usize, f64, f64)>> = vec![Vec::new(); st.blocks.len()];
+        for_each_prior(problem, state, |id, k, r, w| match id {
+            BlockId::Point(i) => {
+                if let Some(Some(j)) = st.point_fp.get(i) {
+                    pt_prior[*j].push((k, r, w));
+                }
+            }
+            BlockId::Pose(i) => {
+                if let Some(Some(b)) = st.pose_cb.get(i) {
+                    cam_prior[*b].push((k, r, w));
+                }
+            }
+            BlockId::Intrinsics(i) => {
+                if let Some(Some(b)) = st.intr_cb.get(i) {
+                    cam_prior[*b].push((k, r, w));
+                }
+            }
+        });
+        // 1. Points: V, gp, W, V^-1, Y.
+        let w_chunks = split_by(&mut self.w, &self.w_start);
+        let y_chunks = split_by(&mut self.y, &self.w_start);
+        let ok = w_chunks
+            .into_par_iter()
+            .zip(y_chunks)
+            .zip(self.vinv.par_iter_mut())
+            .zip(self.gp.par_iter_mut())
+            .zip(self.diag_p.par_iter_mut())
+            .enumerate()
+            .all(|(j, ((((w, y), vinv), gp), diag))| {
+                let base = self.w_start[j];
+                w.fill(0.0);
+                let mut v = [0.0; 9];
+                let mut g = [0.0; 3];
+                let incs = st.point_inc.get(j);
+                for &o in st.point_obs.get(j) {
+                    let Some(ev) = evals.get(o) else { continue };
+                    add_jtj(&mut v, &ev.jpoint, 3, &ev.jpoint, 3);
+                    for c in 0..3 {
+                        g[c] += ev.jpoint[c] * ev.e[0] + ev.jpoint[3 + c] * ev.e[1];
+                    }
+                    for inc in st.obs_inc.get(o).into_iter().flatten().flatten() {
+                        let Some(inc) = st.incidences.get(*inc) else { continue };
+                        let Some(cb) = st.blocks.get(inc.block) else { continue };
+                        let off = inc.w_off - base;
+                        let n = cb.size;
+                        add_jtj(&mut w[off..off + 3 * n], cam_jac(ev, cb.id), n, &ev.jpoint, 3);
+                    }
+                }
+                let pid = st.free_points.get(j).copied().unwrap_or(0);
+                for &(k, r, wt) in pt_prior.get(j).map(|v| v.as_slice()).unwrap_or(&[]) {
+                    v[4 * k] += wt * wt;
+                    g[k] += wt * r;
+                }
+                let fixed = masks.point.get(pid).copied().unwrap_or([true; 3]);
+                for k in 0..3 {
+                    if fixed[k] {
+                        for c in 0..3 {
+                            v[3 * k + c] = 0.0;
+                            v[3 * c + k] = 0.0;
+                        }
+                        v[4 * k] = 1.0;
+                        g[k] = 0.0;
+                    }
+                    diag[k] = v[4 * k];
+                    v[4 * k] += lambda * v[4 * k].clamp(MIN_DIAG, MAX_DIAG);
+                }
+                *gp = Vector3::from(g);
+                let vm = Matrix3::from_row_slice(&v);
+                let Some(chol) = vm.cholesky() else {
+                    return false;
+                };
+                *vinv = chol.inverse();
+                for &i in incs {
+                    let Some(inc) = st.incidences.get(i) else { continue };
+                    let n = st.blocks.get(inc.block).map_or(0, |b| b.size);
+                    let off = inc.w_off - base;
+                    for r in 0..n {
+                        for c in 0..3 {
+                            let mut acc = 0.0;
+                            for k in 0..3 {
+                                acc += w[off + 3 * r + k] * vinv[(k, c)];
+                            }
+                            y[off + 3 * r + c] = acc;
+                        }
+                    }
+                }
+                true
+            });
+        if !ok {
+            return false;
+        }
+        // 2. Camera block rows: U, damping, minus the Schur terms.
+        let (w, y, gp) = (&self.w, &self.y, &self.gp);
+        let rhs_chunks = split_by(&mut self.rhs, &self.c_start);
+        let gc_chunks = split_by(&mut self.gc, &self.c_start);
+        let dg_chunks = split_by(&mut self.diag_c, &self.c_start);
+        self.rows
+            .par_iter_mut()
+            .zip(rhs_chunks)
+            .zip(gc_chunks)
+            .zip(dg_chunks)
+            .enumerate()
+            .for_each(|(b1, (((row, rhs), gc), dg))| {
+                row.fill(0.0);
+                gc.fill(0.0);
+                let Some(cb) = st.blocks.get(b1) else { return };
+                let n1 = cb.size;
+                for &o in st.block_obs.get(b1) {
+                    let (Some(ev), Some(obs)) = (evals.get(o), problem.observations.get(o))
+                    else {
+                        continue;
+                    };
+                    let j1 = cam_jac(ev, cb.id);
+                    add_jtj(&mut row[..n1 * n1], j1, n1, j1, n1);
+                    for r in 0..n1 {
+                        gc[r] += j1[r] * ev.e[0] + j1[n1 + r] * ev.e[1];
+                    }
+                    // The other camera block of this observation, if it comes later.
+                    let other = match cb.id {
+                        BlockId::Pose(_) => st.intr_cb.get(obs.intrinsics),
+                        _ => st.pose_cb.get(obs.pose),
+                    };
+                    if let (Some(Some(b2)), Some(Some(off))) = (other, st.obs_pair_off.get(o)) {
+                        if *b2 > b1 {
+                            if let Some(cb2) = st.blocks.get(*b2) {
+                                let n2 = cb2.size;
+                                add_jtj(
+                                    &mut row[*off..*off + n1 * n2],
+                                    j1,
+                                    n1,
+                                    cam_jac(ev, cb2.id),
+                                    n2,
+                                );
+                            }
+                        }
+                    }
+                }
+                for &(k, r, wt) in cam_prior.get(b1).map(|v| v.as_slice()).unwrap_or(&[]) {
+                    row[k * n1 + k] += wt * wt;
+                    gc[k] += wt * r;
+                }
+                for k in 0..n1 {
+                    if is_fixed(masks, cb.id, k) {
+                        for c in 0..n1 {
+                            row[k * n1 + c] = 0.0;
+                            row[c * n1 + k] = 0.0;
+                        }
+                        row[k * n1 + k] = 1.0;
+                        gc[k] = 0.0;
+                    }
+                    dg[k] = row[k * n1 + k];
+                    row[k * n1 + k] += lambda * dg[k].clamp(MIN_DIAG, MAX_DIAG);
+                    rhs[k] = -gc[k];
+                }
+                for t in st.schur_terms.get(b1) {
+                    let (Some(i1), Some(i2)) = (st.incidences.get(t.inc1), st.incidences.get(t.inc2))
+                    else {
+                        continue;
+                    };
+                    let n2 = st.blocks.get(t.b2).map_or(0, |b| b.size);
+                    let y1 = &y[i1.w_off..i1.w_off + 3 * n1];
+                    let w2 = &w[i2.w_off..i2.w_off + 3 * n2];
+                    let blk = &mut row[t.off..t.off + n1 * n2];
+                    for r in 0..n1 {
+                        let (a0, a1, a2) = (y1[3 * r], y1[3 * r + 1], y1[3 * r + 2]);
+                        let out = &mut blk[r * n2..(r + 1) * n2];
+                        for (c, v) in out.iter_mut().enumerate() {
+                            *v -= a0 * w2[3 * c] + a1 * w2[3 * c + 1] + a2 * w2[3 * c + 2];
+                        }
+                    }
+                }
+                for &i in st.block_inc.get(b1) {
+                    let Some(inc) = st.incidences.get(i) else { continue };
+                    let Some(g) = gp.get(inc.point) else { continue };
+                    let y1 = &y[inc.w_off..inc.w_off + 3 * n1];
+                    for r in 0..n1 {
+                        rhs[r] += y1[3 * r] * g[0] + y1[3 * r + 1] * g[1] + y1[3 * r + 2] * g[2];
+                    }
+                }
+            });
+        true
+    }
+
+    /// Point steps from the camera step: `dp_j = -V_j^-1 (gp_j + sum_b W_bj^T dc_b)`.
+    pub fn back_substitute(&self, st: &Structure, dc: &[f64], dp: &mut [Vector3<f64>]) {
+        dp.par_iter_mut().enumerate().for_each(|(j, d)| {
+            let mut acc = self.gp.get(j).copied().unwrap_or_else(Vector3::zeros);
+            for &i in st.point_inc.get(j) {
+                let Some(inc) = st.incidences.get(i) else { continue };
+                let Some(cb) = st.blocks.get(inc.block) else { continue };
+                for r in 0..cb.size {
+                    let x = dc.get(cb.offset + r).copied().unwrap_or(0.0);
+                    for k in 0..3 {
+                        acc[k] += self.w[inc.w_off + 3 * r + k] * x;
+                    }
+                }
+            }
+            *d = -(self.vinv.get(j).copied().unwrap_or_else(Matrix3::zeros) * acc);
+        });
+    }
+}

@@ -1,0 +1,306 @@
+//! Solvers of the reduced camera system `S dc = rhs` (symmetric positive definite).
+//!
+//! - Dense: S copied into a dense matrix, Cholesky `S = L L^T` (faer), O(n^3) but
+//!   unbeatable for a few hundred camera parameters.
+//! - Sparse: S as a compressed-column upper triangle whose pattern (and the map from S's
+//!   block storage to it) is built once; faer's supernodal symbolic analysis (AMD ordering)
+//!   is computed once and only the numeric factorisation is repeated each iteration.
+//! - PCG: conjugate gradients on S with the block-Jacobi ("Schur-Jacobi") preconditioner
+//!   `M = blockdiag(S_bb)^-1`, stopping at `|S x - rhs| <= tol |rhs|`.
+//!
+//! faer is wrapped here only, since its API changes between 0.x releases.
+
+use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::{Llt as SparseLlt, SymbolicLlt};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
+use faer::{Mat, Side};
+use nalgebra::DMatrix;
+
+use crate::structure::Structure;
+
+/// One of the three reduced-system solvers, with its reusable analysis.
+pub(crate) enum ReducedSolver {
+    Dense,
+    Sparse(Box<SparseSchurSolver>),
+    Pcg { tol: f64, max_iter: usize },
+}
+
+/// Statistics of one linear solve.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct SolveInfo {
+    /// PCG iterations (0 for direct solvers).
+    pub iterations: usize,
+}
+
+pub(crate) struct SparseSchurSolver {
+    symbolic_mat: SymbolicSparseColMat<usize>,
+    symbolic: SymbolicLlt<usize>,
+    /// Per block row of S, per stored value: its index in the CSC values (`usize::MAX` for
+    /// the strictly lower part of diagonal blocks).
+    map: Vec<Vec<usize>>,
+    values: Vec<f64>,
+    numeric: Option<SparseLlt<usize, f64>>,
+}
+
+impl SparseSchurSolver {
+    pub fn new(st: &Structure) -> Result<Self, String> {
+        let nb = st.blocks.len();
+        let n = st.num_cam_params;
+        // Block columns: for each b2 the rows b1 <= b2 that hold a block, in increasing b1.
+        let mut cols: Vec<Vec<(usize, usize)>> = vec![Vec::new(); nb];
+        for (b1, row) in st.rows.iter().enumerate() {
+            for rb in row {
+                if let Some(c) = cols.get_mut(rb.b2) {
+                    c.push((b1, rb.off));
+                }
+            }
+        }
+        let mut map: Vec<Vec<usize>> = st.row_len.iter().map(|&l| vec![usize::MAX; l]).collect();
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::new();
+        col_ptr.push(0);
+        for (b2, list) in cols.iter_mut().enumerate() {
+            list.sort_unstable();
+            let (o2, n2) = (st.blocks[b2].offset, st.blocks[b2].size);
+            for c2 in 0..n2 {
+                for &(b1, off) in list.iter() {
+                    let (o1, n1) = (st.blocks[b1].offset, st.blocks[b1].size);
+                    let last = if b1 == b2 { c2 + 1 } else { n1 };
+                    for r1 in 0..last {
+                        map[b1][off + r1 * n2 + c2] = row_idx.len();
+                        row_idx.push(o1 + r1);
+                    }
+                }
+                let _ = o2;
+                col_ptr.push(row_idx.len());
+            }
+        }
+        let nnz = row_idx.len();
+        let symbolic_mat = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
+        let symbolic = SymbolicLlt::try_new(symbolic_mat.as_ref(), Side::Upper)
+            .map_err(|e| format!("symbolic Cholesky analysis failed: {e:?}"))?;
+        Ok(Self {
+            symbolic_mat,
+            symbolic,
+            map,
+            values: vec![0.0; nnz],
+            numeric: None,
+        })
+    }
+
+    fn factor(&mut self, rows: &[Vec<f64>]) -> Result<(), String> {
+        for (row, map) in rows.iter().zip(&self.map) {
+            for (v, &k) in row.iter().zip(map) {
+                if let Some(slot) = self.values.get_mut(k) {
+                    *slot = *v;
+                }
+            }
+        }
+        let mat = SparseColMatRef::new(self.symbolic_mat.as_ref(), &self.values);
+        let llt = SparseLlt::try_new_with_symbolic(self.symbolic.clone(), mat, Side::Upper)
+            .map_err(|e| format!("sparse Cholesky of the reduced camera matrix failed: {e:?}"))?;
+        self.numeric = Some(llt);
+        Ok(())
+    }
+}
+
+fn dense_from_rows(st: &Structure, rows: &[Vec<f64>]) -> Mat<f64> {
+    let n = st.num_cam_params;
+    let mut m = Mat::<f64>::zeros(n, n);
+    for (b1, row) in rows.iter().enumerate() {
+        let (o1, n1) = (st.blocks[b1].offset, st.blocks[b1].size);
+        for rb in &st.rows[b1] {
+            let (o2, n2) = (st.blocks[rb.b2].offset, st.blocks[rb.b2].size);
+            for r in 0..n1 {
+                for c in 0..n2 {
+                    let v = row[rb.off + r * n2 + c];
+                    m[(o1 + r, o2 + c)] = v;
+                    m[(o2 + c, o1 + r)] = v;
+                }
+            }
+        }
+    }
+    m
+}
+
+/// `y = S x` from the upper block rows.
+fn matvec(st: &Structure, rows: &[Vec<f64>], x: &[f64], y: &mut [f64]) {
+    y.fill(0.0);
+    for (b1, row) in rows.iter().enumerate() {
+        let (o1, n1) = (st.blocks[b1].offset, st.blocks[b1].size);
+        for rb in &st.rows[b1] {
+            let (o2, n2) = (st.blocks[rb.b2].offset, st.blocks[rb.b2].size);
+            for r in 0..n1 {
+                let blk = &row[rb.off + r * n2..rb.off + (r + 1) * n2];
+                let mut acc = 0.0;
+                for c in 0..n2 {
+                    acc += blk[c] * x[o2 + c];
+                }
+                y[o1 + r] += acc;
+                if rb.b2 != b1 {
+                    let xr = x[o1 + r];
+                    for c in 0..n2 {
+                        y[o2 + c] += blk[c] * xr;
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn pcg(
+    st: &Structure,
+    rows: &[Vec<f64>],
+    rhs: &[f64],
+    out: &mut [f64],
+    tol: f64,
+    max_iter: usize,
+) -> Result<SolveInfo, String> {
+    let n = rhs.len();
+    // Block-Jacobi preconditioner: the inverse of each diagonal block of S.
+    let mut precond = Vec::with_capacity(st.blocks.len());
+    for (b, row) in rows.iter().enumerate() {
+        let nb = st.blocks[b].size;
+        let d = DMatrix::from_row_slice(nb, nb, &row[..nb * nb]);
+        let inv = d
+            .cholesky()
+            .map(|c| c.inverse())
+            .ok_or_else(|| format!("diagonal block {b} of the reduced camera matrix is not positive definite"))?;
+        precond.push(inv);
+    }
+    let apply_m = |r: &[f64], z: &mut [f64]| {
+        for (b, inv) in precond.iter().enumerate() {
+            let (o, nb) = (st.blocks[b].offset, st.blocks[b].size);
+            for i in 0..nb {
+                let mut acc = 0.0;
+                for k in 0..nb {
+                    acc += inv[(i, k)] * r[o + k];
+                }
+                z[o + i] = acc;
+            }
+        }
+    };
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    out.fill(0.0);
+    let mut r = rhs.to_vec();
+    let mut z = vec![0.0; n];
+    let mut q = vec![0.0; n];
+    apply_m(&r, &mut z);
+    let mut p = z.clone();
+    let mut rz = dot(&r, &z);
+    let norm_b = dot(rhs, rhs).sqrt();
+    if norm_b == 0.0 {
+        return Ok(SolveInfo::default());
+    }
+    for it in 0..max_iter {
+        matvec(st, rows, &p, &mut q);
+        let pq = dot(&p, &q);
+        if !(pq > 0.0) {
+            return Err("PCG: the reduced camera matrix is not positive definite".into());
+        }
+        let alpha = rz / pq;
+        for i in 0..n {
+            out[i] += alpha * p[i];
+            r[i] -= alpha * q[i];
+        }
+        if dot(&r, &r).sqrt() <= tol * norm_b {
+            return Ok(SolveInfo { iterations: it + 1 });
+        }
+        apply_m(&r, &mut z);
+        let rz_new = dot(&r, &z);
+        let beta = rz_new / rz;
+        rz = rz_new;
+        for i in 0..n {
+            p[i] = z[i] + beta * p[i];
+        }
+    }
+    Ok(SolveInfo {
+        iterations: max_iter,
+    })
+}
+
+impl ReducedSolver {
+    /// Solves `S out = rhs`; an error means S is not (numerically) positive definite.
+    pub fn solve(
+        &mut self,
+        st: &Structure,
+        rows: &[Vec<f64>],
+        rhs: &[f64],
+        out: &mut [f64],
+    ) -> Result<SolveInfo, String> {
+        if rhs.is_empty() {
+            return Ok(SolveInfo::default());
+        }
+        match self {
+            ReducedSolver::Dense => {
+                let m = dense_from_rows(st, rows);
+                let llt = m
+                    .llt(Side::Lower)
+                    .map_err(|e| format!("dense Cholesky of the reduced camera matrix failed: {e:?}"))?;
+                let mut b = Mat::<f64>::from_fn(rhs.len(), 1, |i, _| rhs[i]);
+                llt.solve_in_place(&mut b);
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o = b[(i, 0)];
+                }
+                Ok(SolveInfo::default())
+            }
+            ReducedSolver::Sparse(s) => {
+                s.factor(rows)?;
+                let Some(llt) = &s.numeric else {
+                    return Err("no factorisation".into());
+                };
+                let mut b = Mat::<f64>::from_fn(rhs.len(), 1, |i, _| rhs[i]);
+                llt.solve_in_place(&mut b);
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o = b[(i, 0)];
+                }
+                Ok(SolveInfo::default())
+            }
+            ReducedSolver::Pcg { tol, max_iter } => pcg(st, rows, rhs, out, *tol, *max_iter),
+        }
+    }
+
+    /// Columns `cols` of `S^-1` (n x cols.len()), by a direct factorisation (PCG falls back
+    /// to the sparse solver). An error names the first failing pivot.
+    pub fn inverse_columns(
+        &mut self,
+        st: &Structure,
+        rows: &[Vec<f64>],
+        cols: &[usize],
+    ) -> Result<DMatrix<f64>, String> {
+        let n = st.num_cam_params;
+        let mut b = Mat::<f64>::from_fn(n, cols.len(), |i, j| {
+            if cols.get(j) == Some(&i) {
+                1.0
+            } else {
+                0.0
+            }
+        });
+        if n == 0 || cols.is_empty() {
+            return Ok(DMatrix::zeros(n, cols.len()));
+        }
+        match self {
+            ReducedSolver::Dense => {
+                let m = dense_from_rows(st, rows);
+                let llt = m
+                    .llt(Side::Lower)
+                    .map_err(|e| format!("the reduced normal matrix is singular: {e:?}"))?;
+                llt.solve_in_place(&mut b);
+            }
+            _ => {
+                if !matches!(self, ReducedSolver::Sparse(_)) {
+                    *self = ReducedSolver::Sparse(Box::new(SparseSchurSolver::new(st)?));
+                }
+                let ReducedSolver::Sparse(s) = self else {
+                    return Err("unreachable solver state".into());
+                };
+                s.factor(rows)?;
+                let Some(llt) = &s.numeric else {
+                    return Err("no factorisation".into());
+                };
+                llt.solve_in_place(&mut b);
+            }
+        }
+        Ok(DMatrix::from_fn(n, cols.len(), |i, j| b[(i, j)]))
+    }
+}

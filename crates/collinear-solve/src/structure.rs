@@ -1,0 +1,311 @@
+//! The block layout of the state and of the reduced camera system, built once per solve.
+//!
+//! Camera-side blocks ("c") are the intrinsics and pose blocks with at least one free
+//! parameter; free points ("p") are eliminated. With `J = [Jc Jp]` the normal equations are
+//!
+//! ```text
+//! [ U   W ] [dc]     [gc]       U = Jc^T Jc (+ priors),  W = Jc^T Jp,
+//! [ W^T V ] [dp] = - [gp]       V = Jp^T Jp (+ priors), block diagonal 3x3 per point
+//! ```
+//!
+//! and the reduced camera matrix `S = U - W V^-1 W^T` has a nonzero block `(b1, b2)` when the
+//! two camera blocks share an observation or a point. `W` is stored per incidence
+//! (camera block b, point j) as an `n_b x 3` block; `S` is stored per block row `b1` as the
+//! blocks `(b1, b2)`, `b2 >= b1`, diagonal first, each row-major. Building every row from the
+//! incidences of its own block only makes the assembly lock-free and its summation order
+//! independent of the thread count.
+
+use std::collections::BTreeMap;
+
+use crate::error::BlockId;
+
+/// A camera-side block of the reduced system.
+#[derive(Clone, Debug)]
+pub(crate) struct CamBlock {
+    pub id: BlockId,
+    /// Offset of its first parameter in the camera-side vector.
+    pub offset: usize,
+    /// Number of parameters (fixed ones included: they are pinned, not removed).
+    pub size: usize,
+}
+
+/// An incidence of camera block `block` and free point `point`.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Incidence {
+    pub block: usize,
+    pub point: usize,
+    /// Offset of its `size x 3` block in the W (and Y) storage.
+    pub w_off: usize,
+}
+
+/// Compressed lists: the items of list `i` are `items[start[i]..start[i + 1]]`.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Csr<T> {
+    pub start: Vec<usize>,
+    pub items: Vec<T>,
+}
+
+impl<T: Copy> Csr<T> {
+    fn from_lists(lists: Vec<Vec<T>>) -> Self {
+        let mut start = Vec::with_capacity(lists.len() + 1);
+        start.push(0);
+        let mut items = Vec::new();
+        for l in lists {
+            items.extend(l);
+            start.push(items.len());
+        }
+        Self { start, items }
+    }
+    pub fn get(&self, i: usize) -> &[T] {
+        match (self.start.get(i), self.start.get(i + 1)) {
+            (Some(&a), Some(&b)) => self.items.get(a..b).unwrap_or(&[]),
+            _ => &[],
+        }
+    }
+}
+
+/// A term `S(b1, b2) -= Y_inc1 W_inc2^T` of block row b1, at `off` in that row's storage.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SchurTerm {
+    pub inc1: usize,
+    pub inc2: usize,
+    pub off: usize,
+    pub b2: usize,
+}
+
+/// A block `(b1, b2)` of a row of S.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct RowBlock {
+    pub b2: usize,
+    pub off: usize,
+}
+
+/// Everything about the sparsity that does not change between iterations.
+#[derive(Clone, Debug)]
+pub(crate) struct Structure {
+    pub blocks: Vec<CamBlock>,
+    pub num_cam_params: usize,
+    pub pose_cb: Vec<Option<usize>>,
+    pub intr_cb: Vec<Option<usize>>,
+    /// Problem point index -> free point index.
+    pub point_fp: Vec<Option<usize>>,
+    /// Free point index -> problem point index.
+    pub free_points: Vec<usize>,
+    /// Observations of each free point.
+    pub point_obs: Csr<usize>,
+    /// Incidences of each free point, contiguous in point order.
+    pub point_inc: Csr<usize>,
+    pub incidences: Vec<Incidence>,
+    pub w_len: usize,
+    /// Per observation: incidence of its pose block and of its intrinsics block (free point only).
+    pub obs_inc: Vec<[Option<usize>; 2]>,
+    /// Observations touching each camera block.
+    pub block_obs: Csr<usize>,
+    /// Incidences of each camera block.
+    pub block_inc: Csr<usize>,
+    /// Blocks of each row of S, diagonal first then increasing b2.
+    pub rows: Vec<Vec<RowBlock>>,
+    pub row_len: Vec<usize>,
+    /// Per observation with both camera blocks: the offset of (min, max) in row min.
+    pub obs_pair_off: Vec<Option<usize>>,
+    pub schur_terms: Csr<SchurTerm>,
+}
+
+pub(crate) struct ObsRef {
+    pub intrinsics: usize,
+    pub pose: usize,
+    pub point: usize,
+}
+
+impl Structure {
+    /// `intr_free[i]`, `pose_free[i]`, `point_free[i]`: whether the block has a free parameter.
+    pub fn new(
+        intr_sizes: &[usize],
+        intr_free: &[bool],
+        pose_free: &[bool],
+        point_free: &[bool],
+        obs: &[ObsRef],
+    ) -> Structure {
+        let mut blocks = Vec::new();
+        let mut offset = 0;
+        let mut intr_cb = vec![None; intr_sizes.len()];
+        for (i, (&n, &free)) in intr_sizes.iter().zip(intr_free).enumerate() {
+            if free {
+                intr_cb[i] = Some(blocks.len());
+                blocks.push(CamBlock {
+                    id: BlockId::Intrinsics(i),
+                    offset,
+                    size: n,
+                });
+                offset += n;
+            }
+        }
+        let mut pose_cb = vec![None; pose_free.len()];
+        for (i, &free) in pose_free.iter().enumerate() {
+            if free {
+                pose_cb[i] = Some(blocks.len());
+                blocks.push(CamBlock {
+                    id: BlockId::Pose(i),
+                    offset,
+                    size: 6,
+                });
+                offset += 6;
+            }
+        }
+        let num_cam_params = offset;
+        let mut point_fp = vec![None; point_free.len()];
+        let mut free_points = Vec::new();
+        for (i, &free) in point_free.iter().enumerate() {
+            if free {
+                point_fp[i] = Some(free_points.len());
+                free_points.push(i);
+            }
+        }
+        let nb = blocks.len();
+        let cb_of = |o: &ObsRef| -> [Option<usize>; 2] {
+            [
+                pose_cb.get(o.pose).copied().flatten(),
+                intr_cb.get(o.intrinsics).copied().flatten(),
+            ]
+        };
+        let mut point_obs_l = vec![Vec::new(); free_points.len()];
+        let mut block_obs_l = vec![Vec::new(); nb];
+        for (k, o) in obs.iter().enumerate() {
+            if let Some(Some(j)) = point_fp.get(o.point) {
+                point_obs_l[*j].push(k);
+            }
+            for b in cb_of(o).into_iter().flatten() {
+                block_obs_l[b].push(k);
+            }
+        }
+        // Incidences in point order.
+        let mut incidences = Vec::new();
+        let mut point_inc_l = vec![Vec::new(); free_points.len()];
+        let mut obs_inc = vec![[None, None]; obs.len()];
+        let mut w_len = 0;
+        for (j, list) in point_obs_l.iter().enumerate() {
+            let mut local: Vec<(usize, usize)> = Vec::new(); // (block, incidence)
+            for &k in list {
+                let Some(o) = obs.get(k) else { continue };
+                for (slot, b) in cb_of(o).into_iter().enumerate() {
+                    let Some(b) = b else { continue };
+                    let inc = match local.iter().find(|(bb, _)| *bb == b) {
+                        Some(&(_, inc)) => inc,
+                        None => {
+                            let inc = incidences.len();
+                            incidences.push(Incidence {
+                                block: b,
+                                point: j,
+                                w_off: w_len,
+                            });
+                            w_len += blocks.get(b).map_or(0, |cb| cb.size * 3);
+                            local.push((b, inc));
+                            point_inc_l[j].push(inc);
+                            inc
+                        }
+                    };
+                    if let Some(s) = obs_inc.get_mut(k) {
+                        s[slot] = Some(inc);
+                    }
+                }
+            }
+        }
+        let mut block_inc_l = vec![Vec::new(); nb];
+        for (i, inc) in incidences.iter().enumerate() {
+            block_inc_l[inc.block].push(i);
+        }
+        // Row patterns of S.
+        let mut row_maps: Vec<BTreeMap<usize, usize>> = vec![BTreeMap::new(); nb];
+        for (b, m) in row_maps.iter_mut().enumerate() {
+            m.insert(b, 0);
+        }
+        for o in obs {
+            if let [Some(a), Some(b)] = cb_of(o) {
+                row_maps[a.min(b)].insert(a.max(b), 0);
+            }
+        }
+        for incs in &point_inc_l {
+            for &i1 in incs {
+                for &i2 in incs {
+                    let (b1, b2) = (incidences[i1].block, incidences[i2].block);
+                    if b2 >= b1 {
+                        row_maps[b1].insert(b2, 0);
+                    }
+                }
+            }
+        }
+        let mut rows = Vec::with_capacity(nb);
+        let mut row_len = Vec::with_capacity(nb);
+        for (b1, m) in row_maps.iter_mut().enumerate() {
+            let n1 = blocks[b1].size;
+            let mut off = 0;
+            let mut row = Vec::with_capacity(m.len());
+            for (b2, slot) in m.iter_mut() {
+                *slot = off;
+                row.push(RowBlock { b2: *b2, off });
+                off += n1 * blocks[*b2].size;
+            }
+            rows.push(row);
+            row_len.push(off);
+        }
+        let obs_pair_off = obs
+            .iter()
+            .map(|o| match cb_of(o) {
+                [Some(a), Some(b)] => row_maps[a.min(b)].get(&a.max(b)).copied(),
+                _ => None,
+            })
+            .collect();
+        let mut terms_l = vec![Vec::new(); nb];
+        for incs in &point_inc_l {
+            for &i1 in incs {
+                for &i2 in incs {
+                    let (b1, b2) = (incidences[i1].block, incidences[i2].block);
+                    if b2 >= b1 {
+                        if let Some(&off) = row_maps[b1].get(&b2) {
+                            terms_l[b1].push(SchurTerm {
+                                inc1: i1,
+                                inc2: i2,
+                                off,
+                                b2,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        Structure {
+            blocks,
+            num_cam_params,
+            pose_cb,
+            intr_cb,
+            point_fp,
+            free_points,
+            point_obs: Csr::from_lists(point_obs_l),
+            point_inc: Csr::from_lists(point_inc_l),
+            incidences,
+            w_len,
+            obs_inc,
+            block_obs: Csr::from_lists(block_obs_l),
+            block_inc: Csr::from_lists(block_inc_l),
+            rows,
+            row_len,
+            obs_pair_off,
+            schur_terms: Csr::from_lists(terms_l),
+        }
+    }
+}
+
+/// Splits `data` into consecutive mutable chunks whose boundaries are `start` (as in [`Csr`]),
+/// so that rayon can hand each chunk to one task.
+pub(crate) fn split_by<'a, T>(mut data: &'a mut [T], start: &[usize]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(start.len().saturating_sub(1));
+    let mut pos = start.first().copied().unwrap_or(0);
+    for &next in start.iter().skip(1) {
+        let len = next.saturating_sub(pos).min(data.len());
+        let (head, tail) = std::mem::take(&mut data).split_at_mut(len);
+        out.push(head);
+        data = tail;
+        pos = next;
+    }
+    out
+}
