@@ -6,6 +6,12 @@
 //! with a posteriori sigma0 and parameter standard deviations) -> [`Calibration`].
 //! [`calibrate_planar`] runs the two in a line. Each stage takes and returns plain data.
 
+// Library code returns typed errors; a panic on user input is a bug.
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
+
 mod compare;
 mod error;
 mod init;

@@ -10,6 +10,11 @@
 //! The lens-model table is [`LensModel`]; each model's mathematics is in its module:
 //! [`pinhole`], [`opencv`], [`brown`], [`kannala_brandt`].
 
+// Library code returns typed errors; a panic on user input is a bug.
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
 // `!(x > 0.0)` is the deliberate NaN-rejecting form of every range check in this crate:
 // NaN fails the comparison and so takes the error branch.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]

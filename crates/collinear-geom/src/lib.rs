@@ -32,6 +32,11 @@
 //! - [`pnp`]: calibrated pose from 3D-2D correspondences, planar or not, and its RANSAC.
 //! - [`ransac`](mod@ransac): generic LO-RANSAC with MSAC scoring and a deterministic internal sampler.
 
+// Library code returns typed errors; a panic on user input is a bug.
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
 #![warn(missing_docs)]
 
 pub mod error;

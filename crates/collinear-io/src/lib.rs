@@ -6,6 +6,12 @@
 //! bare indices (`{"model": "opencv5", "parameters": {"fx": 800.0, ...}}`), and poses as
 //! `cam_from_world` angle-axis + translation. See `docs/formats.md` for every field.
 
+// Library code returns typed errors; a panic on user input is a bug.
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
+
 mod atomic;
 mod calibration;
 mod camera_record;

@@ -11,6 +11,12 @@
 //! separately, the truth. Noise is Gaussian on u and v; gross outliers are listed in the truth.
 //! Everything is reproducible from the spec's seed.
 
+// Library code returns typed errors; a panic on user input is a bug.
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
+
 mod board;
 mod error;
 mod network;
