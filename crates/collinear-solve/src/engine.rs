@@ -233,8 +233,18 @@ pub(crate) fn is_fixed(masks: &Masks, id: BlockId, k: usize) -> bool {
             .and_then(|m| m.get(k))
             .copied()
             .unwrap_or(true),
-        BlockId::Pose(i) => masks.pose.get(i).and_then(|m| m.get(k)).copied().unwrap_or(true),
-        BlockId::Point(i) => masks.point.get(i).and_then(|m| m.get(k)).copied().unwrap_or(true),
+        BlockId::Pose(i) => masks
+            .pose
+            .get(i)
+            .and_then(|m| m.get(k))
+            .copied()
+            .unwrap_or(true),
+        BlockId::Point(i) => masks
+            .point
+            .get(i)
+            .and_then(|m| m.get(k))
+            .copied()
+            .unwrap_or(true),
     }
 }
 
@@ -296,7 +306,11 @@ impl Schur {
         let mut w_start = Vec::with_capacity(st.free_points.len() + 1);
         for j in 0..st.free_points.len() {
             let first = st.point_inc.get(j).first().copied();
-            w_start.push(first.and_then(|i| st.incidences.get(i)).map_or(0, |inc| inc.w_off));
+            w_start.push(
+                first
+                    .and_then(|i| st.incidences.get(i))
+                    .map_or(0, |inc| inc.w_off),
+            );
         }
         // Points without incidences inherit the next start; fix them going backwards.
         w_start.push(st.w_len);
@@ -377,11 +391,21 @@ impl Schur {
                         g[c] += ev.jpoint[c] * ev.e[0] + ev.jpoint[3 + c] * ev.e[1];
                     }
                     for inc in st.obs_inc.get(o).into_iter().flatten().flatten() {
-                        let Some(inc) = st.incidences.get(*inc) else { continue };
-                        let Some(cb) = st.blocks.get(inc.block) else { continue };
+                        let Some(inc) = st.incidences.get(*inc) else {
+                            continue;
+                        };
+                        let Some(cb) = st.blocks.get(inc.block) else {
+                            continue;
+                        };
                         let off = inc.w_off - base;
                         let n = cb.size;
-                        add_jtj(&mut w[off..off + 3 * n], cam_jac(ev, cb.id), n, &ev.jpoint, 3);
+                        add_jtj(
+                            &mut w[off..off + 3 * n],
+                            cam_jac(ev, cb.id),
+                            n,
+                            &ev.jpoint,
+                            3,
+                        );
                     }
                 }
                 let pid = st.free_points.get(j).copied().unwrap_or(0);
@@ -409,7 +433,9 @@ impl Schur {
                 };
                 *vinv = chol.inverse();
                 for &i in incs {
-                    let Some(inc) = st.incidences.get(i) else { continue };
+                    let Some(inc) = st.incidences.get(i) else {
+                        continue;
+                    };
                     let n = st.blocks.get(inc.block).map_or(0, |b| b.size);
                     let off = inc.w_off - base;
                     for r in 0..n {
@@ -444,8 +470,7 @@ impl Schur {
                 let Some(cb) = st.blocks.get(b1) else { return };
                 let n1 = cb.size;
                 for &o in st.block_obs.get(b1) {
-                    let (Some(ev), Some(obs)) = (evals.get(o), problem.observations.get(o))
-                    else {
+                    let (Some(ev), Some(obs)) = (evals.get(o), problem.observations.get(o)) else {
                         continue;
                     };
                     let j1 = cam_jac(ev, cb.id);
@@ -491,7 +516,8 @@ impl Schur {
                     rhs[k] = -gc[k];
                 }
                 for t in st.schur_terms.get(b1) {
-                    let (Some(i1), Some(i2)) = (st.incidences.get(t.inc1), st.incidences.get(t.inc2))
+                    let (Some(i1), Some(i2)) =
+                        (st.incidences.get(t.inc1), st.incidences.get(t.inc2))
                     else {
                         continue;
                     };
@@ -508,7 +534,9 @@ impl Schur {
                     }
                 }
                 for &i in st.block_inc.get(b1) {
-                    let Some(inc) = st.incidences.get(i) else { continue };
+                    let Some(inc) = st.incidences.get(i) else {
+                        continue;
+                    };
                     let Some(g) = gp.get(inc.point) else { continue };
                     let y1 = &y[inc.w_off..inc.w_off + 3 * n1];
                     for r in 0..n1 {
@@ -524,8 +552,12 @@ impl Schur {
         dp.par_iter_mut().enumerate().for_each(|(j, d)| {
             let mut acc = self.gp.get(j).copied().unwrap_or_else(Vector3::zeros);
             for &i in st.point_inc.get(j) {
-                let Some(inc) = st.incidences.get(i) else { continue };
-                let Some(cb) = st.blocks.get(inc.block) else { continue };
+                let Some(inc) = st.incidences.get(i) else {
+                    continue;
+                };
+                let Some(cb) = st.blocks.get(inc.block) else {
+                    continue;
+                };
                 for r in 0..cb.size {
                     let x = dc.get(cb.offset + r).copied().unwrap_or(0.0);
                     for k in 0..3 {

@@ -162,10 +162,9 @@ fn pcg(
     for (b, row) in rows.iter().enumerate() {
         let nb = st.blocks[b].size;
         let d = DMatrix::from_row_slice(nb, nb, &row[..nb * nb]);
-        let inv = d
-            .cholesky()
-            .map(|c| c.inverse())
-            .ok_or_else(|| format!("diagonal block {b} of the reduced camera matrix is not positive definite"))?;
+        let inv = d.cholesky().map(|c| c.inverse()).ok_or_else(|| {
+            format!("diagonal block {b} of the reduced camera matrix is not positive definite")
+        })?;
         precond.push(inv);
     }
     let apply_m = |r: &[f64], z: &mut [f64]| {
@@ -234,9 +233,9 @@ impl ReducedSolver {
         match self {
             ReducedSolver::Dense => {
                 let m = dense_from_rows(st, rows);
-                let llt = m
-                    .llt(Side::Lower)
-                    .map_err(|e| format!("dense Cholesky of the reduced camera matrix failed: {e:?}"))?;
+                let llt = m.llt(Side::Lower).map_err(|e| {
+                    format!("dense Cholesky of the reduced camera matrix failed: {e:?}")
+                })?;
                 let mut b = Mat::<f64>::from_fn(rhs.len(), 1, |i, _| rhs[i]);
                 llt.solve_in_place(&mut b);
                 for (i, o) in out.iter_mut().enumerate() {

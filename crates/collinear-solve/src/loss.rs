@@ -171,7 +171,7 @@ mod tests {
     fn derivatives_match_finite_differences() {
         for loss in all() {
             for &sigma in &[0.5, 1.0, 2.0] {
-                for &s in &[1e-3, 0.3, 1.0, 2.0, 7.0, 40.0] {
+                for &s in &[1e-3f64, 0.3, 1.0, 2.0, 7.0, 40.0] {
                     let h = 1e-6 * s.max(1.0);
                     let f = |x: f64| loss.evaluate(x, sigma);
                     let v = f(s);
@@ -182,8 +182,14 @@ mod tests {
                     if (s - b).abs() < 10.0 * h {
                         continue;
                     }
-                    assert!((v.d1 - d1).abs() < 1e-6 * (1.0 + d1.abs()), "{loss:?} s={s}");
-                    assert!((v.d2 - d2).abs() < 1e-5 * (1.0 + d2.abs()), "{loss:?} s={s}");
+                    assert!(
+                        (v.d1 - d1).abs() < 1e-6 * (1.0 + d1.abs()),
+                        "{loss:?} s={s}"
+                    );
+                    assert!(
+                        (v.d2 - d2).abs() < 1e-5 * (1.0 + d2.abs()),
+                        "{loss:?} s={s}"
+                    );
                 }
                 let small = loss.evaluate(1e-10, sigma);
                 assert!((small.rho - 1e-10).abs() < 1e-15 && (small.d1 - 1.0).abs() < 1e-6);
@@ -205,8 +211,8 @@ mod tests {
             let _ = jac;
             let (rs, sqrt_d1, alpha, _) = correction(&loss, &[e.x, e.y], 1.0);
             let s = e.norm_squared();
-            let jt = (nalgebra::Matrix2::identity() - e * e.transpose() * (alpha / s)) * jac_e
-                * sqrt_d1;
+            let jt =
+                (nalgebra::Matrix2::identity() - e * e.transpose() * (alpha / s)) * jac_e * sqrt_d1;
             let g = jt.transpose() * (e * rs);
             for k in 0..3 {
                 let mut xp = x0;

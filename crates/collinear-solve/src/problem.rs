@@ -200,7 +200,10 @@ impl Problem {
     /// Number of free (not fixed) parameters.
     pub fn num_free_params(&self) -> usize {
         let free = |f: &[bool]| f.iter().filter(|v| !**v).count();
-        self.intrinsics.iter().map(|b| free(&b.fixed)).sum::<usize>()
+        self.intrinsics
+            .iter()
+            .map(|b| free(&b.fixed))
+            .sum::<usize>()
             + self.poses.iter().map(|b| free(&b.fixed)).sum::<usize>()
             + self.points.iter().map(|b| free(&b.fixed)).sum::<usize>()
     }
@@ -216,7 +219,10 @@ impl Problem {
             if b.fixed.len() != n {
                 return Err(invalid(
                     format!("intrinsics block {i} fixed"),
-                    format!("has {} flags but the lens model has {n} parameters", b.fixed.len()),
+                    format!(
+                        "has {} flags but the lens model has {n} parameters",
+                        b.fixed.len()
+                    ),
                 ));
             }
             if let Some(p) = &b.prior {
@@ -234,9 +240,8 @@ impl Problem {
             let pose = &b.cam_from_world;
             check_finite(format!("pose {i} rotation"), pose.rotation.as_slice())?;
             check_finite(format!("pose {i} translation"), pose.translation.as_slice())?;
-            let orth = (pose.rotation.transpose() * pose.rotation
-                - nalgebra::Matrix3::identity())
-            .norm();
+            let orth =
+                (pose.rotation.transpose() * pose.rotation - nalgebra::Matrix3::identity()).norm();
             if !(orth < 1e-6 && pose.rotation.determinant() > 0.0) {
                 return Err(invalid(
                     format!("pose {i} rotation"),
@@ -244,7 +249,10 @@ impl Problem {
                 ));
             }
             if let Some(p) = &b.prior {
-                check_finite(format!("pose {i} prior rotation"), p.mean.rotation.as_slice())?;
+                check_finite(
+                    format!("pose {i} prior rotation"),
+                    p.mean.rotation.as_slice(),
+                )?;
                 check_finite(
                     format!("pose {i} prior translation"),
                     p.mean.translation.as_slice(),

@@ -1,0 +1,200 @@
+//! BAL reader, adapter and real-data runs.
+
+use std::path::{Path, PathBuf};
+
+use collinear_solve::bal::{bal_project, parse_bal, read_bal, BalProblem};
+use collinear_solve::{solve, SolveError, SolverOptions};
+
+const TINY: &str = "2 3 6
+0 0 -1.0e+01 2.0e+01
+0 1 3.5 -4.25
+1 0 1.0 2.0
+1 1 -7.5 0.5
+1 2 8.0 -3.0
+0 2 5.0 1.0
+0.01
+-0.02
+0.03
+0.1
+-0.2
+-5.0
+500.0
+-1.0e-1
+2.0e-2
+-0.02
+0.015
+-0.01
+1.0
+0.2
+-6.0
+520.0
+-0.05
+0.01
+0.1 0.2 0.3
+-0.4 0.1 0.05
+0.3 -0.2 -0.1
+";
+
+#[test]
+fn reads_a_tiny_file() {
+    let b = parse_bal(Path::new("tiny.txt"), TINY).unwrap();
+    assert_eq!(
+        (b.cameras.len(), b.points.len(), b.observations.len()),
+        (2, 3, 6)
+    );
+    assert_eq!(b.observations[1].camera, 0);
+    assert_eq!(b.observations[1].point, 1);
+    assert_eq!(b.observations[1].xy.y, -4.25);
+    assert_eq!(b.cameras[0][6], 500.0);
+    assert_eq!(b.cameras[1][8], 0.01);
+    assert_eq!(b.points[2].z, -0.1);
+    // Round trip through the text writer.
+    let again = parse_bal(Path::new("again"), &b.to_text()).unwrap();
+    assert_eq!(again, b);
+}
+
+fn err_line(text: &str) -> (usize, String) {
+    match parse_bal(Path::new("bad.txt"), text) {
+        Err(SolveError::Bal { line, reason, .. }) => (line, reason),
+        other => panic!("expected a BAL error, got {other:?}"),
+    }
+}
+
+#[test]
+fn malformed_files_name_the_line() {
+    // A bad number on line 3.
+    let bad = TINY.replacen("3.5 -4.25", "3.5 x4.25", 1);
+    let (line, reason) = err_line(&bad);
+    assert_eq!(line, 3, "{reason}");
+    assert!(reason.contains("observation 1 y"), "{reason}");
+    // A camera index out of range on line 4.
+    let (line, _) = err_line(&TINY.replacen("1 0 1.0 2.0", "7 0 1.0 2.0", 1));
+    assert_eq!(line, 4);
+    // Truncated: the last point is missing.
+    let cut: String = TINY
+        .lines()
+        .take(TINY.lines().count() - 1)
+        .collect::<Vec<_>>()
+        .join("\n");
+    let (line, reason) = err_line(&cut);
+    assert!(
+        reason.contains("ends early") && reason.contains("point 2"),
+        "{reason}"
+    );
+    assert_eq!(line, TINY.lines().count() - 1);
+    // Wrong counts: more data than announced.
+    let (line, reason) = err_line(&TINY.replacen("2 3 6", "2 3 5", 1));
+    assert!(
+        reason.contains("after the last point") || reason.contains("not"),
+        "{line}: {reason}"
+    );
+    // Bad header.
+    let (line, _) = err_line("2 three 5\n");
+    assert_eq!(line, 1);
+    assert!(matches!(
+        read_bal("/nonexistent/file.txt"),
+        Err(SolveError::Bal { line: 0, .. })
+    ));
+}
+
+/// The adapter's Brown-k2 problem reproduces BAL's own projection formula exactly.
+#[test]
+fn adapter_matches_the_bal_formula() {
+    let b = parse_bal(Path::new("tiny.txt"), TINY).unwrap();
+    let p = b.to_problem().unwrap();
+    let lin =
+        collinear_solve::testing::debug_linearization(&p, &collinear_solve::Loss::Trivial).unwrap();
+    for (k, o) in b.observations.iter().enumerate() {
+        let pred = bal_project(&b.cameras[o.camera], &b.points[o.point]).unwrap();
+        let bal_res = pred - o.xy;
+        // collinear's residual is (u - u_obs, v - v_obs) with v = -y.
+        assert!((lin.0[2 * k] - bal_res.x).abs() < 1e-9 * (1.0 + bal_res.x.abs()));
+        assert!((lin.0[2 * k + 1] + bal_res.y).abs() < 1e-9 * (1.0 + bal_res.y.abs()));
+    }
+    assert!((lin.2 - b.reprojection_cost()).abs() < 1e-9 * lin.2);
+    // And back.
+    let back = BalProblem::from_problem(&p).unwrap();
+    for (c, d) in back.cameras.iter().zip(&b.cameras) {
+        for k in 0..9 {
+            assert!((c[k] - d[k]).abs() < 1e-12, "{c:?} vs {d:?}");
+        }
+    }
+}
+
+fn data_file(rel: &str) -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/bal")
+        .join(rel);
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("skipping: {} not found", p.display());
+        None
+    }
+}
+
+fn run_bal(rel: &str, threads: usize) -> Option<(f64, f64, collinear_solve::Summary)> {
+    let path = data_file(rel)?;
+    let b = read_bal(&path).unwrap();
+    let behind = b.behind_camera().len();
+    let mut p = b.to_problem().unwrap();
+    eprintln!("{rel}: BAL-formula cost of the whole file {:.6e}; {behind} observations behind the camera left out", b.reprojection_cost_all());
+    let opts = SolverOptions {
+        threads,
+        max_iterations: 50,
+        datum: collinear_solve::Datum::InnerConstraints,
+        ..Default::default()
+    };
+    let t = std::time::Instant::now();
+    let s = solve(&mut p, &opts).unwrap();
+    eprintln!("{}", s.full_report());
+    eprintln!(
+        "{rel}: {} cameras, {} points, {} observations; initial cost {:.6e}, final cost {:.6e}, {} iterations, {:.2} s wall, {threads} threads",
+        b.cameras.len(),
+        b.points.len(),
+        b.observations.len(),
+        s.initial_cost,
+        s.final_cost,
+        s.iterations.len(),
+        t.elapsed().as_secs_f64()
+    );
+    // The cost that BAL's own formula gives on the written-back solution agrees.
+    let out = BalProblem::from_problem(&p).unwrap();
+    let check = out.reprojection_cost();
+    assert!(
+        (check - s.final_cost).abs() < 1e-6 * s.final_cost + 1e-9,
+        "{check} vs {}",
+        s.final_cost
+    );
+    Some((s.initial_cost, s.final_cost, s))
+}
+
+#[test]
+fn problem_49_7776_converges() {
+    let Some((c0, c1, s)) = run_bal("minisam/examples/data/problem-49-7776-pre.txt", 2) else {
+        return;
+    };
+    assert!(c1 < 0.05 * c0, "cost {c0} -> {c1}");
+    assert!(s.termination.converged(), "{:?}", s.termination);
+}
+
+#[test]
+#[ignore = "about 3 s; run for timings"]
+fn problem_16_22106_converges() {
+    let Some((c0, c1, s)) = run_bal("ceres_debian_2.1.0/problem-16-22106-pre.txt", 2) else {
+        return;
+    };
+    assert!(c1 < 0.05 * c0, "cost {c0} -> {c1}");
+    assert!(s.termination.converged(), "{:?}", s.termination);
+}
+
+#[test]
+#[ignore = "timings of the dubrovnik files"]
+fn dubrovnik_converge() {
+    for f in [
+        "gtsam/dubrovnik-3-7-pre.txt",
+        "gtsam/dubrovnik-3-7-18-pre.txt",
+    ] {
+        let _ = run_bal(f, 2);
+    }
+}
