@@ -3,6 +3,7 @@
 //! Exit codes: 0 success; 1 the command ran but its result is unusable; 2 error (bad input,
 //! I/O). Errors print their whole cause chain and, where one exists, the fix.
 
+mod bal;
 mod demo;
 mod models;
 mod scenes;
@@ -35,6 +36,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// List the lens models and their parameters.
     Models(models::ModelsArgs),
+    /// Bundle-adjust a Bundle Adjustment in the Large (BAL) problem and report as Ceres does.
+    Bal(bal::BalArgs),
 }
 
 fn main() -> ExitCode {
@@ -43,6 +46,7 @@ fn main() -> ExitCode {
         Command::Demo(args) => demo::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Models(args) => models::run(&args),
+        Command::Bal(args) => bal::run(&args),
     };
     match result {
         Ok(code) => code,
