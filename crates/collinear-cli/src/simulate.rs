@@ -44,12 +44,13 @@ struct CommonArgs {
     /// Override true camera parameters by name, e.g. "fx=900,k1=-0.3".
     #[arg(long, default_value = "")]
     params: String,
-    /// Image width and height in pixels.
+    /// Image width in pixels.
     #[arg(long, default_value_t = 1280)]
     width: u32,
+    /// Image height in pixels.
     #[arg(long, default_value_t = 960)]
     height: u32,
-    /// Standard deviation of the Gaussian pixel noise.
+    /// Standard deviation of the Gaussian pixel noise [default: 0.2 planar, 0.3 network].
     #[arg(long)]
     noise_px: Option<f64>,
     /// Fraction of observations replaced by gross errors of 5 to 30 px.
