@@ -29,6 +29,7 @@
 //! - [`triangulate`]: linear and refined multi-view triangulation.
 //! - [`homography`]: normalised DLT, ML refinement, RANSAC, and rotation-only homographies.
 //! - [`resection`]: DLT projection matrix, its refinement, RQ and `K [R | -R C]` decomposition.
+//! - [`epnp`](mod@epnp): EPnP, the linear pose from n >= 4 points, coplanar or not, used to start PnP.
 //! - [`pnp`]: calibrated pose from 3D-2D correspondences, planar or not, and its RANSAC.
 //! - [`ransac`](mod@ransac): generic LO-RANSAC with MSAC scoring and a deterministic internal sampler.
 
@@ -39,6 +40,7 @@
 )]
 #![warn(missing_docs)]
 
+pub mod epnp;
 pub mod error;
 pub mod homography;
 mod linalg;
@@ -50,6 +52,7 @@ pub mod rotation;
 pub mod transform;
 pub mod triangulate;
 
+pub use epnp::{epnp, epnp_candidates};
 pub use error::{GeomError, Result};
 pub use homography::{
     apply_homography, estimate_homography, homography_from_rotation, ransac_homography,

@@ -7,15 +7,18 @@
 //! reprojection error on the normalised plane, which is the pixel error divided by the focal
 //! length.
 //!
-//! Initialisation: for coplanar points (a calibration board) from the homography between the
-//! board plane and the image, `H ~ [r1 r2 t]`; for non-coplanar sets of 6 or more points from
-//! the DLT with `K = I`. Both candidates are refined by Levenberg-Marquardt and the one with
-//! lower cost is kept. Sets of 4 or 5 points that are far from coplanar are initialised from
-//! their best-fitting plane, which may fail to converge to the right pose: use 6 or more
-//! points for 3D point fields.
-
+//! Initialisation: [EPnP](mod@crate::epnp) for every set of 4 or more points, coplanar or not,
+//! and in addition, for coplanar points (a calibration board), the homography between the
+//! board plane and the image, `H ~ [r1 r2 t]`, and for non-coplanar sets of 6 or more points
+//! the DLT with `K = I` (sets of 4 or 5 non-coplanar points also try the homography of their
+//! best-fitting plane). Every candidate is refined by Levenberg-Marquardt and the one with the
+//! lowest cost is kept, so adding EPnP can only lower the cost reached. EPnP is what makes 4
+//! or 5 points far from coplanar work: the plane-fit start alone often converges to a wrong
+//! pose there.
+//!
 use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
 
+use crate::epnp::epnp_candidates;
 use crate::error::{check_count, check_same_len, degenerate, Result};
 use crate::homography::estimate_homography;
 use crate::linalg::{check_finite_points2, check_finite_points3, svd3};
@@ -25,9 +28,6 @@ use crate::resection::dlt_projection_matrix;
 use crate::rotation::{nearest_rotation, rotate_point_with_jacobians};
 use crate::transform::Rigid3;
 
-/// Below this ratio of smallest to largest principal spread the world points count as
-/// coplanar for the choice of initialisation (the refinement handles the small remainder).
-const PLANAR_RATIO: f64 = 1e-3;
 /// Above this ratio, 6 or more points are non-planar enough for a well-conditioned DLT.
 const DLT_RATIO: f64 = 0.05;
 
@@ -192,14 +192,19 @@ pub fn refine_pnp(
 pub fn solve_pnp(p_in_world: &[Vector3<f64>], normalized: &[Vector2<f64>]) -> Result<Rigid3> {
     check_inputs(p_in_world, normalized)?;
     let (plane_from_world, spread) = principal_frame(p_in_world)?;
-    let mut candidates = Vec::new();
+    // EPnP gives up to a dozen distinct poses (see `epnp_candidates`); each is refined, since
+    // the one nearest the optimum is not always the one whose linear estimate fits best.
+    let mut candidates: Vec<Result<Rigid3>> = match epnp_candidates(p_in_world, normalized) {
+        Ok(poses) => poses.into_iter().map(Ok).collect(),
+        Err(e) => vec![Err(e)],
+    };
     if p_in_world.len() >= 6 && spread[2] > DLT_RATIO * spread[0] {
         candidates.push(init_from_dlt(p_in_world, normalized));
     }
-    if spread[2] <= DLT_RATIO * spread[0]
-        || p_in_world.len() < 6
-        || candidates.iter().all(|c| c.is_err())
-    {
+    let dlt_failed = p_in_world.len() >= 6
+        && spread[2] > DLT_RATIO * spread[0]
+        && candidates.last().is_some_and(|c| c.is_err());
+    if spread[2] <= DLT_RATIO * spread[0] || p_in_world.len() < 6 || dlt_failed {
         candidates.push(init_from_plane(&plane_from_world, p_in_world, normalized));
     }
     let mut best: Option<(Rigid3, f64)> = None;
@@ -221,11 +226,8 @@ pub fn solve_pnp(p_in_world: &[Vector3<f64>], normalized: &[Vector2<f64>]) -> Re
     }
 }
 
-/// `true` when the world points are coplanar in the sense used to pick the initialisation.
-fn is_planar(p_in_world: &[Vector3<f64>]) -> Result<bool> {
-    let (_, spread) = principal_frame(p_in_world)?;
-    Ok(spread[2] <= PLANAR_RATIO * spread[0])
-}
+/// Points in a minimal RANSAC sample: EPnP and the homography both solve 4.
+const MIN_SAMPLES: usize = 4;
 
 struct PnpEstimator<'a> {
     p_in_world: &'a [Vector3<f64>],
@@ -272,8 +274,9 @@ impl Estimator for PnpEstimator<'_> {
 
 /// Robust PnP by LO-RANSAC. `threshold` is the inlier bound on the normalised reprojection error
 /// (pixels divided by the focal length) and replaces `options.threshold`. Minimal samples are 4
-/// points for coplanar world points and 6 otherwise. Returns `cam_from_world`, refined on the
-/// inliers, and the inlier mask.
+/// points, coplanar or not (EPnP solves 4 non-coplanar points; the DLT needed 6), which cuts
+/// the samples needed at inlier ratio `w` by a factor of about `w^-2`. Returns
+/// `cam_from_world`, refined on the inliers, and the inlier mask.
 pub fn ransac_pnp(
     p_in_world: &[Vector3<f64>],
     normalized: &[Vector2<f64>],
@@ -281,11 +284,12 @@ pub fn ransac_pnp(
     options: &RansacOptions,
 ) -> Result<(Rigid3, Vec<bool>)> {
     check_inputs(p_in_world, normalized)?;
-    let min_samples = if is_planar(p_in_world)? { 4 } else { 6 };
+    // Rejects collinear world points before sampling, with the message that says so.
+    principal_frame(p_in_world)?;
     let estimator = PnpEstimator {
         p_in_world,
         normalized,
-        min_samples,
+        min_samples: MIN_SAMPLES,
     };
     let options = RansacOptions {
         threshold,
@@ -502,5 +506,57 @@ mod tests {
             solve_pnp(&pts, &nan),
             Err(GeomError::NonFinite { .. })
         ));
+    }
+
+    /// 4 and 5 points spanning a tetrahedron (thickness equal to their extent) from random
+    /// poses: every pose is recovered exactly. The initialisations before EPnP (the homography
+    /// of the best-fitting plane, as the DLT needs 6 points) led to a wrong pose in most of
+    /// these cases; the test checks that it still does, so that it tests what it claims.
+    #[test]
+    fn four_and_five_non_coplanar_points_are_solved() {
+        let tetrahedron = [
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(0.4, 0.0, 0.0),
+            Vector3::new(0.0, 0.4, 0.0),
+            Vector3::new(0.0, 0.0, 0.4),
+            Vector3::new(0.3, 0.25, 0.2),
+        ];
+        let mut rng = StdRng::seed_from_u64(54);
+        for n in [4, 5] {
+            let pts = &tetrahedron[..n];
+            let (mut solved, mut old_wrong) = (0, 0);
+            while solved < 50 {
+                let r = Vector3::from_fn(|_, _| rng.random_range(-1.5..1.5));
+                let t = Vector3::new(
+                    rng.random_range(-0.2..0.2),
+                    rng.random_range(-0.2..0.2),
+                    rng.random_range(1.0..2.0),
+                );
+                let pose = Rigid3::from_angle_axis(&r, &t);
+                if pts.iter().any(|p| pose.apply(p).z < 0.3) {
+                    continue;
+                }
+                let q = project_all(&pose, pts);
+                let est = solve_pnp(pts, &q).unwrap();
+                assert!(
+                    (est.rotation - pose.rotation).amax() < 1e-9
+                        && (est.translation - pose.translation).amax() < 1e-9,
+                    "n {n}: {est:?} vs {pose:?}"
+                );
+                solved += 1;
+                let (plane_from_world, _) = principal_frame(pts).unwrap();
+                let old = init_from_plane(&plane_from_world, pts, &q)
+                    .and_then(|init| refine_pnp(pts, &q, &init));
+                if old.is_err()
+                    || old.is_ok_and(|(p, _)| (p.rotation - pose.rotation).amax() > 1e-6)
+                {
+                    old_wrong += 1;
+                }
+            }
+            assert!(
+                old_wrong > 10,
+                "n {n}: the old start failed only {old_wrong} of 50"
+            );
+        }
     }
 }
