@@ -21,6 +21,7 @@ mod observations;
 mod pose_record;
 mod target;
 mod truth;
+mod vnl;
 
 pub use atomic::write_atomic;
 pub use calibration::{CalibratedImage, CalibrationResult};
@@ -33,3 +34,4 @@ pub use observations::{CameraInfo, ImageObservations, ObservationSet, PointObser
 pub use pose_record::PoseRecord;
 pub use target::{PointRole, TargetField, TargetGeometry, TargetPoint};
 pub use truth::{Outlier, SimulationTruth, TrueImage, TruePoint};
+pub use vnl::{corners_vnl_text, parse_corners_vnl, read_corners_vnl, VnlOptions};
