@@ -1,0 +1,39 @@
+//! Target detection: images in, 2D observations of planar calibration targets out.
+//!
+//! - [`load_gray`] reads PNG/JPEG/TIFF (8/16-bit, grey or colour) as 8-bit grey, with errors that
+//!   name the file.
+//! - [`detect_chessboard`] finds the inner corners of a chessboard and refines them to sub-pixel
+//!   accuracy with a saddle-point fit.
+//! - [`detect_circle_grid`] finds the centres of a symmetric grid of dark circles,
+//!   [`detect_asymmetric_circle_grid`] those of OpenCV's asymmetric (staggered) layout.
+//! - [`image_observations`] (and the detections' `to_observations`) turn a detection into
+//!   [`collinear_io::ImageObservations`].
+//!
+//! Not here (yet): partial chessboards, ChArUco, AprilGrid and coded/uncoded dot fields.
+//!
+//! All pixel coordinates follow collinear's convention: (0, 0) is the centre of the top-left
+//! pixel, u right, v down (as OpenCV's `cornerSubPix` output and mrcal). Points come in board-id
+//! order, `id = row * cols + col`, board x along the columns and y along the rows.
+
+// Library code returns typed errors; a panic on user input is a bug.
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
+
+mod chessboard;
+mod circles;
+mod error;
+mod grid;
+mod load;
+mod observations;
+mod raster;
+mod saddle;
+
+pub use chessboard::{detect_chessboard, ChessboardDetection, ChessboardOptions};
+pub use circles::{
+    detect_asymmetric_circle_grid, detect_circle_grid, CircleGridDetection, CircleGridOptions,
+};
+pub use error::{DetectError, Result};
+pub use load::{load_gray, MAX_IMAGE_PIXELS};
+pub use observations::image_observations;
