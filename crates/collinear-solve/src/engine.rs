@@ -25,7 +25,7 @@
 //! ```
 
 use collinear_camera::Camera;
-use collinear_geom::rotate_point_with_jacobians;
+use collinear_geom::rotation::{angle_axis_to_matrix, skew};
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
@@ -71,6 +71,24 @@ pub(crate) struct ObsEval {
     pub sq: f64,
 }
 
+/// `R(r)` and the left Jacobian `J_l(r) = I + b K + c K^2` (`K = [r]x`) with the coefficients
+/// of `collinear_geom::rotation` (series below 1e-4 rad), so that
+/// `d(R X)/dr = -[R X]x J_l(r)` for every point X of the pose.
+fn rotation_and_left_jacobian(r: &Vector3<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
+    let theta = r.norm();
+    let (b, c) = if theta < 1e-4 {
+        let t2 = theta * theta;
+        (0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0)
+    } else {
+        let (s, co) = theta.sin_cos();
+        let t2 = theta * theta;
+        ((1.0 - co) / t2, (theta - s) / (t2 * theta))
+    };
+    let k = skew(r);
+    let left = Matrix3::identity() + k * b + k * k * c;
+    (angle_axis_to_matrix(r), left)
+}
+
 /// Evaluates one observation; `None` when it cannot be projected.
 #[allow(clippy::too_many_arguments)]
 fn eval_one(
@@ -78,6 +96,7 @@ fn eval_one(
     state: &State,
     masks: &Masks,
     loss: &Loss,
+    rotations: &[(Matrix3<f64>, Matrix3<f64>)],
     o: usize,
     jac: bool,
     mask: bool,
@@ -87,10 +106,10 @@ fn eval_one(
     let cam = state.cameras.get(obs.intrinsics)?;
     let pose = state.poses.get(obs.pose)?;
     let x = state.points.get(obs.point)?;
-    let r = Vector3::new(pose[0], pose[1], pose[2]);
     let t = Vector3::new(pose[3], pose[4], pose[5]);
     let inv_sigma = 1.0 / obs.sigma_px;
-    let (rx, d_rx_dr, rot) = rotate_point_with_jacobians(&r, x);
+    let (rot, left) = rotations.get(obs.pose)?;
+    let rx = rot * x;
     let p_cam = rx + t;
     if !jac {
         let px = cam.project(&p_cam).ok()?;
@@ -122,6 +141,8 @@ fn eval_one(
     };
     let a = proj.d_px_d_point * inv_sigma;
     let a = nalgebra::Matrix2::new(m[0], m[1], m[2], m[3]) * a;
+    // d(R X)/dr = -[R X]x J_l(r), as collinear_geom::rotate_point_with_jacobians.
+    let d_rx_dr = -skew(&rx) * left;
     let d_r = a * d_rx_dr;
     let d_x = a * rot;
     let pm = masks.pose.get(obs.pose)?;
@@ -163,11 +184,17 @@ pub(crate) fn evaluate(
     mask: bool,
     out: &mut [ObsEval],
 ) -> Result<f64, usize> {
+    // Per pose, once: R(r) and the left Jacobian J_l(r) of SO(3).
+    let rotations: Vec<(Matrix3<f64>, Matrix3<f64>)> = state
+        .poses
+        .iter()
+        .map(|p| rotation_and_left_jacobian(&Vector3::new(p[0], p[1], p[2])))
+        .collect();
     let failed: Option<usize> = out
         .par_iter_mut()
         .enumerate()
         .filter_map(|(o, ev)| {
-            eval_one(problem, state, masks, loss, o, jac, mask, ev)
+            eval_one(problem, state, masks, loss, &rotations, o, jac, mask, ev)
                 .is_none()
                 .then_some(o)
         })
@@ -278,16 +305,96 @@ pub(crate) struct Schur {
     /// Start of each free point's W storage.
     w_start: Vec<usize>,
     c_start: Vec<usize>,
+    /// Point-major assembly ([`Structure::point_major`]): per chunk, its sum of `-Y W^T`
+    /// over the concatenated rows of S, its sum of `Y gp`, and its first free point.
+    part: Vec<f64>,
+    part_rhs: Vec<f64>,
+    chunk_start: Vec<usize>,
+}
+
+/// Calls `$fixed::<N1, N2>($args)` when `($n1, $n2)` are both block sizes with a fixed-size
+/// kernel (3, 4, 5, 6, 8, 9: points, poses and the usual intrinsics), else `$dynamic`. The
+/// fixed kernels do the same operations in the same order as the dynamic ones, so the results
+/// are identical; the constant bounds let the compiler unroll, vectorise and drop the bounds
+/// checks.
+macro_rules! dispatch_sizes {
+    ($n1:expr, $n2:expr, $fixed:ident $args:tt, $dynamic:expr) => {
+        dispatch_sizes!(@outer $n1, $n2, $fixed $args, $dynamic, [3, 4, 5, 6, 8, 9])
+    };
+    (@outer $n1:expr, $n2:expr, $fixed:ident $args:tt, $dynamic:expr, [$($a:literal),*]) => {
+        match $n1 {
+            $($a => dispatch_sizes!(@inner $a, $n2, $fixed $args, $dynamic, [3, 4, 5, 6, 8, 9]),)*
+            _ => $dynamic,
+        }
+    };
+    (@inner $a:literal, $n2:expr, $fixed:ident $args:tt, $dynamic:expr, [$($b:literal),*]) => {
+        match $n2 {
+            $($b => $fixed::<$a, $b> $args,)*
+            _ => $dynamic,
+        }
+    };
 }
 
 /// `out (n1 x n2) += a^T b` for `a` 2 x n1 and `b` 2 x n2, all row-major.
 #[inline]
 fn add_jtj(out: &mut [f64], a: &[f64], n1: usize, b: &[f64], n2: usize) {
+    dispatch_sizes!(
+        n1,
+        n2,
+        add_jtj_fixed(out, a, b),
+        add_jtj_dyn(out, a, n1, b, n2)
+    )
+}
+
+#[inline(always)]
+fn add_jtj_fixed<const N1: usize, const N2: usize>(out: &mut [f64], a: &[f64], b: &[f64]) {
+    let (out, a, b) = (&mut out[..N1 * N2], &a[..2 * N1], &b[..2 * N2]);
+    for r in 0..N1 {
+        let (a0, a1) = (a[r], a[N1 + r]);
+        for c in 0..N2 {
+            out[r * N2 + c] += a0 * b[c] + a1 * b[N2 + c];
+        }
+    }
+}
+
+fn add_jtj_dyn(out: &mut [f64], a: &[f64], n1: usize, b: &[f64], n2: usize) {
     for r in 0..n1 {
         let (a0, a1) = (a[r], a[n1 + r]);
         let row = &mut out[r * n2..(r + 1) * n2];
         for (c, v) in row.iter_mut().enumerate() {
             *v += a0 * b[c] + a1 * b[n2 + c];
+        }
+    }
+}
+
+/// `blk (n1 x n2) -= y (n1 x 3) w^T` for `w` n2 x 3, all row-major (one Schur term).
+#[inline]
+fn sub_ywt(blk: &mut [f64], y: &[f64], n1: usize, w: &[f64], n2: usize) {
+    dispatch_sizes!(
+        n1,
+        n2,
+        sub_ywt_fixed(blk, y, w),
+        sub_ywt_dyn(blk, y, n1, w, n2)
+    )
+}
+
+#[inline(always)]
+fn sub_ywt_fixed<const N1: usize, const N2: usize>(blk: &mut [f64], y: &[f64], w: &[f64]) {
+    let (blk, y, w) = (&mut blk[..N1 * N2], &y[..3 * N1], &w[..3 * N2]);
+    for r in 0..N1 {
+        let (a0, a1, a2) = (y[3 * r], y[3 * r + 1], y[3 * r + 2]);
+        for c in 0..N2 {
+            blk[r * N2 + c] -= a0 * w[3 * c] + a1 * w[3 * c + 1] + a2 * w[3 * c + 2];
+        }
+    }
+}
+
+fn sub_ywt_dyn(blk: &mut [f64], y: &[f64], n1: usize, w: &[f64], n2: usize) {
+    for r in 0..n1 {
+        let (a0, a1, a2) = (y[3 * r], y[3 * r + 1], y[3 * r + 2]);
+        let out = &mut blk[r * n2..(r + 1) * n2];
+        for (c, v) in out.iter_mut().enumerate() {
+            *v -= a0 * w[3 * c] + a1 * w[3 * c + 1] + a2 * w[3 * c + 2];
         }
     }
 }
@@ -322,7 +429,21 @@ impl Schur {
         let mut c_start: Vec<usize> = st.blocks.iter().map(|b| b.offset).collect();
         c_start.push(st.num_cam_params);
         let np = st.free_points.len();
+        let (part, part_rhs, chunk_start) = match &st.point_major {
+            Some(pm) => {
+                let s_len = pm.row_start.last().copied().unwrap_or(0);
+                (
+                    vec![0.0; pm.chunks * s_len],
+                    vec![0.0; pm.chunks * st.num_cam_params],
+                    (0..=pm.chunks).map(|c| c * np / pm.chunks).collect(),
+                )
+            }
+            None => (Vec::new(), Vec::new(), Vec::new()),
+        };
         Schur {
+            part,
+            part_rhs,
+            chunk_start,
             rows: st.row_len.iter().map(|&n| vec![0.0; n]).collect(),
             rhs: vec![0.0; st.num_cam_params],
             gc: vec![0.0; st.num_cam_params],
@@ -453,8 +574,64 @@ impl Schur {
         if !ok {
             return false;
         }
-        // 2. Camera block rows: U, damping, minus the Schur terms.
         let (w, y, gp) = (&self.w, &self.y, &self.gp);
+        // 1b. Point-major: each chunk of points sums its Schur terms into its own copy of S.
+        let ncp = st.num_cam_params;
+        let s_len = st
+            .point_major
+            .as_ref()
+            .and_then(|pm| pm.row_start.last().copied())
+            .unwrap_or(0);
+        if let Some(pm) = &st.point_major {
+            let nb = st.blocks.len();
+            let chunk_start = &self.chunk_start;
+            self.part
+                .par_chunks_mut(s_len.max(1))
+                .zip(self.part_rhs.par_chunks_mut(ncp.max(1)))
+                .enumerate()
+                .for_each(|(c, (part, prhs))| {
+                    part.fill(0.0);
+                    prhs.fill(0.0);
+                    let (j0, j1) = (chunk_start[c], chunk_start[c + 1]);
+                    for j in j0..j1 {
+                        let Some(g) = gp.get(j) else { continue };
+                        let incs = st.point_inc.get(j);
+                        for &i1 in incs {
+                            let Some(a) = st.incidences.get(i1) else {
+                                continue;
+                            };
+                            let Some(cb1) = st.blocks.get(a.block) else {
+                                continue;
+                            };
+                            let n1 = cb1.size;
+                            let y1 = &y[a.w_off..a.w_off + 3 * n1];
+                            let r = &mut prhs[cb1.offset..cb1.offset + n1];
+                            for k in 0..n1 {
+                                r[k] +=
+                                    y1[3 * k] * g[0] + y1[3 * k + 1] * g[1] + y1[3 * k + 2] * g[2];
+                            }
+                            for &i2 in incs {
+                                let Some(b) = st.incidences.get(i2) else {
+                                    continue;
+                                };
+                                if b.block < a.block {
+                                    continue;
+                                }
+                                let off = pm.pair_off[a.block * nb + b.block];
+                                if off == u32::MAX {
+                                    continue;
+                                }
+                                let off = off as usize;
+                                let n2 = st.blocks.get(b.block).map_or(0, |cb| cb.size);
+                                let w2 = &w[b.w_off..b.w_off + 3 * n2];
+                                sub_ywt(&mut part[off..off + n1 * n2], y1, n1, w2, n2);
+                            }
+                        }
+                    }
+                });
+        }
+        let (part, part_rhs) = (&self.part, &self.part_rhs);
+        // 2. Camera block rows: U, damping, minus the Schur terms.
         let rhs_chunks = split_by(&mut self.rhs, &self.c_start);
         let gc_chunks = split_by(&mut self.gc, &self.c_start);
         let dg_chunks = split_by(&mut self.diag_c, &self.c_start);
@@ -515,6 +692,20 @@ impl Schur {
                     row[k * n1 + k] += lambda * dg[k].clamp(MIN_DIAG, MAX_DIAG);
                     rhs[k] = -gc[k];
                 }
+                if let Some(pm) = &st.point_major {
+                    let (s0, s1) = (pm.row_start[b1], pm.row_start[b1 + 1]);
+                    for c in 0..pm.chunks {
+                        let p = &part[c * s_len + s0..c * s_len + s1];
+                        for (v, x) in row.iter_mut().zip(p) {
+                            *v += x;
+                        }
+                        let pr = &part_rhs[c * ncp + cb.offset..c * ncp + cb.offset + n1];
+                        for (v, x) in rhs.iter_mut().zip(pr) {
+                            *v += x;
+                        }
+                    }
+                    return;
+                }
                 for t in st.schur_terms.get(b1) {
                     let (Some(i1), Some(i2)) =
                         (st.incidences.get(t.inc1), st.incidences.get(t.inc2))
@@ -525,13 +716,7 @@ impl Schur {
                     let y1 = &y[i1.w_off..i1.w_off + 3 * n1];
                     let w2 = &w[i2.w_off..i2.w_off + 3 * n2];
                     let blk = &mut row[t.off..t.off + n1 * n2];
-                    for r in 0..n1 {
-                        let (a0, a1, a2) = (y1[3 * r], y1[3 * r + 1], y1[3 * r + 2]);
-                        let out = &mut blk[r * n2..(r + 1) * n2];
-                        for (c, v) in out.iter_mut().enumerate() {
-                            *v -= a0 * w2[3 * c] + a1 * w2[3 * c + 1] + a2 * w2[3 * c + 2];
-                        }
-                    }
+                    sub_ywt(blk, y1, n1, w2, n2);
                 }
                 for &i in st.block_inc.get(b1) {
                     let Some(inc) = st.incidences.get(i) else {

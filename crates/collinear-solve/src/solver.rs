@@ -15,10 +15,12 @@
 //! tested: the smallest eigenvalues of `G~^T (J^T J + fixed) G~` (columns normalised in the
 //! Marquardt metric) below 1e-10 mean an undetermined datum, and the error says which
 //! combination of translation, rotation and scale is free. `InnerConstraints`: the solver
-//! iterates in an internal minimal datum (the most observed pose fixed, plus the translation
-//! component of a second pose that carries the scale), then applies the similarity that best
-//! fits the solved points to the initial ones (the nonlinear form of the inner constraints
-//! `G_p^T dX = 0`). Intrinsics, cost and their covariance do not depend on the datum.
+//! iterates in the free gauge as Ceres does (nothing held fixed; the damping, kept at least
+//! 1e-16, makes the reduced system definite), then applies the similarity that best fits the
+//! solved points to the initial ones (the nonlinear form of the inner constraints
+//! `G_p^T dX = 0`). Statistics and covariance use an internal minimal datum (the most
+//! observed pose fixed, plus the translation component of a second pose that carries the
+//! scale). Intrinsics, cost and their covariance do not depend on the datum.
 //!
 //! Covariance of camera blocks: columns of `S^-1` from the undamped reduced matrix; of a
 //! point: `V^-1 + Y^T S^-1[C_j, C_j] Y` over the camera blocks `C_j` that see it.
@@ -440,6 +442,9 @@ impl Stepper<'_> {
     }
 }
 
+/// Smallest damping while iterating in the free gauge (Ceres: `1 / max_trust_region_radius`).
+const FREE_GAUGE_MIN_LAMBDA: f64 = 1e-16;
+
 fn solve_in_pool(problem: &mut Problem, options: &SolverOptions) -> Result<Summary> {
     let t_start = Instant::now();
     let mut warnings = Vec::new();
@@ -463,12 +468,13 @@ fn solve_in_pool(problem: &mut Problem, options: &SolverOptions) -> Result<Summa
         });
     }
     let mut state = initial_state(problem);
-    let mut masks = Masks {
+    let masks = Masks {
         intr: problem.intrinsics.iter().map(|b| b.fixed.clone()).collect(),
         pose: problem.poses.iter().map(|b| b.fixed).collect(),
         point: problem.points.iter().map(|b| b.fixed).collect(),
     };
     let initial_points = state.points.clone();
+    let mut datum_masks: Option<Masks> = None;
     match options.datum {
         Datum::InnerConstraints => {
             // Blocks without observations do not touch the datum.
@@ -495,7 +501,12 @@ fn solve_in_pool(problem: &mut Problem, options: &SolverOptions) -> Result<Summa
                     reason: "InnerConstraints needs a free network: no pose or point may be fixed or carry a prior; use Datum::AsGiven".into(),
                 });
             }
-            minimal_datum(problem, &state, &mut masks)?;
+            // Iterate in the free gauge, as Ceres does: the damping keeps the reduced system
+            // positive definite, and damping every pose alike takes fewer iterations than
+            // pinning one pose. The minimal datum serves the statistics and the covariance.
+            let mut dm = masks.clone();
+            minimal_datum(problem, &state, &mut dm)?;
+            datum_masks = Some(dm);
         }
         Datum::AsGiven => {
             if let Some(details) = check_gauge(problem, &state, &masks, &options.loss) {
@@ -546,6 +557,7 @@ fn solve_in_pool(problem: &mut Problem, options: &SolverOptions) -> Result<Summa
         },
         _ => ReducedSolver::Dense,
     };
+    let free_gauge = datum_masks.is_some();
     let schur = Schur::new(&st);
     let mut sp = Stepper {
         problem: &*problem,
@@ -575,6 +587,13 @@ fn solve_in_pool(problem: &mut Problem, options: &SolverOptions) -> Result<Summa
     t_jac += t0.elapsed().as_secs_f64();
     let initial_cost = cost;
     let mut lambda = options.initial_lambda;
+    // In the free gauge the damping alone makes the reduced system definite: keep it above
+    // Ceres's floor (1 / max_trust_region_radius).
+    let lambda_min = if free_gauge {
+        FREE_GAUGE_MIN_LAMBDA
+    } else {
+        0.0
+    };
     let mut nu = 2.0;
     let mut log = Vec::new();
     let mut termination = Termination::MaxIterations;
@@ -665,6 +684,7 @@ fn solve_in_pool(problem: &mut Problem, options: &SolverOptions) -> Result<Summa
                     let rel = entry.relative_decrease;
                     cost = new_cost;
                     lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+                    lambda = lambda.max(lambda_min);
                     nu = 2.0;
                     let t3 = Instant::now();
                     if let Err(o) = evaluate(
@@ -701,6 +721,9 @@ fn solve_in_pool(problem: &mut Problem, options: &SolverOptions) -> Result<Summa
             termination = Termination::NoProgress;
             break;
         }
+    }
+    if let Some(dm) = datum_masks {
+        sp.masks = dm;
     }
     // Datum of a free network: best-fit similarity of the solved points onto the initial ones.
     if options.datum == Datum::InnerConstraints && state.points.len() >= 3 {

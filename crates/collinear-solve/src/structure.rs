@@ -13,7 +13,11 @@
 //! (camera block b, point j) as an `n_b x 3` block; `S` is stored per block row `b1` as the
 //! blocks `(b1, b2)`, `b2 >= b1`, diagonal first, each row-major. Building every row from the
 //! incidences of its own block only makes the assembly lock-free and its summation order
-//! independent of the thread count.
+//! independent of the thread count. When S is small ([`PointMajor`]), the Schur terms are
+//! summed point-major instead: the points are split into a fixed number of ranges (chosen
+//! from the problem size only), each range sums into its own copy of S, and the copies are
+//! added in range order, so that each point's W and Y are read once per iteration and the
+//! result still does not depend on the thread count.
 
 use std::collections::BTreeMap;
 
@@ -108,8 +112,32 @@ pub(crate) struct Structure {
     pub row_len: Vec<usize>,
     /// Per observation with both camera blocks: the offset of (min, max) in row min.
     pub obs_pair_off: Vec<Option<usize>>,
+    /// Per block row: the terms of the row-major assembly (empty when `point_major`).
     pub schur_terms: Csr<SchurTerm>,
+    /// Point-major assembly of the Schur terms (small S): the points are split into
+    /// `chunks` fixed ranges, each summing its terms into its own copy of S.
+    pub point_major: Option<PointMajor>,
 }
+
+/// Layout of the point-major Schur assembly; see [`Structure::point_major`].
+#[derive(Clone, Debug)]
+pub(crate) struct PointMajor {
+    /// Number of point ranges (a function of the problem only, never of the thread count).
+    pub chunks: usize,
+    /// Start of each block row in the concatenated storage of S (length blocks + 1).
+    pub row_start: Vec<usize>,
+    /// `pair_off[b1 * nb + b2]`: offset of block (b1, b2), b2 >= b1, in the concatenated
+    /// storage (`u32::MAX` when the pair holds no block).
+    pub pair_off: Vec<u32>,
+}
+
+/// Point-major assembly: at most this many f64 in all chunk copies of S ...
+const POINT_MAJOR_BUDGET: usize = 1 << 20;
+/// ... at most this many chunks, and at least this many (else row-major) ...
+const POINT_MAJOR_MAX_CHUNKS: usize = 32;
+const POINT_MAJOR_MIN_CHUNKS: usize = 4;
+/// ... and at most this many camera blocks squared (the pair table).
+const POINT_MAJOR_MAX_PAIRS: usize = 1 << 20;
 
 pub(crate) struct ObsRef {
     pub intrinsics: usize,
@@ -255,8 +283,31 @@ impl Structure {
                 _ => None,
             })
             .collect();
-        let mut terms_l = vec![Vec::new(); nb];
-        for incs in &point_inc_l {
+        let s_len: usize = row_len.iter().sum();
+        let chunks = (POINT_MAJOR_BUDGET / s_len.max(1)).min(POINT_MAJOR_MAX_CHUNKS);
+        let point_major = (chunks >= POINT_MAJOR_MIN_CHUNKS
+            && nb * nb <= POINT_MAJOR_MAX_PAIRS
+            && !free_points.is_empty())
+        .then(|| {
+            let mut row_start = Vec::with_capacity(nb + 1);
+            row_start.push(0);
+            let mut pair_off = vec![u32::MAX; nb * nb];
+            for (b1, row) in rows.iter().enumerate() {
+                let base = row_start[b1];
+                for rb in row {
+                    // s_len * chunks <= POINT_MAJOR_BUDGET, so every offset fits in u32.
+                    pair_off[b1 * nb + rb.b2] = u32::try_from(base + rb.off).unwrap_or(u32::MAX);
+                }
+                row_start.push(base + row_len[b1]);
+            }
+            PointMajor {
+                chunks,
+                row_start,
+                pair_off,
+            }
+        });
+        let mut terms_l = vec![Vec::new(); if point_major.is_some() { 0 } else { nb }];
+        for incs in point_inc_l.iter().filter(|_| point_major.is_none()) {
             for &i1 in incs {
                 for &i2 in incs {
                     let (b1, b2) = (incidences[i1].block, incidences[i2].block);
@@ -291,6 +342,7 @@ impl Structure {
             row_len,
             obs_pair_off,
             schur_terms: Csr::from_lists(terms_l),
+            point_major,
         }
     }
 }
