@@ -4,7 +4,9 @@
 //! I/O). Errors print their whole cause chain and, where one exists, the fix.
 
 mod bal;
+mod calibrate;
 mod demo;
+mod detect;
 mod models;
 mod scenes;
 mod simulate;
@@ -32,6 +34,10 @@ struct Cli {
 enum Command {
     /// Simulate a chessboard capture (rendered images), calibrate it, and compare with the truth.
     Demo(demo::DemoArgs),
+    /// Find a target (chessboard, circle grid) in images and write its observations.
+    Detect(detect::DetectArgs),
+    /// Calibrate a camera from observations of a target.
+    Calibrate(calibrate::CalibrateArgs),
     /// Make calibration problems with known truth: observations, target and truth as JSON.
     Simulate(simulate::SimulateArgs),
     /// List the lens models and their parameters.
@@ -44,6 +50,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(args) => demo::run(&args),
+        Command::Detect(args) => detect::run(&args),
+        Command::Calibrate(args) => calibrate::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Models(args) => models::run(&args),
         Command::Bal(args) => bal::run(&args),

@@ -1,7 +1,7 @@
 //! The default cameras and captures of the demo and of `collinear simulate`, and the parsing of
 //! the few flags that change them.
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_io::TargetGeometry;
 use collinear_sim::{BoardWarp, NetworkSpec, NoiseSpec, PlanarSpec};
@@ -62,40 +62,6 @@ pub fn override_params(camera: &mut Camera, overrides: &str) -> anyhow::Result<(
     *camera = Camera::new(camera.model, camera.params.clone(), camera.image_size)
         .context("--params gave an invalid camera")?;
     Ok(())
-}
-
-/// Parses `chessboard:COLSxROWS:SQUARE` or `circles:COLSxROWS:SPACING:RADIUS` (inner corners or
-/// circle centres; lengths in the target's units).
-pub fn parse_board(spec: &str) -> anyhow::Result<TargetGeometry> {
-    let parts: Vec<&str> = spec.split(':').collect();
-    let grid = |s: &str| -> anyhow::Result<(u32, u32)> {
-        let (c, r) = s
-            .split_once('x')
-            .with_context(|| format!("board grid \"{s}\" should look like 9x6"))?;
-        Ok((c.parse()?, r.parse()?))
-    };
-    let number = |s: &str| -> anyhow::Result<f64> {
-        s.parse()
-            .with_context(|| format!("\"{s}\" is not a number"))
-    };
-    match parts.as_slice() {
-        ["chessboard", g, square] => {
-            let (cols, rows) = grid(g)?;
-            Ok(TargetGeometry::Chessboard { cols, rows, square: number(square)? })
-        }
-        ["circles", g, spacing, radius] => {
-            let (cols, rows) = grid(g)?;
-            Ok(TargetGeometry::CircleGrid {
-                cols,
-                rows,
-                spacing: number(spacing)?,
-                radius: number(radius)?,
-            })
-        }
-        _ => bail!(
-            "unknown board \"{spec}\": use chessboard:COLSxROWS:SQUARE (e.g. chessboard:10x7:25) or circles:COLSxROWS:SPACING:RADIUS (e.g. circles:7x5:30:8)"
-        ),
-    }
 }
 
 /// The demo's capture: a 10 x 7 chessboard of 25 mm squares, 20 views with tilts up to 45

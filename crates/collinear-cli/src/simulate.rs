@@ -65,7 +65,8 @@ struct CommonArgs {
 struct PlanarArgs {
     #[command(flatten)]
     common: CommonArgs,
-    /// chessboard:COLSxROWS:SQUARE (inner corners) or circles:COLSxROWS:SPACING:RADIUS, in mm.
+    /// The board: chessboard:COLSxROWS:SQUARE (inner corners) or circles:COLSxROWS:SPACING[:RADIUS],
+    /// lengths in mm unless they end in m (e.g. chessboard:9x6:0.025m).
     #[arg(long, default_value = "chessboard:10x7:25")]
     board: String,
     /// Number of images.
@@ -132,7 +133,10 @@ fn run_planar(args: &PlanarArgs) -> anyhow::Result<ExitCode> {
         Some(path) => read_json_value(path)?,
         None => {
             let mut spec = scenes::default_planar(true_camera(common)?, common.seed);
-            spec.board = scenes::parse_board(&args.board)?;
+            let (board, units) =
+                collinear_io::parse_target_spec(&args.board).map_err(anyhow::Error::msg)?;
+            spec.board = board;
+            spec.units = units;
             spec.num_images = args.images;
             spec.max_tilt_deg = args.max_tilt_deg;
             spec.rolls = !args.no_rolls;
@@ -160,9 +164,7 @@ fn run_planar(args: &PlanarArgs) -> anyhow::Result<ExitCode> {
     };
     let dir = prepare_output(&common.output)?;
     write_simulation(&dir, &sim, &serde_json::to_string_pretty(&spec)?)?;
-    for (name, png) in &images {
-        write_atomic(&dir.join(name), png)?;
-    }
+    write_pngs(&dir, &images)?;
     print_summary(&dir, &sim, images.len());
     Ok(ExitCode::SUCCESS)
 }
@@ -201,12 +203,12 @@ fn parse_warp(text: &str) -> anyhow::Result<BoardWarp> {
     })
 }
 
-/// Renders every image of a planar simulation to PNG bytes in memory.
+/// Renders every image of a planar simulation, in memory, named as in the truth.
 pub fn render_all(
     spec: &PlanarSpec,
     sim: &Simulation,
     options: &RenderOptions,
-) -> anyhow::Result<Vec<(String, Vec<u8>)>> {
+) -> anyhow::Result<Vec<(String, image::GrayImage)>> {
     let rays = RayMap::new(&spec.camera);
     sim.truth
         .images
@@ -219,12 +221,20 @@ pub fn render_all(
                 ..*options
             };
             let grey = render_board(&spec.board, &spec.warp, &rays, &pose, &options)?;
-            let mut png = Vec::new();
-            grey.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-                .with_context(|| format!("encoding {}", image.name))?;
-            Ok((image.name.clone(), png))
+            Ok((image.name.clone(), grey))
         })
         .collect()
+}
+
+/// Writes rendered images as PNG files into `dir`, each whole or not at all.
+pub fn write_pngs(dir: &Path, images: &[(String, image::GrayImage)]) -> anyhow::Result<()> {
+    for (name, grey) in images {
+        let mut png = Vec::new();
+        grey.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .with_context(|| format!("encoding {name}"))?;
+        write_atomic(&dir.join(name), &png)?;
+    }
+    Ok(())
 }
 
 /// Creates the output folder if needed; its parent must exist so that a mistyped path is caught.

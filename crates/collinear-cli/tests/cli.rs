@@ -58,13 +58,14 @@ fn demo_calibrates_and_compares_with_the_truth() {
     let result: CalibrationResult = read_json(&dir.join("calibration.json")).unwrap();
     let truth: SimulationTruth = read_json(&dir.join("truth.json")).unwrap();
     assert_eq!(result.camera.model, truth.cameras[0].model);
-    // sigma0 estimates the simulated noise (0.2 px) against the 1 px a priori sigma; with about
-    // 2700 degrees of freedom its relative standard error is 1.4%.
+    // The corners come from the rendered images; against the 1 px a priori sigma, sigma0 is the
+    // detector's per-coordinate error, which must be a small fraction of a pixel.
     assert!(
-        (result.sigma0 / 0.2 - 1.0).abs() < 0.06,
+        result.sigma0 > 0.0 && result.sigma0 < 0.1,
         "sigma0 {}",
         result.sigma0
     );
+    assert!(files.contains(&"detections.json".to_string()));
     std::fs::remove_dir_all(dir).unwrap();
 }
 
@@ -229,4 +230,214 @@ fn bad_input_fails_clearly_without_partial_output() {
         assert!(!dir.exists(), "{args:?} left an output folder");
     }
     std::fs::remove_file(bad_spec).unwrap();
+}
+
+fn opencv_stereo() -> Option<PathBuf> {
+    let dir =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/opencv_chessboard_stereo");
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!("skipping: {} is absent", dir.display());
+        None
+    }
+}
+
+/// The README's real-data workflow on OpenCV's 13 left images: every board found, and a
+/// calibration that agrees with OpenCV's published one (modules/python/test/test_calibration.py,
+/// REFERENCE_VALUES.md) to OpenCV's own regression tolerance (L1 of fx, fy, cx, cy < 10 px),
+/// with a reprojection RMS no worse than OpenCV's 0.196 px.
+#[test]
+fn detect_then_calibrate_opencv_left_images() {
+    let Some(data) = opencv_stereo() else { return };
+    let dir = scratch("left");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut images: Vec<String> = std::fs::read_dir(&data)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.path().to_string_lossy().into_owned())
+        .filter(|p| p.contains("/left") && p.ends_with(".jpg"))
+        .collect();
+    images.sort();
+    assert_eq!(images.len(), 13);
+    let obs = dir.join("obs.json");
+    let target = dir.join("target.json");
+    let mut args = vec![
+        "detect",
+        "--target",
+        "chessboard:9x6:25mm",
+        "-o",
+        obs.to_str().unwrap(),
+        "--write-target",
+        target.to_str().unwrap(),
+    ];
+    args.extend(images.iter().map(String::as_str));
+    let out = collinear(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stdout(&out).contains("found the target in 13 of 13 images"));
+    let out = collinear(&[
+        "calibrate",
+        "--observations",
+        obs.to_str().unwrap(),
+        "--target",
+        target.to_str().unwrap(),
+        "-o",
+        dir.join("calib").to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let result: CalibrationResult = read_json(&dir.join("calib/calibration.json")).unwrap();
+    let camera = result.camera.to_camera().unwrap();
+    let reference = [532.80992189, 532.93346422, 342.4952186, 233.8879292];
+    let l1: f64 = camera.params[..4]
+        .iter()
+        .zip(reference)
+        .map(|(a, b)| (a - b).abs())
+        .sum();
+    assert!(
+        l1 < 10.0,
+        "K differs from OpenCV's by {l1} px (L1): {:?}",
+        &camera.params[..4]
+    );
+    assert!(result.rms_px <= 0.196, "rms {}", result.rms_px);
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// Rendered images with known truth through detect and calibrate: the true intrinsics within 4
+/// predicted standard deviations.
+#[test]
+fn detect_then_calibrate_rendered_images_recovers_the_truth() {
+    let dir = scratch("rendered");
+    let d = dir.to_str().unwrap();
+    let out = collinear(&[
+        "simulate",
+        "planar",
+        "-o",
+        d,
+        "--render",
+        "--images",
+        "12",
+        "--width",
+        "800",
+        "--height",
+        "600",
+        "--blur-px",
+        "0.6",
+        "--image-noise",
+        "1.5",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let mut images: Vec<String> = files_in(&dir)
+        .into_iter()
+        .filter(|f| f.ends_with(".png"))
+        .map(|f| dir.join(f).to_string_lossy().into_owned())
+        .collect();
+    images.sort();
+    let obs = dir.join("detected.json");
+    let mut args = vec![
+        "detect",
+        "--target",
+        "chessboard:10x7:25mm",
+        "-o",
+        obs.to_str().unwrap(),
+    ];
+    args.extend(images.iter().map(String::as_str));
+    let out = collinear(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let target = dir.join("target.json");
+    let out = collinear(&[
+        "calibrate",
+        "--observations",
+        obs.to_str().unwrap(),
+        "--target",
+        target.to_str().unwrap(),
+        "-o",
+        dir.join("calib").to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let result: CalibrationResult = read_json(&dir.join("calib/calibration.json")).unwrap();
+    let truth: SimulationTruth = read_json(&dir.join("truth.json")).unwrap();
+    let (estimate, true_camera) = (
+        result.camera.to_camera().unwrap(),
+        truth.cameras[0].to_camera().unwrap(),
+    );
+    for (i, name) in estimate.model.param_names().iter().enumerate() {
+        let sigma = result.sigmas[*name].as_f64().unwrap();
+        let err = estimate.params[i] - true_camera.params[i];
+        assert!(
+            err.abs() < 4.0 * sigma,
+            "{name}: error {err}, sigma {sigma}"
+        );
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// Unreadable images are reported and skipped; --all-required makes that an exit code; no
+/// target anywhere, or mixed sizes, is an error with no output file.
+#[test]
+fn detect_reports_bad_images_and_writes_nothing_when_nothing_is_found() {
+    let Some(data) = opencv_stereo() else { return };
+    let dir = scratch("detect-bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    let bogus = dir.join("bogus.png");
+    std::fs::write(&bogus, "not an image").unwrap();
+    let good = data.join("left01.jpg");
+    let obs = dir.join("obs.json");
+    let (g, b, o) = (
+        good.to_str().unwrap(),
+        bogus.to_str().unwrap(),
+        obs.to_str().unwrap(),
+    );
+    let out = collinear(&["detect", "--target", "chessboard:9x6:25mm", "-o", o, g, b]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stderr(&out).contains("bogus.png"), "{}", stderr(&out));
+    let out = collinear(&[
+        "detect",
+        "--target",
+        "chessboard:9x6:25mm",
+        "-o",
+        o,
+        "--all-required",
+        g,
+        b,
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    std::fs::remove_file(&obs).unwrap();
+    let out = collinear(&["detect", "--target", "chessboard:7x5:25mm", "-o", o, g]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("no chessboard:7x5:25mm was found"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!obs.exists());
+    let small = dir.join("small.png");
+    image::GrayImage::new(32, 32).save(&small).unwrap();
+    let out = collinear(&[
+        "detect",
+        "--target",
+        "chessboard:9x6:25mm",
+        "-o",
+        o,
+        g,
+        small.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("mixed image sizes"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!obs.exists());
+    let out = collinear(&[
+        "calibrate",
+        "--observations",
+        dir.join("missing.json").to_str().unwrap(),
+        "--target",
+        "chessboard:9x6:25mm",
+        "-o",
+        dir.join("c").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("missing.json"));
+    std::fs::remove_dir_all(dir).unwrap();
 }

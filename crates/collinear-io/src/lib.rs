@@ -32,6 +32,6 @@ pub use json::{
 };
 pub use observations::{CameraInfo, ImageObservations, ObservationSet, PointObservation};
 pub use pose_record::PoseRecord;
-pub use target::{PointRole, TargetField, TargetGeometry, TargetPoint};
+pub use target::{parse_target_spec, PointRole, TargetField, TargetGeometry, TargetPoint};
 pub use truth::{Outlier, SimulationTruth, TrueImage, TruePoint};
 pub use vnl::{corners_vnl_text, parse_corners_vnl, read_corners_vnl, VnlOptions};

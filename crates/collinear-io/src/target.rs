@@ -77,3 +77,114 @@ impl TargetField {
         Ok(())
     }
 }
+
+/// Parses a target spec a user can type: `chessboard:COLSxROWS:SQUARE` (inner corners) or
+/// `circles:COLSxROWS:SPACING[:RADIUS]` (circle centres; the radius matters only for rendering
+/// and defaults to a quarter of the spacing). Lengths may carry a unit, `mm` or `m`
+/// (`chessboard:9x6:25mm`); without one they are millimetres. Returns the geometry and the
+/// units; the error says what is wrong and shows the syntax.
+pub fn parse_target_spec(spec: &str) -> Result<(TargetGeometry, String), String> {
+    let syntax = "use chessboard:COLSxROWS:SQUARE (e.g. chessboard:9x6:25mm) or circles:COLSxROWS:SPACING[:RADIUS] (e.g. circles:7x5:30mm:8mm)";
+    let parts: Vec<&str> = spec.trim().split(':').collect();
+    let grid = |s: &str| -> Result<(u32, u32), String> {
+        let (c, r) = s.split_once('x').ok_or_else(|| {
+            format!("target \"{spec}\": grid \"{s}\" should look like 9x6; {syntax}")
+        })?;
+        let n = |t: &str| {
+            t.parse::<u32>()
+                .ok()
+                .filter(|v| *v >= 2)
+                .ok_or_else(|| format!("target \"{spec}\": \"{t}\" must be a whole number >= 2"))
+        };
+        Ok((n(c)?, n(r)?))
+    };
+    let mut units: Option<&'static str> = None;
+    let mut length = |s: &str| -> Result<f64, String> {
+        let (number, unit) = if let Some(n) = s.strip_suffix("mm") {
+            (n, "mm")
+        } else if let Some(n) = s.strip_suffix('m') {
+            (n, "m")
+        } else {
+            (s, "mm")
+        };
+        if units.is_some_and(|u| u != unit) {
+            return Err(format!(
+                "target \"{spec}\": mixed units; give every length in mm or every length in m"
+            ));
+        }
+        units = Some(unit);
+        number
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite() && *v > 0.0)
+            .ok_or_else(|| format!("target \"{spec}\": \"{s}\" is not a positive length"))
+    };
+    let geometry = match parts.as_slice() {
+        ["chessboard", g, square] => {
+            let (cols, rows) = grid(g)?;
+            TargetGeometry::Chessboard {
+                cols,
+                rows,
+                square: length(square)?,
+            }
+        }
+        ["circles", g, spacing, rest @ ..] if rest.len() <= 1 => {
+            let (cols, rows) = grid(g)?;
+            let spacing = length(spacing)?;
+            let radius = match rest.first() {
+                Some(r) => length(r)?,
+                None => 0.25 * spacing,
+            };
+            TargetGeometry::CircleGrid {
+                cols,
+                rows,
+                spacing,
+                radius,
+            }
+        }
+        _ => return Err(format!("unknown target \"{spec}\": {syntax}")),
+    };
+    Ok((geometry, units.unwrap_or("mm").to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn target_specs_parse_with_units() {
+        assert_eq!(
+            parse_target_spec("chessboard:9x6:25mm").unwrap(),
+            (
+                TargetGeometry::Chessboard {
+                    cols: 9,
+                    rows: 6,
+                    square: 25.0
+                },
+                "mm".into()
+            )
+        );
+        assert_eq!(parse_target_spec("chessboard:9x6:0.025m").unwrap().1, "m");
+        let (g, _) = parse_target_spec("circles:7x5:30").unwrap();
+        assert_eq!(
+            g,
+            TargetGeometry::CircleGrid {
+                cols: 7,
+                rows: 5,
+                spacing: 30.0,
+                radius: 7.5
+            }
+        );
+        for bad in [
+            "hex:3x3:1",
+            "chessboard:9:25",
+            "chessboard:1x6:25",
+            "chessboard:9x6:-2",
+            "circles:7x5:30mm:0.01m",
+            "chessboard:9x6:abc",
+        ] {
+            let err = parse_target_spec(bad).unwrap_err();
+            assert!(err.contains(bad), "{bad}: {err}");
+        }
+    }
+}

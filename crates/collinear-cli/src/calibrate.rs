@@ -1,0 +1,107 @@
+//! `collinear calibrate`: observations + target -> a calibrated camera with its precision.
+//! Today the planar-target path: closed-form initialisation, then the joint refinement of the
+//! chosen lens model and all poses.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Args;
+use collinear_calib::{calibrate_planar, RefineOptions};
+use collinear_camera::LensModel;
+use collinear_io::{parse_target_spec, read_json, write_json, ObservationSet, TargetField};
+use collinear_sim::board_target;
+
+use crate::simulate::prepare_output;
+
+#[derive(Args)]
+pub struct CalibrateArgs {
+    /// Observations JSON (from `collinear detect` or `collinear simulate`).
+    #[arg(long)]
+    observations: PathBuf,
+    /// The target: a target JSON file, or a spec such as chessboard:9x6:25mm.
+    #[arg(long)]
+    target: String,
+    /// Lens model (see `collinear models`).
+    #[arg(long, default_value = "opencv5")]
+    model: String,
+    /// Parameters to hold at their initial value, e.g. "k3,p1,p2".
+    #[arg(long, default_value = "")]
+    fix: String,
+    /// A priori standard deviation of points without their own, pixels.
+    #[arg(long, default_value_t = 1.0)]
+    sigma_px: f64,
+    /// Output folder for calibration.json (created if missing; its parent must exist).
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
+    let observations: ObservationSet = read_json(&args.observations)?;
+    observations
+        .validate()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.observations.display()))?;
+    let target = load_target(&args.target)?;
+    let model = LensModel::from_name(&args.model)?;
+    let options = RefineOptions {
+        fixed: args
+            .fix
+            .split(',')
+            .map(str::trim)
+            .filter(|s| !s.is_empty())
+            .map(String::from)
+            .collect(),
+        default_sigma_px: args.sigma_px,
+        ..RefineOptions::default()
+    };
+    let calibration = calibrate_planar(&observations, &target, model, &options)
+        .with_context(|| format!("calibrating {}", args.observations.display()))?;
+    let dir = prepare_output(&args.output)?;
+    println!(
+        "{} images, {} points; model {}; {} iterations",
+        observations.images.len(),
+        observations.num_observations(),
+        model.name(),
+        calibration.iterations
+    );
+    println!(
+        "RMS reprojection error {:.4} px; sigma0 {:.4} (a priori {} px); redundancy {}",
+        calibration.rms_px, calibration.sigma0, args.sigma_px, calibration.redundancy
+    );
+    println!("{:<8} {:>16} {:>12}", "param", "value", "sigma");
+    for (i, name) in model.param_names().iter().enumerate() {
+        let sigma = calibration.param_sigmas[i];
+        let sigma_text = if sigma > 0.0 {
+            format!("{sigma:.3e}")
+        } else {
+            "fixed".into()
+        };
+        println!(
+            "{name:<8} {:>16.8} {sigma_text:>12}",
+            calibration.camera.params[i]
+        );
+    }
+    println!("per-image RMS (px):");
+    for image in &calibration.per_image {
+        println!(
+            "  {:<24} {:>4} points  {:.4}",
+            image.name, image.num_points, image.rms_px
+        );
+    }
+    let path = dir.join("calibration.json");
+    write_json(&path, &calibration.to_result(&observations, &target.units))?;
+    println!("wrote {}", path.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn load_target(spec: &str) -> anyhow::Result<TargetField> {
+    if spec.ends_with(".json") {
+        let target: TargetField = read_json(std::path::Path::new(spec))?;
+        target
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{spec}: {e}"))?;
+        return Ok(target);
+    }
+    let (geometry, units) = parse_target_spec(spec).map_err(anyhow::Error::msg)?;
+    Ok(board_target(&geometry, &units)?)
+}
