@@ -5,6 +5,8 @@
 //! constraints, per-image poses) -> [`refine_calibration`] (joint Levenberg-Marquardt over intrinsics and poses,
 //! with a posteriori sigma0 and parameter standard deviations) -> [`Calibration`].
 //! [`calibrate_planar`] runs the two in a line. Each stage takes and returns plain data.
+//! [`calibrate_opencv`] is the drop-in for `cv::calibrateCamera`: OpenCV's model, flags
+//! ([`OpenCvFlags`]), unweighted cost and reported statistics.
 
 // Library code returns typed errors; a panic on user input is a bug.
 #![cfg_attr(
@@ -15,6 +17,7 @@
 mod compare;
 mod error;
 mod init;
+mod opencv;
 mod problem;
 mod refine;
 mod zhang;
@@ -22,6 +25,9 @@ mod zhang;
 pub use compare::{projection_difference, ProjectionDifference};
 pub use error::{CalibError, Result};
 pub use init::{camera_from_pinhole, initialise_planar, PlanarInit};
+pub use opencv::{
+    calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,
+};
 pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOptions};
 pub use zhang::{focal_from_homographies, intrinsics_from_homographies, pose_from_homography};
 

@@ -21,7 +21,12 @@ pub(crate) struct Observation {
 
 pub(crate) struct CalibrationProblem<'a> {
     pub camera: &'a Camera,
+    /// Intrinsics (model indices, increasing) that are unknowns of the state.
     pub free_intrinsics: Vec<usize>,
+    /// OpenCV's FIX_ASPECT_RATIO tie: `Some(a)` derives fx = a * fy from the state, so fx (index
+    /// 0) must not be in `free_intrinsics`; fy (index 1) carries both focal lengths when free.
+    /// The tie is a reduced parameterisation, not a fixed value: fx follows fy at every step.
+    pub fx_from_fy: Option<f64>,
     pub num_poses: usize,
     pub observations: &'a [Observation],
 }
@@ -48,6 +53,9 @@ impl CalibrationProblem<'_> {
         let mut params = self.camera.params.clone();
         for (slot, &index) in self.free_intrinsics.iter().enumerate() {
             params[index] = x[slot];
+        }
+        if let Some(aspect) = self.fx_from_fy {
+            params[0] = aspect * params[1];
         }
         let poses = (0..self.num_poses)
             .map(|i| {
@@ -109,8 +117,17 @@ impl LeastSquaresProblem for CalibrationProblem<'_> {
             residuals[row + 1] = (projection.px.y - obs.px.y) * weight;
             if let Some(j) = jacobian.as_deref_mut() {
                 for (slot, &index) in self.free_intrinsics.iter().enumerate() {
-                    j[(row, slot)] = projection.d_px_d_params[(0, index)] * weight;
-                    j[(row + 1, slot)] = projection.d_px_d_params[(1, index)] * weight;
+                    let (mut du, mut dv) = (
+                        projection.d_px_d_params[(0, index)],
+                        projection.d_px_d_params[(1, index)],
+                    );
+                    // Chain rule through the tie fx = a * fy: d/dfy gains a * d/dfx.
+                    if let (Some(aspect), 1) = (self.fx_from_fy, index) {
+                        du += aspect * projection.d_px_d_params[(0, 0)];
+                        dv += aspect * projection.d_px_d_params[(1, 0)];
+                    }
+                    j[(row, slot)] = du * weight;
+                    j[(row + 1, slot)] = dv * weight;
                 }
                 let d_px_d_aa = projection.d_px_d_point * d_rotated_d_aa * weight;
                 let d_px_d_t = projection.d_px_d_point * weight;
@@ -127,9 +144,7 @@ mod tests {
     use super::*;
     use collinear_camera::{ImageSize, LensModel, OpenCvTerms};
 
-    /// The assembled Jacobian (lens model chained with the pose) against central differences.
-    #[test]
-    fn jacobian_matches_finite_differences() {
+    fn fixture() -> (Camera, Vec<Observation>, [Rigid3; 2]) {
         let model = LensModel::OpenCv(OpenCvTerms {
             k3: true,
             rational: false,
@@ -153,12 +168,6 @@ mod tests {
                 sigma_px: 0.5,
             })
             .collect();
-        let problem = CalibrationProblem {
-            camera: &camera,
-            free_intrinsics: (0..camera.params.len()).collect(),
-            num_poses: 2,
-            observations: &observations,
-        };
         let poses = [
             Rigid3::from_angle_axis(
                 &Vector3::new(0.1, -0.2, 0.05),
@@ -169,11 +178,21 @@ mod tests {
                 &Vector3::new(0.02, -0.01, 0.6),
             ),
         ];
-        let x = problem.pack(&camera, &poses);
+        (camera, observations, poses)
+    }
+
+    fn analytic_jacobian(problem: &CalibrationProblem, x: &DVector<f64>) -> DMatrix<f64> {
         let (m, n) = (problem.num_residuals(), problem.num_params());
         let mut r = DVector::zeros(m);
         let mut j = DMatrix::zeros(m, n);
-        problem.evaluate(&x, &mut r, Some(&mut j)).unwrap();
+        problem.evaluate(x, &mut r, Some(&mut j)).unwrap();
+        j
+    }
+
+    /// Asserts the analytic Jacobian of `problem` at `x` equals central differences.
+    fn assert_matches_finite_differences(problem: &CalibrationProblem, x: &DVector<f64>) {
+        let j = analytic_jacobian(problem, x);
+        let (m, n) = (problem.num_residuals(), problem.num_params());
         for col in 0..n {
             let h = 1e-6 * x[col].abs().max(1e-3);
             let (mut xp, mut xm) = (x.clone(), x.clone());
@@ -190,6 +209,60 @@ mod tests {
                 (fd - analytic).amax() < 1e-5 * scale,
                 "column {col}: analytic and numeric Jacobians differ"
             );
+        }
+    }
+
+    /// The assembled Jacobian (lens model chained with the pose) against central differences.
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let (camera, observations, poses) = fixture();
+        let problem = CalibrationProblem {
+            camera: &camera,
+            free_intrinsics: (0..camera.params.len()).collect(),
+            fx_from_fy: None,
+            num_poses: 2,
+            observations: &observations,
+        };
+        let x = problem.pack(&camera, &poses);
+        assert_matches_finite_differences(&problem, &x);
+    }
+
+    /// The tied parameterisation fx = a * fy (OpenCV's FIX_ASPECT_RATIO): the fy column against
+    /// central differences, and equal to d/dfy + a * d/dfx of the untied problem.
+    #[test]
+    fn tied_aspect_ratio_jacobian_matches_finite_differences() {
+        let (mut camera, observations, poses) = fixture();
+        let aspect = 1.013;
+        camera.params[0] = aspect * camera.params[1];
+        let tied = CalibrationProblem {
+            camera: &camera,
+            free_intrinsics: (1..camera.params.len()).collect(),
+            fx_from_fy: Some(aspect),
+            num_poses: 2,
+            observations: &observations,
+        };
+        let x = tied.pack(&camera, &poses);
+        assert_eq!(x.len(), camera.params.len() - 1 + 12);
+        assert_matches_finite_differences(&tied, &x);
+        // fx follows fy exactly when fy moves.
+        let mut moved = x.clone();
+        moved[0] += 7.0;
+        let (params, _) = tied.unpack(&moved);
+        assert_eq!(params[0], aspect * params[1]);
+
+        let untied = CalibrationProblem {
+            camera: &camera,
+            free_intrinsics: (0..camera.params.len()).collect(),
+            fx_from_fy: None,
+            num_poses: 2,
+            observations: &observations,
+        };
+        let j_tied = analytic_jacobian(&tied, &x);
+        let j_full = analytic_jacobian(&untied, &untied.pack(&camera, &poses));
+        let expected = j_full.column(1) + aspect * j_full.column(0);
+        assert!((j_tied.column(0) - &expected).amax() < 1e-12 * expected.amax());
+        for col in 1..j_tied.ncols() {
+            assert_eq!(j_tied.column(col), j_full.column(col + 1));
         }
     }
 }

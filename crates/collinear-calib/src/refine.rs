@@ -90,15 +90,73 @@ pub fn refine_calibration(
     let free_intrinsics: Vec<usize> = (0..names.len())
         .filter(|&i| !options.fixed.iter().any(|f| f == names[i]))
         .collect();
-    let (image_of_pose, poses, resolved) = resolve_observations(
-        observations,
-        target,
-        initial_poses,
-        options.default_sigma_px,
-    );
+    let setup = RefineSetup {
+        free_intrinsics,
+        fx_from_fy: None,
+        weighting: Weighting::PerObservation {
+            default_sigma_px: options.default_sigma_px,
+        },
+        lm: &options.lm,
+    };
+    Ok(refine_core(observations, target, camera, initial_poses, &setup)?.calibration)
+}
+
+/// How the residuals are weighted.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Weighting {
+    /// By 1 / sigma of each observation, `default_sigma_px` where it has none.
+    PerObservation { default_sigma_px: f64 },
+    /// Not at all: the cost is the plain sum of squared pixel residuals (OpenCV's).
+    Unit,
+}
+
+/// What [`refine_core`] solves for.
+pub(crate) struct RefineSetup<'a> {
+    /// Model indices of the free intrinsics, increasing.
+    pub free_intrinsics: Vec<usize>,
+    /// fx = a * fy tie (see `CalibrationProblem::fx_from_fy`).
+    pub fx_from_fy: Option<f64>,
+    pub weighting: Weighting,
+    pub lm: &'a LmOptions,
+}
+
+/// A refinement with what the OpenCV view of it needs beyond [`Calibration`].
+pub(crate) struct Refined {
+    pub calibration: Calibration,
+    /// J^T J at the solution, in state order (free intrinsics, then 6 per posed image).
+    pub normal_matrix: DMatrix<f64>,
+    /// Image index of each pose of the state.
+    pub image_of_pose: Vec<usize>,
+    /// Squared residual lengths summed over all observations, pixels^2 (unweighted).
+    pub sum_squared_px: f64,
+    /// Number of observations (points) in the problem.
+    pub num_points: usize,
+}
+
+/// The shared refinement: validated inputs in, refined camera and poses with precision out.
+pub(crate) fn refine_core(
+    observations: &ObservationSet,
+    target: &TargetField,
+    camera: Camera,
+    initial_poses: &[Option<Rigid3>],
+    setup: &RefineSetup,
+) -> Result<Refined> {
+    let names = camera.model.param_names();
+    let default_sigma_px = match setup.weighting {
+        Weighting::PerObservation { default_sigma_px } => default_sigma_px,
+        Weighting::Unit => 1.0,
+    };
+    let (image_of_pose, poses, mut resolved) =
+        resolve_observations(observations, target, initial_poses, default_sigma_px);
+    if let Weighting::Unit = setup.weighting {
+        for obs in &mut resolved {
+            obs.sigma_px = 1.0;
+        }
+    }
     let problem = CalibrationProblem {
         camera: &camera,
-        free_intrinsics,
+        free_intrinsics: setup.free_intrinsics.clone(),
+        fx_from_fy: setup.fx_from_fy,
         num_poses: poses.len(),
         observations: &resolved,
     };
@@ -115,7 +173,7 @@ pub fn refine_calibration(
         });
     }
     let x0 = problem.pack(&camera, &poses);
-    let summary = levenberg_marquardt(&problem, x0, &options.lm)?;
+    let summary = levenberg_marquardt(&problem, x0, setup.lm)?;
     let (params, refined_poses) = problem.unpack(&summary.x);
     let refined = Camera {
         params,
@@ -123,12 +181,25 @@ pub fn refine_calibration(
     };
     let redundancy = m - n;
     let sigma0 = (2.0 * summary.final_cost / redundancy as f64).sqrt();
-    let (param_sigmas, correlations) = intrinsic_precision(
+    let (mut param_sigmas, mut correlations) = intrinsic_precision(
         &summary.normal_matrix,
         &problem.free_intrinsics,
         names.len(),
         sigma0,
     )?;
+    if let Some(aspect) = setup.fx_from_fy {
+        // fx = a fy: its sigma is a times fy's, and it correlates with everything as fy does.
+        param_sigmas[0] = aspect.abs() * param_sigmas[1];
+        let sign = aspect.signum();
+        for i in 0..names.len() {
+            let c = sign * correlations[(1, i)];
+            correlations[(0, i)] = c;
+            correlations[(i, 0)] = c;
+        }
+        if param_sigmas[1] > 0.0 {
+            correlations[(0, 0)] = 1.0;
+        }
+    }
     let mut cam_from_target = vec![None; observations.images.len()];
     for (pose, &image) in refined_poses.iter().zip(&image_of_pose) {
         cam_from_target[image] = Some(*pose);
@@ -140,18 +211,26 @@ pub fn refine_calibration(
         &resolved,
         &image_of_pose,
     );
-    Ok(Calibration {
-        camera: refined,
-        cam_from_target,
-        param_sigmas,
-        correlations,
-        sigma0,
-        redundancy,
-        rms_px,
-        per_image,
-        initial_cost: summary.initial_cost,
-        final_cost: summary.final_cost,
-        iterations: summary.iterations,
+    let num_points = resolved.len();
+    let sum_squared_px = rms_px * rms_px * num_points as f64;
+    Ok(Refined {
+        calibration: Calibration {
+            camera: refined,
+            cam_from_target,
+            param_sigmas,
+            correlations,
+            sigma0,
+            redundancy,
+            rms_px,
+            per_image,
+            initial_cost: summary.initial_cost,
+            final_cost: summary.final_cost,
+            iterations: summary.iterations,
+        },
+        normal_matrix: summary.normal_matrix,
+        image_of_pose,
+        sum_squared_px,
+        num_points,
     })
 }
 
