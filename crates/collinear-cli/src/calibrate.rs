@@ -1,13 +1,16 @@
 //! `collinear calibrate`: observations + target -> a calibrated camera with its precision.
-//! Today the planar-target path: closed-form initialisation, then the joint refinement of the
-//! chosen lens model and all poses.
+//! Planar targets: closed-form initialisation, then the joint refinement of the lens model and
+//! all poses (`--mode joint`), or exactly what cv::calibrateCamera does with the same flags
+//! (`--mode opencv`), so a user can switch from OpenCV and compare like with like.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use clap::Args;
-use collinear_calib::{calibrate_planar, RefineOptions};
+use clap::{Args, ValueEnum};
+use collinear_calib::{
+    calibrate_opencv, calibrate_planar, Calibration, OpenCvFlags, RefineOptions,
+};
 use collinear_camera::LensModel;
 use collinear_io::{parse_target_spec, read_json, write_json, ObservationSet, TargetField};
 use collinear_sim::board_target;
@@ -22,9 +25,17 @@ pub struct CalibrateArgs {
     /// The target: a target JSON file, or a spec such as chessboard:9x6:25mm.
     #[arg(long)]
     target: String,
-    /// Lens model (see `collinear models`).
+    /// joint: the chosen --model refined jointly with all poses, weighted by --sigma-px;
+    /// opencv: cv::calibrateCamera's model, flags, cost and figures (--flags).
+    #[arg(long, value_enum, default_value_t = Mode::Joint)]
+    mode: Mode,
+    /// Lens model for --mode joint (see `collinear models`).
     #[arg(long, default_value = "opencv5")]
     model: String,
+    /// cv::calibrateCamera flags for --mode opencv, e.g. "FIX_ASPECT_RATIO|ZERO_TANGENT_DIST"
+    /// (names with or without CALIB_, or OpenCV's numeric mask).
+    #[arg(long, default_value = "0")]
+    flags: String,
     /// Parameters to hold at their initial value, e.g. "k3,p1,p2".
     #[arg(long, default_value = "")]
     fix: String,
@@ -36,37 +47,80 @@ pub struct CalibrateArgs {
     output: PathBuf,
 }
 
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Mode {
+    Joint,
+    Opencv,
+}
+
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
     let observations: ObservationSet = read_json(&args.observations)?;
     observations
         .validate()
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.observations.display()))?;
     let target = load_target(&args.target)?;
-    let model = LensModel::from_name(&args.model)?;
-    let options = RefineOptions {
-        fixed: args
-            .fix
-            .split(',')
-            .map(str::trim)
-            .filter(|s| !s.is_empty())
-            .map(String::from)
-            .collect(),
-        default_sigma_px: args.sigma_px,
-        ..RefineOptions::default()
+    let context = || format!("calibrating {}", args.observations.display());
+    let calibration = match args.mode {
+        Mode::Joint => {
+            let model = LensModel::from_name(&args.model)?;
+            let options = RefineOptions {
+                fixed: args
+                    .fix
+                    .split(',')
+                    .map(str::trim)
+                    .filter(|s| !s.is_empty())
+                    .map(String::from)
+                    .collect(),
+                default_sigma_px: args.sigma_px,
+                ..RefineOptions::default()
+            };
+            let calibration =
+                calibrate_planar(&observations, &target, model, &options).with_context(context)?;
+            print_summary(
+                &observations,
+                &calibration,
+                &format!("joint, a priori {} px", args.sigma_px),
+            );
+            calibration
+        }
+        Mode::Opencv => {
+            let flags: OpenCvFlags = OpenCvFlags::parse(&args.flags)?;
+            let result =
+                calibrate_opencv(&observations, &target, &flags, None).with_context(context)?;
+            print_summary(
+                &observations,
+                &result.calibration,
+                &format!("opencv, flags {}", args.flags),
+            );
+            println!(
+                "OpenCV's figures: rms {:.6} px; per-view errors (px):",
+                result.rms
+            );
+            for (image, error) in observations.images.iter().zip(&result.per_view_errors) {
+                println!("  {:<24} {error:.4}", image.name);
+            }
+            result.calibration
+        }
     };
-    let calibration = calibrate_planar(&observations, &target, model, &options)
-        .with_context(|| format!("calibrating {}", args.observations.display()))?;
     let dir = prepare_output(&args.output)?;
+    let path = dir.join("calibration.json");
+    write_json(&path, &calibration.to_result(&observations, &target.units))?;
+    println!("wrote {}", path.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_summary(observations: &ObservationSet, calibration: &Calibration, mode: &str) {
+    let model = calibration.camera.model;
     println!(
-        "{} images, {} points; model {}; {} iterations",
+        "{} images, {} points; model {}; mode {mode}; {} iterations",
         observations.images.len(),
         observations.num_observations(),
         model.name(),
         calibration.iterations
     );
     println!(
-        "RMS reprojection error {:.4} px; sigma0 {:.4} (a priori {} px); redundancy {}",
-        calibration.rms_px, calibration.sigma0, args.sigma_px, calibration.redundancy
+        "RMS reprojection error {:.4} px; sigma0 {:.4}; redundancy {}",
+        calibration.rms_px, calibration.sigma0, calibration.redundancy
     );
     println!("{:<8} {:>16} {:>12}", "param", "value", "sigma");
     for (i, name) in model.param_names().iter().enumerate() {
@@ -88,10 +142,6 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
             image.name, image.num_points, image.rms_px
         );
     }
-    let path = dir.join("calibration.json");
-    write_json(&path, &calibration.to_result(&observations, &target.units))?;
-    println!("wrote {}", path.display());
-    Ok(ExitCode::SUCCESS)
 }
 
 fn load_target(spec: &str) -> anyhow::Result<TargetField> {

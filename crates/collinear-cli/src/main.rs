@@ -46,7 +46,22 @@ enum Command {
     Bal(bal::BalArgs),
 }
 
+/// Output piped into a program that stops reading (`collinear ... | head`) ends collinear
+/// quietly, as Unix tools do, instead of failing on the broken pipe.
+#[cfg(unix)]
+fn restore_default_sigpipe() {
+    // SAFETY: called once at start-up, before any other thread exists; SIG_DFL is a valid
+    // disposition for SIGPIPE.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+#[cfg(not(unix))]
+fn restore_default_sigpipe() {}
+
 fn main() -> ExitCode {
+    restore_default_sigpipe();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(args) => demo::run(&args),

@@ -299,6 +299,29 @@ fn detect_then_calibrate_opencv_left_images() {
         &camera.params[..4]
     );
     assert!(result.rms_px <= 0.196, "rms {}", result.rms_px);
+    // OpenCV's mode with flags 0 has the same model and, with uniform weights, the same cost:
+    // the same optimum.
+    let out = collinear(&[
+        "calibrate",
+        "--observations",
+        obs.to_str().unwrap(),
+        "--target",
+        target.to_str().unwrap(),
+        "--mode",
+        "opencv",
+        "--flags",
+        "0",
+        "-o",
+        dir.join("ocv").to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let opencv: CalibrationResult = read_json(&dir.join("ocv/calibration.json")).unwrap();
+    assert!(
+        (opencv.rms_px / result.rms_px - 1.0).abs() < 1e-9,
+        "{} vs {}",
+        opencv.rms_px,
+        result.rms_px
+    );
     std::fs::remove_dir_all(dir).unwrap();
 }
 
