@@ -6,10 +6,12 @@
 //!   accuracy with a saddle-point fit.
 //! - [`detect_circle_grid`] finds the centres of a symmetric grid of dark circles,
 //!   [`detect_asymmetric_circle_grid`] those of OpenCV's asymmetric (staggered) layout.
+//! - [`detect_aprilgrid`] finds the tags of a Kalibr AprilGrid (tag36h11, whole or partly in
+//!   view) and refines their corners with the same saddle fit; point ids `4 * tag + corner`.
 //! - [`image_observations`] (and the detections' `to_observations`) turn a detection into
 //!   [`collinear_io::ImageObservations`].
 //!
-//! Not here (yet): partial chessboards, ChArUco, AprilGrid and coded/uncoded dot fields.
+//! Not here (yet): partial chessboards, ChArUco and coded/uncoded dot fields.
 //!
 //! All pixel coordinates follow collinear's convention: (0, 0) is the centre of the top-left
 //! pixel, u right, v down (as OpenCV's `cornerSubPix` output and mrcal). Points come in board-id
@@ -21,6 +23,7 @@
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+mod aprilgrid;
 mod chessboard;
 mod circles;
 mod error;
@@ -30,6 +33,9 @@ mod observations;
 mod raster;
 mod saddle;
 
+pub use aprilgrid::{
+    detect_aprilgrid, AprilGridCorner, AprilGridDetection, AprilGridOptions, AprilGridSpec,
+};
 pub use chessboard::{detect_chessboard, ChessboardDetection, ChessboardOptions};
 pub use circles::{
     detect_asymmetric_circle_grid, detect_circle_grid, CircleGridDetection, CircleGridOptions,
