@@ -9,7 +9,8 @@ use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use collinear_camera::ImageSize;
 use collinear_detect::{
-    detect_chessboard, detect_circle_grid, load_gray, ChessboardOptions, CircleGridOptions,
+    detect_aprilgrid, detect_chessboard, detect_circle_grid, load_gray, AprilGridOptions,
+    AprilGridSpec, ChessboardOptions, CircleGridOptions,
 };
 use collinear_io::{
     corners_vnl_text, parse_target_spec, write_atomic, write_json, CameraInfo, ImageObservations,
@@ -19,8 +20,9 @@ use collinear_sim::board_target;
 
 #[derive(Args)]
 pub struct DetectArgs {
-    /// The target: chessboard:COLSxROWS:SQUARE (inner corners, e.g. chessboard:9x6:25mm) or
-    /// circles:COLSxROWS:SPACING (symmetric grid of dark circles).
+    /// The target: chessboard:COLSxROWS:SQUARE (inner corners, e.g. chessboard:9x6:25mm),
+    /// circles:COLSxROWS:SPACING (symmetric grid of dark circles) or
+    /// aprilgrid:COLSxROWS:TAG_SIZE:SPACING_RATIO (Kalibr's, e.g. aprilgrid:6x6:88mm:0.3).
     #[arg(long)]
     target: String,
     /// The images (PNG, JPEG, TIFF; 8/16-bit, grey or colour). All must have the same size.
@@ -136,10 +138,13 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
+/// A corners.vnl lists a board's points in id order as cols x rows; an AprilGrid's 4 corners per
+/// tag are written as rows of 4.
 fn grid_of(geometry: &TargetGeometry) -> (u32, u32) {
     match *geometry {
         TargetGeometry::Chessboard { cols, rows, .. }
         | TargetGeometry::CircleGrid { cols, rows, .. } => (cols, rows),
+        TargetGeometry::AprilGrid { cols, rows, .. } => (4, cols * rows),
         TargetGeometry::Field3d => (0, 0),
     }
 }
@@ -191,6 +196,22 @@ fn detect_one(path: &Path, geometry: &TargetGeometry, sigma_px: Option<f64>) -> 
         }
         TargetGeometry::CircleGrid { cols, rows, .. } => {
             detect_circle_grid(&image, cols, rows, &CircleGridOptions::default())
+                .map(|d| d.map(|d| d.to_observations(&name, 0, sigma_px)))
+        }
+        TargetGeometry::AprilGrid {
+            cols,
+            rows,
+            tag_size,
+            spacing_ratio,
+        } => {
+            let spec = AprilGridSpec {
+                cols,
+                rows,
+                tag_size,
+                tag_spacing_ratio: spacing_ratio,
+                first_id: 0,
+            };
+            detect_aprilgrid(&image, &spec, &AprilGridOptions::default())
                 .map(|d| d.map(|d| d.to_observations(&name, 0, sigma_px)))
         }
         TargetGeometry::Field3d => {

@@ -84,21 +84,17 @@ impl AprilGridSpec {
     /// Board coordinates (z = 0) of point `id = 4 * (tag_id - first_id) + corner`, or None if the
     /// id is off the board.
     pub fn point_in_board(&self, id: u32) -> Option<Vector3<f64>> {
-        let tag = id / 4;
-        if tag >= self.cols.checked_mul(self.rows)? {
-            return None;
+        self.geometry().point_in_board(id).map(Vector3::from)
+    }
+
+    /// The board as a target geometry (ids and coordinates are defined there, once).
+    pub fn geometry(&self) -> collinear_io::TargetGeometry {
+        collinear_io::TargetGeometry::AprilGrid {
+            cols: self.cols,
+            rows: self.rows,
+            tag_size: self.tag_size,
+            spacing_ratio: self.tag_spacing_ratio,
         }
-        let pitch = self.tag_size * (1.0 + self.tag_spacing_ratio);
-        let x0 = f64::from(tag % self.cols) * pitch;
-        let y0 = f64::from(tag / self.cols) * pitch;
-        let s = self.tag_size;
-        let (dx, dy) = match id % 4 {
-            0 => (0.0, 0.0),
-            1 => (s, 0.0),
-            2 => (s, s),
-            _ => (0.0, s),
-        };
-        Some(Vector3::new(x0 + dx, y0 + dy, 0.0))
     }
 
     fn check(&self) -> Result<()> {

@@ -30,8 +30,77 @@ pub enum TargetGeometry {
         spacing: f64,
         radius: f64,
     },
+    /// Kalibr's AprilGrid: `cols` x `rows` tag36h11 tags of side `tag_size`, `spacing_ratio *
+    /// tag_size` apart. Board frame as Kalibr's: x right and y UP on the print, tag 0 bottom-left,
+    /// tag ids along x then up; point id `4 * tag + corner`, corners counter-clockwise from the
+    /// tag's (x0, y0) corner (see [`TargetGeometry::point_in_board`]).
+    AprilGrid {
+        cols: u32,
+        rows: u32,
+        tag_size: f64,
+        spacing_ratio: f64,
+    },
     /// Points in 3D, e.g. a photogrammetric test field.
     Field3d,
+}
+
+impl TargetGeometry {
+    /// Number of points of a planar board (0 for a 3D field, whose points are listed).
+    pub fn num_points(&self) -> u32 {
+        match *self {
+            TargetGeometry::Chessboard { cols, rows, .. }
+            | TargetGeometry::CircleGrid { cols, rows, .. } => cols.saturating_mul(rows),
+            TargetGeometry::AprilGrid { cols, rows, .. } => {
+                cols.saturating_mul(rows).saturating_mul(4)
+            }
+            TargetGeometry::Field3d => 0,
+        }
+    }
+
+    /// Board coordinates (z = 0, the target's units) of point `id` of a planar board, or None
+    /// when the board has no such point. Chessboards and circle grids: `id = row * cols + col`
+    /// at (col * pitch, row * pitch). AprilGrids: `id = 4 * tag + corner` with tag at column
+    /// `tag % cols`, row `tag / cols`, its corner origin at (col, row) * tag_size * (1 + spacing)
+    /// and corners 0..3 at (0, 0), (s, 0), (s, s), (0, s) from it (Kalibr's convention).
+    pub fn point_in_board(&self, id: u32) -> Option<[f64; 3]> {
+        if id >= self.num_points() {
+            return None;
+        }
+        match *self {
+            TargetGeometry::Chessboard {
+                cols,
+                square: pitch,
+                ..
+            }
+            | TargetGeometry::CircleGrid {
+                cols,
+                spacing: pitch,
+                ..
+            } => Some([
+                f64::from(id % cols) * pitch,
+                f64::from(id / cols) * pitch,
+                0.0,
+            ]),
+            TargetGeometry::AprilGrid {
+                cols,
+                tag_size,
+                spacing_ratio,
+                ..
+            } => {
+                let tag = id / 4;
+                let pitch = tag_size * (1.0 + spacing_ratio);
+                let (x0, y0) = (f64::from(tag % cols) * pitch, f64::from(tag / cols) * pitch);
+                let (dx, dy) = match id % 4 {
+                    0 => (0.0, 0.0),
+                    1 => (tag_size, 0.0),
+                    2 => (tag_size, tag_size),
+                    _ => (0.0, tag_size),
+                };
+                Some([x0 + dx, y0 + dy, 0.0])
+            }
+            TargetGeometry::Field3d => None,
+        }
+    }
 }
 
 /// Role of a target point in adjustment and validation.
@@ -84,7 +153,7 @@ impl TargetField {
 /// (`chessboard:9x6:25mm`); without one they are millimetres. Returns the geometry and the
 /// units; the error says what is wrong and shows the syntax.
 pub fn parse_target_spec(spec: &str) -> Result<(TargetGeometry, String), String> {
-    let syntax = "use chessboard:COLSxROWS:SQUARE (e.g. chessboard:9x6:25mm) or circles:COLSxROWS:SPACING[:RADIUS] (e.g. circles:7x5:30mm:8mm)";
+    let syntax = "use chessboard:COLSxROWS:SQUARE (e.g. chessboard:9x6:25mm), circles:COLSxROWS:SPACING[:RADIUS] (e.g. circles:7x5:30mm:8mm) or aprilgrid:COLSxROWS:TAG_SIZE:SPACING_RATIO (e.g. aprilgrid:6x6:88mm:0.3)";
     let parts: Vec<&str> = spec.trim().split(':').collect();
     let grid = |s: &str| -> Result<(u32, u32), String> {
         let (c, r) = s.split_once('x').ok_or_else(|| {
@@ -142,6 +211,24 @@ pub fn parse_target_spec(spec: &str) -> Result<(TargetGeometry, String), String>
                 radius,
             }
         }
+        ["aprilgrid", g, tag_size, ratio] => {
+            let (cols, rows) = grid(g)?;
+            let spacing_ratio = ratio
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite() && *v > 0.0)
+                .ok_or_else(|| {
+                    format!(
+                        "target \"{spec}\": spacing ratio \"{ratio}\" must be a positive number"
+                    )
+                })?;
+            TargetGeometry::AprilGrid {
+                cols,
+                rows,
+                tag_size: length(tag_size)?,
+                spacing_ratio,
+            }
+        }
         _ => return Err(format!("unknown target \"{spec}\": {syntax}")),
     };
     Ok((geometry, units.unwrap_or("mm").to_string()))
@@ -175,6 +262,15 @@ mod tests {
                 radius: 7.5
             }
         );
+        let (g, units) = parse_target_spec("aprilgrid:6x6:0.088m:0.3").unwrap();
+        assert_eq!(units, "m");
+        // Tag 7 is at column 1, row 1; its corner 2 is one tag side up and right of its origin.
+        let p = g.point_in_board(4 * 7 + 2).unwrap();
+        assert!(
+            (p[0] - (0.088 * 1.3 + 0.088)).abs() < 1e-12
+                && (p[1] - (0.088 * 1.3 + 0.088)).abs() < 1e-12
+        );
+        assert_eq!(g.point_in_board(144), None);
         for bad in [
             "hex:3x3:1",
             "chessboard:9:25",

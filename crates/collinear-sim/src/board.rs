@@ -30,19 +30,25 @@ impl BoardWarp {
     }
 }
 
-/// The nominal (flat) target of a planar board: its points in row-major order, ids 0.., in the
-/// board frame (x along columns, y along rows, z = 0, origin at the first point).
+/// The nominal (flat) target of a planar board: its points in id order, in the board frame
+/// (z = 0; see [`TargetGeometry::point_in_board`] for each kind's ids and coordinates).
 pub fn board_target(geometry: &TargetGeometry, units: &str) -> Result<TargetField> {
-    let (cols, rows, pitch) = board_grid(geometry)?;
-    let points = (0..rows)
-        .flat_map(|r| (0..cols).map(move |c| (r, c)))
-        .map(|(r, c)| TargetPoint {
-            id: r * cols + c,
-            xyz: [f64::from(c) * pitch, f64::from(r) * pitch, 0.0],
-            sigma: None,
-            role: PointRole::Free,
+    if !matches!(geometry, TargetGeometry::AprilGrid { .. }) {
+        board_grid(geometry)?;
+    }
+    let points: Vec<TargetPoint> = (0..geometry.num_points())
+        .filter_map(|id| {
+            Some(TargetPoint {
+                id,
+                xyz: geometry.point_in_board(id)?,
+                sigma: None,
+                role: PointRole::Free,
+            })
         })
         .collect();
+    if points.is_empty() {
+        return Err(SimError::InvalidSpec("the target has no points".into()));
+    }
     Ok(TargetField {
         units: units.to_string(),
         geometry: geometry.clone(),
@@ -66,6 +72,11 @@ pub(crate) fn board_grid(geometry: &TargetGeometry) -> Result<(u32, u32, f64)> {
                 )));
             }
             (cols, rows, spacing)
+        }
+        TargetGeometry::AprilGrid { .. } => {
+            return Err(SimError::InvalidSpec(
+                "simulating and rendering AprilGrids is not supported yet; use a chessboard or circle grid".into(),
+            ))
         }
         TargetGeometry::Field3d => {
             return Err(SimError::InvalidSpec(

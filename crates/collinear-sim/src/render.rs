@@ -242,7 +242,7 @@ impl Shader {
                 let r = (y / spacing).round().clamp(0.0, f64::from(rows - 1));
                 (x - c * spacing).hypot(y - r * spacing) < radius
             }
-            TargetGeometry::Field3d => false,
+            TargetGeometry::AprilGrid { .. } | TargetGeometry::Field3d => false,
         }
     }
 }
