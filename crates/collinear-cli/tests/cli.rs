@@ -464,3 +464,57 @@ fn detect_reports_bad_images_and_writes_nothing_when_nothing_is_found() {
     assert!(stderr(&out).contains("missing.json"));
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+/// Kalibr's AprilGrid on a real EuRoC image, and mrcal's vnl output of a chessboard detection.
+#[test]
+fn detect_aprilgrid_and_write_vnl() {
+    let Some(data) = opencv_stereo() else { return };
+    let dir = scratch("april");
+    std::fs::create_dir_all(&dir).unwrap();
+    let euroc = data.join("../aprilgrid_rs_testimages/tests/data/EuRoC.png");
+    if euroc.exists() {
+        let obs = dir.join("april.json");
+        let target = dir.join("april-target.json");
+        let out = collinear(&[
+            "detect",
+            "--target",
+            "aprilgrid:6x6:88mm:0.3",
+            "-o",
+            obs.to_str().unwrap(),
+            "--write-target",
+            target.to_str().unwrap(),
+            euroc.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let found: ObservationSet = read_json(&obs).unwrap();
+        // All 36 tags are decoded and every corner refined in this image.
+        assert_eq!(found.images[0].points.len(), 144);
+        let target: TargetField = read_json(&target).unwrap();
+        assert_eq!(target.points.len(), 144);
+    }
+    let vnl = dir.join("corners.vnl");
+    let left = data.join("left01.jpg");
+    let out = collinear(&[
+        "detect",
+        "--target",
+        "chessboard:9x6:25mm",
+        "--format",
+        "vnl",
+        "-o",
+        vnl.to_str().unwrap(),
+        left.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let options = collinear_io::VnlOptions {
+        cols: 9,
+        rows: 6,
+        base_sigma_px: 1.0,
+        image_size: collinear_camera::ImageSize {
+            width: 640,
+            height: 480,
+        },
+    };
+    let back = collinear_io::read_corners_vnl(&vnl, &options).unwrap();
+    assert_eq!(back.images[0].points.len(), 54);
+    std::fs::remove_dir_all(dir).unwrap();
+}
