@@ -181,18 +181,39 @@ impl Camera {
     /// [`Camera::project`] with the analytic Jacobians d px / d point (2 x 3) and
     /// d px / d params (2 x num_params, `param_names()` order).
     pub fn project_with_jacobians(&self, p_in_cam: &Vector3<f64>) -> Result<Projection> {
-        let mut d_px_d_params = DMatrix::zeros(2, self.model.num_params());
-        let (px, d_px_d_point) = self.project_impl(p_in_cam, Some(&mut d_px_d_params))?;
+        let mut buf = Vec::new();
+        let (px, d_px_d_point) = self.project_with_jacobians_into(p_in_cam, &mut buf)?;
+        Ok(Projection {
+            px,
+            d_px_d_point,
+            d_px_d_params: DMatrix::from_vec(2, self.model.num_params(), buf),
+        })
+    }
+
+    /// [`Camera::project_with_jacobians`] without allocating once `d_px_d_params` has grown:
+    /// returns the pixel and d px / d point, and writes d px / d params into `d_px_d_params`
+    /// (resized to 2 x num_params, column-major: entry (row, param) at `2 * param + row`).
+    /// Same code and numbers as the allocating method. On error the buffer's contents are
+    /// unspecified.
+    pub fn project_with_jacobians_into(
+        &self,
+        p_in_cam: &Vector3<f64>,
+        d_px_d_params: &mut Vec<f64>,
+    ) -> Result<(Vector2<f64>, Matrix2x3<f64>)> {
+        let n = self.model.num_params();
+        let mut buf = std::mem::take(d_px_d_params);
+        buf.clear();
+        buf.resize(2 * n, 0.0);
+        let mut jac = DMatrix::from_vec(2, n, buf);
+        let result = self.project_impl(p_in_cam, Some(&mut jac));
+        *d_px_d_params = jac.data.into();
+        let (px, d_px_d_point) = result?;
         if !d_px_d_params.iter().all(|v| v.is_finite()) {
             return Err(CameraError::OutsideValidRegion {
                 what: "parameter Jacobian is not finite".to_string(),
             });
         }
-        Ok(Projection {
-            px,
-            d_px_d_point,
-            d_px_d_params,
-        })
+        Ok((px, d_px_d_point))
     }
 
     fn project_impl(
@@ -509,6 +530,28 @@ mod tests {
                 }
                 println!("{}: worst {label} round trip {worst:.2e} px", cam.model);
                 assert!(worst < 1e-9, "{} {label}: {worst:e} px", cam.model);
+            }
+        }
+    }
+
+    #[test]
+    fn project_with_jacobians_into_equals_allocating() {
+        let mut rng = StdRng::seed_from_u64(29);
+        let mut buf = vec![7.0; 3]; // wrong size and stale values: must be overwritten
+        for cam in representative_cameras() {
+            for p in test_points(&cam, &mut rng) {
+                match (
+                    cam.project_with_jacobians(&p),
+                    cam.project_with_jacobians_into(&p, &mut buf),
+                ) {
+                    (Ok(a), Ok((px, d_point))) => {
+                        assert_eq!(a.px, px, "{:?}", cam.model);
+                        assert_eq!(a.d_px_d_point, d_point, "{:?}", cam.model);
+                        assert_eq!(a.d_px_d_params.as_slice(), &buf[..], "{:?}", cam.model);
+                    }
+                    (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string()),
+                    (a, b) => panic!("{:?}: {a:?} vs {b:?}", cam.model),
+                }
             }
         }
     }

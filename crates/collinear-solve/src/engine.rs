@@ -11,9 +11,11 @@
 //!
 //! `dRX/dr` is the exact derivative in the angle-axis components
 //! (`collinear_geom::rotate_point_with_jacobians`). Robust losses enter through the Triggs
-//! correction of [`crate::loss`]. Fixed parameters keep their slot but get a zero Jacobian
-//! column and a unit diagonal in the normal equations, so their step is exactly zero and
-//! every block keeps its fixed size (2x6 pose, 2x3 point, 2xn intrinsics).
+//! correction of [`crate::loss`]. Fixed pose and point parameters keep their slot but get a
+//! zero Jacobian column and a unit diagonal in the normal equations, so their step is exactly
+//! zero and those blocks keep their fixed size (2x6 pose, 2x3 point). Fixed intrinsics
+//! parameters are compacted out instead: an intrinsics block holds only its free parameters
+//! ([`Masks::intr_free`]; BAL's cx, cy cost nothing), so its Jacobian is 2 x (free count).
 //!
 //! Schur elimination (see [`crate::structure`]) with Marquardt damping
 //! `D = clamp(diag(J^T J), 1e-6, 1e32)`:
@@ -53,6 +55,37 @@ pub(crate) struct Masks {
     pub intr: Vec<Vec<bool>>,
     pub pose: Vec<[bool; 6]>,
     pub point: Vec<[bool; 3]>,
+    /// Per intrinsics block: the indices of its free parameters, increasing. These are the
+    /// columns of [`ObsEval::ji`] and the parameters of its camera block.
+    pub intr_free: Vec<Vec<usize>>,
+}
+
+impl Masks {
+    /// The fixed flags of `problem`.
+    pub fn new(problem: &Problem) -> Masks {
+        let intr: Vec<Vec<bool>> = problem.intrinsics.iter().map(|b| b.fixed.clone()).collect();
+        let intr_free = problem
+            .intrinsics
+            .iter()
+            .zip(&intr)
+            .map(|(b, m)| {
+                (0..b.camera.params.len())
+                    .filter(|&k| !m.get(k).copied().unwrap_or(true))
+                    .collect()
+            })
+            .collect();
+        Masks {
+            intr,
+            pose: problem.poses.iter().map(|b| b.fixed).collect(),
+            point: problem.points.iter().map(|b| b.fixed).collect(),
+            intr_free,
+        }
+    }
+
+    /// Position of intrinsics parameter `k` of block `i` in its compacted block.
+    pub fn intr_slot(&self, i: usize, k: usize) -> Option<usize> {
+        self.intr_free.get(i)?.binary_search(&k).ok()
+    }
 }
 
 /// Residual and Jacobians of one observation (corrected for the loss, fixed columns zero).
@@ -63,7 +96,8 @@ pub(crate) struct ObsEval {
     pub jpose: [f64; 12],
     /// 2x3 row-major: d e / d X.
     pub jpoint: [f64; 6],
-    /// 2xn row-major: d e / d k.
+    /// 2 x nf row-major: d e / d k over the free intrinsics parameters only
+    /// ([`Masks::intr_free`]), whatever `mask` says.
     pub ji: Vec<f64>,
     /// `0.5 rho(|e|^2)`.
     pub cost: f64,
@@ -100,6 +134,7 @@ fn eval_one(
     o: usize,
     jac: bool,
     mask: bool,
+    buf: &mut Vec<f64>,
     out: &mut ObsEval,
 ) -> Option<()> {
     let obs = problem.observations.get(o)?;
@@ -120,11 +155,8 @@ fn eval_one(
         out.cost = 0.5 * v.rho;
         return out.cost.is_finite().then_some(());
     }
-    let proj = cam.project_with_jacobians(&p_cam).ok()?;
-    let e = [
-        (proj.px.x - obs.px.x) * inv_sigma,
-        (proj.px.y - obs.px.y) * inv_sigma,
-    ];
+    let (px, d_px_d_point) = cam.project_with_jacobians_into(&p_cam, buf).ok()?;
+    let e = [(px.x - obs.px.x) * inv_sigma, (px.y - obs.px.y) * inv_sigma];
     let (rs, sqrt_d1, alpha, v) = correction(loss, &e, obs.sigma_px);
     let s = e[0] * e[0] + e[1] * e[1];
     // M = sqrt(rho') (I - alpha e e^T / s) applied to every Jacobian row pair.
@@ -139,7 +171,7 @@ fn eval_one(
             sqrt_d1 * (1.0 - k * e[1] * e[1]),
         ]
     };
-    let a = proj.d_px_d_point * inv_sigma;
+    let a = d_px_d_point * inv_sigma;
     let a = nalgebra::Matrix2::new(m[0], m[1], m[2], m[3]) * a;
     // d(R X)/dr = -[R X]x J_l(r), as collinear_geom::rotate_point_with_jacobians.
     let d_rx_dr = -skew(&rx) * left;
@@ -154,17 +186,17 @@ fn eval_one(
             out.jpoint[row * 3 + c] = if mask && xm[c] { 0.0 } else { d_x[(row, c)] };
         }
     }
-    let n = proj.d_px_d_params.ncols();
-    let im = masks.intr.get(obs.intrinsics)?;
+    // d px / d params is column-major 2 x n; keep the free columns only.
+    let cols = masks.intr_free.get(obs.intrinsics)?;
+    let n = cols.len();
     out.ji.resize(2 * n, 0.0);
-    for c in 0..n {
-        let fixed = mask && im.get(c).copied().unwrap_or(true);
+    for (c, &col) in cols.iter().enumerate() {
         let (j0, j1) = (
-            proj.d_px_d_params[(0, c)] * inv_sigma,
-            proj.d_px_d_params[(1, c)] * inv_sigma,
+            buf.get(2 * col)? * inv_sigma,
+            buf.get(2 * col + 1)? * inv_sigma,
         );
-        out.ji[c] = if fixed { 0.0 } else { m[0] * j0 + m[1] * j1 };
-        out.ji[n + c] = if fixed { 0.0 } else { m[2] * j0 + m[3] * j1 };
+        out.ji[c] = m[0] * j0 + m[1] * j1;
+        out.ji[n + c] = m[2] * j0 + m[3] * j1;
     }
     out.e = [rs * e[0], rs * e[1]];
     out.sq = s;
@@ -193,11 +225,14 @@ pub(crate) fn evaluate(
     let failed: Option<usize> = out
         .par_iter_mut()
         .enumerate()
-        .filter_map(|(o, ev)| {
-            eval_one(problem, state, masks, loss, &rotations, o, jac, mask, ev)
-                .is_none()
-                .then_some(o)
+        .map_init(Vec::new, |buf, (o, ev)| {
+            eval_one(
+                problem, state, masks, loss, &rotations, o, jac, mask, buf, ev,
+            )
+            .is_none()
+            .then_some(o)
         })
+        .flatten()
         .min();
     if let Some(o) = failed {
         return Err(o);
@@ -252,6 +287,16 @@ pub(crate) fn for_each_prior(
     }
 }
 
+/// Whether parameter `k` of camera block `id` (compacted numbering) is pinned in the reduced
+/// system: fixed pose parameters are; intrinsics blocks hold free parameters only.
+pub(crate) fn is_pinned(masks: &Masks, id: BlockId, k: usize) -> bool {
+    match id {
+        BlockId::Intrinsics(_) => false,
+        _ => is_fixed(masks, id, k),
+    }
+}
+
+/// Whether parameter `k` of block `id` (full numbering) is fixed.
 pub(crate) fn is_fixed(masks: &Masks, id: BlockId, k: usize) -> bool {
     match id {
         BlockId::Intrinsics(i) => masks
@@ -484,8 +529,8 @@ impl Schur {
                 }
             }
             BlockId::Intrinsics(i) => {
-                if let Some(Some(b)) = st.intr_cb.get(i) {
-                    cam_prior[*b].push((k, r, w));
+                if let (Some(Some(b)), Some(slot)) = (st.intr_cb.get(i), masks.intr_slot(i, k)) {
+                    cam_prior[*b].push((slot, r, w));
                 }
             }
         });
@@ -680,7 +725,7 @@ impl Schur {
                     gc[k] += wt * r;
                 }
                 for k in 0..n1 {
-                    if is_fixed(masks, cb.id, k) {
+                    if is_pinned(masks, cb.id, k) {
                         for c in 0..n1 {
                             row[k * n1 + c] = 0.0;
                             row[c * n1 + k] = 0.0;

@@ -53,6 +53,7 @@ pub use summary::{correlation, Chi2Test, Covariance, IterationLog, Summary, Term
 
 #[doc(hidden)]
 pub mod testing {
-    //! Hooks for the crate's own tests: one reduced-system step with a chosen solver.
-    pub use crate::solver::{debug_linearization, debug_step};
+    //! Hooks for the crate's own tests: the linearization, one reduced-system step with a
+    //! chosen solver, and a solve with the row-major Schur assembly forced.
+    pub use crate::solver::{debug_linearization, debug_step, solve_row_major};
 }

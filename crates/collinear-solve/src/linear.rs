@@ -6,7 +6,10 @@
 //!   block storage to it) is built once; faer's supernodal symbolic analysis (AMD ordering)
 //!   is computed once and only the numeric factorisation is repeated each iteration.
 //! - PCG: conjugate gradients on S with the block-Jacobi ("Schur-Jacobi") preconditioner
-//!   `M = blockdiag(S_bb)^-1`, stopping at `|S x - rhs| <= tol |rhs|`.
+//!   `M = blockdiag(S_bb)^-1`, stopping at `|S x - rhs| <= tol |rhs|`. The product `S x` runs
+//!   in parallel over a fixed number of block-row ranges (balanced by storage, chosen from the
+//!   problem only), each into its own copy of the result; the copies are summed in range
+//!   order, so the iterates do not depend on the thread count.
 //!
 //! faer is wrapped here only, since its API changes between 0.x releases.
 
@@ -15,6 +18,7 @@ use faer::sparse::linalg::solvers::{Llt as SparseLlt, SymbolicLlt};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Mat, Side};
 use nalgebra::DMatrix;
+use rayon::prelude::*;
 
 use crate::structure::Structure;
 
@@ -123,10 +127,70 @@ fn dense_from_rows(st: &Structure, rows: &[Vec<f64>]) -> Mat<f64> {
     m
 }
 
-/// `y = S x` from the upper block rows.
-fn matvec(st: &Structure, rows: &[Vec<f64>], x: &[f64], y: &mut [f64]) {
+/// Block-row ranges of the parallel `S x`: at most this many.
+const MATVEC_CHUNKS: usize = 8;
+
+/// Boundaries of at most [`MATVEC_CHUNKS`] consecutive block-row ranges with about equal
+/// storage (a function of the structure only).
+fn matvec_bounds(st: &Structure) -> Vec<usize> {
+    let total: usize = st.row_len.iter().sum();
+    let nb = st.row_len.len();
+    let chunks = MATVEC_CHUNKS.min(nb).max(1);
+    let mut bounds = vec![0];
+    let mut acc = 0;
+    for (b, &l) in st.row_len.iter().enumerate() {
+        acc += l;
+        let k = bounds.len();
+        if k < chunks && acc * chunks >= total * k {
+            bounds.push(b + 1);
+        }
+    }
+    if bounds.last() != Some(&nb) {
+        bounds.push(nb);
+    }
+    bounds
+}
+
+/// `y = S x` in parallel: each range of block rows `bounds[c]..bounds[c + 1]` writes its
+/// upper and mirrored lower products into `part[c]`, then the parts are summed in order.
+fn matvec_par(
+    st: &Structure,
+    rows: &[Vec<f64>],
+    x: &[f64],
+    y: &mut [f64],
+    bounds: &[usize],
+    part: &mut [f64],
+) {
+    let n = y.len();
+    if n == 0 {
+        return;
+    }
+    part.par_chunks_mut(n)
+        .zip(bounds.par_windows(2))
+        .for_each(|(p, w)| matvec_rows(st, rows, w[0]..w[1], x, p));
+    let nparts = bounds.len().saturating_sub(1);
+    y.par_chunks_mut(256).enumerate().for_each(|(c, yc)| {
+        let base = c * 256;
+        for (i, v) in yc.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for k in 0..nparts {
+                acc += part[k * n + base + i];
+            }
+            *v = acc;
+        }
+    });
+}
+
+/// `y = sum over block rows b1 in range of (S_b1 x + mirrored lower part)`.
+fn matvec_rows(
+    st: &Structure,
+    rows: &[Vec<f64>],
+    range: std::ops::Range<usize>,
+    x: &[f64],
+    y: &mut [f64],
+) {
     y.fill(0.0);
-    for (b1, row) in rows.iter().enumerate() {
+    for (b1, row) in rows.iter().enumerate().take(range.end).skip(range.start) {
         let (o1, n1) = (st.blocks[b1].offset, st.blocks[b1].size);
         for rb in &st.rows[b1] {
             let (o2, n2) = (st.blocks[rb.b2].offset, st.blocks[rb.b2].size);
@@ -191,8 +255,10 @@ fn pcg(
     if norm_b == 0.0 {
         return Ok(SolveInfo::default());
     }
+    let bounds = matvec_bounds(st);
+    let mut part = vec![0.0; n * bounds.len().saturating_sub(1)];
     for it in 0..max_iter {
-        matvec(st, rows, &p, &mut q);
+        matvec_par(st, rows, &p, &mut q, &bounds, &mut part);
         let pq = dot(&p, &q);
         if !(pq > 0.0) {
             return Err("PCG: the reduced camera matrix is not positive definite".into());
@@ -301,5 +367,69 @@ impl ReducedSolver {
             }
         }
         Ok(DMatrix::from_fn(n, cols.len(), |i, j| b[(i, j)]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::structure::ObsRef;
+
+    /// The parallel product equals the dense one, for every thread count alike.
+    #[test]
+    fn parallel_matvec_equals_dense_product() {
+        // 3 intrinsics blocks (sizes 3, 2, 4), 12 poses, 30 points seen by 3 poses each.
+        let obs: Vec<ObsRef> = (0..30)
+            .flat_map(|j| {
+                (0..3).map(move |k| ObsRef {
+                    intrinsics: (j + k) % 3,
+                    pose: (j * 5 + k * 7) % 12,
+                    point: j,
+                })
+            })
+            .collect();
+        let st = Structure::new(&[3, 2, 4], &[true; 3], &[true; 12], &[true; 30], &obs, true);
+        let mut v = 0.37f64;
+        let mut next = || {
+            v = (v * 9301.0 + 49297.0) % 233280.0 / 233280.0;
+            v - 0.5
+        };
+        let rows: Vec<Vec<f64>> = st
+            .row_len
+            .iter()
+            .map(|&l| (0..l).map(|_| next()).collect())
+            .collect();
+        // Symmetric diagonal blocks, as in S.
+        let mut rows = rows;
+        for (b, row) in rows.iter_mut().enumerate() {
+            let n = st.blocks[b].size;
+            for r in 0..n {
+                for c in 0..r {
+                    row[r * n + c] = row[c * n + r];
+                }
+            }
+        }
+        let n = st.num_cam_params;
+        let x: Vec<f64> = (0..n).map(|_| next()).collect();
+        let dense = dense_from_rows(&st, &rows);
+        let bounds = matvec_bounds(&st);
+        assert!(bounds.len() > 2, "{bounds:?}");
+        let mut results = Vec::new();
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut y = vec![0.0; n];
+            let mut part = vec![0.0; n * (bounds.len() - 1)];
+            pool.install(|| matvec_par(&st, &rows, &x, &mut y, &bounds, &mut part));
+            for i in 0..n {
+                let want: f64 = (0..n).map(|k| dense[(i, k)] * x[k]).sum();
+                assert!((y[i] - want).abs() < 1e-12, "{i}: {} vs {want}", y[i]);
+            }
+            results.push(y);
+        }
+        assert_eq!(results[0], results[1]);
+        assert_eq!(results[0], results[2]);
     }
 }

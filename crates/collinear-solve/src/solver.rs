@@ -56,7 +56,22 @@ pub fn solve(problem: &mut Problem, options: &SolverOptions) -> Result<Summary> 
             option: "threads",
             reason: format!("cannot start the thread pool: {e}"),
         })?;
-    pool.install(|| solve_in_pool(problem, options))
+    pool.install(|| solve_in_pool(problem, options, true))
+}
+
+/// [`solve`] with the row-major Schur assembly forced (the path of large reduced systems).
+/// For tests.
+pub fn solve_row_major(problem: &mut Problem, options: &SolverOptions) -> Result<Summary> {
+    options.validate()?;
+    problem.validate()?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(options.threads)
+        .build()
+        .map_err(|e| SolveError::InvalidOption {
+            option: "threads",
+            reason: format!("cannot start the thread pool: {e}"),
+        })?;
+    pool.install(|| solve_in_pool(problem, options, false))
 }
 
 fn initial_state(problem: &Problem) -> State {
@@ -319,6 +334,20 @@ fn check_gauge(
     })
 }
 
+/// The block layout: intrinsics blocks of their free parameters, poses of 6, free points.
+fn structure(masks: &Masks, obs_refs: &[ObsRef], allow_point_major: bool) -> Structure {
+    let intr_sizes: Vec<usize> = masks.intr_free.iter().map(|f| f.len()).collect();
+    let any_free = |m: &[bool]| m.iter().any(|f| !f);
+    Structure::new(
+        &intr_sizes,
+        &intr_sizes.iter().map(|&n| n > 0).collect::<Vec<_>>(),
+        &masks.pose.iter().map(|m| any_free(m)).collect::<Vec<_>>(),
+        &masks.point.iter().map(|m| any_free(m)).collect::<Vec<_>>(),
+        obs_refs,
+        allow_point_major,
+    )
+}
+
 struct Stepper<'a> {
     problem: &'a Problem,
     st: Structure,
@@ -341,9 +370,16 @@ impl Stepper<'_> {
                     }
                 }
                 BlockId::Intrinsics(i) => {
+                    let cols = self
+                        .masks
+                        .intr_free
+                        .get(i)
+                        .map_or(&[][..], |c| c.as_slice());
                     if let Some(c) = out.cameras.get_mut(i) {
-                        for (v, x) in c.params.iter_mut().zip(d) {
-                            *v += x;
+                        for (&col, x) in cols.iter().zip(d) {
+                            if let Some(v) = c.params.get_mut(col) {
+                                *v += x;
+                            }
                         }
                     }
                 }
@@ -432,9 +468,8 @@ impl Stepper<'_> {
                     .and_then(|j| dp.get(j))
                     .map(|d| d[k]),
                 BlockId::Pose(i) => block_dx(st.pose_cb.get(i)).and_then(|d| d.get(k).copied()),
-                BlockId::Intrinsics(i) => {
-                    block_dx(st.intr_cb.get(i)).and_then(|d| d.get(k).copied())
-                }
+                BlockId::Intrinsics(i) => block_dx(st.intr_cb.get(i))
+                    .and_then(|d| d.get(self.masks.intr_slot(i, k)?).copied()),
             };
             jdx2 += (w * d.unwrap_or(0.0)).powi(2);
         });
@@ -445,7 +480,11 @@ impl Stepper<'_> {
 /// Smallest damping while iterating in the free gauge (Ceres: `1 / max_trust_region_radius`).
 const FREE_GAUGE_MIN_LAMBDA: f64 = 1e-16;
 
-fn solve_in_pool(problem: &mut Problem, options: &SolverOptions) -> Result<Summary> {
+fn solve_in_pool(
+    problem: &mut Problem,
+    options: &SolverOptions,
+    allow_point_major: bool,
+) -> Result<Summary> {
     let t_start = Instant::now();
     let mut warnings = Vec::new();
     let undetermined = problem.undetermined_blocks();
@@ -468,11 +507,7 @@ fn solve_in_pool(problem: &mut Problem, options: &SolverOptions) -> Result<Summa
         });
     }
     let mut state = initial_state(problem);
-    let masks = Masks {
-        intr: problem.intrinsics.iter().map(|b| b.fixed.clone()).collect(),
-        pose: problem.poses.iter().map(|b| b.fixed).collect(),
-        point: problem.points.iter().map(|b| b.fixed).collect(),
-    };
+    let masks = Masks::new(problem);
     let initial_points = state.points.clone();
     let mut datum_masks: Option<Masks> = None;
     match options.datum {
@@ -527,19 +562,7 @@ fn solve_in_pool(problem: &mut Problem, options: &SolverOptions) -> Result<Summa
             point: o.point,
         })
         .collect();
-    let intr_sizes: Vec<usize> = problem
-        .intrinsics
-        .iter()
-        .map(|b| b.camera.params.len())
-        .collect();
-    let any_free = |m: &[bool]| m.iter().any(|f| !f);
-    let st = Structure::new(
-        &intr_sizes,
-        &masks.intr.iter().map(|m| any_free(m)).collect::<Vec<_>>(),
-        &masks.pose.iter().map(|m| any_free(m)).collect::<Vec<_>>(),
-        &masks.point.iter().map(|m| any_free(m)).collect::<Vec<_>>(),
-        &obs_refs,
-    );
+    let st = structure(&masks, &obs_refs, allow_point_major);
     let kind = match options.linear_solver {
         LinearSolverKind::Auto if st.num_cam_params <= options.dense_max_camera_params => {
             LinearSolverKind::DenseSchur
@@ -920,7 +943,18 @@ fn covariance(
     if req.intrinsics {
         for (i, b) in st.intr_cb.iter().enumerate() {
             if let Some(b) = b {
-                out.intrinsics[i] = Some(clean(block(*b, *b), BlockId::Intrinsics(i)));
+                // The block holds the free parameters only: expand to all of them, zero rows
+                // and columns for the fixed ones.
+                let compact = block(*b, *b);
+                let cols = &sp.masks.intr_free[i];
+                let n = sp.problem.intrinsics[i].camera.params.len();
+                let mut full = DMatrix::zeros(n, n);
+                for (r, &fr) in cols.iter().enumerate() {
+                    for (c, &fc) in cols.iter().enumerate() {
+                        full[(fr, fc)] = compact[(r, c)];
+                    }
+                }
+                out.intrinsics[i] = Some(clean(full, BlockId::Intrinsics(i)));
             }
         }
     }
@@ -992,11 +1026,7 @@ pub fn debug_linearization(
 ) -> Result<(nalgebra::DVector<f64>, DMatrix<f64>, f64)> {
     problem.validate()?;
     let state = initial_state(problem);
-    let masks = Masks {
-        intr: problem.intrinsics.iter().map(|b| b.fixed.clone()).collect(),
-        pose: problem.poses.iter().map(|b| b.fixed).collect(),
-        point: problem.points.iter().map(|b| b.fixed).collect(),
-    };
+    let masks = Masks::new(problem);
     let mut evals = vec![ObsEval::default(); problem.observations.len()];
     let cost = evaluate(problem, &state, &masks, loss, true, true, &mut evals).map_err(|o| {
         SolveError::InvalidInput {
@@ -1010,7 +1040,8 @@ pub fn debug_linearization(
     let mut res = nalgebra::DVector::zeros(m);
     let mut jac = DMatrix::zeros(m, n);
     for (k, (ev, o)) in evals.iter().zip(&problem.observations).enumerate() {
-        let ni = ev.ji.len() / 2;
+        let cols = &masks.intr_free[o.intrinsics];
+        let ni = cols.len();
         for r in 0..2 {
             res[2 * k + r] = ev.e[r];
             for c in 0..6 {
@@ -1019,8 +1050,8 @@ pub fn debug_linearization(
             for c in 0..3 {
                 jac[(2 * k + r, ox[o.point] + c)] = ev.jpoint[r * 3 + c];
             }
-            for c in 0..ni {
-                jac[(2 * k + r, oi[o.intrinsics] + c)] = ev.ji[r * ni + c];
+            for (c, &col) in cols.iter().enumerate() {
+                jac[(2 * k + r, oi[o.intrinsics] + col)] = ev.ji[r * ni + c];
             }
         }
     }
@@ -1050,11 +1081,7 @@ pub fn debug_step(
 ) -> Result<nalgebra::DVector<f64>> {
     problem.validate()?;
     let state = initial_state(problem);
-    let masks = Masks {
-        intr: problem.intrinsics.iter().map(|b| b.fixed.clone()).collect(),
-        pose: problem.poses.iter().map(|b| b.fixed).collect(),
-        point: problem.points.iter().map(|b| b.fixed).collect(),
-    };
+    let masks = Masks::new(problem);
     let obs_refs: Vec<ObsRef> = problem
         .observations
         .iter()
@@ -1064,19 +1091,7 @@ pub fn debug_step(
             point: o.point,
         })
         .collect();
-    let intr_sizes: Vec<usize> = problem
-        .intrinsics
-        .iter()
-        .map(|b| b.camera.params.len())
-        .collect();
-    let any_free = |m: &[bool]| m.iter().any(|f| !f);
-    let st = Structure::new(
-        &intr_sizes,
-        &masks.intr.iter().map(|m| any_free(m)).collect::<Vec<_>>(),
-        &masks.pose.iter().map(|m| any_free(m)).collect::<Vec<_>>(),
-        &masks.point.iter().map(|m| any_free(m)).collect::<Vec<_>>(),
-        &obs_refs,
-    );
+    let st = structure(&masks, &obs_refs, true);
     let mut linear = match options.linear_solver {
         LinearSolverKind::SparseSchur => ReducedSolver::Sparse(Box::new(
             SparseSchurSolver::new(&st).map_err(SolveError::LinearSolver)?,
@@ -1114,13 +1129,13 @@ pub fn debug_step(
     let (oi, op, ox, n) = full_layout(problem);
     let mut out = nalgebra::DVector::zeros(n);
     for cb in &st.blocks {
-        let base = match cb.id {
-            BlockId::Intrinsics(i) => oi[i],
-            BlockId::Pose(i) => op[i],
-            BlockId::Point(i) => ox[i],
-        };
         for k in 0..cb.size {
-            out[base + k] = dc[cb.offset + k];
+            let full = match cb.id {
+                BlockId::Intrinsics(i) => oi[i] + masks.intr_free[i][k],
+                BlockId::Pose(i) => op[i] + k,
+                BlockId::Point(i) => ox[i] + k,
+            };
+            out[full] = dc[cb.offset + k];
         }
     }
     for (j, &i) in st.free_points.iter().enumerate() {

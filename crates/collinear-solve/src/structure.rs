@@ -19,8 +19,6 @@
 //! added in range order, so that each point's W and Y are read once per iteration and the
 //! result still does not depend on the thread count.
 
-use std::collections::BTreeMap;
-
 use crate::error::BlockId;
 
 /// A camera-side block of the reduced system.
@@ -29,7 +27,8 @@ pub(crate) struct CamBlock {
     pub id: BlockId,
     /// Offset of its first parameter in the camera-side vector.
     pub offset: usize,
-    /// Number of parameters (fixed ones included: they are pinned, not removed).
+    /// Number of parameters: all six of a pose (fixed ones are pinned, not removed), the
+    /// free ones of an intrinsics block (fixed ones are compacted out).
     pub size: usize,
 }
 
@@ -145,14 +144,25 @@ pub(crate) struct ObsRef {
     pub point: usize,
 }
 
+/// The offset of block `b2` in a row of S (`row` sorted by `b2`).
+fn row_offset(row: &[RowBlock], b2: usize) -> Option<usize> {
+    row.binary_search_by_key(&b2, |rb| rb.b2)
+        .ok()
+        .and_then(|i| row.get(i))
+        .map(|rb| rb.off)
+}
+
 impl Structure {
+    /// `intr_sizes[i]`: parameters of intrinsics block i in the reduced system;
     /// `intr_free[i]`, `pose_free[i]`, `point_free[i]`: whether the block has a free parameter.
+    /// `allow_point_major`: false forces the row-major Schur assembly (tests).
     pub fn new(
         intr_sizes: &[usize],
         intr_free: &[bool],
         pose_free: &[bool],
         point_free: &[bool],
         obs: &[ObsRef],
+        allow_point_major: bool,
     ) -> Structure {
         let mut blocks = Vec::new();
         let mut offset = 0;
@@ -242,36 +252,43 @@ impl Structure {
         for (i, inc) in incidences.iter().enumerate() {
             block_inc_l[inc.block].push(i);
         }
-        // Row patterns of S.
-        let mut row_maps: Vec<BTreeMap<usize, usize>> = vec![BTreeMap::new(); nb];
-        for (b, m) in row_maps.iter_mut().enumerate() {
-            m.insert(b, 0);
-        }
-        for o in obs {
-            if let [Some(a), Some(b)] = cb_of(o) {
-                row_maps[a.min(b)].insert(a.max(b), 0);
-            }
-        }
-        for incs in &point_inc_l {
-            for &i1 in incs {
-                for &i2 in incs {
-                    let (b1, b2) = (incidences[i1].block, incidences[i2].block);
-                    if b2 >= b1 {
-                        row_maps[b1].insert(b2, 0);
+        // Row patterns of S: row b1 holds b2 >= b1 when an observation or a point links them.
+        // One pass per row with a marker array (no global set of pairs).
+        let mut mark = vec![usize::MAX; nb];
+        let mut rows = Vec::with_capacity(nb);
+        let mut row_len = Vec::with_capacity(nb);
+        let block_obs = Csr::from_lists(block_obs_l);
+        let block_inc = Csr::from_lists(block_inc_l);
+        let point_inc = Csr::from_lists(point_inc_l);
+        for b1 in 0..nb {
+            let mut cols = vec![b1];
+            mark[b1] = b1;
+            for &k in block_obs.get(b1) {
+                if let Some(o) = obs.get(k) {
+                    for b2 in cb_of(o).into_iter().flatten() {
+                        if b2 > b1 && mark[b2] != b1 {
+                            mark[b2] = b1;
+                            cols.push(b2);
+                        }
                     }
                 }
             }
-        }
-        let mut rows = Vec::with_capacity(nb);
-        let mut row_len = Vec::with_capacity(nb);
-        for (b1, m) in row_maps.iter_mut().enumerate() {
+            for &i1 in block_inc.get(b1) {
+                for &i2 in point_inc.get(incidences[i1].point) {
+                    let b2 = incidences[i2].block;
+                    if b2 > b1 && mark[b2] != b1 {
+                        mark[b2] = b1;
+                        cols.push(b2);
+                    }
+                }
+            }
+            cols.sort_unstable();
             let n1 = blocks[b1].size;
             let mut off = 0;
-            let mut row = Vec::with_capacity(m.len());
-            for (b2, slot) in m.iter_mut() {
-                *slot = off;
-                row.push(RowBlock { b2: *b2, off });
-                off += n1 * blocks[*b2].size;
+            let mut row = Vec::with_capacity(cols.len());
+            for b2 in cols {
+                row.push(RowBlock { b2, off });
+                off += n1 * blocks[b2].size;
             }
             rows.push(row);
             row_len.push(off);
@@ -279,13 +296,14 @@ impl Structure {
         let obs_pair_off = obs
             .iter()
             .map(|o| match cb_of(o) {
-                [Some(a), Some(b)] => row_maps[a.min(b)].get(&a.max(b)).copied(),
+                [Some(a), Some(b)] => row_offset(&rows[a.min(b)], a.max(b)),
                 _ => None,
             })
             .collect();
         let s_len: usize = row_len.iter().sum();
         let chunks = (POINT_MAJOR_BUDGET / s_len.max(1)).min(POINT_MAJOR_MAX_CHUNKS);
-        let point_major = (chunks >= POINT_MAJOR_MIN_CHUNKS
+        let point_major = (allow_point_major
+            && chunks >= POINT_MAJOR_MIN_CHUNKS
             && nb * nb <= POINT_MAJOR_MAX_PAIRS
             && !free_points.is_empty())
         .then(|| {
@@ -306,14 +324,16 @@ impl Structure {
                 pair_off,
             }
         });
+        // Row-major terms, per row in point order (block_inc is in point order, one incidence
+        // per block and point).
         let mut terms_l = vec![Vec::new(); if point_major.is_some() { 0 } else { nb }];
-        for incs in point_inc_l.iter().filter(|_| point_major.is_none()) {
-            for &i1 in incs {
-                for &i2 in incs {
-                    let (b1, b2) = (incidences[i1].block, incidences[i2].block);
+        for (b1, terms) in terms_l.iter_mut().enumerate() {
+            for &i1 in block_inc.get(b1) {
+                for &i2 in point_inc.get(incidences[i1].point) {
+                    let b2 = incidences[i2].block;
                     if b2 >= b1 {
-                        if let Some(&off) = row_maps[b1].get(&b2) {
-                            terms_l[b1].push(SchurTerm {
+                        if let Some(off) = row_offset(&rows[b1], b2) {
+                            terms.push(SchurTerm {
                                 inc1: i1,
                                 inc2: i2,
                                 off,
@@ -332,12 +352,12 @@ impl Structure {
             point_fp,
             free_points,
             point_obs: Csr::from_lists(point_obs_l),
-            point_inc: Csr::from_lists(point_inc_l),
+            point_inc,
             incidences,
             w_len,
             obs_inc,
-            block_obs: Csr::from_lists(block_obs_l),
-            block_inc: Csr::from_lists(block_inc_l),
+            block_obs,
+            block_inc,
             rows,
             row_len,
             obs_pair_off,

@@ -433,6 +433,53 @@ fn thread_count_does_not_change_the_result() {
     }
 }
 
+/// The row-major Schur assembly (used when S is too large for point-major copies) gives the
+/// same solution as the point-major one, with fixed intrinsics compacted out and a robust loss.
+#[test]
+fn row_major_assembly_matches_point_major() {
+    let s = scene(6, 40, 0.5, 12);
+    let mut runs = Vec::new();
+    for row_major in [false, true] {
+        for kind in [
+            LinearSolverKind::SparseSchur,
+            LinearSolverKind::IterativeSchur,
+        ] {
+            let mut p = s.start.clone();
+            p.intrinsics[0].fixed[1] = true;
+            p.intrinsics[0].fixed[2] = true;
+            minimal_datum(&mut p);
+            let o = SolverOptions {
+                threads: 2,
+                linear_solver: kind,
+                loss: Loss::Huber(1.0),
+                pcg_tolerance: 1e-12,
+                ..Default::default()
+            };
+            let summary = if row_major {
+                collinear_solve::testing::solve_row_major(&mut p, &o).unwrap()
+            } else {
+                solve(&mut p, &o).unwrap()
+            };
+            assert!(summary.termination.converged(), "{}", summary.full_report());
+            runs.push((summary.final_cost, p.intrinsics[0].camera.params.clone()));
+        }
+    }
+    for r in &runs[1..] {
+        assert!(
+            (r.0 - runs[0].0).abs() <= 1e-9 * runs[0].0,
+            "{} vs {}",
+            r.0,
+            runs[0].0
+        );
+        for (a, b) in r.1.iter().zip(&runs[0].1) {
+            assert!((a - b).abs() <= 1e-7 * a.abs().max(1.0), "{a} vs {b}");
+        }
+    }
+    // Pinned intrinsics stay exactly where they were.
+    assert_eq!(runs[0].1[1], s.start.intrinsics[0].camera.params[1]);
+    assert_eq!(runs[0].1[2], s.start.intrinsics[0].camera.params[2]);
+}
+
 /// All three linear solvers converge to the same solution.
 #[test]
 fn linear_solvers_agree_on_the_solution() {
