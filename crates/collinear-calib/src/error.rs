@@ -13,6 +13,14 @@ pub enum CalibError {
     Undetermined(String),
     #[error("invalid input: {0}")]
     InvalidInput(String),
+    #[error(
+        "too many outliers: data snooping rejected {rejected} of {total} observations; {hint}"
+    )]
+    TooManyOutliers {
+        rejected: usize,
+        total: usize,
+        hint: String,
+    },
     #[error(transparent)]
     Geom(#[from] collinear_geom::GeomError),
     #[error(transparent)]

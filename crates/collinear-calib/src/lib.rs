@@ -7,6 +7,9 @@
 //! [`calibrate_planar`] runs the two in a line. Each stage takes and returns plain data.
 //! [`calibrate_opencv`] is the drop-in for `cv::calibrateCamera`: OpenCV's model, flags
 //! ([`OpenCvFlags`]), unweighted cost and reported statistics.
+//! [`calibrate_psc`] is photogrammetric self-calibration: a robust first stage, data snooping
+//! that removes and lists gross errors, and model selection over candidate lens models with
+//! the table of what was tried ([`ModelTrial`]).
 
 // Library code returns typed errors; a panic on user input is a bug.
 #![cfg_attr(
@@ -19,6 +22,7 @@ mod error;
 mod init;
 mod opencv;
 mod problem;
+mod psc;
 mod refine;
 mod zhang;
 
@@ -27,6 +31,10 @@ pub use error::{CalibError, Result};
 pub use init::{camera_from_pinhole, initialise_planar, PlanarInit};
 pub use opencv::{
     calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,
+};
+pub use psc::{
+    calibrate_psc, ModelTrial, PscCalibration, PscOptions, RadialBin, RejectedObservation,
+    SnoopingTest,
 };
 pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOptions};
 pub use zhang::{focal_from_homographies, intrinsics_from_homographies, pose_from_homography};

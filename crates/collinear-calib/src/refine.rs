@@ -146,7 +146,7 @@ pub(crate) fn refine_core(
         Weighting::PerObservation { default_sigma_px } => default_sigma_px,
         Weighting::Unit => 1.0,
     };
-    let (image_of_pose, poses, mut resolved) =
+    let (image_of_pose, poses, mut resolved, _) =
         resolve_observations(observations, target, initial_poses, default_sigma_px);
     if let Weighting::Unit = setup.weighting {
         for obs in &mut resolved {
@@ -234,16 +234,26 @@ pub(crate) fn refine_core(
     })
 }
 
-/// Observations of initialised images whose ids are in the target, numbered by pose.
+/// Image index (into the observation set) and point id of each resolved observation.
+pub(crate) type ObservationKey = (usize, u32);
+
+/// Observations of initialised images whose ids are in the target, numbered by pose, with the
+/// key of each (same order).
 fn resolve_observations(
     observations: &ObservationSet,
     target: &TargetField,
     initial_poses: &[Option<Rigid3>],
     default_sigma_px: f64,
-) -> (Vec<usize>, Vec<Rigid3>, Vec<Observation>) {
+) -> (
+    Vec<usize>,
+    Vec<Rigid3>,
+    Vec<Observation>,
+    Vec<ObservationKey>,
+) {
     let mut image_of_pose = Vec::new();
     let mut poses = Vec::new();
     let mut resolved = Vec::new();
+    let mut keys = Vec::new();
     for (image_index, image) in observations.images.iter().enumerate() {
         let Some(Some(pose)) = initial_poses.get(image_index) else {
             continue;
@@ -259,10 +269,66 @@ fn resolve_observations(
                     px: Vector2::new(obs.u, obs.v),
                     sigma_px: obs.sigma_px.unwrap_or(default_sigma_px),
                 });
+                keys.push((image_index, obs.id));
             }
         }
     }
-    (image_of_pose, poses, resolved)
+    (image_of_pose, poses, resolved, keys)
+}
+
+/// The weighted problem linearised at a calibration: what data snooping and the residual
+/// analyses of [`crate::psc`] need, per observation in the order of the residual vector.
+pub(crate) struct Linearisation {
+    pub keys: Vec<ObservationKey>,
+    /// Measured pixel of each observation.
+    pub observed_px: Vec<Vector2<f64>>,
+    /// Standard deviation the residuals were divided by, pixels.
+    pub sigma_px: Vec<f64>,
+    /// (projected - observed) / sigma, u then v per observation (NaN where a point does not
+    /// project).
+    pub residuals: nalgebra::DVector<f64>,
+    /// d residuals / d state (free intrinsics, then 6 per posed image) when asked for.
+    pub jacobian: Option<DMatrix<f64>>,
+}
+
+/// Residuals (and the Jacobian) of the same problem [`refine_core`] solves, evaluated at
+/// `calibration`'s camera and poses with `free_intrinsics` as the intrinsic unknowns.
+pub(crate) fn linearise(
+    observations: &ObservationSet,
+    target: &TargetField,
+    calibration: &Calibration,
+    free_intrinsics: &[usize],
+    default_sigma_px: f64,
+    with_jacobian: bool,
+) -> Result<Linearisation> {
+    let (_, poses, resolved, keys) = resolve_observations(
+        observations,
+        target,
+        &calibration.cam_from_target,
+        default_sigma_px,
+    );
+    let problem = CalibrationProblem {
+        camera: &calibration.camera,
+        free_intrinsics: free_intrinsics.to_vec(),
+        fx_from_fy: None,
+        num_poses: poses.len(),
+        observations: &resolved,
+    };
+    let (m, n) = (
+        collinear_geom::LeastSquaresProblem::num_residuals(&problem),
+        collinear_geom::LeastSquaresProblem::num_params(&problem),
+    );
+    let x = problem.pack(&calibration.camera, &poses);
+    let mut residuals = nalgebra::DVector::zeros(m);
+    let mut jacobian = with_jacobian.then(|| DMatrix::zeros(m, n));
+    collinear_geom::LeastSquaresProblem::evaluate(&problem, &x, &mut residuals, jacobian.as_mut())?;
+    Ok(Linearisation {
+        keys,
+        observed_px: resolved.iter().map(|o| o.px).collect(),
+        sigma_px: resolved.iter().map(|o| o.sigma_px).collect(),
+        residuals,
+        jacobian,
+    })
 }
 
 /// Standard deviations and correlations of the intrinsics from the normal matrix.

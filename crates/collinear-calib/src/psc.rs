@@ -1,0 +1,938 @@
+//! Photogrammetric self-calibration ("psc"): robust estimation, data snooping and model
+//! selection on a planar target, in three stages.
+//!
+//! Notation: observation k is a 2-D pixel measurement with a priori standard deviation
+//! sigma_k (its own `sigma_px`, else [`PscOptions::sigma_px`], else 1 px). The problem is the
+//! one [`crate::refine_calibration`] solves; its normalised residual is
+//! r_k = (projected - observed) / sigma_k (2-vector), the normalised Jacobian is J, N = J^T J,
+//! m = 2 K residuals for K points, n unknowns (free intrinsics + 6 per image).
+//!
+//! 1. Robust stage (IRLS). Each iteration gives point k a weight w_k from its normalised residual
+//!    length e_k = |r_k| / s and solves the weighted problem with sigma_k / sqrt(w_k), i.e. the
+//!    residual and Jacobian rows multiplied by sqrt(w_k) (the same problem code). The scale s is
+//!    re-estimated every iteration from the median: for a 2-D Gaussian |r| / s is Rayleigh with
+//!    median sqrt(2 ln 2), so s = median|r_k| / sqrt(2 ln 2) * sqrt(m / (m - n)), the last factor
+//!    undoing the average shrinking of residuals by the fit. First one unweighted solution, then
+//!    Huber weights (w = 1 for e <= 2.5, else 2.5 / e: convex, so it cannot jump to a wrong
+//!    minimum), then Tukey's biweight (w = (1 - (e/5)^2)^2 for e < 5, else 0), which gives
+//!    gross errors no weight at all, so they no longer bias the solution. The stage's
+//!    a posteriori sigma0 is the plain sigma0^2 = sum |r_k|^2 / (2 K_in - n) over the K_in points
+//!    Tukey kept (e < 5; truncating a chi-square(2) there loses a fraction e^-12.5 of its mass).
+//! 2. Data snooping (Baarda). Unweighted least squares again, from the robust solution. The
+//!    cofactor matrix of the normalised residuals is Qvv = I - J N^-1 J^T (that is
+//!    P^-1 - A (A^T P A)^-1 A^T in the normalised system, P = I). Each point is tested with the
+//!    2-dof statistic T_k = r_k^T Qvv_k^-1 r_k / s0^2 ~ chi-square(2), Qvv_k the 2 x 2 diagonal block
+//!    of point k: a gross error of a corner has an arbitrary direction, so both coordinates are
+//!    tested together. chi-square(2) has the closed-form quantile c = -2 ln(alpha) (13.8 for
+//!    alpha = 0.001). s0 = 1 when the a priori sigmas are asserted ([`PscOptions::sigma_px`] set:
+//!    Baarda's test); otherwise s0 is the robust stage's sigma0 (the "tau test" variant, because
+//!    a default 1 px says nothing about the real noise). The point with the largest T_k > c is
+//!    removed, the adjustment repeated, until no T_k exceeds c. Points with a redundancy block
+//!    det(Qvv_k) ~ 0 cannot be tested and are skipped. Every rejection is listed.
+//! 3. Model selection, on the cleaned observations. Every candidate lens model is adjusted and
+//!    reported ([`ModelTrial`]): sigma0, redundancy, BIC = m ln(r^T r / m) + n ln m (the Gaussian
+//!    likelihood with the variance factor estimated, so the value does not depend on the
+//!    a priori sigma), t = value / sigma of each additional parameter, the largest |correlation|
+//!    of the intrinsics, and the binned radial residual test: the radial component of the pixel
+//!    residuals (observed - projected, along the direction from the principal point) is binned by
+//!    radial distance into equal-count bins; a bin mean beyond `radial_factor` standard errors
+//!    (the bin's sample standard deviation / sqrt(count)) is a systematic radial error, i.e. a
+//!    too small radial model (paper 001's identification loop). A candidate is *acceptable* when
+//!    it passes the radial test and every group of its additional parameters is significant
+//!    (max |t| > `t_critical` in the group; K_i are single groups, P1 P2 one group, B1 B2 one
+//!    group, likewise OpenCV's p, s and tau groups). The rule: among the acceptable candidates the
+//!    one with the smallest BIC; if none is acceptable, the smallest BIC overall, and the reason
+//!    says so.
+//!
+//! Snooping uses the largest candidate (or [`PscOptions::cleaning_model`]): a too small model
+//! leaves systematic residuals at the image corners, which the test would take for gross errors.
+
+use collinear_camera::{Camera, LensModel};
+use collinear_geom::transform::Rigid3;
+use collinear_geom::LmOptions;
+use collinear_io::{ObservationSet, TargetField};
+use nalgebra::{DMatrix, Matrix2, Vector2};
+
+use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
+use crate::{initialise_planar, CalibError, Calibration, Result};
+
+/// Settings of [`calibrate_psc`].
+#[derive(Clone, Debug)]
+pub struct PscOptions {
+    /// Lens models to try, smallest first (the "added terms" of a trial are those not in the
+    /// previous candidate). Default: Brown K1; K1 K2; K1..K3; K1 K2 + P; K1..K3 + P;
+    /// K1..K3 + P + B.
+    pub candidates: Vec<LensModel>,
+    /// Model used for the robust stage and data snooping; `None`: the candidate with the most
+    /// parameters.
+    pub cleaning_model: Option<LensModel>,
+    /// A priori standard deviation of observations without their own, pixels. `Some`: the
+    /// sigmas are asserted and snooping is Baarda's test; `None`: 1 px is used as a relative
+    /// weight and snooping is the tau test with the robust stage's sigma0.
+    pub sigma_px: Option<f64>,
+    /// Run the robust (IRLS) stage; off, snooping starts from the plain least-squares solution.
+    pub robust: bool,
+    /// Huber iterations after the first unweighted solution.
+    pub huber_iterations: usize,
+    /// Tukey biweight iterations after the Huber ones.
+    pub tukey_iterations: usize,
+    /// Run data snooping; off, no observation is rejected.
+    pub snooping: bool,
+    /// Significance level of the per-point snooping test (chi-square, 2 dof).
+    pub alpha: f64,
+    /// Largest fraction of the observations snooping may reject before giving up with
+    /// [`CalibError::TooManyOutliers`].
+    pub max_rejected_fraction: f64,
+    /// |t| = |value / sigma| above which an additional parameter is significant.
+    pub t_critical: f64,
+    /// Number of equal-count radial-distance bins of the radial residual test.
+    pub radial_bins: usize,
+    /// A bin mean beyond this many standard errors fails the radial test.
+    pub radial_factor: f64,
+    pub lm: LmOptions,
+}
+
+impl Default for PscOptions {
+    fn default() -> Self {
+        let brown = |radial, decentering, affinity| LensModel::Brown {
+            radial,
+            decentering,
+            affinity,
+        };
+        PscOptions {
+            candidates: vec![
+                brown(1, false, false),
+                brown(2, false, false),
+                brown(3, false, false),
+                brown(2, true, false),
+                brown(3, true, false),
+                brown(3, true, true),
+            ],
+            cleaning_model: None,
+            sigma_px: None,
+            robust: true,
+            huber_iterations: 3,
+            tukey_iterations: 3,
+            snooping: true,
+            alpha: 1e-3,
+            max_rejected_fraction: 0.2,
+            t_critical: 3.0,
+            radial_bins: 10,
+            radial_factor: 3.0,
+            lm: LmOptions::default(),
+        }
+    }
+}
+
+impl PscOptions {
+    fn validate(&self) -> Result<()> {
+        let bad = |what: &str| Err(CalibError::InvalidInput(format!("PscOptions: {what}")));
+        if self.candidates.is_empty() {
+            return bad("no candidate lens models");
+        }
+        if let Some(s) = self.sigma_px {
+            if !(s.is_finite() && s > 0.0) {
+                return bad("sigma_px must be positive");
+            }
+        }
+        if !(self.alpha > 0.0 && self.alpha < 1.0) {
+            return bad("alpha must be in (0, 1)");
+        }
+        if !(self.max_rejected_fraction >= 0.0 && self.max_rejected_fraction < 1.0) {
+            return bad("max_rejected_fraction must be in [0, 1)");
+        }
+        if !(self.t_critical.is_finite() && self.t_critical > 0.0) {
+            return bad("t_critical must be positive");
+        }
+        if self.radial_bins == 0 || !(self.radial_factor.is_finite() && self.radial_factor > 0.0) {
+            return bad("radial_bins must be >= 1 and radial_factor positive");
+        }
+        Ok(())
+    }
+}
+
+/// Which reference standard deviation the snooping test used.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SnoopingTest {
+    /// Baarda's data snooping: the a priori sigmas (s0 = 1).
+    Baarda,
+    /// The tau-test variant: s0 = the robust stage's a posteriori sigma0.
+    Tau,
+}
+
+/// An observation removed by data snooping.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RejectedObservation {
+    /// Image name and index in the observation set.
+    pub image: String,
+    pub image_index: usize,
+    /// Target point id.
+    pub id: u32,
+    /// Observed - projected, pixels, at the adjustment that rejected it.
+    pub residual_px: [f64; 2],
+    /// Test statistic T = r^T Qvv^-1 r / s0^2 (chi-square, 2 dof).
+    pub test_value: f64,
+    /// 1-based snooping round (one rejection per round).
+    pub round: usize,
+}
+
+/// One bin of the radial residual test.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RadialBin {
+    /// Radial distance range from the principal point, pixels.
+    pub r_min_px: f64,
+    pub r_max_px: f64,
+    pub count: usize,
+    /// Mean radial residual (observed - projected, positive outwards), pixels.
+    pub mean_px: f64,
+    /// Standard error of the mean, pixels.
+    pub std_error_px: f64,
+}
+
+impl RadialBin {
+    /// |mean| / standard error (infinite for a non-zero mean with zero spread).
+    pub fn ratio(&self) -> f64 {
+        if self.std_error_px > 0.0 {
+            self.mean_px.abs() / self.std_error_px
+        } else if self.mean_px == 0.0 {
+            0.0
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+/// The adjustment of one candidate model on the cleaned observations.
+#[derive(Clone, Debug)]
+pub struct ModelTrial {
+    pub model: LensModel,
+    /// Number of intrinsic parameters.
+    pub num_intrinsics: usize,
+    /// `None` when the adjustment failed (then `note` says why and the rest is empty).
+    pub sigma0: Option<f64>,
+    pub redundancy: usize,
+    pub rms_px: f64,
+    /// m ln(r^T r / m) + n ln m (see the module header); smaller is better.
+    pub bic: f64,
+    /// (name, value / sigma) of every additional parameter (beyond focal length and principal
+    /// point), model order.
+    pub t_values: Vec<(String, f64)>,
+    /// Parameters not in the previous candidate.
+    pub added_terms: Vec<String>,
+    /// Whether every group of additional parameters is significant.
+    pub terms_significant: bool,
+    /// Largest |correlation| between two intrinsics: (name, name, rho).
+    pub max_correlation: Option<(String, String, f64)>,
+    pub radial_bins: Vec<RadialBin>,
+    pub radial_test_passed: bool,
+    /// Passes the radial test and all its term groups are significant.
+    pub acceptable: bool,
+    /// Why it is (not) acceptable, in words.
+    pub note: String,
+}
+
+/// Result of [`calibrate_psc`].
+#[derive(Clone, Debug)]
+pub struct PscCalibration {
+    /// The chosen model adjusted on the cleaned observations.
+    pub calibration: Calibration,
+    /// Every candidate tried, in [`PscOptions::candidates`] order.
+    pub model_table: Vec<ModelTrial>,
+    /// Index of the chosen trial in `model_table`.
+    pub chosen: usize,
+    pub chosen_reason: String,
+    /// Observations removed by snooping, in rejection order.
+    pub rejected: Vec<RejectedObservation>,
+    /// A posteriori sigma0 of the robust stage (relative to the a priori sigmas).
+    pub robust_stage_sigma0: f64,
+    pub snooping_test: SnoopingTest,
+    /// Critical value of T used by snooping, -2 ln(alpha).
+    pub critical_value: f64,
+    /// The cleaning model and its calibration after snooping.
+    pub cleaning_model: LensModel,
+    pub cleaned: Calibration,
+    /// Observations used by the model trials (all that resolve against the target, minus the
+    /// rejected).
+    pub num_observations: usize,
+}
+
+/// Photogrammetric self-calibration of camera 0 of `observations` on the planar `target`:
+/// robust stage, data snooping, model selection (see the module documentation).
+pub fn calibrate_psc(
+    observations: &ObservationSet,
+    target: &TargetField,
+    options: &PscOptions,
+) -> Result<PscCalibration> {
+    options.validate()?;
+    let cleaning_model = match options.cleaning_model {
+        Some(m) => m,
+        None => options
+            .candidates
+            .iter()
+            .copied()
+            .max_by_key(LensModel::num_params)
+            .ok_or_else(|| CalibError::InvalidInput("no candidate lens models".into()))?,
+    };
+    let base = with_explicit_sigmas(observations, options.sigma_px.unwrap_or(1.0));
+    let init = initialise_planar(&base, target, 0, cleaning_model)?;
+    let all_free: Vec<usize> = (0..cleaning_model.num_params()).collect();
+    let lm = &options.lm;
+
+    let robust = robust_stage(&base, target, init.camera, &init.cam_from_target, options)?;
+    let (snooping_test, s0) = match options.sigma_px {
+        Some(_) => (SnoopingTest::Baarda, 1.0),
+        None => (SnoopingTest::Tau, robust.sigma0),
+    };
+    let critical_value = -2.0 * options.alpha.ln();
+    let (cleaned_set, cleaned, rejected) = if options.snooping {
+        snoop(
+            &base,
+            target,
+            robust.calibration,
+            s0,
+            critical_value,
+            options,
+        )?
+    } else {
+        let c = refine(&base, target, &robust.calibration, &all_free, lm)?;
+        (base.clone(), c, Vec::new())
+    };
+    let num_observations = linearise(&cleaned_set, target, &cleaned, &[], 1.0, false)?
+        .keys
+        .len();
+
+    let mut model_table = Vec::with_capacity(options.candidates.len());
+    let mut fits: Vec<Option<Calibration>> = Vec::with_capacity(options.candidates.len());
+    for (i, &model) in options.candidates.iter().enumerate() {
+        let previous = i.checked_sub(1).map(|p| options.candidates[p]);
+        let (trial, fit) = try_model(&cleaned_set, target, &cleaned, model, previous, options);
+        model_table.push(trial);
+        fits.push(fit);
+    }
+    let (chosen, chosen_reason) = choose(&model_table, options)?;
+    let calibration = fits
+        .get_mut(chosen)
+        .and_then(Option::take)
+        .ok_or_else(|| CalibError::Undetermined("no candidate model could be adjusted".into()))?;
+    Ok(PscCalibration {
+        calibration,
+        model_table,
+        chosen,
+        chosen_reason,
+        rejected,
+        robust_stage_sigma0: robust.sigma0,
+        snooping_test,
+        critical_value,
+        cleaning_model,
+        cleaned,
+        num_observations,
+    })
+}
+
+/// A copy of the observations where every point carries its a priori sigma explicitly, so that
+/// IRLS can scale it and snooping can drop points without changing anyone's weight.
+fn with_explicit_sigmas(observations: &ObservationSet, default_sigma_px: f64) -> ObservationSet {
+    let mut out = observations.clone();
+    for image in &mut out.images {
+        for p in &mut image.points {
+            p.sigma_px = Some(p.sigma_px.unwrap_or(default_sigma_px));
+        }
+    }
+    out
+}
+
+/// Unweighted (a priori sigmas) refinement with every intrinsic free, from `start`.
+fn refine(
+    observations: &ObservationSet,
+    target: &TargetField,
+    start: &Calibration,
+    free: &[usize],
+    lm: &LmOptions,
+) -> Result<Calibration> {
+    refine_from(
+        observations,
+        target,
+        start.camera.clone(),
+        &start.cam_from_target,
+        free,
+        lm,
+    )
+}
+
+fn refine_from(
+    observations: &ObservationSet,
+    target: &TargetField,
+    camera: Camera,
+    poses: &[Option<Rigid3>],
+    free: &[usize],
+    lm: &LmOptions,
+) -> Result<Calibration> {
+    let setup = RefineSetup {
+        free_intrinsics: free.to_vec(),
+        fx_from_fy: None,
+        // Every point carries an explicit sigma (see `with_explicit_sigmas`).
+        weighting: Weighting::PerObservation {
+            default_sigma_px: 1.0,
+        },
+        lm,
+    };
+    Ok(refine_core(observations, target, camera, poses, &setup)?.calibration)
+}
+
+struct RobustStage {
+    calibration: Calibration,
+    sigma0: f64,
+}
+
+/// Huber's and Tukey's thresholds on e = |r| / s (see the module header).
+const HUBER_C: f64 = 2.5;
+const TUKEY_C: f64 = 5.0;
+
+fn robust_stage(
+    base: &ObservationSet,
+    target: &TargetField,
+    camera: Camera,
+    poses: &[Option<Rigid3>],
+    options: &PscOptions,
+) -> Result<RobustStage> {
+    let free: Vec<usize> = (0..camera.model.num_params()).collect();
+    let mut calibration = refine_from(base, target, camera, poses, &free, &options.lm)?;
+    let n = free.len() + 6 * calibration.cam_from_target.iter().flatten().count();
+    if options.robust {
+        let schedule = std::iter::repeat_n(false, options.huber_iterations)
+            .chain(std::iter::repeat_n(true, options.tukey_iterations));
+        for tukey in schedule {
+            let lin = linearise(base, target, &calibration, &[], 1.0, false)?;
+            let lengths = point_lengths(&lin);
+            let s = robust_scale(&lengths, n)?;
+            let weights: Vec<f64> = lengths
+                .iter()
+                .map(|&l| {
+                    let e = l / s;
+                    match (tukey, l.is_finite()) {
+                        (_, false) => 0.0,
+                        (false, true) if e <= HUBER_C => 1.0,
+                        (false, true) => HUBER_C / e,
+                        (true, true) if e < TUKEY_C => (1.0 - (e / TUKEY_C).powi(2)).powi(2),
+                        (true, true) => 0.0,
+                    }
+                })
+                .collect();
+            let weighted = reweighted(base, &lin, &weights);
+            calibration = refine(&weighted, target, &calibration, &free, &options.lm)?;
+        }
+    }
+    // sigma0 over the points Tukey keeps at the final solution (all when not robust).
+    let lin = linearise(base, target, &calibration, &[], 1.0, false)?;
+    let lengths = point_lengths(&lin);
+    let s = robust_scale(&lengths, n)?;
+    let kept: Vec<f64> = lengths
+        .iter()
+        .copied()
+        .filter(|&l| l.is_finite() && (!options.robust || l < TUKEY_C * s))
+        .collect();
+    let dof = (2 * kept.len()).saturating_sub(n);
+    if dof == 0 {
+        return Err(too_few_points(kept.len(), n));
+    }
+    let sigma0 = (kept.iter().map(|l| l * l).sum::<f64>() / dof as f64).sqrt();
+    if !(sigma0.is_finite() && sigma0 > 0.0) {
+        return Err(CalibError::Undetermined(
+            "the residuals of the robust stage are zero or not finite: the observations are exact or corrupt".into(),
+        ));
+    }
+    Ok(RobustStage {
+        calibration,
+        sigma0,
+    })
+}
+
+fn too_few_points(points: usize, unknowns: usize) -> CalibError {
+    CalibError::Undetermined(format!(
+        "{points} usable points give {} residuals for {unknowns} unknowns; add images or points",
+        2 * points
+    ))
+}
+
+/// |r_k| of each point (normalised units; NaN where it does not project).
+fn point_lengths(lin: &Linearisation) -> Vec<f64> {
+    (0..lin.keys.len())
+        .map(|k| Vector2::new(lin.residuals[2 * k], lin.residuals[2 * k + 1]).norm())
+        .collect()
+}
+
+/// Median-based scale of normalised 2-D residual lengths, corrected for the fit's average
+/// redundancy (module header).
+fn robust_scale(lengths: &[f64], num_unknowns: usize) -> Result<f64> {
+    let mut finite: Vec<f64> = lengths.iter().copied().filter(|l| l.is_finite()).collect();
+    let m = 2 * finite.len();
+    if m <= num_unknowns {
+        return Err(too_few_points(finite.len(), num_unknowns));
+    }
+    finite.sort_by(f64::total_cmp);
+    let mid = finite.len() / 2;
+    let median = if finite.len() % 2 == 0 {
+        0.5 * (finite[mid - 1] + finite[mid])
+    } else {
+        finite[mid]
+    };
+    let s = median / (2.0 * std::f64::consts::LN_2).sqrt()
+        * (m as f64 / (m - num_unknowns) as f64).sqrt();
+    if s.is_finite() && s > 0.0 {
+        Ok(s)
+    } else {
+        Err(CalibError::Undetermined(
+            "the residuals are all zero: nothing to estimate a noise level from".into(),
+        ))
+    }
+}
+
+/// `base` with each linearised point's sigma divided by sqrt(weight) (IRLS: the residual and
+/// Jacobian rows scale by sqrt(w)). A zero weight becomes a tiny one so that the point stays in
+/// the problem's bookkeeping without influencing it.
+fn reweighted(base: &ObservationSet, lin: &Linearisation, weights: &[f64]) -> ObservationSet {
+    let mut out = base.clone();
+    let mut index = std::collections::HashMap::with_capacity(lin.keys.len());
+    for (k, key) in lin.keys.iter().enumerate() {
+        index.insert(*key, k);
+    }
+    for (image_index, image) in out.images.iter_mut().enumerate() {
+        for p in &mut image.points {
+            if let Some(&k) = index.get(&(image_index, p.id)) {
+                let w = weights.get(k).copied().unwrap_or(1.0).max(1e-12);
+                p.sigma_px = Some(lin.sigma_px[k] / w.sqrt());
+            }
+        }
+    }
+    out
+}
+
+/// Baarda's iterative data snooping, one rejection per round (module header).
+fn snoop(
+    base: &ObservationSet,
+    target: &TargetField,
+    start: Calibration,
+    s0: f64,
+    critical_value: f64,
+    options: &PscOptions,
+) -> Result<(ObservationSet, Calibration, Vec<RejectedObservation>)> {
+    let free: Vec<usize> = (0..start.camera.model.num_params()).collect();
+    let mut working = base.clone();
+    let total = linearise(&working, target, &start, &[], 1.0, false)?
+        .keys
+        .len();
+    let max_rejections = (options.max_rejected_fraction * total as f64).floor() as usize;
+    let mut calibration = start;
+    let mut rejected = Vec::new();
+    loop {
+        calibration = refine(&working, target, &calibration, &free, &options.lm)?;
+        let lin = linearise(&working, target, &calibration, &free, 1.0, true)?;
+        let Some((k, t)) = largest_test_value(&lin, s0)? else {
+            break;
+        };
+        if t <= critical_value {
+            break;
+        }
+        if rejected.len() >= max_rejections {
+            return Err(CalibError::TooManyOutliers {
+                rejected: rejected.len() + 1,
+                total,
+                hint: format!(
+                    "more than {:.0}% of the observations fail the test: check the point ids against the target, the lens model, and the a priori sigma ({})",
+                    100.0 * options.max_rejected_fraction,
+                    match options.sigma_px {
+                        Some(s) => format!("{s} px"),
+                        None => "the tau test's robust estimate".into(),
+                    }
+                ),
+            });
+        }
+        let (image_index, id) = lin.keys[k];
+        let sigma = lin.sigma_px[k];
+        rejected.push(RejectedObservation {
+            image: working.images[image_index].name.clone(),
+            image_index,
+            id,
+            residual_px: [
+                -lin.residuals[2 * k] * sigma,
+                -lin.residuals[2 * k + 1] * sigma,
+            ],
+            test_value: t,
+            round: rejected.len() + 1,
+        });
+        // Ids are unique per image, so removing by id removes exactly this observation.
+        working.images[image_index].points.retain(|p| p.id != id);
+    }
+    Ok((working, calibration, rejected))
+}
+
+/// The point with the largest snooping statistic T_k = r_k^T Qvv_k^-1 r_k / s0^2, with
+/// Qvv_k = I - J_k N^-1 J_k^T; `None` when no point can be tested.
+fn largest_test_value(lin: &Linearisation, s0: f64) -> Result<Option<(usize, f64)>> {
+    let j = lin
+        .jacobian
+        .as_ref()
+        .ok_or_else(|| CalibError::InvalidInput("snooping needs the Jacobian".into()))?;
+    let normal = j.tr_mul(j);
+    let inverse = normal.cholesky().map(|c| c.inverse()).ok_or_else(|| {
+        CalibError::Undetermined(
+            "the normal matrix is singular during data snooping: too few points remain in some image"
+                .into(),
+        )
+    })?;
+    // Rows of J N^-1, dotted with rows of J: the diagonal blocks of J N^-1 J^T.
+    let jn: DMatrix<f64> = j * &inverse;
+    let mut best: Option<(usize, f64)> = None;
+    for k in 0..lin.keys.len() {
+        let (ru, rv) = (lin.residuals[2 * k], lin.residuals[2 * k + 1]);
+        if !(ru.is_finite() && rv.is_finite()) {
+            continue;
+        }
+        let (a, b) = (2 * k, 2 * k + 1);
+        let h = |p: usize, q: usize| jn.row(p).dot(&j.row(q));
+        let q = Matrix2::new(1.0 - h(a, a), -h(a, b), -h(b, a), 1.0 - h(b, b));
+        // An observation with (almost) no redundancy cannot be checked by the others.
+        if q.determinant() < 1e-8 {
+            continue;
+        }
+        let Some(q_inv) = q.try_inverse() else {
+            continue;
+        };
+        let r = Vector2::new(ru, rv);
+        let t = r.dot(&(q_inv * r)) / (s0 * s0);
+        if best.is_none_or(|(_, bt)| t > bt) {
+            best = Some((k, t));
+        }
+    }
+    Ok(best)
+}
+
+/// Starting camera of `model` from a calibration of another model: same-named parameters,
+/// the principal distance for focal lengths, Brown's K_i for OpenCV's k_i and P1 = p2,
+/// P2 = p1 (see collinear-camera's brown module); everything else zero.
+fn transfer(from: &Camera, model: LensModel) -> Result<Camera> {
+    let names = from.model.param_names();
+    let get = |name: &str| {
+        names
+            .iter()
+            .position(|n| *n == name)
+            .and_then(|i| from.params.get(i).copied())
+    };
+    let focal_indices = from.model.focal_indices();
+    let focal = focal_indices
+        .iter()
+        .filter_map(|&i| from.params.get(i))
+        .sum::<f64>()
+        / focal_indices.len().max(1) as f64;
+    let alias = |name: &str| -> Option<&'static str> {
+        Some(match name {
+            "K1" => "k1",
+            "K2" => "k2",
+            "K3" => "k3",
+            "k1" => "K1",
+            "k2" => "K2",
+            "k3" => "K3",
+            "P1" => "p2",
+            "P2" => "p1",
+            "p1" => "P2",
+            "p2" => "P1",
+            _ => return None,
+        })
+    };
+    let params = model
+        .param_names()
+        .iter()
+        .map(|&name| match name {
+            "c" | "fx" | "fy" => get(name).unwrap_or(focal),
+            _ => get(name)
+                .or_else(|| alias(name).and_then(get))
+                .unwrap_or(0.0),
+        })
+        .collect();
+    Ok(Camera::new(model, params, from.image_size)?)
+}
+
+/// Adjusts one candidate on the cleaned observations and fills its row of the table.
+fn try_model(
+    cleaned_set: &ObservationSet,
+    target: &TargetField,
+    cleaned: &Calibration,
+    model: LensModel,
+    previous: Option<LensModel>,
+    options: &PscOptions,
+) -> (ModelTrial, Option<Calibration>) {
+    let names = model.param_names();
+    let added_terms: Vec<String> = names
+        .iter()
+        .filter(|n| previous.is_none_or(|p| !p.param_names().contains(n)))
+        .map(|n| n.to_string())
+        .collect();
+    let mut trial = ModelTrial {
+        model,
+        num_intrinsics: names.len(),
+        sigma0: None,
+        redundancy: 0,
+        rms_px: 0.0,
+        bic: f64::INFINITY,
+        t_values: Vec::new(),
+        added_terms,
+        terms_significant: false,
+        max_correlation: None,
+        radial_bins: Vec::new(),
+        radial_test_passed: false,
+        acceptable: false,
+        note: String::new(),
+    };
+    let free: Vec<usize> = (0..names.len()).collect();
+    let fit = transfer(&cleaned.camera, model).and_then(|camera| {
+        refine_from(
+            cleaned_set,
+            target,
+            camera,
+            &cleaned.cam_from_target,
+            &free,
+            &options.lm,
+        )
+    });
+    let fit = match fit {
+        Ok(f) => f,
+        Err(e) => {
+            trial.note = format!("adjustment failed: {e}");
+            return (trial, None);
+        }
+    };
+    let lin = match linearise(cleaned_set, target, &fit, &[], 1.0, false) {
+        Ok(l) => l,
+        Err(e) => {
+            trial.note = format!("residuals failed: {e}");
+            return (trial, None);
+        }
+    };
+    let m = lin.residuals.len() as f64;
+    let n = m - fit.redundancy as f64;
+    let rss = 2.0 * fit.final_cost;
+    trial.bic = m * (rss / m).ln() + n * m.ln();
+    trial.sigma0 = Some(fit.sigma0);
+    trial.redundancy = fit.redundancy;
+    trial.rms_px = fit.rms_px;
+
+    let extra = model.distortion_indices();
+    trial.t_values = extra
+        .iter()
+        .map(|&i| {
+            let t = fit.camera.params[i] / fit.param_sigmas[i];
+            (names[i].to_string(), if t.is_finite() { t } else { 0.0 })
+        })
+        .collect();
+    let groups = term_groups(&trial.t_values);
+    let weak: Vec<String> = groups
+        .iter()
+        .filter(|(_, t)| *t <= options.t_critical)
+        .map(|(g, t)| format!("{g} insignificant (max |t| = {t:.1})"))
+        .collect();
+    trial.terms_significant = weak.is_empty();
+
+    let mut best: Option<(usize, usize, f64)> = None;
+    for a in 0..names.len() {
+        for b in a + 1..names.len() {
+            let rho = fit.correlations[(a, b)];
+            if rho.is_finite() && best.is_none_or(|(_, _, r)| rho.abs() > r.abs()) {
+                best = Some((a, b, rho));
+            }
+        }
+    }
+    trial.max_correlation = best.map(|(a, b, r)| (names[a].to_string(), names[b].to_string(), r));
+
+    trial.radial_bins = radial_bins(&fit, &lin, options.radial_bins);
+    let worst = trial
+        .radial_bins
+        .iter()
+        .enumerate()
+        .map(|(i, b)| (i, b.ratio()))
+        .max_by(|x, y| x.1.total_cmp(&y.1));
+    trial.radial_test_passed = worst.is_none_or(|(_, r)| r <= options.radial_factor);
+    trial.acceptable = trial.radial_test_passed && trial.terms_significant;
+    let mut notes = Vec::new();
+    if let Some((i, r)) = worst {
+        let bin = &trial.radial_bins[i];
+        notes.push(format!(
+            "radial test {}: worst bin {}-{} px mean {:+.3} px = {r:.1} SE",
+            if trial.radial_test_passed {
+                "passed"
+            } else {
+                "FAILED"
+            },
+            bin.r_min_px.round(),
+            bin.r_max_px.round(),
+            bin.mean_px
+        ));
+    }
+    if weak.is_empty() {
+        let min_t = groups.iter().map(|(_, t)| *t).fold(f64::INFINITY, f64::min);
+        if min_t.is_finite() {
+            notes.push(format!(
+                "all term groups significant (min max|t| = {min_t:.1})"
+            ));
+        }
+    } else {
+        notes.extend(weak);
+    }
+    trial.note = notes.join("; ");
+    (trial, Some(fit))
+}
+
+/// (group name, max |t|) of the additional parameters: K/k terms singly, P/p, B, s and tau as
+/// groups (a decentering pair is one physical effect, whose orientation splits it between
+/// the two).
+fn term_groups(t_values: &[(String, f64)]) -> Vec<(String, f64)> {
+    let mut groups: Vec<(String, f64)> = Vec::new();
+    for (name, t) in t_values {
+        let group = match name.as_str() {
+            "P1" | "P2" => "P1,P2".to_string(),
+            "B1" | "B2" => "B1,B2".to_string(),
+            "p1" | "p2" => "p1,p2".to_string(),
+            "tau_x" | "tau_y" => "tau".to_string(),
+            n if n.starts_with('s') => "s1..s4".to_string(),
+            n => n.to_string(),
+        };
+        match groups.iter_mut().find(|(g, _)| *g == group) {
+            Some(entry) => entry.1 = entry.1.max(t.abs()),
+            None => groups.push((group, t.abs())),
+        }
+    }
+    groups
+}
+
+/// Radial components of the pixel residuals (observed - projected), in equal-count bins of
+/// radial distance from the principal point.
+fn radial_bins(fit: &Calibration, lin: &Linearisation, num_bins: usize) -> Vec<RadialBin> {
+    let pp_indices = fit.camera.model.principal_point_indices();
+    let pp = Vector2::new(
+        fit.camera.params[pp_indices[0]],
+        fit.camera.params[pp_indices[1]],
+    );
+    let mut samples: Vec<(f64, f64)> = (0..lin.keys.len())
+        .filter_map(|k| {
+            let v = -Vector2::new(lin.residuals[2 * k], lin.residuals[2 * k + 1]) * lin.sigma_px[k];
+            let d = lin.observed_px[k] - pp;
+            let rho = d.norm();
+            (v.x.is_finite() && v.y.is_finite() && rho > 1e-9).then(|| (rho, v.dot(&d) / rho))
+        })
+        .collect();
+    samples.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let per_bin = samples.len() / num_bins.max(1);
+    if per_bin < 2 {
+        return Vec::new();
+    }
+    (0..num_bins)
+        .map(|b| {
+            let end = if b + 1 == num_bins {
+                samples.len()
+            } else {
+                (b + 1) * per_bin
+            };
+            let bin = &samples[b * per_bin..end];
+            let count = bin.len() as f64;
+            let mean = bin.iter().map(|s| s.1).sum::<f64>() / count;
+            let var = bin.iter().map(|s| (s.1 - mean).powi(2)).sum::<f64>() / (count - 1.0);
+            RadialBin {
+                r_min_px: bin.first().map_or(0.0, |s| s.0),
+                r_max_px: bin.last().map_or(0.0, |s| s.0),
+                count: bin.len(),
+                mean_px: mean,
+                std_error_px: (var / count).sqrt(),
+            }
+        })
+        .collect()
+}
+
+/// The selection rule of the module header, and the reason in words.
+fn choose(table: &[ModelTrial], options: &PscOptions) -> Result<(usize, String)> {
+    let by_bic = |acceptable_only: bool| {
+        table
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.sigma0.is_some() && (!acceptable_only || t.acceptable))
+            .min_by(|a, b| a.1.bic.total_cmp(&b.1.bic))
+            .map(|(i, _)| i)
+    };
+    let others = |chosen: usize| {
+        table
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != chosen)
+            .map(|(_, t)| format!("{} ({})", t.model.name(), t.note))
+            .collect::<Vec<_>>()
+            .join("; ")
+    };
+    if let Some(i) = by_bic(true) {
+        let t = &table[i];
+        return Ok((
+            i,
+            format!(
+                "{}: smallest BIC ({:.1}) among the models that pass the binned radial residual test (|bin mean| <= {} SE) and whose every additional-parameter group is significant (|t| > {}); {}. Others: {}",
+                t.model.name(),
+                t.bic,
+                options.radial_factor,
+                options.t_critical,
+                t.note,
+                others(i)
+            ),
+        ));
+    }
+    let i = by_bic(false).ok_or_else(|| {
+        CalibError::Undetermined(format!(
+            "no candidate model could be adjusted: {}",
+            table
+                .iter()
+                .map(|t| format!("{}: {}", t.model.name(), t.note))
+                .collect::<Vec<_>>()
+                .join("; ")
+        ))
+    })?;
+    let t = &table[i];
+    Ok((
+        i,
+        format!(
+            "{}: NO candidate passes both the radial test and the significance test, so the smallest BIC ({:.1}) was taken; {}. Others: {}",
+            t.model.name(),
+            t.bic,
+            t.note,
+            others(i)
+        ),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chi_square_2_critical_value_is_closed_form() {
+        // P(chi2_2 > c) = exp(-c / 2).
+        let c: f64 = -2.0 * 1e-3f64.ln();
+        assert!((c - 13.8155).abs() < 1e-3);
+        assert!(((-c / 2.0).exp() - 1e-3).abs() < 1e-15);
+    }
+
+    #[test]
+    fn robust_scale_of_rayleigh_median_is_sigma() {
+        // A length equal to the Rayleigh median everywhere gives s = 1 before the redundancy
+        // correction (n = 0).
+        let l = vec![(2.0 * std::f64::consts::LN_2).sqrt(); 11];
+        assert!((robust_scale(&l, 0).unwrap() - 1.0).abs() < 1e-12);
+        assert!(robust_scale(&[0.0; 4], 0).is_err());
+        assert!(robust_scale(&[1.0; 2], 4).is_err());
+    }
+
+    #[test]
+    fn term_groups_pair_decentering() {
+        let t = vec![
+            ("K1".to_string(), 40.0),
+            ("P1".to_string(), 0.5),
+            ("P2".to_string(), -7.0),
+        ];
+        let g = term_groups(&t);
+        assert_eq!(g, vec![("K1".into(), 40.0), ("P1,P2".into(), 7.0)]);
+    }
+}

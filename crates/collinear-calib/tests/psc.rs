@@ -1,0 +1,304 @@
+//! Photogrammetric self-calibration (robust stage, data snooping, model selection) on simulated
+//! captures with known truth.
+
+use std::collections::HashSet;
+
+use collinear_calib::{calibrate_planar, calibrate_psc, CalibError, PscOptions, RefineOptions};
+use collinear_camera::{Camera, ImageSize, LensModel};
+use collinear_io::TargetGeometry;
+use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec, Simulation};
+
+fn brown(radial: u8, decentering: bool, affinity: bool) -> LensModel {
+    LensModel::Brown {
+        radial,
+        decentering,
+        affinity,
+    }
+}
+
+/// A Brown camera: c cx cy K1..Kn [P1 P2] [B1 B2] from the full list, zeros left out.
+fn camera(model: LensModel, k: [f64; 3], p: [f64; 2]) -> Camera {
+    let LensModel::Brown {
+        radial,
+        decentering,
+        affinity,
+    } = model
+    else {
+        panic!("a Brown model")
+    };
+    let mut params = vec![760.0, 652.0, 471.0];
+    params.extend(k.iter().take(usize::from(radial)));
+    if decentering {
+        params.extend(p);
+    }
+    if affinity {
+        params.extend([0.0, 0.0]);
+    }
+    Camera::new(
+        model,
+        params,
+        ImageSize {
+            width: 1280,
+            height: 960,
+        },
+    )
+    .unwrap()
+}
+
+fn simulate(truth: Camera, outliers: f64, num_images: usize, seed: u64) -> Simulation {
+    simulate_planar(&PlanarSpec {
+        camera: truth,
+        board: TargetGeometry::Chessboard {
+            cols: 9,
+            rows: 6,
+            square: 30.0,
+        },
+        units: "mm".into(),
+        warp: BoardWarp::default(),
+        num_images,
+        max_tilt_deg: 45.0,
+        rolls: true,
+        fill: (0.5, 0.8),
+        noise: NoiseSpec {
+            sigma_px: 0.3,
+            outlier_fraction: outliers,
+            ..NoiseSpec::default()
+        },
+        seed,
+    })
+    .unwrap()
+}
+
+const K3_TRUTH: [f64; 3] = [-0.2, 0.06, -0.02];
+const P_TRUTH: [f64; 2] = [1.2e-3, -8e-4];
+
+/// Value of parameter `name` of `camera` (0 when the model lacks it).
+fn param(camera: &Camera, name: &str) -> f64 {
+    camera
+        .model
+        .param_names()
+        .iter()
+        .position(|n| *n == name)
+        .map_or(0.0, |i| camera.params[i])
+}
+
+/// 4% gross errors (5 to 30 px, i.e. 17 to 100 sigma): snooping removes all of them, few good
+/// ones, and the cleaned solution is within 4 predicted sigmas of the truth; a plain refinement
+/// of the same data is not.
+#[test]
+fn snooping_removes_gross_errors_and_lists_them() {
+    let truth = camera(brown(3, true, false), K3_TRUTH, P_TRUTH);
+    let sim = simulate(truth.clone(), 0.04, 15, 31);
+    let num_obs = sim.observations.num_observations();
+    let outliers: HashSet<(String, u32)> = sim
+        .truth
+        .outliers
+        .iter()
+        .map(|o| (o.image.clone(), o.id))
+        .collect();
+    assert!(outliers.len() > 20, "{} outliers", outliers.len());
+    let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
+
+    // Every rejection names its image (consistently with the index) and a point id.
+    for r in &psc.rejected {
+        assert_eq!(sim.observations.images[r.image_index].name, r.image);
+        assert!(r.test_value > psc.critical_value);
+    }
+    let rejected: HashSet<(String, u32)> = psc
+        .rejected
+        .iter()
+        .map(|r| (r.image.clone(), r.id))
+        .collect();
+    let caught = outliers.intersection(&rejected).count();
+    let false_rejections = rejected.len() - caught;
+    // Gross errors of at least 5 px = 17 sigma are all detectable (minimal detectable error at
+    // alpha = 0.001, power 0.8, redundancy ~0.9: ~5 sigma).
+    assert_eq!(
+        caught,
+        outliers.len(),
+        "caught {caught} of {}",
+        outliers.len()
+    );
+    // alpha = 0.001 per point on ~800 good points: 0.8 false rejections expected; P(X >= 5)
+    // for Poisson(0.8) is 0.0014.
+    let expected_false = psc.num_observations as f64 * 1e-3;
+    assert!(
+        false_rejections <= 4,
+        "{false_rejections} false rejections (expected {expected_false:.1})"
+    );
+    eprintln!(
+        "{} observations, {} outliers simulated, {caught} caught, {false_rejections} false rejections (expected {expected_false:.2}), robust sigma0 {:.3}, test {:?} c = {:.2}",
+        num_obs,
+        outliers.len(),
+        psc.robust_stage_sigma0,
+        psc.snooping_test,
+        psc.critical_value
+    );
+    // Tau test: the robust stage's sigma0 estimates the 0.3 px noise (1 px a priori).
+    assert!((psc.robust_stage_sigma0 / 0.3 - 1.0).abs() < 0.1);
+
+    // The cleaned solution (the cleaning model brown-k3-p-b, truth B = 0) within 4 sigmas.
+    let cleaned = &psc.cleaned;
+    let names = cleaned.camera.model.param_names();
+    let mut worst_plain = 0.0f64;
+    let plain = calibrate_planar(
+        &sim.observations,
+        &sim.target,
+        cleaned.camera.model,
+        &RefineOptions::default(),
+    )
+    .unwrap();
+    for (i, name) in names.iter().enumerate() {
+        let sigma = cleaned.param_sigmas[i];
+        let err = cleaned.camera.params[i] - param(&truth, name);
+        assert!(
+            err.abs() < 4.0 * sigma,
+            "{name}: error {err}, sigma {sigma}"
+        );
+        worst_plain = worst_plain.max((plain.camera.params[i] - param(&truth, name)).abs() / sigma);
+    }
+    // Without robustness and snooping the errors are many clean sigmas: the check above would
+    // fail on the plain solution.
+    assert!(
+        worst_plain > 4.0,
+        "plain refinement: worst error {worst_plain} sigma"
+    );
+    eprintln!("plain refinement: worst error {worst_plain:.1} clean sigmas");
+
+    // The chosen model has the truth's terms, and its parameters are within 4 sigmas too.
+    let chosen = &psc.calibration;
+    assert_eq!(
+        chosen.camera.model,
+        brown(3, true, false),
+        "{}",
+        psc.chosen_reason
+    );
+    for (i, name) in chosen.camera.model.param_names().iter().enumerate() {
+        let err = chosen.camera.params[i] - param(&truth, name);
+        assert!(err.abs() < 4.0 * chosen.param_sigmas[i], "{name}: {err}");
+    }
+    print_table(&psc);
+}
+
+fn print_table(psc: &collinear_calib::PscCalibration) {
+    eprintln!("model           n  sigma0  redund     BIC    radial  signif  max|rho|");
+    for t in &psc.model_table {
+        eprintln!(
+            "{:14} {:2} {:7.4} {:7} {:9.1} {:>7} {:>7}  {}  | {}",
+            t.model.name(),
+            t.num_intrinsics,
+            t.sigma0.unwrap_or(f64::NAN),
+            t.redundancy,
+            t.bic,
+            if t.radial_test_passed { "pass" } else { "FAIL" },
+            if t.terms_significant { "yes" } else { "no" },
+            t.max_correlation
+                .as_ref()
+                .map_or(String::new(), |(a, b, r)| format!("{a}-{b} {r:+.3}")),
+            t.t_values
+                .iter()
+                .map(|(n, v)| format!("{n} {v:.1}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    eprintln!("chosen: {}", psc.chosen_reason);
+}
+
+/// Truth with K1 K2 only: the selection stops at brown-k2 (K3 and the decentering pair are
+/// insignificant), and the radial test fails brown-k1. Over 12 seeds the t of the (zero) K3 of
+/// a brown-k3 fit spread like N(0, 1) (|t| <= 2.1); the seed is not one of the 0.3% whose |t|
+/// lands near the threshold of 3, where the assertion would test round-off.
+#[test]
+fn model_selection_does_not_add_k3_to_a_k1_k2_lens() {
+    let truth = camera(brown(2, false, false), K3_TRUTH, P_TRUTH);
+    let sim = simulate(truth, 0.0, 12, 108);
+    let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
+    print_table(&psc);
+    assert_eq!(
+        psc.calibration.camera.model,
+        brown(2, false, false),
+        "{}",
+        psc.chosen_reason
+    );
+    let k1 = &psc.model_table[0];
+    assert_eq!(k1.model, brown(1, false, false));
+    assert!(!k1.radial_test_passed, "{}", k1.note);
+    let k3 = &psc.model_table[2];
+    assert_eq!(k3.model, brown(3, false, false));
+    assert!(!k3.terms_significant, "{}", k3.note);
+}
+
+/// Truth with K1..K3 and decentering: a model with decentering is chosen. A K1-only fit of the
+/// same data fails the binned radial residual test.
+#[test]
+fn model_selection_finds_decentering_and_the_radial_test_flags_a_small_model() {
+    let truth = camera(brown(3, true, false), K3_TRUTH, P_TRUTH);
+    let sim = simulate(truth, 0.0, 12, 17);
+    let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
+    print_table(&psc);
+    let LensModel::Brown { decentering, .. } = psc.calibration.camera.model else {
+        panic!("Brown candidates only")
+    };
+    assert!(decentering, "{}", psc.chosen_reason);
+    assert!(psc.rejected.len() <= 4);
+
+    let k1_only = PscOptions {
+        candidates: vec![brown(1, false, false)],
+        ..PscOptions::default()
+    };
+    // Snooping with the K1 model would take the systematic corner residuals for gross errors;
+    // clean with the full model, then fit K1 alone.
+    let options = PscOptions {
+        cleaning_model: Some(brown(3, true, false)),
+        ..k1_only
+    };
+    let psc = calibrate_psc(&sim.observations, &sim.target, &options).unwrap();
+    let trial = &psc.model_table[0];
+    assert!(!trial.radial_test_passed, "{}", trial.note);
+    let worst = trial
+        .radial_bins
+        .iter()
+        .map(|b| b.ratio())
+        .fold(0.0, f64::max);
+    assert!(worst > 3.0);
+    assert!(
+        psc.chosen_reason.contains("NO candidate"),
+        "{}",
+        psc.chosen_reason
+    );
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let truth = camera(brown(2, false, false), K3_TRUTH, P_TRUTH);
+
+    // Every observation a gross error, with the noise level asserted: no panic, an error.
+    let garbage = simulate(truth.clone(), 1.0, 8, 3);
+    let options = PscOptions {
+        sigma_px: Some(0.3),
+        ..PscOptions::default()
+    };
+    let err = calibrate_psc(&garbage.observations, &garbage.target, &options).unwrap_err();
+    eprintln!("all outliers: {err}");
+
+    let sim = simulate(truth, 0.0, 8, 4);
+    let mut two = sim.observations.clone();
+    two.images.truncate(2);
+    let err = calibrate_psc(&two, &sim.target, &PscOptions::default()).unwrap_err();
+    assert!(matches!(err, CalibError::TooFewImages { .. }), "{err}");
+
+    let mut few = sim.observations.clone();
+    for image in &mut few.images {
+        image.points.truncate(3);
+    }
+    let err = calibrate_psc(&few, &sim.target, &PscOptions::default()).unwrap_err();
+    assert!(matches!(err, CalibError::TooFewImages { .. }), "{err}");
+
+    let none = PscOptions {
+        candidates: Vec::new(),
+        ..PscOptions::default()
+    };
+    let err = calibrate_psc(&sim.observations, &sim.target, &none).unwrap_err();
+    assert!(matches!(err, CalibError::InvalidInput(_)), "{err}");
+}
