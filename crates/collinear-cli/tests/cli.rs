@@ -277,6 +277,8 @@ fn detect_then_calibrate_opencv_left_images() {
     assert!(stdout(&out).contains("found the target in 13 of 13 images"));
     let out = collinear(&[
         "calibrate",
+        "--mode",
+        "joint",
         "--observations",
         obs.to_str().unwrap(),
         "--target",
@@ -316,6 +318,32 @@ fn detect_then_calibrate_opencv_left_images() {
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let opencv: CalibrationResult = read_json(&dir.join("ocv/calibration.json")).unwrap();
+    // The default mode, psc, lists the models it tried and what it rejected, and fits at least
+    // as well per point as the fixed OpenCV model on the points it kept.
+    let out = collinear(&[
+        "calibrate",
+        "--observations",
+        obs.to_str().unwrap(),
+        "--target",
+        target.to_str().unwrap(),
+        "-o",
+        dir.join("psc").to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    assert!(
+        text.contains("models tried")
+            && text.contains("<- chosen")
+            && text.contains("data snooping"),
+        "{text}"
+    );
+    let psc: CalibrationResult = read_json(&dir.join("psc/calibration.json")).unwrap();
+    assert!(
+        psc.rms_px <= result.rms_px,
+        "psc rms {} vs {}",
+        psc.rms_px,
+        result.rms_px
+    );
     assert!(
         (opencv.rms_px / result.rms_px - 1.0).abs() < 1e-9,
         "{} vs {}",
@@ -369,6 +397,8 @@ fn detect_then_calibrate_rendered_images_recovers_the_truth() {
     let target = dir.join("target.json");
     let out = collinear(&[
         "calibrate",
+        "--mode",
+        "joint",
         "--observations",
         obs.to_str().unwrap(),
         "--target",
