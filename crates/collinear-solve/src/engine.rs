@@ -444,6 +444,37 @@ fn sub_ywt_dyn(blk: &mut [f64], y: &[f64], n1: usize, w: &[f64], n2: usize) {
     }
 }
 
+/// How many incidences ahead the row-major assembly touches the data it will read.
+const AHEAD: usize = 2;
+
+/// Reads (and discards) one value per cache line of what the row-major assembly will read for
+/// incidence `inc`: the point's incidence records and W blocks, its Y block and gradient. The
+/// loads are independent of the work in flight, so their misses overlap it; nothing is
+/// computed from them.
+#[inline]
+fn touch(
+    st: &Structure,
+    w_start: &[usize],
+    w: &[f64],
+    y: &[f64],
+    gp: &[Vector3<f64>],
+    inc: &crate::structure::Incidence,
+) {
+    let j = inc.point;
+    let mut acc = 0.0;
+    if let Some(&first) = st.point_inc.get(j).first() {
+        acc += st.incidences.get(first).map_or(0, |r| r.block) as f64;
+    }
+    if let (Some(&a), Some(&b)) = (w_start.get(j), w_start.get(j + 1)) {
+        for k in (a..b).step_by(8) {
+            acc += w.get(k).copied().unwrap_or(0.0);
+        }
+    }
+    acc += y.get(inc.w_off).copied().unwrap_or(0.0);
+    acc += gp.get(j).map_or(0.0, |g| g[0]);
+    std::hint::black_box(acc);
+}
+
 /// The Jacobian of observation `ev` with respect to camera block `id` (2 x n row-major).
 #[inline]
 pub(crate) fn cam_jac(ev: &ObsEval, id: BlockId) -> &[f64] {
@@ -676,6 +707,7 @@ impl Schur {
                 });
         }
         let (part, part_rhs) = (&self.part, &self.part_rhs);
+        let nb = st.blocks.len();
         // 2. Camera block rows: U, damping, minus the Schur terms.
         let rhs_chunks = split_by(&mut self.rhs, &self.c_start);
         let gc_chunks = split_by(&mut self.gc, &self.c_start);
@@ -686,94 +718,121 @@ impl Schur {
             .zip(gc_chunks)
             .zip(dg_chunks)
             .enumerate()
-            .for_each(|(b1, (((row, rhs), gc), dg))| {
-                row.fill(0.0);
-                gc.fill(0.0);
-                let Some(cb) = st.blocks.get(b1) else { return };
-                let n1 = cb.size;
-                for &o in st.block_obs.get(b1) {
-                    let (Some(ev), Some(obs)) = (evals.get(o), problem.observations.get(o)) else {
-                        continue;
-                    };
-                    let j1 = cam_jac(ev, cb.id);
-                    add_jtj(&mut row[..n1 * n1], j1, n1, j1, n1);
-                    for r in 0..n1 {
-                        gc[r] += j1[r] * ev.e[0] + j1[n1 + r] * ev.e[1];
-                    }
-                    // The other camera block of this observation, if it comes later.
-                    let other = match cb.id {
-                        BlockId::Pose(_) => st.intr_cb.get(obs.intrinsics),
-                        _ => st.pose_cb.get(obs.pose),
-                    };
-                    if let (Some(Some(b2)), Some(Some(off))) = (other, st.obs_pair_off.get(o)) {
-                        if *b2 > b1 {
-                            if let Some(cb2) = st.blocks.get(*b2) {
-                                let n2 = cb2.size;
-                                add_jtj(
-                                    &mut row[*off..*off + n1 * n2],
-                                    j1,
-                                    n1,
-                                    cam_jac(ev, cb2.id),
-                                    n2,
-                                );
+            .for_each_init(
+                || vec![usize::MAX; nb],
+                |pos, (b1, (((row, rhs), gc), dg))| {
+                    row.fill(0.0);
+                    gc.fill(0.0);
+                    let Some(cb) = st.blocks.get(b1) else { return };
+                    let n1 = cb.size;
+                    for &o in st.block_obs.get(b1) {
+                        let (Some(ev), Some(obs)) = (evals.get(o), problem.observations.get(o))
+                        else {
+                            continue;
+                        };
+                        let j1 = cam_jac(ev, cb.id);
+                        add_jtj(&mut row[..n1 * n1], j1, n1, j1, n1);
+                        for r in 0..n1 {
+                            gc[r] += j1[r] * ev.e[0] + j1[n1 + r] * ev.e[1];
+                        }
+                        // The other camera block of this observation, if it comes later.
+                        let other = match cb.id {
+                            BlockId::Pose(_) => st.intr_cb.get(obs.intrinsics),
+                            _ => st.pose_cb.get(obs.pose),
+                        };
+                        if let (Some(Some(b2)), Some(Some(off))) = (other, st.obs_pair_off.get(o)) {
+                            if *b2 > b1 {
+                                if let Some(cb2) = st.blocks.get(*b2) {
+                                    let n2 = cb2.size;
+                                    add_jtj(
+                                        &mut row[*off..*off + n1 * n2],
+                                        j1,
+                                        n1,
+                                        cam_jac(ev, cb2.id),
+                                        n2,
+                                    );
+                                }
                             }
                         }
                     }
-                }
-                for &(k, r, wt) in cam_prior.get(b1).map(|v| v.as_slice()).unwrap_or(&[]) {
-                    row[k * n1 + k] += wt * wt;
-                    gc[k] += wt * r;
-                }
-                for k in 0..n1 {
-                    if is_pinned(masks, cb.id, k) {
-                        for c in 0..n1 {
-                            row[k * n1 + c] = 0.0;
-                            row[c * n1 + k] = 0.0;
-                        }
-                        row[k * n1 + k] = 1.0;
-                        gc[k] = 0.0;
+                    for &(k, r, wt) in cam_prior.get(b1).map(|v| v.as_slice()).unwrap_or(&[]) {
+                        row[k * n1 + k] += wt * wt;
+                        gc[k] += wt * r;
                     }
-                    dg[k] = row[k * n1 + k];
-                    row[k * n1 + k] += lambda * dg[k].clamp(MIN_DIAG, MAX_DIAG);
-                    rhs[k] = -gc[k];
-                }
-                if let Some(pm) = &st.point_major {
-                    let (s0, s1) = (pm.row_start[b1], pm.row_start[b1 + 1]);
-                    for c in 0..pm.chunks {
-                        let p = &part[c * s_len + s0..c * s_len + s1];
-                        for (v, x) in row.iter_mut().zip(p) {
-                            *v += x;
+                    for k in 0..n1 {
+                        if is_pinned(masks, cb.id, k) {
+                            for c in 0..n1 {
+                                row[k * n1 + c] = 0.0;
+                                row[c * n1 + k] = 0.0;
+                            }
+                            row[k * n1 + k] = 1.0;
+                            gc[k] = 0.0;
                         }
-                        let pr = &part_rhs[c * ncp + cb.offset..c * ncp + cb.offset + n1];
-                        for (v, x) in rhs.iter_mut().zip(pr) {
-                            *v += x;
+                        dg[k] = row[k * n1 + k];
+                        row[k * n1 + k] += lambda * dg[k].clamp(MIN_DIAG, MAX_DIAG);
+                        rhs[k] = -gc[k];
+                    }
+                    if let Some(pm) = &st.point_major {
+                        let (s0, s1) = (pm.row_start[b1], pm.row_start[b1 + 1]);
+                        for c in 0..pm.chunks {
+                            let p = &part[c * s_len + s0..c * s_len + s1];
+                            for (v, x) in row.iter_mut().zip(p) {
+                                *v += x;
+                            }
+                            let pr = &part_rhs[c * ncp + cb.offset..c * ncp + cb.offset + n1];
+                            for (v, x) in rhs.iter_mut().zip(pr) {
+                                *v += x;
+                            }
+                        }
+                        return;
+                    }
+                    // Row-major Schur terms `S(b1, b2) -= Y_i1 W_i2^T`: for each incidence of
+                    // b1 (in point order), the incidences of the same point with b2 >= b1; `pos`
+                    // maps b2 to its block's offset in this row.
+                    for rb in st.rows.get(b1).map(|r| r.as_slice()).unwrap_or(&[]) {
+                        if let Some(p) = pos.get_mut(rb.b2) {
+                            *p = rb.off;
                         }
                     }
-                    return;
-                }
-                for t in st.schur_terms.get(b1) {
-                    let (Some(i1), Some(i2)) =
-                        (st.incidences.get(t.inc1), st.incidences.get(t.inc2))
-                    else {
-                        continue;
-                    };
-                    let n2 = st.blocks.get(t.b2).map_or(0, |b| b.size);
-                    let y1 = &y[i1.w_off..i1.w_off + 3 * n1];
-                    let w2 = &w[i2.w_off..i2.w_off + 3 * n2];
-                    let blk = &mut row[t.off..t.off + n1 * n2];
-                    sub_ywt(blk, y1, n1, w2, n2);
-                }
-                for &i in st.block_inc.get(b1) {
-                    let Some(inc) = st.incidences.get(i) else {
-                        continue;
-                    };
-                    let Some(g) = gp.get(inc.point) else { continue };
-                    let y1 = &y[inc.w_off..inc.w_off + 3 * n1];
-                    for r in 0..n1 {
-                        rhs[r] += y1[3 * r] * g[0] + y1[3 * r + 1] * g[1] + y1[3 * r + 2] * g[2];
+                    // The incidences of b1, copied in block order so that this loop reads
+                    // them sequentially; the data of the incidence AHEAD places on is touched
+                    // early so that its cache misses overlap the work on this one.
+                    let recs = st
+                        .block_inc_rec
+                        .get(b1)
+                        .map(|r| r.as_slice())
+                        .unwrap_or(&[]);
+                    for (k, inc1) in recs.iter().enumerate() {
+                        if let Some(next) = recs.get(k + AHEAD) {
+                            touch(st, &self.w_start, w, y, gp, next);
+                        }
+                        let y1 = &y[inc1.w_off..inc1.w_off + 3 * n1];
+                        for &i2 in st.point_inc.get(inc1.point) {
+                            let Some(inc2) = st.incidences.get(i2) else {
+                                continue;
+                            };
+                            if inc2.block < b1 {
+                                continue;
+                            }
+                            let (Some(&off), Some(cb2)) =
+                                (pos.get(inc2.block), st.blocks.get(inc2.block))
+                            else {
+                                continue;
+                            };
+                            let n2 = cb2.size;
+                            let w2 = &w[inc2.w_off..inc2.w_off + 3 * n2];
+                            sub_ywt(&mut row[off..off + n1 * n2], y1, n1, w2, n2);
+                        }
+                        let Some(g) = gp.get(inc1.point) else {
+                            continue;
+                        };
+                        for r in 0..n1 {
+                            rhs[r] +=
+                                y1[3 * r] * g[0] + y1[3 * r + 1] * g[1] + y1[3 * r + 2] * g[2];
+                        }
                     }
-                }
-            });
+                },
+            );
         true
     }
 

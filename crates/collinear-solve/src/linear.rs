@@ -3,8 +3,10 @@
 //! - Dense: S copied into a dense matrix, Cholesky `S = L L^T` (faer), O(n^3) but
 //!   unbeatable for a few hundred camera parameters.
 //! - Sparse: S as a compressed-column upper triangle whose pattern (and the map from S's
-//!   block storage to it) is built once; faer's supernodal symbolic analysis (AMD ordering)
-//!   is computed once and only the numeric factorisation is repeated each iteration.
+//!   block storage to it) is built once; faer's supernodal symbolic analysis is computed
+//!   once, with the smaller-fill of two orderings (AMD, or a nested dissection of the
+//!   camera-block graph), and only the numeric factorisation is repeated each iteration, into
+//!   a factor and workspace allocated once.
 //! - PCG: conjugate gradients on S with the block-Jacobi ("Schur-Jacobi") preconditioner
 //!   `M = blockdiag(S_bb)^-1`, stopping at `|S x - rhs| <= tol |rhs|`. The product `S x` runs
 //!   in parallel over a fixed number of block-row ranges (balanced by storage, chosen from the
@@ -13,10 +15,14 @@
 //!
 //! faer is wrapped here only, since its API changes between 0.x releases.
 
+use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::{Llt as SparseLlt, SymbolicLlt};
+use faer::perm::PermRef;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
+};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
-use faer::{Mat, Side};
+use faer::{Conj, Mat, Side};
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 
@@ -38,12 +44,16 @@ pub(crate) struct SolveInfo {
 
 pub(crate) struct SparseSchurSolver {
     symbolic_mat: SymbolicSparseColMat<usize>,
-    symbolic: SymbolicLlt<usize>,
+    symbolic: SymbolicCholesky<usize>,
     /// Per block row of S, per stored value: its index in the CSC values (`usize::MAX` for
     /// the strictly lower part of diagonal blocks).
     map: Vec<Vec<usize>>,
     values: Vec<f64>,
-    numeric: Option<SparseLlt<usize, f64>>,
+    /// Values of the factor L and the scratch memory of the factorisation and of a
+    /// one-column solve, allocated once and reused every iteration.
+    l_values: Vec<f64>,
+    scratch: MemBuffer,
+    factored: bool,
 }
 
 impl SparseSchurSolver {
@@ -65,7 +75,7 @@ impl SparseSchurSolver {
         col_ptr.push(0);
         for (b2, list) in cols.iter_mut().enumerate() {
             list.sort_unstable();
-            let (o2, n2) = (st.blocks[b2].offset, st.blocks[b2].size);
+            let n2 = st.blocks[b2].size;
             for c2 in 0..n2 {
                 for &(b1, off) in list.iter() {
                     let (o1, n1) = (st.blocks[b1].offset, st.blocks[b1].size);
@@ -75,24 +85,31 @@ impl SparseSchurSolver {
                         row_idx.push(o1 + r1);
                     }
                 }
-                let _ = o2;
                 col_ptr.push(row_idx.len());
             }
         }
         let nnz = row_idx.len();
         let symbolic_mat = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
-        let symbolic = SymbolicLlt::try_new(symbolic_mat.as_ref(), Side::Upper)
-            .map_err(|e| format!("symbolic Cholesky analysis failed: {e:?}"))?;
+        let symbolic = symbolic_analysis(st, &symbolic_mat)?;
+        let par = faer::get_global_parallelism();
+        let req = symbolic
+            .factorize_numeric_llt_scratch::<f64>(par, Default::default())
+            .or(symbolic.solve_in_place_scratch::<f64>(1, par));
+        let scratch = MemBuffer::try_new(req)
+            .map_err(|e| format!("cannot allocate the sparse Cholesky workspace: {e:?}"))?;
         Ok(Self {
+            l_values: vec![0.0; symbolic.len_val()],
             symbolic_mat,
             symbolic,
             map,
             values: vec![0.0; nnz],
-            numeric: None,
+            scratch,
+            factored: false,
         })
     }
 
     fn factor(&mut self, rows: &[Vec<f64>]) -> Result<(), String> {
+        self.factored = false;
         for (row, map) in rows.iter().zip(&self.map) {
             for (v, &k) in row.iter().zip(map) {
                 if let Some(slot) = self.values.get_mut(k) {
@@ -101,11 +118,224 @@ impl SparseSchurSolver {
             }
         }
         let mat = SparseColMatRef::new(self.symbolic_mat.as_ref(), &self.values);
-        let llt = SparseLlt::try_new_with_symbolic(self.symbolic.clone(), mat, Side::Upper)
+        let par = faer::get_global_parallelism();
+        self.symbolic
+            .factorize_numeric_llt::<f64>(
+                &mut self.l_values,
+                mat,
+                Side::Upper,
+                Default::default(),
+                par,
+                MemStack::new(&mut self.scratch),
+                Default::default(),
+            )
             .map_err(|e| format!("sparse Cholesky of the reduced camera matrix failed: {e:?}"))?;
-        self.numeric = Some(llt);
+        self.factored = true;
         Ok(())
     }
+
+    /// Solves `L L^T x = b` in place for every column of `b` (after [`Self::factor`]).
+    fn solve_in_place(&mut self, b: &mut Mat<f64>) -> Result<(), String> {
+        if !self.factored {
+            return Err("no factorisation".into());
+        }
+        let par = faer::get_global_parallelism();
+        let llt = LltRef::<'_, usize, f64>::new(&self.symbolic, &self.l_values);
+        if b.ncols() == 1 {
+            llt.solve_in_place_with_conj(
+                Conj::No,
+                b.as_mut(),
+                par,
+                MemStack::new(&mut self.scratch),
+            );
+        } else {
+            let mut buf =
+                MemBuffer::try_new(self.symbolic.solve_in_place_scratch::<f64>(b.ncols(), par))
+                    .map_err(|e| format!("cannot allocate the sparse solve workspace: {e:?}"))?;
+            llt.solve_in_place_with_conj(Conj::No, b.as_mut(), par, MemStack::new(&mut buf));
+        }
+        Ok(())
+    }
+}
+
+/// Symbolic Cholesky analysis of the reduced camera matrix. Two fill-reducing orderings are
+/// analysed and the one with the smaller factor is kept (both are functions of the structure
+/// only): faer's AMD on the scalar pattern, and a nested dissection of the camera-block graph
+/// ([`block_nested_dissection`]), which on grid-like camera graphs (large surveys, aerial
+/// blocks) gives far less fill than minimum degree.
+fn symbolic_analysis(
+    st: &Structure,
+    mat: &SymbolicSparseColMat<usize>,
+) -> Result<SymbolicCholesky<usize>, String> {
+    let analyse = |ord: SymmetricOrdering<'_, usize>| {
+        factorize_symbolic_cholesky(mat.as_ref(), Side::Upper, ord, Default::default())
+            .map_err(|e| format!("symbolic Cholesky analysis failed: {e:?}"))
+    };
+    let amd = analyse(SymmetricOrdering::Amd)?;
+    if st.blocks.len() < ND_MIN_BLOCKS {
+        return Ok(amd);
+    }
+    let order = block_nested_dissection(st);
+    let mut fwd = Vec::with_capacity(st.num_cam_params);
+    for &b in &order {
+        let cb = &st.blocks[b];
+        fwd.extend(cb.offset..cb.offset + cb.size);
+    }
+    let mut inv = vec![0; fwd.len()];
+    for (i, &f) in fwd.iter().enumerate() {
+        inv[f] = i;
+    }
+    if fwd.len() != st.num_cam_params {
+        return Ok(amd);
+    }
+    let perm = PermRef::new_checked(&fwd, &inv, fwd.len());
+    let nd = analyse(SymmetricOrdering::Custom(perm))?;
+    Ok(if nd.len_val() < amd.len_val() {
+        nd
+    } else {
+        amd
+    })
+}
+
+/// Nested dissection is tried from this many camera blocks on.
+const ND_MIN_BLOCKS: usize = 64;
+/// Parts of at most this many parameters are not dissected further.
+const ND_LEAF_PARAMS: usize = 64;
+
+/// A fill-reducing order of the camera blocks by nested dissection of the block graph
+/// (blocks adjacent when S holds a block between them): each connected part is split by a
+/// level set of a breadth-first search from a pseudo-peripheral block (the level at half the
+/// parameter weight), the two sides are ordered recursively and the separator last.
+/// Deterministic; a function of the structure only.
+fn block_nested_dissection(st: &Structure) -> Vec<usize> {
+    let nb = st.blocks.len();
+    let mut adj: Vec<Vec<usize>> = vec![Vec::new(); nb];
+    for (b1, row) in st.rows.iter().enumerate() {
+        for rb in row {
+            if rb.b2 != b1 && rb.b2 < nb {
+                adj[b1].push(rb.b2);
+                adj[rb.b2].push(b1);
+            }
+        }
+    }
+    let weight: Vec<usize> = st.blocks.iter().map(|b| b.size.max(1)).collect();
+    // Per block: the id of the part it belongs to now, and its BFS level.
+    let mut part = vec![0usize; nb];
+    let mut level = vec![usize::MAX; nb];
+    let mut next_part = 1;
+    let mut order = Vec::with_capacity(nb);
+    // Work list of parts; a separator is pushed as `Emit` so that it lands after both sides.
+    enum Job {
+        Split(Vec<usize>),
+        Emit(Vec<usize>),
+    }
+    let mut jobs = vec![Job::Split((0..nb).collect())];
+    // BFS over the blocks of part `id` from `root`; returns the visit order and levels.
+    let bfs = |root: usize, id: usize, part: &[usize], level: &mut [usize]| -> Vec<usize> {
+        let mut queue = vec![root];
+        level[root] = 0;
+        let mut head = 0;
+        while let Some(&u) = queue.get(head) {
+            head += 1;
+            for &v in &adj[u] {
+                if part[v] == id && level[v] == usize::MAX {
+                    level[v] = level[u] + 1;
+                    queue.push(v);
+                }
+            }
+        }
+        queue
+    };
+    while let Some(job) = jobs.pop() {
+        let nodes = match job {
+            Job::Emit(sep) => {
+                order.extend(sep);
+                continue;
+            }
+            Job::Split(nodes) => nodes,
+        };
+        let total: usize = nodes.iter().map(|&b| weight[b]).sum();
+        if total <= ND_LEAF_PARAMS || nodes.len() < 4 {
+            order.extend(nodes);
+            continue;
+        }
+        let id = next_part;
+        next_part += 1;
+        for &b in &nodes {
+            part[b] = id;
+            level[b] = usize::MAX;
+        }
+        // Connected component of the first block, from a pseudo-peripheral root.
+        let mut root = nodes[0];
+        let mut visit = bfs(root, id, &part, &mut level);
+        for _ in 0..4 {
+            let last = visit.last().copied().unwrap_or(root);
+            let ecc = level[last];
+            for &b in &visit {
+                level[b] = usize::MAX;
+            }
+            let cand = bfs(last, id, &part, &mut level);
+            let new_ecc = cand.last().map_or(0, |&b| level[b]);
+            root = last;
+            visit = cand;
+            if new_ecc <= ecc {
+                break;
+            }
+        }
+        let _ = root;
+        if visit.len() < nodes.len() {
+            // Several components: dissect the rest separately, then this one.
+            let rest: Vec<usize> = nodes
+                .iter()
+                .copied()
+                .filter(|&b| level[b] == usize::MAX)
+                .collect();
+            jobs.push(Job::Split(rest));
+            jobs.push(Job::Split(visit));
+            continue;
+        }
+        let depth = visit.last().map_or(0, |&b| level[b]);
+        if depth < 2 {
+            order.extend(nodes);
+            continue;
+        }
+        // Separator level: where the weight of the levels before it reaches half.
+        let mut lw = vec![0usize; depth + 1];
+        for &b in &visit {
+            lw[level[b]] += weight[b];
+        }
+        let mut acc = 0;
+        let mut m = 1;
+        for (l, &w) in lw.iter().enumerate() {
+            if acc + w > total / 2 {
+                m = l;
+                break;
+            }
+            acc += w;
+        }
+        let m = m.clamp(1, depth - 1);
+        let (mut a, mut sep, mut b) = (Vec::new(), Vec::new(), Vec::new());
+        for &u in &visit {
+            match level[u].cmp(&m) {
+                std::cmp::Ordering::Less => a.push(u),
+                std::cmp::Ordering::Equal => sep.push(u),
+                std::cmp::Ordering::Greater => b.push(u),
+            }
+        }
+        // Separator blocks without a neighbour beyond the separator join the near side.
+        let (keep, to_a): (Vec<usize>, Vec<usize>) = sep
+            .into_iter()
+            .partition(|&u| adj[u].iter().any(|&v| part[v] == id && level[v] > m));
+        a.extend(to_a);
+        a.sort_unstable();
+        b.sort_unstable();
+        let mut keep = keep;
+        keep.sort_unstable();
+        jobs.push(Job::Emit(keep));
+        jobs.push(Job::Split(b));
+        jobs.push(Job::Split(a));
+    }
+    order
 }
 
 fn dense_from_rows(st: &Structure, rows: &[Vec<f64>]) -> Mat<f64> {
@@ -311,11 +541,8 @@ impl ReducedSolver {
             }
             ReducedSolver::Sparse(s) => {
                 s.factor(rows)?;
-                let Some(llt) = &s.numeric else {
-                    return Err("no factorisation".into());
-                };
                 let mut b = Mat::<f64>::from_fn(rhs.len(), 1, |i, _| rhs[i]);
-                llt.solve_in_place(&mut b);
+                s.solve_in_place(&mut b)?;
                 for (i, o) in out.iter_mut().enumerate() {
                     *o = b[(i, 0)];
                 }
@@ -360,10 +587,7 @@ impl ReducedSolver {
                     return Err("unreachable solver state".into());
                 };
                 s.factor(rows)?;
-                let Some(llt) = &s.numeric else {
-                    return Err("no factorisation".into());
-                };
-                llt.solve_in_place(&mut b);
+                s.solve_in_place(&mut b)?;
             }
         }
         Ok(DMatrix::from_fn(n, cols.len(), |i, j| b[(i, j)]))
@@ -431,5 +655,70 @@ mod tests {
         }
         assert_eq!(results[0], results[1]);
         assert_eq!(results[0], results[2]);
+    }
+
+    /// Nested dissection of a grid of poses is a permutation of the blocks, and the sparse
+    /// solver built on the better ordering solves S exactly.
+    #[test]
+    fn nested_dissection_is_a_permutation_and_solves() {
+        // 1 intrinsics block, a 10 x 10 grid of poses, points seen by 2 x 2 pose squares.
+        let g = 10;
+        let mut obs = Vec::new();
+        for i in 0..g - 1 {
+            for j in 0..g - 1 {
+                let point = obs.len() / 4;
+                for (di, dj) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                    obs.push(ObsRef {
+                        intrinsics: 0,
+                        pose: (i + di) * g + j + dj,
+                        point,
+                    });
+                }
+            }
+        }
+        let np = obs.len() / 4;
+        let st = Structure::new(
+            &[3],
+            &[true],
+            &vec![true; g * g],
+            &vec![true; np],
+            &obs,
+            false,
+        );
+        let mut order = block_nested_dissection(&st);
+        assert_eq!(order.len(), st.blocks.len());
+        order.sort_unstable();
+        assert!(order.iter().enumerate().all(|(i, &b)| i == b));
+        // A diagonally dominant S with the structure's pattern.
+        let mut rows: Vec<Vec<f64>> = st.row_len.iter().map(|&l| vec![0.0; l]).collect();
+        for (b1, row) in rows.iter_mut().enumerate() {
+            let n1 = st.blocks[b1].size;
+            for rb in &st.rows[b1] {
+                let n2 = st.blocks[rb.b2].size;
+                for r in 0..n1 {
+                    for c in 0..n2 {
+                        row[rb.off + r * n2 + c] = if rb.b2 == b1 {
+                            if r == c {
+                                100.0
+                            } else {
+                                0.1
+                            }
+                        } else {
+                            0.01 * ((r + 2 * c + b1) % 5) as f64
+                        };
+                    }
+                }
+            }
+        }
+        let n = st.num_cam_params;
+        let rhs: Vec<f64> = (0..n).map(|i| (i % 7) as f64 - 3.0).collect();
+        let mut out = vec![0.0; n];
+        let mut solver = ReducedSolver::Sparse(Box::new(SparseSchurSolver::new(&st).unwrap()));
+        solver.solve(&st, &rows, &rhs, &mut out).unwrap();
+        let dense = dense_from_rows(&st, &rows);
+        for i in 0..n {
+            let got: f64 = (0..n).map(|k| dense[(i, k)] * out[k]).sum();
+            assert!((got - rhs[i]).abs() < 1e-9, "{i}: {got} vs {}", rhs[i]);
+        }
     }
 }

@@ -67,15 +67,6 @@ impl<T: Copy> Csr<T> {
     }
 }
 
-/// A term `S(b1, b2) -= Y_inc1 W_inc2^T` of block row b1, at `off` in that row's storage.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct SchurTerm {
-    pub inc1: usize,
-    pub inc2: usize,
-    pub off: usize,
-    pub b2: usize,
-}
-
 /// A block `(b1, b2)` of a row of S.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct RowBlock {
@@ -104,15 +95,14 @@ pub(crate) struct Structure {
     pub obs_inc: Vec<[Option<usize>; 2]>,
     /// Observations touching each camera block.
     pub block_obs: Csr<usize>,
-    /// Incidences of each camera block.
-    pub block_inc: Csr<usize>,
+    /// Incidences of each camera block, copied in point order (sequential reads in the
+    /// row-major assembly).
+    pub block_inc_rec: Vec<Vec<Incidence>>,
     /// Blocks of each row of S, diagonal first then increasing b2.
     pub rows: Vec<Vec<RowBlock>>,
     pub row_len: Vec<usize>,
     /// Per observation with both camera blocks: the offset of (min, max) in row min.
     pub obs_pair_off: Vec<Option<usize>>,
-    /// Per block row: the terms of the row-major assembly (empty when `point_major`).
-    pub schur_terms: Csr<SchurTerm>,
     /// Point-major assembly of the Schur terms (small S): the points are split into
     /// `chunks` fixed ranges, each summing its terms into its own copy of S.
     pub point_major: Option<PointMajor>,
@@ -324,27 +314,17 @@ impl Structure {
                 pair_off,
             }
         });
-        // Row-major terms, per row in point order (block_inc is in point order, one incidence
-        // per block and point).
-        let mut terms_l = vec![Vec::new(); if point_major.is_some() { 0 } else { nb }];
-        for (b1, terms) in terms_l.iter_mut().enumerate() {
-            for &i1 in block_inc.get(b1) {
-                for &i2 in point_inc.get(incidences[i1].point) {
-                    let b2 = incidences[i2].block;
-                    if b2 >= b1 {
-                        if let Some(off) = row_offset(&rows[b1], b2) {
-                            terms.push(SchurTerm {
-                                inc1: i1,
-                                inc2: i2,
-                                off,
-                                b2,
-                            });
-                        }
-                    }
-                }
-            }
-        }
+        let block_inc_rec = (0..nb)
+            .map(|b| {
+                block_inc
+                    .get(b)
+                    .iter()
+                    .filter_map(|&i| incidences.get(i).copied())
+                    .collect()
+            })
+            .collect();
         Structure {
+            block_inc_rec,
             blocks,
             num_cam_params,
             pose_cb,
@@ -357,11 +337,9 @@ impl Structure {
             w_len,
             obs_inc,
             block_obs,
-            block_inc,
             rows,
             row_len,
             obs_pair_off,
-            schur_terms: Csr::from_lists(terms_l),
             point_major,
         }
     }
