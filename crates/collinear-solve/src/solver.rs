@@ -47,21 +47,22 @@ use crate::summary::{Chi2Test, Covariance, IterationLog, Summary, Termination};
 /// or a covariance request on a singular normal matrix. Non-convergence is a
 /// [`Termination`], not an error; the best point found is written back.
 pub fn solve(problem: &mut Problem, options: &SolverOptions) -> Result<Summary> {
-    options.validate()?;
-    problem.validate()?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(options.threads)
-        .build()
-        .map_err(|e| SolveError::InvalidOption {
-            option: "threads",
-            reason: format!("cannot start the thread pool: {e}"),
-        })?;
-    pool.install(|| solve_in_pool(problem, options, true))
+    solve_with_assembly(problem, options, true)
 }
 
 /// [`solve`] with the row-major Schur assembly forced (the path of large reduced systems).
 /// For tests.
 pub fn solve_row_major(problem: &mut Problem, options: &SolverOptions) -> Result<Summary> {
+    solve_with_assembly(problem, options, false)
+}
+
+/// Validates, then solves in a pool of `options.threads` workers; `allow_point_major` lets
+/// small reduced systems use the point-major Schur assembly.
+fn solve_with_assembly(
+    problem: &mut Problem,
+    options: &SolverOptions,
+    allow_point_major: bool,
+) -> Result<Summary> {
     options.validate()?;
     problem.validate()?;
     let pool = rayon::ThreadPoolBuilder::new()
@@ -71,7 +72,7 @@ pub fn solve_row_major(problem: &mut Problem, options: &SolverOptions) -> Result
             option: "threads",
             reason: format!("cannot start the thread pool: {e}"),
         })?;
-    pool.install(|| solve_in_pool(problem, options, false))
+    pool.install(|| solve_in_pool(problem, options, allow_point_major))
 }
 
 fn initial_state(problem: &Problem) -> State {
