@@ -1,36 +1,19 @@
 //! The planar calibration path on simulated captures with known truth.
 
+mod common;
+use common::{true_camera, with_noise, OPENCV5};
+
 use collinear_calib::{
     calibrate_planar, initialise_planar, intrinsics_from_homographies, pose_from_homography,
     refine_calibration, CalibError, RefineOptions,
 };
-use collinear_camera::{Camera, ImageSize, LensModel, OpenCvTerms};
+use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_geom::transform::Rigid3;
-use collinear_io::{ObservationSet, TargetGeometry};
-use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec, Simulation};
+use collinear_io::TargetGeometry;
+use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec};
 use nalgebra::{Matrix3, Vector3};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
-use rand_distr::{Distribution, Normal};
-
-const OPENCV5: LensModel = LensModel::OpenCv(OpenCvTerms {
-    k3: true,
-    rational: false,
-    thin_prism: false,
-    tilt: false,
-});
-
-fn true_camera() -> Camera {
-    Camera::new(
-        OPENCV5,
-        vec![760.0, 758.0, 652.0, 471.0, -0.2, 0.06, 4e-4, -3e-4, -0.008],
-        ImageSize {
-            width: 1280,
-            height: 960,
-        },
-    )
-    .unwrap()
-}
 
 fn spec(noise_px: f64, outliers: f64, num_images: usize, seed: u64) -> PlanarSpec {
     PlanarSpec {
@@ -53,19 +36,6 @@ fn spec(noise_px: f64, outliers: f64, num_images: usize, seed: u64) -> PlanarSpe
         },
         seed,
     }
-}
-
-fn with_noise(sim: &Simulation, sigma: f64, seed: u64) -> ObservationSet {
-    let mut rng = StdRng::seed_from_u64(seed);
-    let normal = Normal::new(0.0, sigma).unwrap();
-    let mut obs = sim.observations.clone();
-    for image in &mut obs.images {
-        for p in &mut image.points {
-            p.u += normal.sample(&mut rng);
-            p.v += normal.sample(&mut rng);
-        }
-    }
-    obs
 }
 
 #[test]

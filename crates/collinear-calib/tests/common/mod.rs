@@ -1,0 +1,44 @@
+//! Fixtures shared by the calibration tests: the OpenCV5 camera they simulate and fresh noise
+//! on a simulation's exact observations.
+#![allow(dead_code)]
+
+use collinear_camera::{Camera, ImageSize, LensModel, OpenCvTerms};
+use collinear_io::ObservationSet;
+use collinear_sim::Simulation;
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+pub const OPENCV5: LensModel = LensModel::OpenCv(OpenCvTerms {
+    k3: true,
+    rational: false,
+    thin_prism: false,
+    tilt: false,
+});
+
+/// The true camera of the simulated captures: 1280 x 960, about 80 degrees, barrel distortion.
+pub fn true_camera() -> Camera {
+    Camera::new(
+        OPENCV5,
+        vec![760.0, 758.0, 652.0, 471.0, -0.2, 0.06, 4e-4, -3e-4, -0.008],
+        ImageSize {
+            width: 1280,
+            height: 960,
+        },
+    )
+    .unwrap()
+}
+
+/// The observations of `sim` with new Gaussian noise of `sigma` px (reproducible by `seed`).
+pub fn with_noise(sim: &Simulation, sigma: f64, seed: u64) -> ObservationSet {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let normal = Normal::new(0.0, sigma).unwrap();
+    let mut obs = sim.observations.clone();
+    for image in &mut obs.images {
+        for p in &mut image.points {
+            p.u += normal.sample(&mut rng);
+            p.v += normal.sample(&mut rng);
+        }
+    }
+    obs
+}
