@@ -162,13 +162,12 @@ mod tests {
         }
     }
 
-    #[test]
-    fn zero_size_images_are_refused() {
-        // A TIFF with a 0 x 0 image cannot be written by `image`; a PNG header claiming 0 x 7
-        // is what a broken writer produces.
+    /// A PNG with a valid signature and IHDR claiming `width` x `height` (8-bit grey, CRCs
+    /// fixed up so the header parses), an empty IDAT and IEND.
+    fn png_with_header(width: u32, height: u32) -> Vec<u8> {
         let mut ihdr = b"IHDR".to_vec();
-        ihdr.extend(0u32.to_be_bytes());
-        ihdr.extend(7u32.to_be_bytes());
+        ihdr.extend(width.to_be_bytes());
+        ihdr.extend(height.to_be_bytes());
         ihdr.extend([8, 0, 0, 0, 0]);
         let mut bytes = b"\x89PNG\r\n\x1a\n".to_vec();
         for chunk in [ihdr, b"IDAT".to_vec(), b"IEND".to_vec()] {
@@ -176,6 +175,14 @@ mod tests {
             bytes.extend(&chunk);
             bytes.extend(crc32(&chunk).to_be_bytes());
         }
+        bytes
+    }
+
+    #[test]
+    fn zero_size_images_are_refused() {
+        // A TIFF with a 0 x 0 image cannot be written by `image`; a PNG header claiming 0 x 7
+        // is what a broken writer produces.
+        let bytes = png_with_header(0, 7);
         let path = temp_path("zero.png");
         std::fs::write(&path, bytes).unwrap();
         let e = load_gray(&path).unwrap_err();
@@ -193,16 +200,7 @@ mod tests {
     #[test]
     fn absurd_header_dimensions_are_refused_before_decoding() {
         // A PNG whose IHDR claims 100000 x 100000 pixels (CRC fixed up so the header parses).
-        let mut ihdr = b"IHDR".to_vec();
-        ihdr.extend(100_000u32.to_be_bytes());
-        ihdr.extend(100_000u32.to_be_bytes());
-        ihdr.extend([8, 0, 0, 0, 0]);
-        let mut bytes = b"\x89PNG\r\n\x1a\n".to_vec();
-        for chunk in [ihdr, b"IDAT".to_vec(), b"IEND".to_vec()] {
-            bytes.extend((chunk.len() as u32 - 4).to_be_bytes());
-            bytes.extend(&chunk);
-            bytes.extend(crc32(&chunk).to_be_bytes());
-        }
+        let bytes = png_with_header(100_000, 100_000);
         let path = temp_path("huge.png");
         std::fs::write(&path, bytes).unwrap();
         let e = load_gray(&path).unwrap_err();

@@ -75,6 +75,19 @@ fn solve_with_assembly(
     pool.install(|| solve_in_pool(problem, options, allow_point_major))
 }
 
+/// The block indices of every observation, the input of the sparsity structure.
+fn obs_refs(problem: &Problem) -> Vec<ObsRef> {
+    problem
+        .observations
+        .iter()
+        .map(|o| ObsRef {
+            intrinsics: o.intrinsics,
+            pose: o.pose,
+            point: o.point,
+        })
+        .collect()
+}
+
 fn initial_state(problem: &Problem) -> State {
     State {
         cameras: problem
@@ -554,15 +567,7 @@ fn solve_in_pool(
             }
         }
     }
-    let obs_refs: Vec<ObsRef> = problem
-        .observations
-        .iter()
-        .map(|o| ObsRef {
-            intrinsics: o.intrinsics,
-            pose: o.pose,
-            point: o.point,
-        })
-        .collect();
+    let obs_refs = obs_refs(problem);
     let st = structure(&masks, &obs_refs, allow_point_major);
     let kind = match options.linear_solver {
         LinearSolverKind::Auto if st.num_cam_params <= options.dense_max_camera_params => {
@@ -1083,15 +1088,7 @@ pub fn debug_step(
     problem.validate()?;
     let state = initial_state(problem);
     let masks = Masks::new(problem);
-    let obs_refs: Vec<ObsRef> = problem
-        .observations
-        .iter()
-        .map(|o| ObsRef {
-            intrinsics: o.intrinsics,
-            pose: o.pose,
-            point: o.point,
-        })
-        .collect();
+    let obs_refs = obs_refs(problem);
     let st = structure(&masks, &obs_refs, true);
     let mut linear = match options.linear_solver {
         LinearSolverKind::SparseSchur => ReducedSolver::Sparse(Box::new(
