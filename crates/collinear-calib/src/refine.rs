@@ -424,6 +424,7 @@ impl Calibration {
                 cam_from_world: pose.as_ref().map(collinear_io::PoseRecord::from),
                 num_points: stats.num_points,
                 rms_px: stats.rms_px,
+                residuals: Vec::new(),
             })
             .collect();
         collinear_io::CalibrationResult {
@@ -434,6 +435,7 @@ impl Calibration {
             redundancy: self.redundancy,
             rms_px: self.rms_px,
             images,
+            ..Default::default()
         }
     }
 }

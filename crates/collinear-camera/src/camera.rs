@@ -20,7 +20,7 @@ use crate::{kannala_brandt, perspective};
 pub const UNPROJECT_TOLERANCE_PX: f64 = 1e-10;
 
 /// Image size in pixels.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ImageSize {
     /// Number of pixel columns (u direction).
     pub width: u32,

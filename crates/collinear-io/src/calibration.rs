@@ -1,15 +1,24 @@
+//! The calibration result file (`collinear-calibration`): everything a calibration found, in a
+//! form the report, `compare` and the exports read without re-running anything.
+//!
+//! Version 2 added the analysis sections (correlations, sigma0 test, models tried, rejected
+//! observations, per-point residuals, projection uncertainty, capture diagnostics,
+//! cross-validation, check points). They are all optional so version-1 files still read.
+//! Pixel coordinates: origin at the centre of the top-left pixel, x right, y down.
+
 use serde::{Deserialize, Serialize};
 
 use crate::{CameraRecord, JsonDocument, PoseRecord};
 
-/// The result of a calibration: the camera, the precision of each parameter, the fit, and the
-/// pose of every image. Parameters and sigmas are keyed by name.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// The result of a calibration: the camera, the precision of each parameter, the fit, the pose of
+/// every image, and the analysis that says how far to trust it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CalibrationResult {
     /// Units of object space (the target's).
     pub units: String,
     pub camera: CameraRecord,
-    /// Standard deviation of each estimated parameter (a posteriori, scaled by sigma0), by name.
+    /// Standard deviation of each estimated parameter (a posteriori, scaled by sigma0), by name;
+    /// 0 for a parameter held fixed.
     pub sigmas: serde_json::Map<String, serde_json::Value>,
     /// A posteriori standard deviation of unit weight.
     pub sigma0: f64,
@@ -18,15 +27,51 @@ pub struct CalibrationResult {
     /// RMS reprojection error sqrt(sum |d|^2 / N), pixels.
     pub rms_px: f64,
     pub images: Vec<CalibratedImage>,
+    /// How the calibration was made: "psc", "joint" or "opencv" (empty in version-1 files).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub mode: String,
+    /// The target as given by the user (a spec such as `chessboard:9x6:25mm`, or a file name).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub target: String,
+    /// Correlation matrix of the estimated intrinsics.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub correlations: Option<CorrelationMatrix>,
+    /// Chi-square test of sigma0 against its a priori value.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma0_test: Option<Sigma0Test>,
+    /// Lens models tried by model selection, in the order tried (empty when the model was given).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub models_tried: Vec<ModelTrialRecord>,
+    /// Why the chosen model was chosen, in words.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub model_choice: String,
+    /// Observations removed as gross errors, in rejection order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub rejected: Vec<RejectedRecord>,
+    /// Standard deviation of a projected pixel over the image (mrcal's projection uncertainty).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub projection_uncertainty: Option<ProjectionUncertainty>,
+    /// Network-design diagnostics of the capture, with warnings.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnostics: Option<CaptureDiagnostics>,
+    /// Calibrations on disjoint halves of the images, compared.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cross_validation: Option<CrossValidation>,
+    /// Check points and distances against their surveyed values.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub check_points: Option<CheckPointReport>,
+    /// Every warning of the run, in plain words with the remedy.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<Warning>,
 }
 
 impl JsonDocument for CalibrationResult {
     const FORMAT: &'static str = "collinear-calibration";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
 }
 
 /// One image of a calibration.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CalibratedImage {
     pub name: String,
     /// `cam_from_world` (world: the target frame); absent when the image was left out.
@@ -34,4 +79,198 @@ pub struct CalibratedImage {
     pub cam_from_world: Option<PoseRecord>,
     pub num_points: usize,
     pub rms_px: f64,
+    /// Every observation used, with its residual at the solution (observed - projected).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub residuals: Vec<PointResidual>,
+}
+
+/// One observation and its residual, pixels.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PointResidual {
+    /// Target point id.
+    pub id: u32,
+    /// Observed position.
+    pub observed_px: [f64; 2],
+    /// Observed - projected.
+    pub residual_px: [f64; 2],
+}
+
+/// A symmetric correlation matrix with its row names (parameter names, model order).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CorrelationMatrix {
+    pub names: Vec<String>,
+    /// Row-major, `names.len()` squared values.
+    pub values: Vec<f64>,
+}
+
+impl CorrelationMatrix {
+    /// rho(i, j).
+    pub fn get(&self, i: usize, j: usize) -> f64 {
+        self.values[i * self.names.len() + j]
+    }
+}
+
+/// Chi-square test of the a posteriori variance factor: H0 sigma0 = `a_priori`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Sigma0Test {
+    pub a_priori: f64,
+    /// Redundancy * sigma0^2 / a_priori^2.
+    pub chi_square: f64,
+    pub dof: usize,
+    /// Two-sided acceptance interval of sigma0 at the test's level.
+    pub lower: f64,
+    pub upper: f64,
+    /// Significance level, e.g. 0.05.
+    pub alpha: f64,
+    pub passed: bool,
+}
+
+/// One candidate lens model of model selection.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ModelTrialRecord {
+    pub model: String,
+    pub num_intrinsics: usize,
+    /// Absent when the adjustment failed (`note` says why).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma0: Option<f64>,
+    pub rms_px: f64,
+    /// Bayesian information criterion; smaller is better.
+    pub bic: f64,
+    pub radial_test_passed: bool,
+    pub terms_significant: bool,
+    /// Largest |correlation| between two intrinsics: (name, name, rho).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_correlation: Option<(String, String, f64)>,
+    /// Binned radial residual (paper 001's test).
+    #[serde(default)]
+    pub radial_bins: Vec<RadialBinRecord>,
+    pub chosen: bool,
+    #[serde(default)]
+    pub note: String,
+}
+
+/// Mean radial residual in one ring around the principal point.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RadialBinRecord {
+    pub r_min_px: f64,
+    pub r_max_px: f64,
+    pub count: usize,
+    /// Mean radial residual (positive outwards), pixels.
+    pub mean_px: f64,
+    /// Standard error of the mean, pixels.
+    pub std_error_px: f64,
+}
+
+/// An observation removed as a gross error.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RejectedRecord {
+    pub image: String,
+    pub id: u32,
+    /// Observed position, pixels.
+    #[serde(default)]
+    pub observed_px: [f64; 2],
+    /// Observed - projected at the adjustment that rejected it.
+    pub residual_px: [f64; 2],
+    /// The test statistic and the critical value it exceeded.
+    pub test_value: f64,
+    pub critical_value: f64,
+}
+
+/// Values on a regular grid over the image: cell (i, j) (column i, row j) is centred at pixel
+/// ((i + 0.5) width / cols - 0.5, (j + 0.5) height / rows - 0.5).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ImageGrid {
+    pub cols: usize,
+    pub rows: usize,
+    /// Row-major, `cols * rows` values; NaN is serialised as null (no value there).
+    pub values: Vec<Option<f64>>,
+}
+
+/// Projection uncertainty: the standard deviation (pixels, one coordinate, sqrt of half the trace
+/// of the 2x2 covariance) of the projection of a point at `distance` in front of the camera,
+/// propagated from the intrinsics' covariance (and the poses', as mrcal does, when `method` says so).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ProjectionUncertainty {
+    /// Object-space distance of the projected points, target units; 0 means at infinity.
+    pub distance: f64,
+    pub method: String,
+    pub grid: ImageGrid,
+    /// Summary over the grid, pixels.
+    pub rms_px: f64,
+    pub max_px: f64,
+    /// Monte Carlo check when one was run: empirical rms over the same grid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub monte_carlo_rms_px: Option<f64>,
+}
+
+/// Network-design diagnostics of a capture.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CaptureDiagnostics {
+    /// Observations per cell of the sensor.
+    pub coverage: ImageGrid,
+    /// Fraction of the cells with at least one observation.
+    pub coverage_fraction: f64,
+    /// Per image (observation-set order): angle between the target normal and the optical axis,
+    /// degrees, and roll of the target about the optical axis, degrees.
+    pub tilt_deg: Vec<f64>,
+    pub roll_deg: Vec<f64>,
+}
+
+/// A warning for the user: what is wrong and what to do about it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Warning {
+    /// Stable machine-readable code, e.g. "coverage-corners".
+    pub code: String,
+    pub message: String,
+    pub remedy: String,
+}
+
+/// Two calibrations on disjoint halves of the images, compared over the image.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CrossValidation {
+    /// How the images were split, in words.
+    pub split: String,
+    /// Image names of each half.
+    pub halves: [Vec<String>; 2],
+    /// The two cameras.
+    pub cameras: [CameraRecord; 2],
+    /// |projection difference| over the image, pixels (after fitting a rotation when
+    /// `fit_rotation`).
+    pub difference: ImageGrid,
+    pub fit_rotation: bool,
+    pub rms_px: f64,
+    pub max_px: f64,
+    /// What the predicted uncertainties of the two halves say the rms difference should be.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub predicted_rms_px: Option<f64>,
+}
+
+/// Check points and distances: the free network transformed onto control, residuals at checks.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CheckPointReport {
+    /// Number of control points the similarity was fitted on.
+    pub num_control: usize,
+    pub points: Vec<CheckPointResidual>,
+    /// RMSE over check points in X, Y, Z and in 3D, target units.
+    pub rmse_xyz: [f64; 3],
+    pub rmse_3d: f64,
+    /// Distances between point pairs vs their surveyed values.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub distances: Vec<DistanceCheck>,
+}
+
+/// Estimated - surveyed coordinates of one check point, target units.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CheckPointResidual {
+    pub id: u32,
+    pub residual: [f64; 3],
+}
+
+/// A distance between two points vs its surveyed value.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DistanceCheck {
+    pub from: u32,
+    pub to: u32,
+    pub surveyed: f64,
+    pub estimated: f64,
 }

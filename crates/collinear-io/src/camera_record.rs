@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 /// A camera as stored in files: the lens model by name, its parameters by name (in the model's
 /// order), and the image size in pixels. Parameters are in pixels / on normalised coordinates as
 /// collinear-camera defines them (pixel origin at the centre of the top-left pixel).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CameraRecord {
     pub model: String,
     pub image_size: ImageSize,

@@ -24,7 +24,11 @@ mod truth;
 mod vnl;
 
 pub use atomic::write_atomic;
-pub use calibration::{CalibratedImage, CalibrationResult};
+pub use calibration::{
+    CalibratedImage, CalibrationResult, CaptureDiagnostics, CheckPointReport, CheckPointResidual,
+    CorrelationMatrix, CrossValidation, DistanceCheck, ImageGrid, ModelTrialRecord, PointResidual,
+    ProjectionUncertainty, RadialBinRecord, RejectedRecord, Sigma0Test, Warning,
+};
 pub use camera_record::{camera_as_record, CameraRecord};
 pub use error::{IoError, Result};
 pub use json::{

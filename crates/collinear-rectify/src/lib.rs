@@ -1,0 +1,1 @@
+//! Undistortion and rectification: new camera matrices, pixel maps, and resampling.
