@@ -10,6 +10,10 @@
 //! [`calibrate_psc`] is photogrammetric self-calibration: a robust first stage, data snooping
 //! that removes and lists gross errors, and model selection over candidate lens models with
 //! the table of what was tried ([`ModelTrial`]).
+//! [`analyse_psc`] and [`analyse_calibration`] turn a calibration into the result file's
+//! [`collinear_io::CalibrationResult`]: residuals, correlations, the sigma0 test
+//! ([`sigma0_test`]), projection uncertainty ([`projection_uncertainty`]), capture diagnostics
+//! with warnings ([`capture_diagnostics`]) and cross-validation on halves of the images.
 
 // Library code returns typed errors; a panic on user input is a bug.
 #![cfg_attr(
@@ -17,16 +21,24 @@
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+mod analysis;
 mod compare;
+mod crossval;
+mod diagnostics;
 mod error;
 mod init;
 mod opencv;
 mod problem;
 mod psc;
 mod refine;
+mod stats;
+mod target_fit;
+mod uncertainty;
 mod zhang;
 
+pub use analysis::{analyse_calibration, analyse_psc, AnalysisOptions};
 pub use compare::{projection_difference, ProjectionDifference};
+pub use diagnostics::{capture_diagnostics, tilt_roll_deg, DiagnosticsOptions};
 pub use error::{CalibError, Result};
 pub use init::{camera_from_pinhole, initialise_planar, PlanarInit};
 pub use opencv::{
@@ -37,6 +49,10 @@ pub use psc::{
     SnoopingTest,
 };
 pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOptions};
+pub use stats::{chi_square_cdf, chi_square_quantile, sigma0_test};
+pub use uncertainty::{
+    calibration_uncertainty, intrinsic_covariance, projection_uncertainty, ProjectionUncertaintyMap,
+};
 pub use zhang::{focal_from_homographies, intrinsics_from_homographies, pose_from_homography};
 
 use collinear_camera::LensModel;

@@ -26,8 +26,10 @@
 //!    tested together. chi-square(2) has the closed-form quantile c = -2 ln(alpha) (13.8 for
 //!    alpha = 0.001). s0 = 1 when the a priori sigmas are asserted ([`PscOptions::sigma_px`] set:
 //!    Baarda's test); otherwise s0 is the robust stage's sigma0 (the "tau test" variant, because
-//!    a default 1 px says nothing about the real noise). The point with the largest T_k > c is
-//!    removed, the adjustment repeated, until no T_k exceeds c. Points with a redundancy block
+//!    a default 1 px says nothing about the real noise). In each image the point with the
+//!    largest T_k > c is removed (one per image and round: a gross error inflates the other
+//!    residuals of its own image through the pose, while across images the coupling is only
+//!    through the intrinsics and weak), the adjustment repeated, until no T_k exceeds c. Points with a redundancy block
 //!    det(Qvv_k) ~ 0 cannot be tested and are skipped. Every rejection is listed.
 //! 3. Model selection, on the cleaned observations. Every candidate lens model is adjusted and
 //!    reported ([`ModelTrial`]): sigma0, redundancy, BIC = m ln(r^T r / m) + n ln m (the Gaussian
@@ -44,6 +46,14 @@
 //!    one with the smallest BIC; if none is acceptable, the smallest BIC overall, and the reason
 //!    says so.
 //!
+//! Target estimation ([`PscOptions::estimate_target`], for a board that is not flat or not
+//! printed exactly, as OpenCV's calibrateCameraRO and paper 003's field correction): the board
+//! points become unknowns of the robust stage's Tukey adjustments (so a sag is absorbed before the
+//! tests see it), snooping and model selection hold them at that estimate (their Qvv ignores
+//! the point unknowns, which inflates T slightly: each point is seen in many images), and the
+//! chosen model is adjusted once more with the points free, so its standard deviations include
+//! the board's uncertainty.
+//!
 //! Snooping uses the largest candidate (or [`PscOptions::cleaning_model`]): a too small model
 //! leaves systematic residuals at the image corners, which the test would take for gross errors.
 
@@ -54,6 +64,7 @@ use collinear_io::{ObservationSet, TargetField};
 use nalgebra::{DMatrix, Matrix2, Vector2};
 
 use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
+use crate::target_fit::estimate_target;
 use crate::{initialise_planar, CalibError, Calibration, Result};
 
 /// Settings of [`calibrate_psc`].
@@ -89,6 +100,13 @@ pub struct PscOptions {
     pub radial_bins: usize,
     /// A bin mean beyond this many standard errors fails the radial test.
     pub radial_factor: f64,
+    /// Estimate the target points jointly (a non-flat or imprecise board), in the Tukey
+    /// iterations of the robust stage and again for the chosen model on the cleaned observations; snooping and the
+    /// model trials hold the points at the robust stage's estimate. Datum (the minimal 7
+    /// constraints of a similarity): the first point held in x, y, z, the point farthest from
+    /// it in x, y, z (origin, direction and the nominal scale), and the point farthest from
+    /// their line in z. Points seen in fewer than two images keep their nominal coordinates.
+    pub estimate_target: bool,
     pub lm: LmOptions,
 }
 
@@ -119,6 +137,7 @@ impl Default for PscOptions {
             t_critical: 3.0,
             radial_bins: 10,
             radial_factor: 3.0,
+            estimate_target: false,
             lm: LmOptions::default(),
         }
     }
@@ -172,7 +191,7 @@ pub struct RejectedObservation {
     pub residual_px: [f64; 2],
     /// Test statistic T = r^T Qvv^-1 r / s0^2 (chi-square, 2 dof).
     pub test_value: f64,
-    /// 1-based snooping round (one rejection per round).
+    /// 1-based snooping round (at most one rejection per image and round).
     pub round: usize,
 }
 
@@ -254,6 +273,11 @@ pub struct PscCalibration {
     /// Observations used by the model trials (all that resolve against the target, minus the
     /// rejected).
     pub num_observations: usize,
+    /// [`PscOptions::sigma_px`] of the run: the a priori sigma of observations without one.
+    pub sigma_px: Option<f64>,
+    /// With [`PscOptions::estimate_target`]: the target with its estimated points, the one
+    /// `calibration` belongs to.
+    pub target: Option<TargetField>,
 }
 
 /// Photogrammetric self-calibration of camera 0 of `observations` on the planar `target`:
@@ -279,6 +303,8 @@ pub fn calibrate_psc(
     let lm = &options.lm;
 
     let robust = robust_stage(&base, target, init.camera, &init.cam_from_target, options)?;
+    let estimated_target = robust.target.clone();
+    let target = estimated_target.as_ref().unwrap_or(target);
     let (snooping_test, s0) = match options.sigma_px {
         Some(_) => (SnoopingTest::Baarda, 1.0),
         None => (SnoopingTest::Tau, robust.sigma0),
@@ -310,10 +336,17 @@ pub fn calibrate_psc(
         fits.push(fit);
     }
     let (chosen, chosen_reason) = choose(&model_table, options)?;
-    let calibration = fits
+    let mut calibration = fits
         .get_mut(chosen)
         .and_then(Option::take)
         .ok_or_else(|| CalibError::Undetermined("no candidate model could be adjusted".into()))?;
+    let mut final_target = None;
+    if options.estimate_target {
+        let free: Vec<usize> = (0..calibration.camera.model.num_params()).collect();
+        let fit = estimate_target(&cleaned_set, target, &calibration, &free, lm)?;
+        calibration = fit.calibration;
+        final_target = Some(fit.target);
+    }
     Ok(PscCalibration {
         calibration,
         model_table,
@@ -326,6 +359,8 @@ pub fn calibrate_psc(
         cleaning_model,
         cleaned,
         num_observations,
+        sigma_px: options.sigma_px,
+        target: final_target,
     })
 }
 
@@ -382,6 +417,8 @@ fn refine_from(
 struct RobustStage {
     calibration: Calibration,
     sigma0: f64,
+    /// The estimated target, with [`PscOptions::estimate_target`].
+    target: Option<TargetField>,
 }
 
 /// Huber's and Tukey's thresholds on e = |r| / s (see the module header).
@@ -397,12 +434,32 @@ fn robust_stage(
 ) -> Result<RobustStage> {
     let free: Vec<usize> = (0..camera.model.num_params()).collect();
     let mut calibration = refine_from(base, target, camera, poses, &free, &options.lm)?;
+    let mut estimated: Option<TargetField> = None;
+    // One refit of the (re)weighted observations, with the target points when asked for.
+    // The Huber iterations keep the nominal points (a sag of a few tenths of a pixel is
+    // harmless to them, and each target adjustment is costly); the Tukey ones estimate them.
+    let refit = |set: &ObservationSet,
+                 current: &TargetField,
+                 start: &Calibration,
+                 tukey: bool|
+     -> Result<(Calibration, Option<TargetField>)> {
+        if options.estimate_target && tukey {
+            let fit = estimate_target(set, current, start, &free, &options.lm)?;
+            Ok((fit.calibration, Some(fit.target)))
+        } else {
+            Ok((refine(set, current, start, &free, &options.lm)?, None))
+        }
+    };
+    if options.estimate_target && !options.robust {
+        (calibration, estimated) = refit(base, target, &calibration, true)?;
+    }
     let n = free.len() + 6 * calibration.cam_from_target.iter().flatten().count();
     if options.robust {
         let schedule = std::iter::repeat_n(false, options.huber_iterations)
             .chain(std::iter::repeat_n(true, options.tukey_iterations));
         for tukey in schedule {
-            let lin = linearise(base, target, &calibration, &[], 1.0, false)?;
+            let current = estimated.as_ref().unwrap_or(target);
+            let lin = linearise(base, current, &calibration, &[], 1.0, false)?;
             let lengths = point_lengths(&lin);
             let s = robust_scale(&lengths, n)?;
             let weights: Vec<f64> = lengths
@@ -419,11 +476,16 @@ fn robust_stage(
                 })
                 .collect();
             let weighted = reweighted(base, &lin, &weights);
-            calibration = refine(&weighted, target, &calibration, &free, &options.lm)?;
+            let (c, t) = refit(&weighted, current, &calibration, tukey)?;
+            calibration = c;
+            if t.is_some() {
+                estimated = t;
+            }
         }
     }
     // sigma0 over the points Tukey keeps at the final solution (all when not robust).
-    let lin = linearise(base, target, &calibration, &[], 1.0, false)?;
+    let current = estimated.as_ref().unwrap_or(target);
+    let lin = linearise(base, current, &calibration, &[], 1.0, false)?;
     let lengths = point_lengths(&lin);
     let s = robust_scale(&lengths, n)?;
     let kept: Vec<f64> = lengths
@@ -444,6 +506,7 @@ fn robust_stage(
     Ok(RobustStage {
         calibration,
         sigma0,
+        target: estimated,
     })
 }
 
@@ -507,7 +570,7 @@ fn reweighted(base: &ObservationSet, lin: &Linearisation, weights: &[f64]) -> Ob
     out
 }
 
-/// Baarda's iterative data snooping, one rejection per round (module header).
+/// Baarda's iterative data snooping (module header), one rejection per image and round.
 fn snoop(
     base: &ObservationSet,
     target: &TargetField,
@@ -523,19 +586,17 @@ fn snoop(
         .len();
     let max_rejections = (options.max_rejected_fraction * total as f64).floor() as usize;
     let mut calibration = start;
-    let mut rejected = Vec::new();
-    loop {
+    let mut rejected: Vec<RejectedObservation> = Vec::new();
+    for round in 1.. {
         calibration = refine(&working, target, &calibration, &free, &options.lm)?;
         let lin = linearise(&working, target, &calibration, &free, 1.0, true)?;
-        let Some((k, t)) = largest_test_value(&lin, s0)? else {
-            break;
-        };
-        if t <= critical_value {
+        let worst = worst_per_image(&lin, &test_values(&lin, s0)?, critical_value);
+        if worst.is_empty() {
             break;
         }
-        if rejected.len() >= max_rejections {
+        if rejected.len() + worst.len() > max_rejections {
             return Err(CalibError::TooManyOutliers {
-                rejected: rejected.len() + 1,
+                rejected: rejected.len() + worst.len(),
                 total,
                 hint: format!(
                     "more than {:.0}% of the observations fail the test: check the point ids against the target, the lens model, and the a priori sigma ({})",
@@ -547,28 +608,57 @@ fn snoop(
                 ),
             });
         }
-        let (image_index, id) = lin.keys[k];
-        let sigma = lin.sigma_px[k];
-        rejected.push(RejectedObservation {
-            image: working.images[image_index].name.clone(),
-            image_index,
-            id,
-            residual_px: [
-                -lin.residuals[2 * k] * sigma,
-                -lin.residuals[2 * k + 1] * sigma,
-            ],
-            test_value: t,
-            round: rejected.len() + 1,
-        });
-        // Ids are unique per image, so removing by id removes exactly this observation.
-        working.images[image_index].points.retain(|p| p.id != id);
+        for (k, t) in worst {
+            let (image_index, id) = lin.keys[k];
+            let sigma = lin.sigma_px[k];
+            rejected.push(RejectedObservation {
+                image: working.images[image_index].name.clone(),
+                image_index,
+                id,
+                residual_px: [
+                    -lin.residuals[2 * k] * sigma,
+                    -lin.residuals[2 * k + 1] * sigma,
+                ],
+                test_value: t,
+                round,
+            });
+            // Ids are unique per image, so removing by id removes exactly this observation.
+            working.images[image_index].points.retain(|p| p.id != id);
+        }
     }
     Ok((working, calibration, rejected))
 }
 
-/// The point with the largest snooping statistic T_k = r_k^T Qvv_k^-1 r_k / s0^2, with
-/// Qvv_k = I - J_k N^-1 J_k^T; `None` when no point can be tested.
-fn largest_test_value(lin: &Linearisation, s0: f64) -> Result<Option<(usize, f64)>> {
+/// The observation with the largest T in each image, where that T exceeds the critical value,
+/// in decreasing T. One per image: a gross error also inflates the other residuals of its image
+/// (through the pose), which a second rejection in the same round could mistake for errors;
+/// across images the coupling is only through the intrinsics and is weak, so the rounds, each
+/// a full re-adjustment, are fewer without the test changing.
+fn worst_per_image(
+    lin: &Linearisation,
+    tests: &[Option<f64>],
+    critical_value: f64,
+) -> Vec<(usize, f64)> {
+    let mut per_image: std::collections::BTreeMap<usize, (usize, f64)> = Default::default();
+    for (k, t) in tests.iter().enumerate() {
+        let Some(t) = *t else { continue };
+        if t <= critical_value {
+            continue;
+        }
+        let image = lin.keys[k].0;
+        let entry = per_image.entry(image).or_insert((k, t));
+        if t > entry.1 {
+            *entry = (k, t);
+        }
+    }
+    let mut worst: Vec<(usize, f64)> = per_image.into_values().collect();
+    worst.sort_by(|a, b| b.1.total_cmp(&a.1));
+    worst
+}
+
+/// The snooping statistic T_k = r_k^T Qvv_k^-1 r_k / s0^2 of every point, with
+/// Qvv_k = I - J_k N^-1 J_k^T; `None` for a point that cannot be tested.
+fn test_values(lin: &Linearisation, s0: f64) -> Result<Vec<Option<f64>>> {
     let j = lin
         .jacobian
         .as_ref()
@@ -582,29 +672,24 @@ fn largest_test_value(lin: &Linearisation, s0: f64) -> Result<Option<(usize, f64
     })?;
     // Rows of J N^-1, dotted with rows of J: the diagonal blocks of J N^-1 J^T.
     let jn: DMatrix<f64> = j * &inverse;
-    let mut best: Option<(usize, f64)> = None;
-    for k in 0..lin.keys.len() {
-        let (ru, rv) = (lin.residuals[2 * k], lin.residuals[2 * k + 1]);
-        if !(ru.is_finite() && rv.is_finite()) {
-            continue;
-        }
-        let (a, b) = (2 * k, 2 * k + 1);
-        let h = |p: usize, q: usize| jn.row(p).dot(&j.row(q));
-        let q = Matrix2::new(1.0 - h(a, a), -h(a, b), -h(b, a), 1.0 - h(b, b));
-        // An observation with (almost) no redundancy cannot be checked by the others.
-        if q.determinant() < 1e-8 {
-            continue;
-        }
-        let Some(q_inv) = q.try_inverse() else {
-            continue;
-        };
-        let r = Vector2::new(ru, rv);
-        let t = r.dot(&(q_inv * r)) / (s0 * s0);
-        if best.is_none_or(|(_, bt)| t > bt) {
-            best = Some((k, t));
-        }
-    }
-    Ok(best)
+    Ok((0..lin.keys.len())
+        .map(|k| {
+            let (ru, rv) = (lin.residuals[2 * k], lin.residuals[2 * k + 1]);
+            if !(ru.is_finite() && rv.is_finite()) {
+                return None;
+            }
+            let (a, b) = (2 * k, 2 * k + 1);
+            let h = |p: usize, q: usize| jn.row(p).dot(&j.row(q));
+            let q = Matrix2::new(1.0 - h(a, a), -h(a, b), -h(b, a), 1.0 - h(b, b));
+            // An observation with (almost) no redundancy cannot be checked by the others.
+            if q.determinant() < 1e-8 {
+                return None;
+            }
+            let q_inv = q.try_inverse()?;
+            let r = Vector2::new(ru, rv);
+            Some(r.dot(&(q_inv * r)) / (s0 * s0))
+        })
+        .collect())
 }
 
 /// Starting camera of `model` from a calibration of another model: same-named parameters,

@@ -332,7 +332,7 @@ pub(crate) fn linearise(
 }
 
 /// Standard deviations and correlations of the intrinsics from the normal matrix.
-fn intrinsic_precision(
+pub(crate) fn intrinsic_precision(
     normal: &DMatrix<f64>,
     free: &[usize],
     num_intrinsics: usize,

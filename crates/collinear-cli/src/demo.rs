@@ -1,34 +1,43 @@
 //! `collinear demo`: the main job on an embedded default. Simulate a chessboard capture with a
-//! known camera, render its images, detect the corners in them, calibrate (closed form, then
-//! joint refinement), and say how close each stage came to the truth.
+//! known camera, render its images, and run on them exactly what `collinear calibrate --target
+//! target.json IMAGES... -o DIR` runs (detect, calibrate, analyse, export, report), then say how
+//! close the result came to the truth.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use clap::Args;
-use collinear_calib::{calibrate_planar, projection_difference, Calibration, RefineOptions};
+use collinear_calib::projection_difference;
 use collinear_camera::{Camera, ImageSize, LensModel};
-use collinear_detect::{detect_chessboard, ChessboardOptions};
-use collinear_io::{ObservationSet, TargetGeometry};
+use collinear_io::{CalibrationResult, ObservationSet, TargetGeometry};
 use collinear_sim::{simulate_planar, NoiseSpec, RenderOptions, Simulation};
 use nalgebra::Vector2;
 
+use crate::calibrate::{calibrate, image_inputs, Mode, Settings};
+use crate::outputs::{build_outputs, print_written, write_outputs, OutputOptions};
 use crate::scenes;
 use crate::simulate::{prepare_output, render_all, write_pngs, write_simulation};
 
 #[derive(Args)]
 pub struct DemoArgs {
-    /// Keep the rendered images, the simulation files, the detections and the calibration here.
+    /// Write the rendered images, the simulation files and the calibration's outputs here
+    /// (default: a new folder in the system's temporary folder).
     #[arg(short, long)]
     output: Option<PathBuf>,
     /// Random seed of the simulated capture.
     #[arg(long, default_value_t = 7)]
     seed: u64,
-    /// Lens model of the simulated camera and of the calibration (see `collinear models`).
+    /// Lens model of the simulated camera (see `collinear models`); with --mode joint also the
+    /// model calibrated.
     #[arg(long, default_value = "opencv5")]
     model: String,
+    /// How to calibrate, as `collinear calibrate --mode`. joint (the default) refines the true
+    /// model, so every parameter can be compared with the truth; psc chooses the model itself
+    /// (tens of seconds).
+    #[arg(long, value_enum, default_value_t = Mode::Joint)]
+    mode: Mode,
 }
 
 pub fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
@@ -62,43 +71,71 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
 
     let stage = Instant::now();
     let render_options = RenderOptions {
-        supersample: 3,
+        supersample: 2,
         blur_sigma_px: 0.7,
         noise_sigma: 2.0,
         ..RenderOptions::default()
     };
     let images = render_all(&spec, &sim, &render_options)?;
+    let dir = match &args.output {
+        Some(dir) => prepare_output(dir)?,
+        None => prepare_output(
+            &std::env::temp_dir().join(format!("collinear-demo-{}", std::process::id())),
+        )?,
+    };
+    write_simulation(&dir, &sim, &serde_json::to_string_pretty(&spec)?)?;
+    write_pngs(&dir, &images)?;
     println!(
-        "rendered:  {} 8-bit images (anti-aliased, 0.7 px blur, 2 grey levels of noise) in {:.2} s",
+        "rendered:  {} 8-bit images (anti-aliased, 0.7 px blur, 2 grey levels of noise) in {:.2} s, written to {}",
         images.len(),
-        stage.elapsed().as_secs_f64()
+        stage.elapsed().as_secs_f64(),
+        dir.display()
     );
 
+    // From here on: what `collinear calibrate --target target.json IMAGES... -o DIR` does.
+    let paths: Vec<PathBuf> = images.iter().map(|(name, _)| dir.join(name)).collect();
+    let target_file = dir.join("target.json");
     let stage = Instant::now();
-    let detected = detect_all(&images, cols, rows, &sim)?;
-    let (error_rms, error_max) = detection_error(&detected, &sim);
+    let inputs = image_inputs(&paths, &target_file.to_string_lossy(), None)?;
+    let (error_rms, error_max) = detection_error(&inputs.observations, &sim);
     println!(
         "detected:  the board in {} of {} images in {:.2} s; corner error against the truth RMS {error_rms:.4} px, max {error_max:.4} px",
-        detected.images.len(),
+        inputs.observations.images.len(),
         images.len(),
         stage.elapsed().as_secs_f64()
     );
-
+    let settings = Settings {
+        mode: args.mode,
+        model: args.model.clone(),
+        flags: "0".into(),
+        fix: String::new(),
+        sigma_px: None,
+        cross_validation: true,
+    };
     let stage = Instant::now();
-    let calibration = calibrate_planar(&detected, &sim.target, model, &RefineOptions::default())
-        .context("calibrating the detected corners")?;
+    let result = calibrate(&inputs, &settings)?;
     println!(
-        "calibrated: {} iterations in {:.3} s, RMS reprojection error {:.4} px, sigma0 {:.4} (a priori 1 px), redundancy {}",
-        calibration.iterations,
+        "calibrated: {} mode, model {}, in {:.2} s, RMS reprojection error {:.4} px, sigma0 {:.4}, redundancy {}",
+        result.mode,
+        result.camera.model,
         stage.elapsed().as_secs_f64(),
-        calibration.rms_px,
-        calibration.sigma0,
-        calibration.redundancy
+        result.rms_px,
+        result.sigma0,
+        result.redundancy
     );
+    let outputs = build_outputs(
+        &result,
+        &OutputOptions {
+            pixel_pitch_mm: None,
+            images: inputs.images.clone(),
+        },
+    )?;
+    write_outputs(&dir, &outputs.files)?;
     println!();
-    print_parameter_table(&truth, &calibration);
-    let raw = projection_difference(&truth, &calibration.camera, 32, 24, false)?;
-    let fitted = projection_difference(&truth, &calibration.camera, 32, 24, true)?;
+    let estimate = result.camera.to_camera().map_err(anyhow::Error::msg)?;
+    print_parameter_table(&truth, &estimate, &result);
+    let raw = projection_difference(&truth, &estimate, 32, 24, false)?;
+    let fitted = projection_difference(&truth, &estimate, 32, 24, true)?;
     println!();
     println!("projection difference, estimate vs truth, over a 32 x 24 grid covering the image:");
     println!(
@@ -109,59 +146,10 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
         "  intrinsics alone (includes principal-point shifts a rotation absorbs):           RMS {:.4} px, max {:.4} px",
         raw.rms_px, raw.max_px
     );
-
-    if let Some(dir) = &args.output {
-        let dir = prepare_output(dir)?;
-        write_simulation(&dir, &sim, &serde_json::to_string_pretty(&spec)?)?;
-        write_pngs(&dir, &images)?;
-        collinear_io::write_json(&dir.join("detections.json"), &detected)?;
-        let result = calibration.to_result(&detected, &sim.target.units);
-        collinear_io::write_json(&dir.join("calibration.json"), &result)?;
-        println!(
-            "wrote the images, observations.json (exact), detections.json, target, truth and calibration.json to {}",
-            dir.display()
-        );
-    } else {
-        println!("(pass -o DIR to keep the rendered images and the JSON files)");
-    }
+    println!();
+    print_written(&dir, &outputs);
     println!("done in {:.2} s", start.elapsed().as_secs_f64());
     Ok(ExitCode::SUCCESS)
-}
-
-/// Detects the chessboard in every rendered image (on all cores).
-fn detect_all(
-    images: &[(String, image::GrayImage)],
-    cols: u32,
-    rows: u32,
-    sim: &Simulation,
-) -> anyhow::Result<ObservationSet> {
-    let options = ChessboardOptions::default();
-    let results: Vec<_> = std::thread::scope(|scope| {
-        let handles: Vec<_> = images
-            .iter()
-            .map(|(name, grey)| {
-                let options = &options;
-                scope.spawn(move || {
-                    detect_chessboard(grey, cols, rows, options)
-                        .map(|d| d.map(|d| d.to_observations(name, 0, None)))
-                })
-            })
-            .collect();
-        handles.into_iter().map(|h| h.join()).collect()
-    });
-    let mut found = Vec::new();
-    for result in results {
-        match result {
-            Ok(Ok(Some(obs))) => found.push(obs),
-            Ok(Ok(None)) => {}
-            Ok(Err(e)) => return Err(e.into()),
-            Err(_) => bail!("a detection thread failed"),
-        }
-    }
-    Ok(ObservationSet {
-        cameras: sim.observations.cameras.clone(),
-        images: found,
-    })
 }
 
 /// RMS and maximum distance of detected corners from their exact projections.
@@ -193,17 +181,28 @@ fn detection_error(detected: &ObservationSet, sim: &Simulation) -> (f64, f64) {
     ((sum / count as f64).sqrt(), max)
 }
 
-fn print_parameter_table(truth: &Camera, calibration: &Calibration) {
+/// Truth, estimate and error in predicted sigmas, parameter by parameter, when the calibration
+/// chose the true model; otherwise the projection difference below is the comparison.
+fn print_parameter_table(truth: &Camera, estimate: &Camera, result: &CalibrationResult) {
+    if estimate.model != truth.model {
+        println!(
+            "the calibration chose {} (the truth is {}): the projection difference compares them",
+            estimate.model.name(),
+            truth.model.name()
+        );
+        return;
+    }
     println!(
         "{:<8} {:>14} {:>14} {:>12} {:>10}",
         "param", "truth", "estimate", "sigma", "err/sigma"
     );
     for (i, name) in truth.model.param_names().iter().enumerate() {
-        let (t, e, s) = (
-            truth.params[i],
-            calibration.camera.params[i],
-            calibration.param_sigmas[i],
-        );
+        let (t, e) = (truth.params[i], estimate.params[i]);
+        let s = result
+            .sigmas
+            .get(*name)
+            .and_then(serde_json::Value::as_f64)
+            .unwrap_or(0.0);
         let ratio = if s > 0.0 {
             format!("{:.2}", (e - t) / s)
         } else {

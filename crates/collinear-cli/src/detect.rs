@@ -1,27 +1,31 @@
 //! `collinear detect`: images -> observations of a target, the first stage of the main job.
+//!
+//! [`detect_images`] is the library-style entry point (also used by `collinear calibrate
+//! --target SPEC IMAGES...`); [`run`] is the command: it prints a summary, writes the
+//! observations (JSON or mrcal's corners.vnl) and decides the exit code.
 
-use std::path::{Path, PathBuf};
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use collinear_camera::ImageSize;
-use collinear_detect::{
-    detect_aprilgrid, detect_chessboard, detect_circle_grid, load_gray, AprilGridOptions,
-    AprilGridSpec, ChessboardOptions, CircleGridOptions,
-};
+use collinear_detect::detect_files;
 use collinear_io::{
     corners_vnl_text, parse_target_spec, write_atomic, write_json, CameraInfo, ImageObservations,
-    ObservationSet, TargetGeometry,
+    ObservationSet, TargetField, TargetGeometry,
 };
 use collinear_sim::board_target;
 
 #[derive(Args)]
 pub struct DetectArgs {
     /// The target: chessboard:COLSxROWS:SQUARE (inner corners, e.g. chessboard:9x6:25mm),
-    /// circles:COLSxROWS:SPACING (symmetric grid of dark circles) or
+    /// circles:COLSxROWS:SPACING[:RADIUS] (symmetric grid of dark circles),
+    /// acircles:COLSxROWS:SPACING[:RADIUS] (OpenCV's asymmetric grid, e.g. acircles:4x11:20mm),
+    /// charuco:SQUARESxSQUARES:SQUARE:MARKER:DICT (e.g. charuco:5x7:40mm:20mm:DICT_6X6_250) or
     /// aprilgrid:COLSxROWS:TAG_SIZE:SPACING_RATIO (Kalibr's, e.g. aprilgrid:6x6:88mm:0.3).
     #[arg(long)]
     target: String,
@@ -39,9 +43,13 @@ pub struct DetectArgs {
     /// A priori standard deviation to record with every detected point, pixels.
     #[arg(long)]
     sigma_px: Option<f64>,
-    /// Exit with an error if any image fails to load or shows no target.
+    /// Write an overlay PNG per image (detected points, their ids and order) into this folder
+    /// (created if missing), to check the detections by eye.
     #[arg(long)]
-    all_required: bool,
+    overlays: Option<PathBuf>,
+    /// Exit with an error if any image fails to load or shows no target.
+    #[arg(long, alias = "all-required")]
+    require_all: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -50,92 +58,250 @@ enum Format {
     Vnl,
 }
 
-/// What happened to one image.
-enum Outcome {
-    Found(ImageObservations, ImageSize),
-    NotFound(ImageSize),
-    Failed(String),
+/// How [`detect_images`] runs.
+#[derive(Clone, Debug, Default)]
+pub struct DetectOptions {
+    /// A priori standard deviation recorded with every point, pixels.
+    pub sigma_px: Option<f64>,
+    /// Draw a progress bar on stderr (only when stderr is a terminal).
+    pub progress: bool,
+    /// Write an overlay PNG per readable image here (created if missing).
+    pub overlay_dir: Option<PathBuf>,
+}
+
+/// What [`detect_images`] found.
+#[derive(Clone, Debug)]
+pub struct DetectionRun {
+    /// One camera (named "camera", the images' common size) and one entry per image in which
+    /// the target was found, in input order, named by file name.
+    pub observations: ObservationSet,
+    /// One entry per image that gave no observations, with why: unreadable, corrupt, zero-size,
+    /// or "no ... found" for a readable image without the target.
+    pub failures: Vec<(PathBuf, String)>,
+    /// Images read but without the target (also in `failures`); the rest of `failures` could not
+    /// be read.
+    pub not_found: usize,
+    /// Overlays written (with `overlay_dir`).
+    pub overlays: Vec<PathBuf>,
+}
+
+/// Detects `geometry` in every image of `paths` (in parallel) and collects the observations.
+/// Points whose id `target` does not list are dropped (a target file may list a subset).
+/// Errors only when the images disagree on their size (one camera per run: calibrate each
+/// camera separately) or the overlay folder cannot be created; per-image problems go to
+/// [`DetectionRun::failures`] and the other images are still processed.
+pub fn detect_images(
+    paths: &[PathBuf],
+    target: &TargetField,
+    geometry: &TargetGeometry,
+    options: &DetectOptions,
+) -> anyhow::Result<DetectionRun> {
+    if let Some(dir) = &options.overlay_dir {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating the overlay folder {}", dir.display()))?;
+    }
+    let progress = Progress::new(paths.len(), options.progress);
+    let results = detect_files(paths, geometry, options.overlay_dir.as_deref(), &|| {
+        progress.tick()
+    });
+    progress.finish();
+    let known: std::collections::HashSet<u32> = target.points.iter().map(|p| p.id).collect();
+    let mut size: Option<(ImageSize, PathBuf)> = None;
+    let mut images: Vec<ImageObservations> = Vec::new();
+    let mut failures = Vec::new();
+    let mut not_found = 0;
+    let mut overlays = Vec::new();
+    for (path, result) in paths.iter().zip(results) {
+        let found = match result {
+            Ok(found) => found,
+            Err(e) => {
+                failures.push((path.clone(), e.to_string()));
+                continue;
+            }
+        };
+        overlays.extend(found.overlay);
+        let s = ImageSize {
+            width: found.width,
+            height: found.height,
+        };
+        match &size {
+            None => size = Some((s, path.clone())),
+            Some((first, first_path)) if *first != s => bail!(
+                "mixed image sizes: {} is {}x{} but {} is {}x{}; images of one camera must share a size (calibrate each camera separately)",
+                first_path.display(), first.width, first.height, path.display(), s.width, s.height
+            ),
+            Some(_) => {}
+        }
+        let name = path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        let mut obs = match found.detection {
+            Some(d) => d.to_observations(&name, 0, options.sigma_px),
+            None => {
+                not_found += 1;
+                failures.push((path.clone(), "no target found".to_string()));
+                continue;
+            }
+        };
+        obs.points.retain(|p| known.contains(&p.id));
+        if obs.points.is_empty() {
+            not_found += 1;
+            failures.push((
+                path.clone(),
+                "the detected points are not in the target file".to_string(),
+            ));
+            continue;
+        }
+        images.push(obs);
+    }
+    let image_size = size.map_or(
+        ImageSize {
+            width: 0,
+            height: 0,
+        },
+        |(s, _)| s,
+    );
+    Ok(DetectionRun {
+        observations: ObservationSet {
+            cameras: vec![CameraInfo {
+                name: "camera".into(),
+                image_size,
+            }],
+            images,
+        },
+        failures,
+        not_found,
+        overlays,
+    })
+}
+
+/// A one-line progress bar on stderr, drawn only when stderr is a terminal.
+struct Progress {
+    total: usize,
+    done: AtomicUsize,
+    enabled: bool,
+    start: Instant,
+}
+
+impl Progress {
+    fn new(total: usize, wanted: bool) -> Progress {
+        Progress {
+            total,
+            done: AtomicUsize::new(0),
+            enabled: wanted && total > 1 && std::io::stderr().is_terminal(),
+            start: Instant::now(),
+        }
+    }
+
+    fn tick(&self) {
+        let done = self.done.fetch_add(1, Ordering::Relaxed) + 1;
+        if !self.enabled {
+            return;
+        }
+        let width = 30;
+        let filled = done * width / self.total.max(1);
+        let elapsed = self.start.elapsed().as_secs_f64();
+        let eta = elapsed / done as f64 * (self.total - done.min(self.total)) as f64;
+        let mut err = std::io::stderr().lock();
+        let _ = write!(
+            err,
+            "\r[{}{}] {done}/{} images, {eta:.0} s left ",
+            "#".repeat(filled),
+            "-".repeat(width - filled),
+            self.total
+        );
+        let _ = err.flush();
+    }
+
+    fn finish(&self) {
+        if self.enabled {
+            let _ = writeln!(std::io::stderr());
+        }
+    }
 }
 
 pub fn run(args: &DetectArgs) -> anyhow::Result<ExitCode> {
     let (geometry, units) = parse_target_spec(&args.target).map_err(anyhow::Error::msg)?;
-    let outcomes = detect_all(&args.images, &geometry, args.sigma_px);
-    let mut size: Option<(ImageSize, &Path)> = None;
-    let mut found = Vec::new();
-    let mut problems = 0;
-    for (path, outcome) in args.images.iter().zip(outcomes) {
-        let image_size = match &outcome {
-            Outcome::Found(_, s) | Outcome::NotFound(s) => Some(*s),
-            Outcome::Failed(_) => None,
-        };
-        if let Some(s) = image_size {
-            match size {
-                None => size = Some((s, path.as_path())),
-                Some((first, first_path)) if first != s => bail!(
-                    "mixed image sizes: {} is {}x{} but {} is {}x{}; images of one camera must share a size (calibrate each camera separately)",
-                    first_path.display(), first.width, first.height, path.display(), s.width, s.height
-                ),
-                Some(_) => {}
-            }
-        }
-        match outcome {
-            Outcome::Found(obs, _) => {
-                println!("{}: {} points", path.display(), obs.points.len());
-                found.push(obs);
-            }
-            Outcome::NotFound(_) => {
-                problems += 1;
-                println!("{}: no {} found", path.display(), args.target);
-            }
-            Outcome::Failed(message) => {
-                problems += 1;
-                eprintln!("{}: {message}", path.display());
-            }
-        }
-    }
-    let Some((image_size, _)) = size else {
-        bail!("none of the {} images could be read", args.images.len());
+    let target = board_target(&geometry, &units)?;
+    let options = DetectOptions {
+        sigma_px: args.sigma_px,
+        progress: true,
+        overlay_dir: args.overlays.clone(),
     };
-    if found.is_empty() {
+    let run = detect_images(&args.images, &target, &geometry, &options)?;
+    print_summary(args, &target, &run);
+    let found = run.observations.images.len();
+    if found == 0 {
+        if run.failures.len() - run.not_found == args.images.len() {
+            bail!("none of the {} images could be read", args.images.len());
+        }
         bail!(
-            "no {} was found in any of the {} images; check the target's size (inner corners for a chessboard) and that the whole target is visible",
+            "no {} was found in any of the {} images; check the target's size (inner corners for a chessboard, squares for ChArUco) and that enough of it is visible (an --overlays folder shows what was seen)",
             args.target,
             args.images.len()
         );
     }
-    println!(
-        "found the target in {} of {} images ({}x{} px)",
-        found.len(),
-        args.images.len(),
-        image_size.width,
-        image_size.height
-    );
-    let observations = ObservationSet {
-        cameras: vec![CameraInfo {
-            name: "camera".into(),
-            image_size,
-        }],
-        images: found,
-    };
     match args.format {
-        Format::Json => write_json(&args.output, &observations)?,
+        Format::Json => write_json(&args.output, &run.observations)?,
         Format::Vnl => {
             let (cols, rows) = grid_of(&geometry);
             write_atomic(
                 &args.output,
-                corners_vnl_text(&observations, cols, rows).as_bytes(),
+                corners_vnl_text(&run.observations, cols, rows).as_bytes(),
             )?
         }
     }
     if let Some(path) = &args.write_target {
-        write_json(path, &board_target(&geometry, &units)?)?;
+        write_json(path, &target)?;
     }
     println!("wrote {}", args.output.display());
-    Ok(if args.all_required && problems > 0 {
+    Ok(if args.require_all && !run.failures.is_empty() {
+        eprintln!(
+            "--require-all: {} of {} images gave no observations",
+            run.failures.len(),
+            args.images.len()
+        );
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// Per image: what was found (points of how many), or why nothing was; then the totals.
+fn print_summary(args: &DetectArgs, target: &TargetField, run: &DetectionRun) {
+    let total = target.points.len();
+    let mut found = run.observations.images.iter();
+    let failures: std::collections::HashMap<&PathBuf, &String> =
+        run.failures.iter().map(|(p, m)| (p, m)).collect();
+    for path in &args.images {
+        match failures.get(path) {
+            Some(message) => eprintln!("{}: {message}", path.display()),
+            None => {
+                if let Some(obs) = found.next() {
+                    println!("{}: {} of {total} points", path.display(), obs.points.len());
+                }
+            }
+        }
+    }
+    let size = run
+        .observations
+        .cameras
+        .first()
+        .map_or((0, 0), |c| (c.image_size.width, c.image_size.height));
+    let unreadable = run.failures.len() - run.not_found;
+    println!(
+        "found the target in {} of {} images ({}x{} px); {} without it, {} unreadable",
+        run.observations.images.len(),
+        args.images.len(),
+        size.0,
+        size.1,
+        run.not_found,
+        unreadable
+    );
+    if let Some(dir) = &args.overlays {
+        println!("{} overlays in {}", run.overlays.len(), dir.display());
+    }
 }
 
 /// A corners.vnl lists a board's points in id order as cols x rows; an AprilGrid's 4 corners per
@@ -143,84 +309,86 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<ExitCode> {
 fn grid_of(geometry: &TargetGeometry) -> (u32, u32) {
     match *geometry {
         TargetGeometry::Chessboard { cols, rows, .. }
-        | TargetGeometry::CircleGrid { cols, rows, .. } => (cols, rows),
+        | TargetGeometry::CircleGrid { cols, rows, .. }
+        | TargetGeometry::AsymmetricCircleGrid { cols, rows, .. } => (cols, rows),
+        TargetGeometry::Charuco {
+            squares_x,
+            squares_y,
+            ..
+        } => (squares_x - 1, squares_y - 1),
         TargetGeometry::AprilGrid { cols, rows, .. } => (4, cols * rows),
         TargetGeometry::Field3d => (0, 0),
     }
 }
 
-/// Detects the target in every image, on all cores; results in the order of `paths`.
-fn detect_all(paths: &[PathBuf], geometry: &TargetGeometry, sigma_px: Option<f64>) -> Vec<Outcome> {
-    let results: Mutex<Vec<Option<Outcome>>> = Mutex::new((0..paths.len()).map(|_| None).collect());
-    let next = AtomicUsize::new(0);
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(paths.len().max(1));
-    std::thread::scope(|scope| {
-        for _ in 0..threads {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                let Some(path) = paths.get(i) else { break };
-                let outcome = detect_one(path, geometry, sigma_px);
-                if let Ok(mut r) = results.lock() {
-                    r[i] = Some(outcome);
-                }
-            });
-        }
-    });
-    results
-        .into_inner()
-        .unwrap_or_default()
-        .into_iter()
-        .map(|o| o.unwrap_or(Outcome::Failed("not processed".into())))
-        .collect()
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use collinear_camera::{Camera, LensModel};
+    use collinear_geom::transform::Rigid3;
+    use collinear_sim::{render_board, BoardWarp, RayMap, RenderOptions};
+    use nalgebra::{Matrix3, Vector3};
 
-fn detect_one(path: &Path, geometry: &TargetGeometry, sigma_px: Option<f64>) -> Outcome {
-    let image = match load_gray(path) {
-        Ok(image) => image,
-        Err(e) => return Outcome::Failed(e.to_string()),
-    };
-    let size = ImageSize {
-        width: image.width(),
-        height: image.height(),
-    };
-    let name = path.file_name().map_or_else(
-        || path.display().to_string(),
-        |n| n.to_string_lossy().into_owned(),
-    );
-    let result = match *geometry {
-        TargetGeometry::Chessboard { cols, rows, .. } => {
-            detect_chessboard(&image, cols, rows, &ChessboardOptions::default())
-                .map(|d| d.map(|d| d.to_observations(&name, 0, sigma_px)))
-        }
-        TargetGeometry::CircleGrid { cols, rows, .. } => {
-            detect_circle_grid(&image, cols, rows, &CircleGridOptions::default())
-                .map(|d| d.map(|d| d.to_observations(&name, 0, sigma_px)))
-        }
-        TargetGeometry::AprilGrid {
-            cols,
-            rows,
-            tag_size,
-            spacing_ratio,
-        } => {
-            let spec = AprilGridSpec {
-                cols,
-                rows,
-                tag_size,
-                tag_spacing_ratio: spacing_ratio,
-                first_id: 0,
-            };
-            detect_aprilgrid(&image, &spec, &AprilGridOptions::default())
-                .map(|d| d.map(|d| d.to_observations(&name, 0, sigma_px)))
-        }
-        TargetGeometry::Field3d => {
-            return Outcome::Failed("3D fields are not detected from images".into())
-        }
-    };
-    match result.with_context(|| format!("detecting in {}", path.display())) {
-        Ok(Some(obs)) => Outcome::Found(obs, size),
-        Ok(None) => Outcome::NotFound(size),
-        Err(e) => Outcome::Failed(format!("{e:#}")),
+    /// A rendered board, a corrupt file and a blank image: the board becomes observations with
+    /// the image size, the other two failures that say why, and overlays are written.
+    #[test]
+    fn detect_images_keeps_going_past_bad_files_and_reports_each() {
+        let dir = std::env::temp_dir().join(format!("collinear-detect-cli-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let camera = Camera::new(
+            LensModel::Pinhole { skew: false },
+            vec![500.0, 500.0, 159.5, 119.5],
+            ImageSize {
+                width: 320,
+                height: 240,
+            },
+        )
+        .unwrap();
+        let (geometry, units) = parse_target_spec("chessboard:6x4:20mm").unwrap();
+        let pose = Rigid3 {
+            rotation: Matrix3::identity(),
+            translation: Vector3::new(-50.0, -30.0, 500.0),
+        };
+        let rays = RayMap::new(&camera);
+        let board = dir.join("board.png");
+        render_board(
+            &geometry,
+            &BoardWarp::default(),
+            &rays,
+            &pose,
+            &RenderOptions::default(),
+        )
+        .unwrap()
+        .save(&board)
+        .unwrap();
+        let corrupt = dir.join("corrupt.png");
+        std::fs::write(&corrupt, b"not a png").unwrap();
+        let blank = dir.join("blank.png");
+        image::GrayImage::from_pixel(320, 240, image::Luma([128]))
+            .save(&blank)
+            .unwrap();
+        let target = board_target(&geometry, &units).unwrap();
+        let options = DetectOptions {
+            overlay_dir: Some(dir.join("overlays")),
+            ..DetectOptions::default()
+        };
+        let paths = vec![corrupt.clone(), board, blank.clone()];
+        let run = detect_images(&paths, &target, &geometry, &options).unwrap();
+        assert_eq!(run.observations.images.len(), 1);
+        assert_eq!(run.observations.images[0].name, "board.png");
+        assert_eq!(run.observations.images[0].points.len(), 24);
+        assert_eq!(run.observations.cameras[0].image_size, camera.image_size);
+        assert_eq!(run.failures.len(), 2);
+        assert_eq!(run.failures[0].0, corrupt);
+        assert!(
+            run.failures[0].1.contains("corrupt.png"),
+            "{}",
+            run.failures[0].1
+        );
+        assert_eq!(run.failures[1], (blank, "no target found".to_string()));
+        assert_eq!(run.not_found, 1);
+        assert_eq!(run.overlays.len(), 2);
+        assert!(run.overlays.iter().all(|p| p.exists()));
+        let _ = std::fs::remove_dir_all(dir);
     }
 }

@@ -5,11 +5,15 @@
 
 mod bal;
 mod calibrate;
+mod compare;
 mod demo;
 mod detect;
 mod models;
+mod outputs;
+mod report;
 mod scenes;
 mod simulate;
+mod undistort;
 
 use std::process::ExitCode;
 
@@ -36,8 +40,14 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Find a target (chessboard, circle grid) in images and write its observations.
     Detect(detect::DetectArgs),
-    /// Calibrate a camera from observations of a target.
+    /// Calibrate a camera from images (or observations) of a target: result, exports, report.
     Calibrate(calibrate::CalibrateArgs),
+    /// (Re)make the HTML report of a calibration result.
+    Report(report::ReportArgs),
+    /// Compare two calibrations: their projection difference over the image.
+    Compare(compare::CompareArgs),
+    /// Write undistorted images.
+    Undistort(undistort::UndistortArgs),
     /// Make calibration problems with known truth: observations, target and truth as JSON.
     Simulate(simulate::SimulateArgs),
     /// List the lens models and their parameters.
@@ -67,6 +77,9 @@ fn main() -> ExitCode {
         Command::Demo(args) => demo::run(&args),
         Command::Detect(args) => detect::run(&args),
         Command::Calibrate(args) => calibrate::run(&args),
+        Command::Report(args) => report::run(&args),
+        Command::Compare(args) => compare::run(&args),
+        Command::Undistort(args) => undistort::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Models(args) => models::run(&args),
         Command::Bal(args) => bal::run(&args),

@@ -203,18 +203,16 @@ fn parse_warp(text: &str) -> anyhow::Result<BoardWarp> {
     })
 }
 
-/// Renders every image of a planar simulation, in memory, named as in the truth.
+/// Renders every image of a planar simulation, in memory, named as in the truth, on all cores
+/// (each image has its own seed, so the result does not depend on the number of threads).
 pub fn render_all(
     spec: &PlanarSpec,
     sim: &Simulation,
     options: &RenderOptions,
 ) -> anyhow::Result<Vec<(String, image::GrayImage)>> {
     let rays = RayMap::new(&spec.camera);
-    sim.truth
-        .images
-        .iter()
-        .enumerate()
-        .map(|(i, image)| {
+    let render =
+        |i: usize, image: &collinear_io::TrueImage| -> anyhow::Result<(String, image::GrayImage)> {
             let pose = Rigid3::from(&image.cam_from_world);
             let options = RenderOptions {
                 seed: options.seed.wrapping_add(i as u64),
@@ -222,8 +220,34 @@ pub fn render_all(
             };
             let grey = render_board(&spec.board, &spec.warp, &rays, &pose, &options)?;
             Ok((image.name.clone(), grey))
-        })
-        .collect()
+        };
+    let images: Vec<(usize, &collinear_io::TrueImage)> =
+        sim.truth.images.iter().enumerate().collect();
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .clamp(1, images.len().max(1));
+    let chunk = images.len().div_ceil(threads).max(1);
+    let rendered: Vec<anyhow::Result<Vec<(String, image::GrayImage)>>> =
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = images
+                .chunks(chunk)
+                .map(|part| {
+                    scope.spawn(|| part.iter().map(|(i, image)| render(*i, image)).collect())
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(anyhow::anyhow!("a rendering thread failed")))
+                })
+                .collect()
+        });
+    let mut out = Vec::with_capacity(images.len());
+    for part in rendered {
+        out.extend(part?);
+    }
+    Ok(out)
 }
 
 /// Writes rendered images as PNG files into `dir`, each whole or not at all.

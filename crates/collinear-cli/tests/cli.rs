@@ -55,6 +55,28 @@ fn demo_calibrates_and_compares_with_the_truth() {
     }
     let files = files_in(&dir);
     assert_eq!(files.iter().filter(|f| f.ends_with(".png")).count(), 20);
+    // The same outputs as `collinear calibrate` with images (opencv5 has k3: no Kalibr file).
+    for name in [
+        "calibration.json",
+        "camera.yml",
+        "cameras.txt",
+        "camera.cameramodel",
+        "summary.txt",
+        "report.html",
+    ] {
+        assert!(
+            files.contains(&name.to_string()),
+            "{name} missing: {files:?}"
+        );
+    }
+    assert!(
+        text.contains(&format!("report: {}", dir.join("report.html").display())),
+        "{text}"
+    );
+    assert!(
+        text.contains("not written: camchain.yaml") && text.contains("k3"),
+        "{text}"
+    );
     let result: CalibrationResult = read_json(&dir.join("calibration.json")).unwrap();
     let truth: SimulationTruth = read_json(&dir.join("truth.json")).unwrap();
     assert_eq!(result.camera.model, truth.cameras[0].model);
@@ -65,7 +87,6 @@ fn demo_calibrates_and_compares_with_the_truth() {
         "sigma0 {}",
         result.sigma0
     );
-    assert!(files.contains(&"detections.json".to_string()));
     std::fs::remove_dir_all(dir).unwrap();
 }
 
@@ -546,5 +567,323 @@ fn detect_aprilgrid_and_write_vnl() {
     };
     let back = collinear_io::read_corners_vnl(&vnl, &options).unwrap();
     assert_eq!(back.images[0].points.len(), 54);
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+const ALL_OUTPUTS: [&str; 7] = [
+    "calibration.json",
+    "camchain.yaml",
+    "camera.cameramodel",
+    "camera.yml",
+    "cameras.txt",
+    "report.html",
+    "summary.txt",
+];
+
+fn pngs_in(dir: &Path) -> Vec<String> {
+    files_in(dir)
+        .into_iter()
+        .filter(|f| f.ends_with(".png"))
+        .map(|f| dir.join(f).to_string_lossy().into_owned())
+        .collect()
+}
+
+/// Renders `n` images of a 10x7 board seen by an opencv4 camera (Kalibr can hold it), 640x480.
+fn rendered_capture(name: &str, n: &str) -> PathBuf {
+    let dir = scratch(name);
+    let out = collinear(&[
+        "simulate",
+        "planar",
+        "-o",
+        dir.to_str().unwrap(),
+        "--render",
+        "--images",
+        n,
+        "--width",
+        "640",
+        "--height",
+        "480",
+        "--model",
+        "opencv4",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    dir
+}
+
+/// Images in, every output out; then `report`, `compare` and `undistort` on those outputs.
+#[test]
+fn calibrate_images_then_report_compare_undistort() {
+    let dir = rendered_capture("images-in", "8");
+    let images = pngs_in(&dir);
+    let target = dir.join("target.json");
+    let out_dir = dir.join("out");
+    let mut args = vec![
+        "calibrate",
+        "--mode",
+        "joint",
+        "--model",
+        "opencv4",
+        "--target",
+        target.to_str().unwrap(),
+        "-o",
+        out_dir.to_str().unwrap(),
+    ];
+    args.extend(images.iter().map(String::as_str));
+    let out = collinear(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(files_in(&out_dir), ALL_OUTPUTS);
+    assert!(
+        stderr(&out).contains("found the target in 8 of 8 images"),
+        "{}",
+        stderr(&out)
+    );
+    let result: CalibrationResult = read_json(&out_dir.join("calibration.json")).unwrap();
+    assert_eq!(result.mode, "joint");
+    assert_eq!(result.images.len(), 8);
+    // The OpenCV export holds exactly the result's camera.
+    let yaml = collinear_export::parse_opencv_yaml(
+        &std::fs::read_to_string(out_dir.join("camera.yml")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        yaml.camera(None).unwrap(),
+        result.camera.to_camera().unwrap()
+    );
+    assert_eq!(yaml.extrinsics.len(), 8);
+
+    let report = dir.join("again.html");
+    let out = collinear(&[
+        "report",
+        out_dir.join("calibration.json").to_str().unwrap(),
+        "-o",
+        report.to_str().unwrap(),
+        "--images",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(std::fs::read_to_string(&report).unwrap().contains("<html"));
+
+    // A camera against its own exports: no difference; against the truth: a small one.
+    let map = dir.join("map.svg");
+    let out = collinear(&[
+        "compare",
+        out_dir.join("calibration.json").to_str().unwrap(),
+        out_dir.join("camera.cameramodel").to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    let rms = |text: &str, row: &str| -> f64 {
+        text.lines()
+            .find(|l| l.starts_with(row))
+            .and_then(|l| l.split_whitespace().nth(2))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no {row} row in\n{text}"))
+    };
+    assert_eq!(rms(&text, "whole image"), 0.0, "{text}");
+    assert!(std::fs::read_to_string(&map).unwrap().contains("<svg"));
+    let truth: SimulationTruth = read_json(&dir.join("truth.json")).unwrap();
+    let truth_yaml = dir.join("truth.yml");
+    let truth_result = CalibrationResult {
+        camera: truth.cameras[0].clone(),
+        ..Default::default()
+    };
+    std::fs::write(
+        &truth_yaml,
+        collinear_export::opencv_yaml(&truth_result).unwrap(),
+    )
+    .unwrap();
+    let out = collinear(&[
+        "compare",
+        truth_yaml.to_str().unwrap(),
+        out_dir.join("camera.yml").to_str().unwrap(),
+        "--fit-rotation",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    let (whole, inner) = (rms(&text, "whole image"), rms(&text, "inner 80%"));
+    assert!(whole > 0.0 && whole < 0.5, "{text}");
+    assert!(inner <= whole, "{text}");
+
+    let undistorted = dir.join("undistorted");
+    let out = collinear(&[
+        "undistort",
+        out_dir.join("camera.yml").to_str().unwrap(),
+        &images[0],
+        dir.join("missing.png").to_str().unwrap(),
+        "-o",
+        undistorted.to_str().unwrap(),
+        "--alpha",
+        "1",
+    ]);
+    // One image fails (named), the other is written with the same type and size.
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(stderr(&out).contains("missing.png"), "{}", stderr(&out));
+    let name = Path::new(&images[0]).file_name().unwrap();
+    let written = image::open(undistorted.join(name)).unwrap();
+    assert_eq!((written.width(), written.height()), (640, 480));
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// mrcal's corners.vnl carries no image size: --image-size supplies it.
+#[test]
+fn calibrate_corners_vnl_needs_the_image_size() {
+    let dir = rendered_capture("vnl", "6");
+    let vnl = dir.join("corners.vnl");
+    let mut args = vec![
+        "detect",
+        "--target",
+        "chessboard:10x7:25mm",
+        "--format",
+        "vnl",
+        "-o",
+        vnl.to_str().unwrap(),
+    ];
+    let images = pngs_in(&dir);
+    args.extend(images.iter().map(String::as_str));
+    assert!(collinear(&args).status.success());
+    let base = [
+        "calibrate",
+        "--mode",
+        "joint",
+        "--observations",
+        vnl.to_str().unwrap(),
+        "--target",
+        "chessboard:10x7:25mm",
+    ];
+    let out_dir = dir.join("out");
+    let mut args = base.to_vec();
+    args.extend(["-o", out_dir.to_str().unwrap()]);
+    let out = collinear(&args);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("--image-size"), "{}", stderr(&out));
+    assert!(!out_dir.exists());
+    args.extend(["--image-size", "640x480", "--no-cross-validation"]);
+    let out = collinear(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let result: CalibrationResult = read_json(&out_dir.join("calibration.json")).unwrap();
+    assert_eq!(result.camera.image_size.width, 640);
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// No target in any image, mixed sizes, a result file from a newer collinear, a missing output
+/// parent: exit 2, a message naming the file and the fix, nothing written.
+#[test]
+fn calibrate_bad_input_writes_nothing() {
+    let dir = scratch("calibrate-bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    let blank = dir.join("blank.png");
+    image::GrayImage::from_pixel(320, 240, image::Luma([128]))
+        .save(&blank)
+        .unwrap();
+    let small = dir.join("small.png");
+    image::GrayImage::new(32, 32).save(&small).unwrap();
+    let newer = dir.join("newer.json");
+    std::fs::write(
+        &newer,
+        r#"{"format": "collinear-observations", "version": 99, "cameras": [], "images": []}"#,
+    )
+    .unwrap();
+    let newer_result = dir.join("newer-result.json");
+    std::fs::write(
+        &newer_result,
+        r#"{"format": "collinear-calibration", "version": 99}"#,
+    )
+    .unwrap();
+    let r = newer_result.to_str().unwrap();
+    let out_dir = dir.join("out");
+    let o = out_dir.to_str().unwrap();
+    let (b, s, n) = (
+        blank.to_str().unwrap(),
+        small.to_str().unwrap(),
+        newer.to_str().unwrap(),
+    );
+    let spec = "chessboard:9x6:25mm";
+    let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
+        (
+            vec!["calibrate", "--target", spec, "-o", o, b],
+            vec!["no chessboard:9x6:25mm was found", "blank.png"],
+        ),
+        (
+            vec!["calibrate", "--target", spec, "-o", o, b, s],
+            vec!["mixed image sizes", "small.png"],
+        ),
+        (
+            vec!["calibrate", "--target", spec, "-o", o, "--observations", n],
+            vec!["newer.json", "newer", "upgrade"],
+        ),
+        (
+            vec![
+                "calibrate",
+                "--target",
+                spec,
+                "-o",
+                "/nonexistent-collinear/out",
+                b,
+            ],
+            vec!["does not exist", "/nonexistent-collinear"],
+        ),
+        (
+            vec!["calibrate", "--target", spec, "-o", o],
+            vec!["IMAGES", "--observations"],
+        ),
+        (vec!["report", r], vec!["newer-result.json", "upgrade"]),
+        (vec!["compare", r, r], vec!["newer-result.json", "upgrade"]),
+    ];
+    for (args, needles) in cases {
+        let out = collinear(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        for needle in needles {
+            assert!(
+                stderr(&out).contains(needle),
+                "{args:?}: {needle:?} not in {}",
+                stderr(&out)
+            );
+        }
+        assert!(!stderr(&out).contains("panicked"), "{args:?}");
+        assert!(!out_dir.exists(), "{args:?} left an output folder");
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// The README's command on OpenCV's 13 left images: every output, in about a second.
+#[test]
+fn calibrate_opencv_left_images_writes_every_output() {
+    let Some(data) = opencv_stereo() else { return };
+    let dir = scratch("left-images");
+    let mut images: Vec<String> = std::fs::read_dir(&data)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.path().to_string_lossy().into_owned())
+        .filter(|p| p.contains("/left") && p.ends_with(".jpg"))
+        .collect();
+    images.sort();
+    let mut args = vec![
+        "calibrate",
+        "--target",
+        "chessboard:9x6:1",
+        "-o",
+        dir.to_str().unwrap(),
+    ];
+    args.extend(images.iter().map(String::as_str));
+    let start = std::time::Instant::now();
+    let out = collinear(&args);
+    let seconds = start.elapsed().as_secs_f64();
+    assert!(out.status.success(), "{}", stderr(&out));
+    eprintln!("collinear calibrate on 13 left images: {seconds:.2} s");
+    assert_eq!(files_in(&dir), ALL_OUTPUTS, "{}", stdout(&out));
+    let result: CalibrationResult = read_json(&dir.join("calibration.json")).unwrap();
+    assert_eq!(result.mode, "psc");
+    assert!(!result.models_tried.is_empty() && result.cross_validation.is_some());
+    // OpenCV's published K for these images (flags 0) is within a few pixels of psc's.
+    let camera = collinear_export::read_camera_file(&dir.join("camera.yml"), None).unwrap();
+    let reference = [532.80992189, 532.93346422, 342.4952186, 233.8879292];
+    let l1: f64 = camera.params[..4]
+        .iter()
+        .zip(reference)
+        .map(|(a, b)| (a - b).abs())
+        .sum();
+    assert!(l1 < 10.0, "{:?}", &camera.params[..4]);
     std::fs::remove_dir_all(dir).unwrap();
 }

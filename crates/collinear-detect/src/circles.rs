@@ -356,7 +356,7 @@ fn find_blobs(raster: &Raster, options: &CircleGridOptions) -> Vec<Blob> {
     kept
 }
 
-fn box_mean(raster: &Raster, k: usize) -> Vec<f32> {
+pub(crate) fn box_mean(raster: &Raster, k: usize) -> Vec<f32> {
     let (w, h) = (raster.width, raster.height);
     let mut integral = vec![0.0f64; (w + 1) * (h + 1)];
     for y in 0..h {

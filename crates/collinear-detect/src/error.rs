@@ -33,6 +33,9 @@ pub enum DetectError {
         height: u32,
         max_pixels: u64,
     },
+    /// An output file (an overlay) could not be written.
+    #[error("cannot write {path}: {message} (check that the folder exists and is writable)")]
+    Write { path: PathBuf, message: String },
     /// Bad arguments to a detector (pattern size, options, an empty in-memory image).
     #[error("invalid detector input: {0}")]
     InvalidInput(String),

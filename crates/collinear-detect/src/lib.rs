@@ -8,10 +8,15 @@
 //!   [`detect_asymmetric_circle_grid`] those of OpenCV's asymmetric (staggered) layout.
 //! - [`detect_aprilgrid`] finds the tags of a Kalibr AprilGrid (tag36h11, whole or partly in
 //!   view) and refines their corners with the same saddle fit; point ids `4 * tag + corner`.
+//! - [`detect_charuco`] finds OpenCV ChArUco boards from their ArUco markers
+//!   ([`detect_aruco_markers`], OpenCV's predefined dictionaries embedded: [`aruco_dictionary`])
+//!   and measures the chessboard corners in the image with the saddle fit.
+//! - [`detect_target`] dispatches on a [`collinear_io::TargetGeometry`]; [`detect_files`] runs it
+//!   over image files in parallel; [`draw_overlay`] draws a detection for checking by eye.
 //! - [`image_observations`] (and the detections' `to_observations`) turn a detection into
 //!   [`collinear_io::ImageObservations`].
 //!
-//! Not here (yet): partial chessboards, ChArUco and coded/uncoded dot fields.
+//! Not here (yet): partial chessboards and coded/uncoded dot fields.
 //!
 //! All pixel coordinates follow collinear's convention: (0, 0) is the centre of the top-left
 //! pixel, u right, v down (as OpenCV's `cornerSubPix` output and mrcal). Points come in board-id
@@ -24,6 +29,8 @@
 )]
 
 mod aprilgrid;
+mod aruco;
+mod charuco;
 mod chessboard;
 mod circles;
 mod error;
@@ -32,10 +39,15 @@ mod load;
 mod observations;
 mod raster;
 mod saddle;
+mod target;
 
 pub use aprilgrid::{
     detect_aprilgrid, AprilGridCorner, AprilGridDetection, AprilGridOptions, AprilGridSpec,
 };
+pub use aruco::{
+    aruco_dictionary, detect_aruco_markers, ArucoDictionary, ArucoMarker, ArucoOptions,
+};
+pub use charuco::{detect_charuco, CharucoCorner, CharucoDetection, CharucoOptions, CharucoSpec};
 pub use chessboard::{detect_chessboard, ChessboardDetection, ChessboardOptions};
 pub use circles::{
     detect_asymmetric_circle_grid, detect_circle_grid, CircleGridDetection, CircleGridOptions,
@@ -43,3 +55,6 @@ pub use circles::{
 pub use error::{DetectError, Result};
 pub use load::{load_gray, MAX_IMAGE_PIXELS};
 pub use observations::image_observations;
+pub use target::{
+    detect_files, detect_target, draw_overlay, overlay_path, FileDetection, TargetDetection,
+};

@@ -1,1 +1,79 @@
-//! Exports of a calibration to other tools' formats (OpenCV YAML, COLMAP, mrcal, Kalibr) and readers for them.
+//! Exports of a calibration to other tools' formats, and readers for the ones `collinear compare`
+//! accepts.
+//!
+//! | format | writer | reader |
+//! | --- | --- | --- |
+//! | OpenCV YAML (`cv::FileStorage`, as OpenCV's calibration sample saves it) | [`opencv_yaml`] | [`parse_opencv_yaml`] |
+//! | COLMAP `cameras.txt` line | [`colmap_cameras_txt`], [`colmap_camera_line`] | [`parse_colmap_camera_line`] |
+//! | mrcal `.cameramodel` | [`mrcal_cameramodel`] | [`parse_mrcal_cameramodel`] |
+//! | Kalibr camchain YAML | [`kalibr_camchain`] | - |
+//! | photogrammetric summary (mm, with sigmas) | [`photogrammetric_summary`] | - |
+//!
+//! Every writer is exact or refuses: a camera another tool cannot represent (a Brown shear B2,
+//! radial terms beyond k3 for OpenCV's numerator, a Kannala-Brandt camera in mrcal, ...) is an
+//! [`ExportError::NotRepresentable`] that names the parameter, never a silently changed camera.
+//! Numbers are written with the shortest decimal form that reads back to the same `f64`, so a
+//! written camera reads back bit for bit (COLMAP's half-pixel shift aside).
+//!
+//! Pixel conventions: collinear, OpenCV, mrcal and Kalibr put (0, 0) at the centre of the
+//! top-left pixel; COLMAP puts it at that pixel's top-left corner, so its principal point is
+//! collinear's + 0.5 px in both coordinates.
+
+// Library code returns typed errors; a panic on user input is a bug.
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
+
+mod colmap;
+mod error;
+mod kalibr;
+mod mrcal;
+mod numbers;
+mod opencv_form;
+mod opencv_yaml;
+mod summary;
+mod yaml_subset;
+
+pub use colmap::{colmap_camera_line, colmap_cameras_txt, parse_colmap_camera_line};
+pub use error::{ExportError, Result};
+pub use kalibr::kalibr_camchain;
+pub use mrcal::{mrcal_cameramodel, parse_mrcal_cameramodel};
+pub use opencv_form::{from_opencv_form, opencv_form, OpenCvForm};
+pub use opencv_yaml::{opencv_yaml, parse_opencv_yaml, OpenCvYaml};
+pub use summary::photogrammetric_summary;
+
+use collinear_camera::Camera;
+use collinear_io::CalibrationResult;
+
+/// The camera of a result file, with the error an export reports when the record is broken.
+pub fn result_camera(result: &CalibrationResult) -> Result<Camera> {
+    result.camera.to_camera().map_err(ExportError::Record)
+}
+
+/// Reads a camera from any file `compare` accepts, by its content: a collinear result JSON
+/// (`"format": "collinear-calibration"`), an mrcal `.cameramodel` (a Python dict with
+/// `'lensmodel'`), or OpenCV YAML (`%YAML` header or `camera_matrix`). `image_size` fills in
+/// the size when the file has none (OpenCV's plain `camera_matrix`/`dist_coeffs` files).
+pub fn read_camera_file(
+    path: &std::path::Path,
+    image_size: Option<collinear_camera::ImageSize>,
+) -> Result<Camera> {
+    let text = std::fs::read_to_string(path).map_err(|error| ExportError::Read {
+        path: path.to_path_buf(),
+        error,
+    })?;
+    let with_path = |e: ExportError| e.in_file(path);
+    let trimmed = text.trim_start();
+    if trimmed.starts_with('{') && text.contains("\"collinear-calibration\"") {
+        let result: CalibrationResult = collinear_io::from_json_str(&text, path)
+            .map_err(|e| ExportError::Collinear(e.to_string()))?;
+        return result_camera(&result).map_err(with_path);
+    }
+    if text.contains("lensmodel") {
+        return parse_mrcal_cameramodel(&text).map_err(with_path);
+    }
+    parse_opencv_yaml(&text)
+        .and_then(|yaml| yaml.camera(image_size))
+        .map_err(with_path)
+}

@@ -201,6 +201,10 @@ pub struct ProjectionUncertainty {
     /// Monte Carlo check when one was run: empirical rms over the same grid.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub monte_carlo_rms_px: Option<f64>,
+    /// RMS over the grid with the ray held fixed in the camera frame (no rotation removed):
+    /// the larger, naive figure, for comparison.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_frame_rms_px: Option<f64>,
 }
 
 /// Network-design diagnostics of a capture.
@@ -243,6 +247,17 @@ pub struct CrossValidation {
     /// What the predicted uncertainties of the two halves say the rms difference should be.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub predicted_rms_px: Option<f64>,
+    /// Effective number of independent error modes of the predicted difference
+    /// (Satterthwaite: tr(C)^2 / tr(C^2)), which sets how far the measured rms may stray.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub effective_dof: Option<f64>,
+    /// Range of `rms_px` expected with probability 1 - alpha when the model and sigmas are
+    /// right, pixels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expected_range_px: Option<[f64; 2]>,
+    /// Whether `rms_px` lies in `expected_range_px`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub consistent: Option<bool>,
 }
 
 /// Check points and distances: the free network transformed onto control, residuals at checks.

@@ -18,6 +18,7 @@ mod camera_record;
 mod error;
 mod json;
 mod observations;
+mod photomodeler;
 mod pose_record;
 mod target;
 mod truth;
@@ -35,6 +36,12 @@ pub use json::{
     from_json_str, read_json, read_json_value, to_json_string, write_json, JsonDocument,
 };
 pub use observations::{CameraInfo, ImageObservations, ObservationSet, PointObservation};
+pub use photomodeler::{
+    parse_control_points, parse_pm_2d_points, parse_pm_3d_points, parse_pm_export,
+    parse_report_summary, read_control_points, read_pm_2d_points, read_pm_3d_points,
+    read_pm_export, read_report_summary, PmCamera, PmExport, PmMark, PmPhoto, PmPoint,
+    ReportSummary, ReportValue, PM_PIXEL_OFFSET,
+};
 pub use pose_record::PoseRecord;
 pub use target::{parse_target_spec, PointRole, TargetField, TargetGeometry, TargetPoint};
 pub use truth::{Outlier, SimulationTruth, TrueImage, TruePoint};

@@ -30,6 +30,30 @@ pub enum TargetGeometry {
         spacing: f64,
         radius: f64,
     },
+    /// OpenCV's asymmetric circle grid: `rows` rows of `cols` dark circles, odd rows shifted by
+    /// half the in-row distance. Point `id = row * cols + col` at `((2 col + row % 2) spacing,
+    /// row spacing)`: rows are `spacing` apart and circles in a row `2 spacing` apart (OpenCV's
+    /// object points with `squareSize = spacing`).
+    AsymmetricCircleGrid {
+        cols: u32,
+        rows: u32,
+        spacing: f64,
+        radius: f64,
+    },
+    /// OpenCV's ChArUco board (current layout, not the pre-4.6 "legacy" one): `squares_x` x
+    /// `squares_y` chessboard squares of side `square`, the top-left one black, an ArUco marker of
+    /// side `marker` centred in every white square, marker ids 0, 1, ... row by row. The points
+    /// are the `(squares_x - 1) x (squares_y - 1)` inner corners, `id = row * (squares_x - 1) +
+    /// col` (OpenCV's ChArUco corner ids) at `(col * square, row * square)`: OpenCV's board
+    /// coordinates shifted by one square so that corner 0 is the origin, y down the print.
+    Charuco {
+        squares_x: u32,
+        squares_y: u32,
+        square: f64,
+        marker: f64,
+        /// OpenCV's name of the ArUco dictionary, e.g. `DICT_6X6_250`.
+        dictionary: String,
+    },
     /// Kalibr's AprilGrid: `cols` x `rows` tag36h11 tags of side `tag_size`, `spacing_ratio *
     /// tag_size` apart. Board frame as Kalibr's: x right and y UP on the print, tag 0 bottom-left,
     /// tag ids along x then up; point id `4 * tag + corner`, corners counter-clockwise from the
@@ -49,7 +73,15 @@ impl TargetGeometry {
     pub fn num_points(&self) -> u32 {
         match *self {
             TargetGeometry::Chessboard { cols, rows, .. }
-            | TargetGeometry::CircleGrid { cols, rows, .. } => cols.saturating_mul(rows),
+            | TargetGeometry::CircleGrid { cols, rows, .. }
+            | TargetGeometry::AsymmetricCircleGrid { cols, rows, .. } => cols.saturating_mul(rows),
+            TargetGeometry::Charuco {
+                squares_x,
+                squares_y,
+                ..
+            } => squares_x
+                .saturating_sub(1)
+                .saturating_mul(squares_y.saturating_sub(1)),
             TargetGeometry::AprilGrid { cols, rows, .. } => {
                 cols.saturating_mul(rows).saturating_mul(4)
             }
@@ -67,6 +99,24 @@ impl TargetGeometry {
             return None;
         }
         match *self {
+            TargetGeometry::Charuco {
+                squares_x, square, ..
+            } => {
+                let cols = squares_x - 1;
+                Some([
+                    f64::from(id % cols) * square,
+                    f64::from(id / cols) * square,
+                    0.0,
+                ])
+            }
+            TargetGeometry::AsymmetricCircleGrid { cols, spacing, .. } => {
+                let (col, row) = (id % cols, id / cols);
+                Some([
+                    f64::from(2 * col + row % 2) * spacing,
+                    f64::from(row) * spacing,
+                    0.0,
+                ])
+            }
             TargetGeometry::Chessboard {
                 cols,
                 square: pitch,
@@ -147,13 +197,38 @@ impl TargetField {
     }
 }
 
-/// Parses a target spec a user can type: `chessboard:COLSxROWS:SQUARE` (inner corners) or
+/// The ArUco dictionaries a ChArUco spec may name (OpenCV's predefined dictionaries).
+const ARUCO_DICTIONARIES: &[&str] = &[
+    "DICT_4X4_50",
+    "DICT_4X4_100",
+    "DICT_4X4_250",
+    "DICT_4X4_1000",
+    "DICT_5X5_50",
+    "DICT_5X5_100",
+    "DICT_5X5_250",
+    "DICT_5X5_1000",
+    "DICT_6X6_50",
+    "DICT_6X6_100",
+    "DICT_6X6_250",
+    "DICT_6X6_1000",
+    "DICT_7X7_50",
+    "DICT_7X7_100",
+    "DICT_7X7_250",
+    "DICT_7X7_1000",
+    "DICT_ARUCO_ORIGINAL",
+];
+
+/// Parses a target spec a user can type: `chessboard:COLSxROWS:SQUARE` (inner corners),
 /// `circles:COLSxROWS:SPACING[:RADIUS]` (circle centres; the radius matters only for rendering
-/// and defaults to a quarter of the spacing). Lengths may carry a unit, `mm` or `m`
+/// and defaults to a quarter of the spacing), `acircles:COLSxROWS:SPACING[:RADIUS]` (OpenCV's
+/// asymmetric grid, COLS circles per row, rows SPACING apart; radius default 0.35 SPACING),
+/// `charuco:SQUARESxSQUARES:SQUARE:MARKER:DICTIONARY` (squares, not inner corners, e.g.
+/// `charuco:5x7:40mm:20mm:DICT_6X6_250`) or `aprilgrid:COLSxROWS:TAG_SIZE:SPACING_RATIO`.
+/// Lengths may carry a unit, `mm` or `m`
 /// (`chessboard:9x6:25mm`); without one they are millimetres. Returns the geometry and the
 /// units; the error says what is wrong and shows the syntax.
 pub fn parse_target_spec(spec: &str) -> Result<(TargetGeometry, String), String> {
-    let syntax = "use chessboard:COLSxROWS:SQUARE (e.g. chessboard:9x6:25mm), circles:COLSxROWS:SPACING[:RADIUS] (e.g. circles:7x5:30mm:8mm) or aprilgrid:COLSxROWS:TAG_SIZE:SPACING_RATIO (e.g. aprilgrid:6x6:88mm:0.3)";
+    let syntax = "use chessboard:COLSxROWS:SQUARE (e.g. chessboard:9x6:25mm), circles:COLSxROWS:SPACING[:RADIUS] (e.g. circles:7x5:30mm:8mm), acircles:COLSxROWS:SPACING[:RADIUS] (e.g. acircles:4x11:20mm), charuco:SQUARESxSQUARES:SQUARE:MARKER:DICTIONARY (e.g. charuco:5x7:40mm:20mm:DICT_6X6_250) or aprilgrid:COLSxROWS:TAG_SIZE:SPACING_RATIO (e.g. aprilgrid:6x6:88mm:0.3)";
     let parts: Vec<&str> = spec.trim().split(':').collect();
     let grid = |s: &str| -> Result<(u32, u32), String> {
         let (c, r) = s.split_once('x').ok_or_else(|| {
@@ -211,6 +286,54 @@ pub fn parse_target_spec(spec: &str) -> Result<(TargetGeometry, String), String>
                 radius,
             }
         }
+        ["acircles", g, spacing, rest @ ..] if rest.len() <= 1 => {
+            let (cols, rows) = grid(g)?;
+            let spacing = length(spacing)?;
+            let radius = match rest.first() {
+                Some(r) => length(r)?,
+                None => 0.35 * spacing,
+            };
+            // Nearest neighbours are sqrt(2) spacing apart (diagonal).
+            if 2.0 * radius >= std::f64::consts::SQRT_2 * spacing {
+                return Err(format!(
+                    "target \"{spec}\": circles of radius {radius} overlap at spacing {spacing} (neighbours are sqrt(2) x spacing apart)"
+                ));
+            }
+            TargetGeometry::AsymmetricCircleGrid {
+                cols,
+                rows,
+                spacing,
+                radius,
+            }
+        }
+        ["charuco", g, square, marker, dictionary] => {
+            let (squares_x, squares_y) = grid(g)?;
+            let (square, marker) = (length(square)?, length(marker)?);
+            if marker >= square {
+                return Err(format!(
+                    "target \"{spec}\": the marker ({marker}) must be smaller than the square ({square})"
+                ));
+            }
+            let upper = dictionary.trim().to_ascii_uppercase();
+            let name = if upper.starts_with("DICT_") {
+                upper
+            } else {
+                format!("DICT_{upper}")
+            };
+            if !ARUCO_DICTIONARIES.contains(&name.as_str()) {
+                return Err(format!(
+                    "target \"{spec}\": unknown ArUco dictionary \"{dictionary}\"; use one of {}",
+                    ARUCO_DICTIONARIES.join(", ")
+                ));
+            }
+            TargetGeometry::Charuco {
+                squares_x,
+                squares_y,
+                square,
+                marker,
+                dictionary: name,
+            }
+        }
         ["aprilgrid", g, tag_size, ratio] => {
             let (cols, rows) = grid(g)?;
             let spacing_ratio = ratio
@@ -237,6 +360,32 @@ pub fn parse_target_spec(spec: &str) -> Result<(TargetGeometry, String), String>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn asymmetric_and_charuco_specs_parse_and_place_points() {
+        let (g, _) = parse_target_spec("acircles:4x11:20mm").unwrap();
+        assert_eq!(g.num_points(), 44);
+        // Row 1 is shifted by one spacing; in-row neighbours are two spacings apart.
+        assert_eq!(g.point_in_board(4 + 1), Some([60.0, 20.0, 0.0]));
+        assert_eq!(g.point_in_board(44), None);
+        let (g, units) = parse_target_spec("charuco:5x7:0.04m:0.02m:dict_6x6_250").unwrap();
+        assert_eq!(units, "m");
+        assert_eq!(
+            g,
+            TargetGeometry::Charuco {
+                squares_x: 5,
+                squares_y: 7,
+                square: 0.04,
+                marker: 0.02,
+                dictionary: "DICT_6X6_250".into()
+            }
+        );
+        // 4 x 6 inner corners; corner 5 is column 1 of row 1.
+        assert_eq!(g.num_points(), 24);
+        let p = g.point_in_board(5).unwrap();
+        assert!((p[0] - 0.04).abs() < 1e-15 && (p[1] - 0.04).abs() < 1e-15);
+        assert_eq!(g.point_in_board(24), None);
+    }
 
     #[test]
     fn target_specs_parse_with_units() {
@@ -278,6 +427,10 @@ mod tests {
             "chessboard:9x6:-2",
             "circles:7x5:30mm:0.01m",
             "chessboard:9x6:abc",
+            "acircles:4x11:20mm:15mm",
+            "charuco:5x7:40mm:40mm:DICT_6X6_250",
+            "charuco:5x7:40mm:20mm:DICT_9X9_9",
+            "charuco:5x7:40mm:20mm",
         ] {
             let err = parse_target_spec(bad).unwrap_err();
             assert!(err.contains(bad), "{bad}: {err}");

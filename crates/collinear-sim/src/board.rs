@@ -73,6 +73,35 @@ pub(crate) fn board_grid(geometry: &TargetGeometry) -> Result<(u32, u32, f64)> {
             }
             (cols, rows, spacing)
         }
+        // The points of an asymmetric grid lie on a lattice of pitch `spacing` with 2 cols
+        // columns (every other one used per row).
+        TargetGeometry::AsymmetricCircleGrid {
+            cols,
+            rows,
+            spacing,
+            radius,
+        } => {
+            if !(radius > 0.0 && 2.0 * radius < std::f64::consts::SQRT_2 * spacing) {
+                return Err(SimError::InvalidSpec(format!(
+                    "circle radius {radius} must be positive and less than sqrt(2)/2 of the spacing {spacing}"
+                )));
+            }
+            (cols.saturating_mul(2), rows, spacing)
+        }
+        TargetGeometry::Charuco {
+            squares_x,
+            squares_y,
+            square,
+            marker,
+            ..
+        } => {
+            if !(marker > 0.0 && marker < square) {
+                return Err(SimError::InvalidSpec(format!(
+                    "the ChArUco marker side {marker} must be positive and less than the square {square}"
+                )));
+            }
+            (squares_x.saturating_sub(1), squares_y.saturating_sub(1), square)
+        }
         TargetGeometry::AprilGrid { .. } => {
             return Err(SimError::InvalidSpec(
                 "simulating and rendering AprilGrids is not supported yet; use a chessboard or circle grid".into(),

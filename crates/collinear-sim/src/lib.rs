@@ -5,7 +5,8 @@
 //! - [`simulate_network`]: a photogrammetric network: convergent stations around a 3D target field
 //!   with control and check points.
 //! - [`render_board`]: 8-bit grey images of a planar target as a camera sees it (anti-aliased by
-//!   supersampling, optional blur and noise), for sub-pixel detection tests.
+//!   supersampling, optional blur and noise), for sub-pixel detection tests;
+//!   [`render_coded_board`] for ChArUco boards, given their markers' [`MarkerCodes`].
 //!
 //! Both simulators return a [`Simulation`]: the observations and target a user would have, and,
 //! separately, the truth. Noise is Gaussian on u and v; gross outliers are listed in the truth.
@@ -29,7 +30,7 @@ pub use error::{Result, SimError};
 pub use network::{simulate_network, NetworkSpec};
 pub use noise::NoiseSpec;
 pub use planar::{simulate_planar, PlanarSpec};
-pub use render::{render_board, RayMap, RenderOptions};
+pub use render::{render_board, render_coded_board, MarkerCodes, RayMap, RenderOptions};
 
 use collinear_io::{ObservationSet, SimulationTruth, TargetField};
 

@@ -99,9 +99,20 @@ impl RayMap {
     }
 }
 
-/// Renders an 8-bit grey image of a planar board (chessboard or circle grid) seen by the camera
-/// whose pixel rays are `rays`, posed at `cam_from_board`, with the board bent by `warp`.
-/// Pixel (0, 0) is the centre of the top-left pixel, as everywhere in collinear.
+/// The codes of square fiducial markers (ArUco) to print on a coded board: marker `i` has
+/// `bits_per_side^2` data bits, row-major from the top-left, the first in the most significant
+/// place of `codes[i]` (bit `bits_per_side^2 - 1`); a 1 bit is white. One black border cell
+/// surrounds the data bits, as OpenCV prints its markers (`borderBits = 1`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MarkerCodes {
+    pub bits_per_side: u32,
+    pub codes: Vec<u64>,
+}
+
+/// Renders an 8-bit grey image of a planar board (chessboard, circle grid or asymmetric circle
+/// grid) seen by the camera whose pixel rays are `rays`, posed at `cam_from_board`, with the
+/// board bent by `warp`. Pixel (0, 0) is the centre of the top-left pixel, as everywhere in
+/// collinear. ChArUco boards need their markers' codes: [`render_coded_board`].
 pub fn render_board(
     geometry: &TargetGeometry,
     warp: &BoardWarp,
@@ -109,7 +120,37 @@ pub fn render_board(
     cam_from_board: &Rigid3,
     options: &RenderOptions,
 ) -> Result<image::GrayImage> {
+    render_coded_board(geometry, None, warp, rays, cam_from_board, options)
+}
+
+/// [`render_board`] for boards with coded markers too: a ChArUco board
+/// ([`TargetGeometry::Charuco`]) with the codes of its dictionary, marker `i` in the `i`-th
+/// white square (row by row), centred, side `marker`, one border cell of black around its bits.
+pub fn render_coded_board(
+    geometry: &TargetGeometry,
+    markers: Option<&MarkerCodes>,
+    warp: &BoardWarp,
+    rays: &RayMap,
+    cam_from_board: &Rigid3,
+    options: &RenderOptions,
+) -> Result<image::GrayImage> {
     let (cols, rows, pitch) = board_grid(geometry)?;
+    if let TargetGeometry::Charuco {
+        squares_x,
+        squares_y,
+        ..
+    } = geometry
+    {
+        let needed = (squares_x * squares_y / 2) as usize;
+        match markers {
+            Some(m) if m.codes.len() >= needed && (1..=8).contains(&m.bits_per_side) => {}
+            _ => {
+                return Err(SimError::InvalidSpec(format!(
+                    "a {squares_x}x{squares_y} ChArUco board needs the codes of {needed} markers of at most 8x8 bits"
+                )))
+            }
+        }
+    }
     if options.supersample == 0 || options.supersample > 16 {
         return Err(SimError::InvalidSpec(format!(
             "supersample must be in 1..=16, got {}",
@@ -118,6 +159,7 @@ pub fn render_board(
     }
     let shader = Shader {
         geometry: geometry.clone(),
+        markers: markers.cloned(),
         outline: board_outline(cols, rows, pitch),
         span: (f64::from(cols - 1) * pitch, f64::from(rows - 1) * pitch),
         warp: *warp,
@@ -172,6 +214,7 @@ pub fn render_board(
 
 struct Shader {
     geometry: TargetGeometry,
+    markers: Option<MarkerCodes>,
     outline: [f64; 4],
     span: (f64, f64),
     warp: BoardWarp,
@@ -242,8 +285,67 @@ impl Shader {
                 let r = (y / spacing).round().clamp(0.0, f64::from(rows - 1));
                 (x - c * spacing).hypot(y - r * spacing) < radius
             }
+            TargetGeometry::AsymmetricCircleGrid {
+                cols,
+                rows,
+                spacing,
+                radius,
+            } => {
+                let near_row = (y / spacing).floor();
+                [near_row, near_row + 1.0].iter().any(|&r| {
+                    let r = r.clamp(0.0, f64::from(rows - 1));
+                    let shift = r.rem_euclid(2.0);
+                    let c = ((x / spacing - shift) / 2.0)
+                        .round()
+                        .clamp(0.0, f64::from(cols - 1));
+                    (x - (2.0 * c + shift) * spacing).hypot(y - r * spacing) < radius
+                })
+            }
+            TargetGeometry::Charuco {
+                squares_x,
+                squares_y,
+                square,
+                marker,
+                ..
+            } => self.charuco_is_dark(x, y, squares_x, squares_y, square, marker),
             TargetGeometry::AprilGrid { .. } | TargetGeometry::Field3d => false,
         }
+    }
+}
+
+impl Shader {
+    /// ChArUco: square (i, j) (OpenCV's, corner 0 at its square (1, 1)'s top-left) is black when
+    /// i + j is even; white squares carry marker number `rank among white squares`, row by row.
+    fn charuco_is_dark(&self, x: f64, y: f64, sx: u32, sy: u32, square: f64, side: f64) -> bool {
+        let (fi, fj) = ((x / square).floor() + 1.0, (y / square).floor() + 1.0);
+        if fi < 0.0 || fj < 0.0 || fi >= f64::from(sx) || fj >= f64::from(sy) {
+            return false;
+        }
+        let (i, j) = (fi as u32, fj as u32);
+        if (i + j) % 2 == 0 {
+            return true;
+        }
+        let Some(markers) = &self.markers else {
+            return false;
+        };
+        // White squares in the rows above: rows of even j hold floor(sx / 2), odd ones the rest.
+        let above = (j / 2) * sx + (j % 2) * (sx / 2);
+        let index = (above + i / 2) as usize;
+        let n = markers.bits_per_side;
+        let cell = side / f64::from(n + 2);
+        let margin = 0.5 * (square - side);
+        let mx = x - (fi - 1.0) * square - margin;
+        let my = y - (fj - 1.0) * square - margin;
+        if mx < 0.0 || my < 0.0 || mx >= side || my >= side {
+            return false;
+        }
+        let (cx, cy) = ((mx / cell) as u32, (my / cell) as u32);
+        if cx == 0 || cy == 0 || cx > n || cy > n {
+            return true;
+        }
+        let bit = (cy - 1) * n + (cx - 1);
+        let code = markers.codes.get(index).copied().unwrap_or(0);
+        (code >> (n * n - 1 - bit)) & 1 == 0
     }
 }
 

@@ -96,8 +96,8 @@ fn main() {
     } else {
         sizes
     };
-    println!("| observations | cameras | points | solver | iterations | median s/iteration | s/iteration per 1M obs | solve s | final cost |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("| observations | cameras | points | solver | iterations | median s/iteration | s/iteration per 1M obs | jacobian s/it | linear s/it | other s/it | solve s | final cost |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for &n in &sizes {
         let bal = synthetic(n, 7);
         for (name, kind) in [
@@ -128,12 +128,16 @@ fn main() {
             times.sort_by(f64::total_cmp);
             let median = times.get(times.len() / 2).copied().unwrap_or(f64::NAN);
             let num_obs = problem.observations.len();
+            let per_it = |t: f64| t / summary.iterations.len().max(1) as f64;
             println!(
-                "| {num_obs} | {} | {} | {name} | {} | {median:.3} | {:.3} | {solve_s:.2} | {:.6e} |",
+                "| {num_obs} | {} | {} | {name} | {} | {median:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {solve_s:.2} | {:.6e} |",
                 bal.cameras.len(),
                 bal.points.len(),
                 summary.iterations.len(),
                 median * 1e6 / num_obs as f64,
+                per_it(summary.time_jacobian_s),
+                per_it(summary.time_linear_s),
+                per_it(summary.time_other_s),
                 summary.final_cost
             );
         }

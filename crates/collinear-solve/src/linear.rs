@@ -158,6 +158,110 @@ impl SparseSchurSolver {
     }
 }
 
+impl SparseSchurSolver {
+    /// [`Self::solve_in_place`] with its own workspace, so that a factorisation can be shared.
+    fn solve_shared(&self, b: &mut Mat<f64>) -> Result<(), String> {
+        if !self.factored {
+            return Err("no factorisation".into());
+        }
+        let par = faer::get_global_parallelism();
+        let llt = LltRef::<'_, usize, f64>::new(&self.symbolic, &self.l_values);
+        let mut buf =
+            MemBuffer::try_new(self.symbolic.solve_in_place_scratch::<f64>(b.ncols(), par))
+                .map_err(|e| format!("cannot allocate the sparse solve workspace: {e:?}"))?;
+        llt.solve_in_place_with_conj(Conj::No, b.as_mut(), par, MemStack::new(&mut buf));
+        Ok(())
+    }
+}
+
+/// Pivots `L_kk^2` of the Jacobi-scaled S below this mean a numerically singular S: the
+/// parameter is determined to less than about 1e-6 of its own scale by the others.
+pub(crate) const MIN_RELATIVE_PIVOT: f64 = 1e-12;
+
+/// A Cholesky factorisation of the undamped reduced camera matrix, kept for covariance
+/// queries (solves through `&self`).
+pub(crate) enum Factor {
+    Dense(faer::linalg::solvers::Llt<f64>),
+    Sparse(Box<SparseSchurSolver>),
+}
+
+impl Factor {
+    /// Factors S densely (`dense`) or with the sparse supernodal Cholesky. An error means S
+    /// is singular (a non-positive pivot; for the dense factor also a relative pivot below
+    /// [`MIN_RELATIVE_PIVOT`]).
+    pub fn new(st: &Structure, rows: &[Vec<f64>], dense: bool) -> Result<Factor, String> {
+        if dense || st.num_cam_params == 0 {
+            let m = dense_from_rows(st, rows);
+            let llt = m
+                .llt(Side::Lower)
+                .map_err(|e| format!("non-positive pivot ({e:?})"))?;
+            let l = llt.L();
+            for k in 0..m.nrows() {
+                let rel = l[(k, k)] * l[(k, k)] / m[(k, k)];
+                if !(rel > MIN_RELATIVE_PIVOT) {
+                    return Err(format!(
+                        "relative pivot {rel:.1e} of camera-side parameter {k}"
+                    ));
+                }
+            }
+            Ok(Factor::Dense(llt))
+        } else {
+            let mut s = SparseSchurSolver::new(st)?;
+            s.factor(rows)?;
+            Ok(Factor::Sparse(Box::new(s)))
+        }
+    }
+
+    /// `b <- S^-1 b`.
+    pub fn solve(&self, b: &mut Mat<f64>) -> Result<(), String> {
+        if b.nrows() == 0 || b.ncols() == 0 {
+            return Ok(());
+        }
+        match self {
+            Factor::Dense(llt) => {
+                llt.solve_in_place(b.as_mut());
+                Ok(())
+            }
+            Factor::Sparse(s) => s.solve_shared(b),
+        }
+    }
+}
+
+/// The undetermined directions of S: eigenvectors of the Jacobi-scaled dense S whose
+/// eigenvalue is below `1e-10` of the largest, each as its significant `(parameter, weight)`
+/// components (|weight| > 0.1, largest first). Empty when S is too large to decompose
+/// densely (more than `max_params` parameters).
+pub(crate) fn null_directions(
+    st: &Structure,
+    rows: &[Vec<f64>],
+    max_params: usize,
+) -> Vec<Vec<(usize, f64)>> {
+    let n = st.num_cam_params;
+    if n == 0 || n > max_params {
+        return Vec::new();
+    }
+    let m = dense_from_rows(st, rows);
+    let d: Vec<f64> = (0..n).map(|k| m[(k, k)].abs().max(1e-300).sqrt()).collect();
+    let scaled = DMatrix::from_fn(n, n, |i, j| m[(i, j)] / (d[i] * d[j]));
+    let eig = nalgebra::SymmetricEigen::new(scaled);
+    let top = eig.eigenvalues.amax().max(1e-300);
+    let mut out = Vec::new();
+    for (k, &ev) in eig.eigenvalues.iter().enumerate() {
+        if ev < 1e-10 * top {
+            let v = eig.eigenvectors.column(k);
+            let mut parts: Vec<(usize, f64)> = v
+                .iter()
+                .enumerate()
+                .filter(|(_, w)| w.abs() > 0.1)
+                .map(|(i, w)| (i, *w))
+                .collect();
+            parts.sort_by(|a, b| b.1.abs().total_cmp(&a.1.abs()));
+            out.push(parts);
+        }
+    }
+    out
+}
+
 /// Symbolic Cholesky analysis of the reduced camera matrix. Two fill-reducing orderings are
 /// analysed and the one with the smaller factor is kept (both are functions of the structure
 /// only): faer's AMD on the scalar pattern, and a nested dissection of the camera-block graph
@@ -550,47 +654,6 @@ impl ReducedSolver {
             }
             ReducedSolver::Pcg { tol, max_iter } => pcg(st, rows, rhs, out, *tol, *max_iter),
         }
-    }
-
-    /// Columns `cols` of `S^-1` (n x cols.len()), by a direct factorisation (PCG falls back
-    /// to the sparse solver). An error names the first failing pivot.
-    pub fn inverse_columns(
-        &mut self,
-        st: &Structure,
-        rows: &[Vec<f64>],
-        cols: &[usize],
-    ) -> Result<DMatrix<f64>, String> {
-        let n = st.num_cam_params;
-        let mut b = Mat::<f64>::from_fn(n, cols.len(), |i, j| {
-            if cols.get(j) == Some(&i) {
-                1.0
-            } else {
-                0.0
-            }
-        });
-        if n == 0 || cols.is_empty() {
-            return Ok(DMatrix::zeros(n, cols.len()));
-        }
-        match self {
-            ReducedSolver::Dense => {
-                let m = dense_from_rows(st, rows);
-                let llt = m
-                    .llt(Side::Lower)
-                    .map_err(|e| format!("the reduced normal matrix is singular: {e:?}"))?;
-                llt.solve_in_place(&mut b);
-            }
-            _ => {
-                if !matches!(self, ReducedSolver::Sparse(_)) {
-                    *self = ReducedSolver::Sparse(Box::new(SparseSchurSolver::new(st)?));
-                }
-                let ReducedSolver::Sparse(s) = self else {
-                    return Err("unreachable solver state".into());
-                };
-                s.factor(rows)?;
-                s.solve_in_place(&mut b)?;
-            }
-        }
-        Ok(DMatrix::from_fn(n, cols.len(), |i, j| b[(i, j)]))
     }
 }
 

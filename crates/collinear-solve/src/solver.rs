@@ -22,8 +22,7 @@
 //! observed pose fixed, plus the translation component of a second pose that carries the
 //! scale). Intrinsics, cost and their covariance do not depend on the datum.
 //!
-//! Covariance of camera blocks: columns of `S^-1` from the undamped reduced matrix; of a
-//! point: `V^-1 + Y^T S^-1[C_j, C_j] Y` over the camera blocks `C_j` that see it.
+//! Covariance: through [`crate::Statistics`] at the solution (Schur complement, any datum).
 
 use std::time::Instant;
 
@@ -37,6 +36,7 @@ use crate::error::{BlockId, Result, SolveError};
 use crate::linear::{ReducedSolver, SparseSchurSolver};
 use crate::options::{Datum, LinearSolverKind, SolverOptions};
 use crate::problem::Problem;
+use crate::statistics::Statistics;
 use crate::structure::{ObsRef, Structure};
 use crate::summary::{Chi2Test, Covariance, IterationLog, Summary, Termination};
 
@@ -76,7 +76,7 @@ fn solve_with_assembly(
 }
 
 /// The block indices of every observation, the input of the sparsity structure.
-fn obs_refs(problem: &Problem) -> Vec<ObsRef> {
+pub(crate) fn obs_refs(problem: &Problem) -> Vec<ObsRef> {
     problem
         .observations
         .iter()
@@ -88,7 +88,7 @@ fn obs_refs(problem: &Problem) -> Vec<ObsRef> {
         .collect()
 }
 
-fn initial_state(problem: &Problem) -> State {
+pub(crate) fn initial_state(problem: &Problem) -> State {
     State {
         cameras: problem
             .intrinsics
@@ -110,7 +110,7 @@ fn initial_state(problem: &Problem) -> State {
 
 /// The internal minimal datum for inner constraints: fixes pose `p0` and one translation
 /// component of pose `p1`.
-fn minimal_datum(problem: &Problem, state: &State, masks: &mut Masks) -> Result<()> {
+pub(crate) fn minimal_datum(problem: &Problem, state: &State, masks: &mut Masks) -> Result<()> {
     let mut count = vec![0usize; problem.poses.len()];
     for o in &problem.observations {
         if let Some(c) = count.get_mut(o.pose) {
@@ -175,9 +175,9 @@ fn apply_similarity(state: &mut State, sim: &Similarity3) {
 
 /// Tangents of the 7 similarity directions at `state`, as `(pose tangents, point tangents)`.
 /// Per direction: the tangent of every pose `[r, t]` and of every point.
-type Tangents = Vec<(Vec<[f64; 6]>, Vec<Vector3<f64>>)>;
+pub(crate) type Tangents = Vec<(Vec<[f64; 6]>, Vec<Vector3<f64>>)>;
 
-fn similarity_tangents(state: &State) -> Tangents {
+pub(crate) fn similarity_tangents(state: &State) -> Tangents {
     let n = state.points.len().max(1) as f64;
     let c = state.points.iter().fold(Vector3::zeros(), |a, p| a + p) / n;
     let spread = (state
@@ -229,7 +229,7 @@ fn similarity_tangents(state: &State) -> Tangents {
 
 /// Checks that the 7 similarity directions are determined by observations, priors and fixed
 /// parameters; returns a description of the undetermined combinations.
-fn check_gauge(
+pub(crate) fn check_gauge(
     problem: &Problem,
     state: &State,
     masks: &Masks,
@@ -349,7 +349,7 @@ fn check_gauge(
 }
 
 /// The block layout: intrinsics blocks of their free parameters, poses of 6, free points.
-fn structure(masks: &Masks, obs_refs: &[ObsRef], allow_point_major: bool) -> Structure {
+pub(crate) fn structure(masks: &Masks, obs_refs: &[ObsRef], allow_point_major: bool) -> Structure {
     let intr_sizes: Vec<usize> = masks.intr_free.iter().map(|f| f.len()).collect();
     let any_free = |m: &[bool]| m.iter().any(|f| !f);
     Structure::new(
@@ -800,24 +800,24 @@ fn solve_in_pool(
     } else {
         f64::NAN
     };
-    let covariance = if options.covariance != Default::default() {
-        let t5 = Instant::now();
-        let c = covariance(
-            &mut sp,
-            &state,
-            &evals,
-            options,
-            sigma0 * sigma0,
-            &mut warnings,
-        )?;
-        t_lin += t5.elapsed().as_secs_f64();
-        Some(c)
-    } else {
-        None
-    };
     let num_camera_params = sp.st.num_cam_params;
     drop(sp);
     write_back(problem, &state);
+    let covariance = if options.covariance != Default::default() {
+        let t5 = Instant::now();
+        let c = summary_covariance(problem, options, sigma0 * sigma0)?;
+        t_lin += t5.elapsed().as_secs_f64();
+        Some(c)
+    } else {
+        if num_free <= RANK_CHECK_MAX_PARAMS && kind == LinearSolverKind::DenseSchur {
+            // Small problems: one undamped factorisation names undetermined parameters that
+            // the damping hid while iterating (the datum was checked before).
+            if let Err(e @ SolveError::RankDeficient { .. }) = Statistics::new(problem, options) {
+                warnings.push(e.to_string());
+            }
+        }
+        None
+    };
     let total = t_start.elapsed().as_secs_f64();
     let summary = Summary {
         initial_cost,
@@ -857,147 +857,37 @@ fn write_back(problem: &mut Problem, state: &State) {
     }
 }
 
-fn covariance(
-    sp: &mut Stepper<'_>,
-    state: &State,
-    evals: &[ObsEval],
+/// Problems with at most this many free parameters (and a dense reduced system) get a rank
+/// check at the solution when no covariance is requested.
+const RANK_CHECK_MAX_PARAMS: usize = 20_000;
+
+/// The summary's covariance blocks, through [`Statistics`] (any datum).
+fn summary_covariance(
+    problem: &Problem,
     options: &SolverOptions,
     sigma0_squared: f64,
-    warnings: &mut Vec<String>,
 ) -> Result<Covariance> {
     let req = &options.covariance;
-    if !sp
-        .schur
-        .build(&sp.st, sp.problem, state, &sp.masks, evals, 0.0)
-    {
-        return Err(SolveError::RankDeficient {
-            details: "a point's normal block is singular at the solution".into(),
-            fix: "give the point more (or better spread) observations, or a prior".into(),
-            blocks: vec![],
-        });
-    }
-    let st = &sp.st;
-    let mut wanted_blocks: Vec<usize> = Vec::new();
-    if req.intrinsics {
-        wanted_blocks.extend(st.intr_cb.iter().flatten());
-    }
-    if options.datum == Datum::InnerConstraints && (!req.poses.is_empty() || !req.points.is_empty())
-    {
-        warnings.push("pose and point covariance are not computed for Datum::InnerConstraints (datum-dependent; only intrinsics are)".into());
-    } else {
-        for &p in &req.poses {
-            if let Some(Some(b)) = st.pose_cb.get(p) {
-                wanted_blocks.push(*b);
-            }
-        }
-        for &p in &req.points {
-            if let Some(Some(j)) = st.point_fp.get(p) {
-                for &i in st.point_inc.get(*j) {
-                    if let Some(inc) = st.incidences.get(i) {
-                        wanted_blocks.push(inc.block);
-                    }
-                }
-            }
-        }
-    }
-    wanted_blocks.sort_unstable();
-    wanted_blocks.dedup();
-    let mut cols = Vec::new();
-    let mut col_of = vec![usize::MAX; st.num_cam_params];
-    for &b in &wanted_blocks {
-        if let Some(cb) = st.blocks.get(b) {
-            for k in 0..cb.size {
-                col_of[cb.offset + k] = cols.len();
-                cols.push(cb.offset + k);
-            }
-        }
-    }
-    let inv = sp
-        .linear
-        .inverse_columns(st, &sp.schur.rows, &cols)
-        .map_err(|e| SolveError::RankDeficient {
-            details: format!("the normal matrix is singular at the solution ({e})"),
-            fix: "check the datum, and fix or constrain weakly determined parameters".into(),
-            blocks: vec![],
-        })?;
-    // Block (b1, b2) of S^-1: rows from the offsets, columns through col_of.
-    let block = |b1: usize, b2: usize| -> DMatrix<f64> {
-        let (c1, c2) = (&st.blocks[b1], &st.blocks[b2]);
-        DMatrix::from_fn(c1.size, c2.size, |r, c| {
-            let col = col_of[c2.offset + c];
-            if col == usize::MAX {
-                0.0
-            } else {
-                inv[(c1.offset + r, col)]
-            }
-        })
-    };
-    let clean = |mut m: DMatrix<f64>, id: BlockId| {
-        for k in 0..m.nrows() {
-            if is_fixed(&sp.masks, id, k) {
-                m.row_mut(k).fill(0.0);
-                m.column_mut(k).fill(0.0);
-            }
-        }
-        m
-    };
+    let stats = Statistics::new(problem, options)?;
     let mut out = Covariance {
         sigma0_squared,
-        intrinsics: vec![None; sp.problem.intrinsics.len()],
+        intrinsics: vec![None; problem.intrinsics.len()],
         ..Default::default()
     };
     if req.intrinsics {
-        for (i, b) in st.intr_cb.iter().enumerate() {
-            if let Some(b) = b {
-                // The block holds the free parameters only: expand to all of them, zero rows
-                // and columns for the fixed ones.
-                let compact = block(*b, *b);
-                let cols = &sp.masks.intr_free[i];
-                let n = sp.problem.intrinsics[i].camera.params.len();
-                let mut full = DMatrix::zeros(n, n);
-                for (r, &fr) in cols.iter().enumerate() {
-                    for (c, &fc) in cols.iter().enumerate() {
-                        full[(fr, fc)] = compact[(r, c)];
-                    }
-                }
-                out.intrinsics[i] = Some(clean(full, BlockId::Intrinsics(i)));
+        for (i, b) in problem.intrinsics.iter().enumerate() {
+            if b.fixed.iter().any(|f| !f) {
+                out.intrinsics[i] = Some(stats.covariance(&[BlockId::Intrinsics(i)])?);
             }
         }
     }
-    if options.datum != Datum::InnerConstraints {
-        for &p in &req.poses {
-            let m = match st.pose_cb.get(p) {
-                Some(Some(b)) => clean(block(*b, *b), BlockId::Pose(p)),
-                _ => DMatrix::zeros(6, 6),
-            };
-            out.poses.push((p, Matrix6::from_fn(|r, c| m[(r, c)])));
-        }
-        for &p in &req.points {
-            let Some(Some(j)) = st.point_fp.get(p) else {
-                out.points.push((p, Matrix3::zeros()));
-                continue;
-            };
-            let vinv = sp.schur.vinv[*j];
-            // Sigma_pp = V^-1 + Y^T S^-1 Y with Y_b = W_b V^-1 stacked over the blocks of C_j.
-            let mut extra = Matrix3::zeros();
-            let incs = st.point_inc.get(*j);
-            for &i1 in incs {
-                for &i2 in incs {
-                    let (a, b) = (&st.incidences[i1], &st.incidences[i2]);
-                    let s12 = block(a.block, b.block);
-                    let (n1, n2) = (s12.nrows(), s12.ncols());
-                    let y1 = DMatrix::from_row_slice(n1, 3, &sp.schur.y[a.w_off..a.w_off + 3 * n1]);
-                    let y2 = DMatrix::from_row_slice(n2, 3, &sp.schur.y[b.w_off..b.w_off + 3 * n2]);
-                    let e = y1.transpose() * s12 * y2;
-                    extra += Matrix3::from_fn(|r, c| e[(r, c)]);
-                }
-            }
-            let m = clean(
-                DMatrix::from_fn(3, 3, |r, c| (vinv + extra)[(r, c)]),
-                BlockId::Point(p),
-            );
-            out.points.push((p, Matrix3::from_fn(|r, c| m[(r, c)])));
-        }
+    for &p in &req.poses {
+        let m = stats.covariance(&[BlockId::Pose(p)])?;
+        out.poses.push((p, Matrix6::from_fn(|r, c| m[(r, c)])));
+    }
+    for &p in &req.points {
+        let m = stats.covariance(&[BlockId::Point(p)])?;
+        out.points.push((p, Matrix3::from_fn(|r, c| m[(r, c)])));
     }
     Ok(out)
 }

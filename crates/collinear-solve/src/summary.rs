@@ -9,11 +9,12 @@
 //! sigma0^2 = v^T P v / r,   r = m - n   (residuals minus free parameters; datum included)
 //! ```
 //!
-//! Under the stochastic model `r sigma0^2 ~ chi2(r)`; the two-sided 95% test uses the
-//! Wilson-Hilferty approximation of the quantiles (relative error < 1e-3 for r >= 10).
+//! Under the stochastic model `r sigma0^2 ~ chi2(r)`; [`Summary::chi2`] is the two-sided test
+//! at 5% against 1 ([`Chi2Test`], quantiles from [`crate::distribution`]).
 
 use nalgebra::{DMatrix, Matrix3, Matrix6};
 
+use crate::distribution::{chi2_cdf, chi2_quantile, chi2_sf};
 use crate::options::LinearSolverKind;
 
 /// Why the solver stopped.
@@ -62,37 +63,60 @@ pub struct IterationLog {
     pub time_s: f64,
 }
 
-/// Two-sided chi-square test of `sigma0^2` against 1 at 95%.
+/// Two-sided chi-square test of the a posteriori variance factor against its a priori value.
+///
+/// With whitened residuals and an a priori standard deviation of unit weight `s0` (1 when the
+/// observation sigmas are right), `T = v^T P v / s0^2 ~ chi2(r)` under the stochastic model.
+/// The test passes when `T` lies in `[chi2_{alpha/2}(r), chi2_{1-alpha/2}(r)]`; the p-value is
+/// `2 min(F(T), 1 - F(T))`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Chi2Test {
-    /// `r * sigma0^2` (equals `v^T P v`).
+    /// `r * sigma0^2 / s0^2` (equals `v^T P v` for `s0 = 1`).
     pub statistic: f64,
-    /// 2.5% quantile of chi2(r).
+    /// `alpha / 2` quantile of chi2(r).
     pub lower: f64,
-    /// 97.5% quantile of chi2(r).
+    /// `1 - alpha / 2` quantile of chi2(r).
     pub upper: f64,
     /// Whether `lower <= statistic <= upper`.
     pub passes: bool,
+    /// Degrees of freedom `r` (the redundancy).
+    pub dof: usize,
+    /// Significance level of the two-sided test.
+    pub alpha: f64,
+    /// The a priori standard deviation of unit weight tested against.
+    pub sigma0_apriori: f64,
+    /// Two-sided p-value `2 min(F(T), 1 - F(T))`.
+    pub p_value: f64,
 }
 
 impl Chi2Test {
-    /// The test of `statistic = v^T P v` with `dof` degrees of freedom.
+    /// The test of `statistic = v^T P v` with `dof` degrees of freedom against `s0 = 1` at
+    /// `alpha = 0.05`.
     pub fn new(statistic: f64, dof: usize) -> Option<Chi2Test> {
-        if dof == 0 {
+        Chi2Test::with_level(statistic, dof, 1.0, 0.05)
+    }
+
+    /// The test of `vtpv = v^T P v` (whitened residuals) with `dof` degrees of freedom against
+    /// the a priori standard deviation of unit weight `sigma0_apriori` at level `alpha`.
+    /// `None` when `dof = 0`, `alpha` is not in (0, 1) or `sigma0_apriori` is not > 0.
+    pub fn with_level(vtpv: f64, dof: usize, sigma0_apriori: f64, alpha: f64) -> Option<Chi2Test> {
+        if dof == 0 || !(alpha > 0.0 && alpha < 1.0) || !(sigma0_apriori > 0.0) {
             return None;
         }
         let r = dof as f64;
-        let q = |z: f64| {
-            let a = 2.0 / (9.0 * r);
-            r * (1.0 - a + z * a.sqrt()).powi(3)
-        };
-        let z = 1.959_963_984_540_054;
-        let (lower, upper) = (q(-z).max(0.0), q(z));
+        let statistic = vtpv / (sigma0_apriori * sigma0_apriori);
+        let lower = chi2_quantile(0.5 * alpha, r);
+        let upper = chi2_quantile(1.0 - 0.5 * alpha, r);
+        let p_value = (2.0 * chi2_cdf(statistic, r).min(chi2_sf(statistic, r))).min(1.0);
         Some(Chi2Test {
             statistic,
             lower,
             upper,
             passes: statistic >= lower && statistic <= upper,
+            dof,
+            alpha,
+            sigma0_apriori,
+            p_value,
         })
     }
 }
@@ -234,10 +258,11 @@ impl Summary {
         if let Some(c) = &self.chi2 {
             let _ = write!(
                 s,
-                "  chi2 {:.1} in [{:.1}, {:.1}]: {}",
+                "  chi2 {:.1} in [{:.1}, {:.1}] (p {:.3}): {}",
                 c.statistic,
                 c.lower,
                 c.upper,
+                c.p_value,
                 if c.passes { "pass" } else { "FAIL" }
             );
         }
@@ -246,5 +271,32 @@ impl Summary {
             let _ = writeln!(s, "  warning: {w}");
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// At the upper quantile the two-sided p-value equals alpha; the interval holds the
+    /// tabulated chi2(100) quantiles; the a priori sigma0 scales the statistic.
+    #[test]
+    fn chi2_test_levels_and_p_values() {
+        let t = Chi2Test::with_level(100.0, 100, 1.0, 0.05).unwrap();
+        assert!((t.lower - 74.221_927).abs() < 1e-4 && (t.upper - 129.561_197).abs() < 1e-4);
+        assert!(t.passes && t.p_value > 0.9);
+        let at_upper = Chi2Test::with_level(t.upper, 100, 1.0, 0.05).unwrap();
+        assert!(
+            (at_upper.p_value - 0.05).abs() < 1e-9,
+            "{}",
+            at_upper.p_value
+        );
+        // sigma0 = 1.2 against an a priori 1.2 passes, against 1 it fails.
+        let vtpv = 100.0 * 1.44;
+        assert!(Chi2Test::with_level(vtpv, 100, 1.2, 0.05).unwrap().passes);
+        let f = Chi2Test::with_level(vtpv, 100, 1.0, 0.05).unwrap();
+        assert!(!f.passes && f.p_value < 0.05);
+        assert!(Chi2Test::with_level(1.0, 0, 1.0, 0.05).is_none());
+        assert!(Chi2Test::with_level(1.0, 5, 1.0, 1.5).is_none());
     }
 }

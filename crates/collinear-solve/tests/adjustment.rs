@@ -339,7 +339,8 @@ fn free_network_inner_constraints() {
     }
 }
 
-/// 5% gross outliers: robust losses stay at the clean solution, the trivial loss does not.
+/// 5% gross outliers: robust losses stay at the clean solution (intrinsics within 1 sigma,
+/// points all within 2 sigma, their median below 0.4 sigma), the trivial loss does not.
 #[test]
 fn robust_losses_resist_outliers() {
     let s = scene(8, 60, 0.5, 9);
@@ -370,6 +371,17 @@ fn robust_losses_resist_outliers() {
         let ang = (state & 0xffff) as f64;
         dirty.observations[k].px += nalgebra::Vector2::new(mag * ang.cos(), mag * ang.sin());
     }
+    // Point standard deviations of the clean solution, for the point check below.
+    let stats = collinear_solve::Statistics::new(&clean, &opts).unwrap();
+    let s0 = stats.sigma0();
+    let point_sd: Vec<Vector3<f64>> = (0..clean.points.len())
+        .map(|i| {
+            let c = stats
+                .covariance(&[collinear_solve::BlockId::Point(i)])
+                .unwrap();
+            Vector3::new(c[(0, 0)], c[(1, 1)], c[(2, 2)]).map(|v| s0 * v.sqrt())
+        })
+        .collect();
     let dist = |p: &Problem| -> f64 {
         (0..5)
             .map(|k| {
@@ -378,10 +390,26 @@ fn robust_losses_resist_outliers() {
             })
             .fold(0.0, f64::max)
     };
+    // Largest point deviation from the clean solution in units of its sigma, and the median.
+    let point_dist = |p: &Problem| -> (f64, f64) {
+        let mut d: Vec<f64> = p
+            .points
+            .iter()
+            .zip(&clean.points)
+            .zip(&point_sd)
+            .flat_map(|((a, b), sd)| {
+                let e = a.p_in_world - b.p_in_world;
+                (0..3).map(move |k| (e[k] / sd[k]).abs())
+            })
+            .collect();
+        d.sort_by(|a, b| a.total_cmp(b));
+        (d[d.len() - 1], d[d.len() / 2])
+    };
     let mut trivial = dirty.clone();
     solve(&mut trivial, &opts).unwrap();
     let d_trivial = dist(&trivial);
-    eprintln!("trivial loss: {d_trivial:.1} sigma from the clean solution");
+    let (pmax_trivial, pmed_trivial) = point_dist(&trivial);
+    eprintln!("trivial loss: {d_trivial:.1} sigma from the clean solution; points: max {pmax_trivial:.1}, median {pmed_trivial:.2} sigma");
     assert!(d_trivial > 3.0);
     for loss in [
         Loss::Huber(1.0),
@@ -397,13 +425,12 @@ fn robust_losses_resist_outliers() {
         };
         solve(&mut p, &o).unwrap();
         let d = dist(&p);
-        eprintln!("{loss:?}: {d:.2} sigma from the clean solution");
-        let limit = if matches!(loss, Loss::Huber(_) | Loss::SoftL1(_)) {
-            1.5
-        } else {
-            1.0
-        };
-        assert!(d < limit, "{loss:?}: {d}");
+        let (pmax, pmed) = point_dist(&p);
+        eprintln!(
+            "{loss:?}: {d:.2} sigma from the clean solution; points: max {pmax:.2}, median {pmed:.2} sigma"
+        );
+        assert!(d < 1.0, "{loss:?}: {d}");
+        assert!(pmax < 2.0 && pmed < 0.4, "{loss:?}: points {pmax} {pmed}");
     }
 }
 

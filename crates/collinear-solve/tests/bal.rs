@@ -67,6 +67,12 @@ fn malformed_files_name_the_line() {
     let (line, reason) = err_line(&bad);
     assert_eq!(line, 3, "{reason}");
     assert!(reason.contains("observation 1 y"), "{reason}");
+    // Non-finite numbers are bad numbers too.
+    for word in ["nan", "inf", "-inf"] {
+        let (line, reason) = err_line(&TINY.replacen("3.5 -4.25", &format!("3.5 {word}"), 1));
+        assert_eq!(line, 3, "{reason}");
+        assert!(reason.contains("not a finite number"), "{reason}");
+    }
     // A camera index out of range on line 4.
     let (line, _) = err_line(&TINY.replacen("1 0 1.0 2.0", "7 0 1.0 2.0", 1));
     assert_eq!(line, 4);

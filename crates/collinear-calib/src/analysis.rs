@@ -1,0 +1,450 @@
+//! The analysis of a finished calibration, as the result file reports it: per-point residuals,
+//! correlations, the sigma0 test, projection uncertainty, capture diagnostics with warnings,
+//! cross-validation, and for psc the model table and the rejected observations.
+//!
+//! sigma0 and its test. The weighted modes ("psc", "joint") divide every residual by its
+//! a priori sigma, so their sigma0 is relative (1 when the sigmas are right) and is tested
+//! against 1. The unit-weighted "opencv" mode reports sigma0 in pixels; it is tested against
+//! [`AnalysisOptions::sigma_px`] (1 px when not given).
+
+use collinear_geom::LmOptions;
+use collinear_io::{
+    CalibrationResult, CorrelationMatrix, ImageGrid, ModelTrialRecord, ObservationSet,
+    PointResidual, ProjectionUncertainty, RadialBinRecord, RejectedRecord, TargetField, Warning,
+};
+
+use crate::crossval::cross_validate;
+use crate::diagnostics::{capture_diagnostics, DiagnosticsOptions};
+use crate::refine::{linearise, refine_core, RefineSetup, Weighting};
+use crate::stats::sigma0_test;
+use crate::uncertainty::calibration_uncertainty;
+use crate::{projection_difference, CalibError, Calibration, PscCalibration, Result};
+
+/// What to analyse and how.
+#[derive(Clone, Debug)]
+pub struct AnalysisOptions {
+    /// Grid (columns, rows) of the projection uncertainty and the cross-validation difference.
+    pub grid: (usize, usize),
+    /// A priori standard deviation of observations without their own, pixels. For "opencv"
+    /// mode it is what sigma0 is tested against; for the weighted modes it is the default
+    /// weight of the cross-validation halves (psc results carry their own).
+    pub sigma_px: Option<f64>,
+    /// Significance level of the sigma0 test and the cross-validation range.
+    pub alpha: f64,
+    /// Calibrate disjoint halves and compare them.
+    pub cross_validation: bool,
+    /// Thresholds of the capture diagnostics.
+    pub diagnostics: DiagnosticsOptions,
+    /// Number of Monte Carlo re-calibrations that check the projection uncertainty (0: none):
+    /// the fitted model's exact projections get fresh Gaussian noise of the a posteriori
+    /// level (sigma0 times each observation's sigma), are re-adjusted from the solution, and
+    /// the rms of their projection differences to it (rotation fitted, per coordinate) goes to
+    /// `monte_carlo_rms_px`. Its own scatter is about 0.5 sqrt(2 / (runs nu)) relative, nu a
+    /// few (the focal length dominates), so 30-50 runs check the prediction to ~10%.
+    pub monte_carlo_runs: usize,
+    /// Seed of the Monte Carlo noise.
+    pub monte_carlo_seed: u64,
+    pub lm: LmOptions,
+}
+
+impl Default for AnalysisOptions {
+    fn default() -> Self {
+        AnalysisOptions {
+            grid: (16, 12),
+            sigma_px: None,
+            alpha: 0.05,
+            cross_validation: true,
+            diagnostics: DiagnosticsOptions::default(),
+            monte_carlo_runs: 0,
+            monte_carlo_seed: 1,
+            lm: LmOptions::default(),
+        }
+    }
+}
+
+impl AnalysisOptions {
+    fn validate(&self) -> Result<()> {
+        let bad = |what: &str| Err(CalibError::InvalidInput(format!("AnalysisOptions: {what}")));
+        if self.grid.0 < 2 || self.grid.1 < 2 {
+            return bad("the grid needs at least 2 x 2 cells");
+        }
+        if let Some(s) = self.sigma_px {
+            if !(s.is_finite() && s > 0.0) {
+                return bad("sigma_px must be positive");
+            }
+        }
+        if !(self.alpha > 0.0 && self.alpha < 1.0) {
+            return bad("alpha must be in (0, 1)");
+        }
+        Ok(())
+    }
+}
+
+/// The full result of a psc calibration: the chosen model's analysis on the cleaned
+/// observations, plus the model table and the rejected observations.
+pub fn analyse_psc(
+    observations: &ObservationSet,
+    target: &TargetField,
+    psc: &PscCalibration,
+    options: &AnalysisOptions,
+) -> Result<CalibrationResult> {
+    options.validate()?;
+    let mut used = observations.clone();
+    for r in &psc.rejected {
+        if let Some(image) = used.images.get_mut(r.image_index) {
+            image.points.retain(|p| p.id != r.id);
+        }
+    }
+    let default_sigma_px = psc.sigma_px.unwrap_or(1.0);
+    let mut result = analyse(
+        &used,
+        psc.target.as_ref().unwrap_or(target),
+        &psc.calibration,
+        Weighting::PerObservation { default_sigma_px },
+        "psc",
+        1.0,
+        options,
+    )?;
+    result.models_tried = psc
+        .model_table
+        .iter()
+        .enumerate()
+        .map(|(i, t)| ModelTrialRecord {
+            model: t.model.name(),
+            num_intrinsics: t.num_intrinsics,
+            sigma0: t.sigma0,
+            rms_px: t.rms_px,
+            bic: t.bic,
+            radial_test_passed: t.radial_test_passed,
+            terms_significant: t.terms_significant,
+            max_correlation: t.max_correlation.clone(),
+            radial_bins: t
+                .radial_bins
+                .iter()
+                .map(|b| RadialBinRecord {
+                    r_min_px: b.r_min_px,
+                    r_max_px: b.r_max_px,
+                    count: b.count,
+                    mean_px: b.mean_px,
+                    std_error_px: b.std_error_px,
+                })
+                .collect(),
+            chosen: i == psc.chosen,
+            note: t.note.clone(),
+        })
+        .collect();
+    result.model_choice = psc.chosen_reason.clone();
+    result.rejected = psc
+        .rejected
+        .iter()
+        .map(|r| RejectedRecord {
+            image: r.image.clone(),
+            id: r.id,
+            observed_px: observations
+                .images
+                .get(r.image_index)
+                .and_then(|image| image.points.iter().find(|p| p.id == r.id))
+                .map_or([f64::NAN; 2], |p| [p.u, p.v]),
+            residual_px: r.residual_px,
+            test_value: r.test_value,
+            critical_value: psc.critical_value,
+        })
+        .collect();
+    Ok(result)
+}
+
+/// The result of any calibration of camera 0 of `observations` on `target`: `mode` is
+/// "opencv" (unit weights, sigma0 in pixels), or "psc" / "joint" (weighted by the a priori
+/// sigmas, `options.sigma_px` or 1 px where an observation has none).
+pub fn analyse_calibration(
+    observations: &ObservationSet,
+    target: &TargetField,
+    calibration: &Calibration,
+    mode: &str,
+    options: &AnalysisOptions,
+) -> Result<CalibrationResult> {
+    options.validate()?;
+    let (weighting, a_priori) = match mode {
+        "opencv" => (Weighting::Unit, options.sigma_px.unwrap_or(1.0)),
+        "psc" | "joint" => (
+            Weighting::PerObservation {
+                default_sigma_px: options.sigma_px.unwrap_or(1.0),
+            },
+            1.0,
+        ),
+        other => {
+            return Err(CalibError::InvalidInput(format!(
+                "unknown calibration mode \"{other}\": use opencv, psc or joint"
+            )))
+        }
+    };
+    analyse(
+        observations,
+        target,
+        calibration,
+        weighting,
+        mode,
+        a_priori,
+        options,
+    )
+}
+
+fn default_sigma(weighting: Weighting) -> f64 {
+    match weighting {
+        Weighting::PerObservation { default_sigma_px } => default_sigma_px,
+        Weighting::Unit => 1.0,
+    }
+}
+
+fn analyse(
+    used: &ObservationSet,
+    target: &TargetField,
+    calibration: &Calibration,
+    weighting: Weighting,
+    mode: &str,
+    a_priori: f64,
+    options: &AnalysisOptions,
+) -> Result<CalibrationResult> {
+    let mut result = calibration.to_result(used, &target.units);
+    result.mode = mode.to_string();
+    fill_residuals(used, target, calibration, weighting, &mut result)?;
+    result.correlations = Some(correlation_matrix(calibration));
+    let test = (calibration.redundancy > 0)
+        .then(|| {
+            sigma0_test(
+                calibration.sigma0,
+                calibration.redundancy,
+                a_priori,
+                options.alpha,
+            )
+        })
+        .transpose()?;
+
+    let (cols, rows) = options.grid;
+    let mut uncertainty_warning = None;
+    match calibration_uncertainty(calibration, cols, rows) {
+        Ok(map) => {
+            result.projection_uncertainty = Some(ProjectionUncertainty {
+                distance: 0.0,
+                method: "intrinsics covariance (marginal over the poses) propagated to the projection of points at infinity, with the best-fitting rotation of the camera frame over the grid removed (as projection_difference with fit_rotation); camera_frame_rms_px keeps it".into(),
+                grid: ImageGrid {
+                    cols,
+                    rows,
+                    values: map.sigma_px.clone(),
+                },
+                rms_px: map.rms_px,
+                max_px: map.max_px,
+                monte_carlo_rms_px: (options.monte_carlo_runs > 0)
+                    .then(|| monte_carlo_rms(used, target, calibration, weighting, options))
+                    .transpose()?,
+                camera_frame_rms_px: Some(map.camera_frame_rms_px),
+            })
+        }
+        Err(e) => {
+            uncertainty_warning = Some(Warning {
+                code: "projection-uncertainty-skipped".into(),
+                message: format!("the projection uncertainty could not be computed: {e}"),
+                remedy: "check the lens model: it must be valid (one-to-one) over the image"
+                    .into(),
+            })
+        }
+    }
+
+    let (diagnostics, mut warnings) = capture_diagnostics(
+        used,
+        target,
+        calibration,
+        test.as_ref(),
+        &options.diagnostics,
+    );
+    warnings.extend(uncertainty_warning);
+    result.diagnostics = Some(diagnostics);
+    result.sigma0_test = test;
+
+    if options.cross_validation {
+        match cross_validate(
+            used,
+            target,
+            calibration,
+            weighting,
+            options.grid,
+            options.alpha,
+            &options.lm,
+        ) {
+            Ok(run) => {
+                if let (Some(false), Some([_, hi])) = (run.consistent, run.expected_range_px) {
+                    if run.rms_px > hi {
+                        warnings.push(Warning {
+                            code: "cross-validation".into(),
+                            message: format!(
+                                "the two halves of the images disagree by {:.3} px rms over the image, more than their uncertainties allow ({:.3} px predicted, up to {hi:.3} px expected at alpha {})",
+                                run.rms_px,
+                                run.predicted_rms_px.unwrap_or(f64::NAN),
+                                options.alpha
+                            ),
+                            remedy: "try a lens model with more terms, check that the target is flat and rigid (or estimate its points), and check the a priori sigmas".into(),
+                        });
+                    }
+                }
+                result.cross_validation = Some(run);
+            }
+            Err(e) => warnings.push(Warning {
+                code: "cross-validation-skipped".into(),
+                message: format!("cross-validation was not possible: {e}"),
+                remedy: "add images: each half of the capture must calibrate on its own".into(),
+            }),
+        }
+    }
+    result.warnings = warnings;
+    Ok(result)
+}
+
+/// A small deterministic normal generator (splitmix64 and Box-Muller) for the Monte Carlo
+/// check, so that the library needs no random-number dependency.
+struct Normal {
+    state: u64,
+    spare: Option<f64>,
+}
+
+impl Normal {
+    fn uniform(&mut self) -> f64 {
+        self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        // (0, 1]: never 0, so the logarithm below is finite.
+        ((z >> 11) as f64 + 1.0) / (1u64 << 53) as f64
+    }
+
+    fn sample(&mut self) -> f64 {
+        if let Some(s) = self.spare.take() {
+            return s;
+        }
+        let (u1, u2) = (self.uniform(), self.uniform());
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (sin, cos) = (std::f64::consts::TAU * u2).sin_cos();
+        self.spare = Some(r * sin);
+        r * cos
+    }
+}
+
+/// The Monte Carlo check of [`AnalysisOptions::monte_carlo_runs`]: per-coordinate rms over the
+/// grid and the runs of the projection difference (rotation fitted) between each
+/// re-calibration and the solution.
+fn monte_carlo_rms(
+    used: &ObservationSet,
+    target: &TargetField,
+    calibration: &Calibration,
+    weighting: Weighting,
+    options: &AnalysisOptions,
+) -> Result<f64> {
+    let lin = linearise(
+        used,
+        target,
+        calibration,
+        &[],
+        default_sigma(weighting),
+        false,
+    )?;
+    let free: Vec<usize> = (0..calibration.param_sigmas.len())
+        .filter(|&i| calibration.param_sigmas[i] > 0.0)
+        .collect();
+    let setup = RefineSetup {
+        free_intrinsics: free,
+        fx_from_fy: None,
+        weighting,
+        lm: &options.lm,
+    };
+    let mut index = std::collections::HashMap::with_capacity(lin.keys.len());
+    for (k, key) in lin.keys.iter().enumerate() {
+        index.insert(*key, k);
+    }
+    let mut normal = Normal {
+        state: options.monte_carlo_seed,
+        spare: None,
+    };
+    let (cols, rows) = options.grid;
+    let (mut sum_sq, mut count) = (0.0, 0usize);
+    for _ in 0..options.monte_carlo_runs {
+        let mut sample = used.clone();
+        for (image_index, image) in sample.images.iter_mut().enumerate() {
+            for p in &mut image.points {
+                let Some(&k) = index.get(&(image_index, p.id)) else {
+                    continue;
+                };
+                let sigma = lin.sigma_px[k];
+                let (ru, rv) = (lin.residuals[2 * k], lin.residuals[2 * k + 1]);
+                if !(ru.is_finite() && rv.is_finite()) {
+                    continue;
+                }
+                // projected = observed + r sigma; noise at the a posteriori level.
+                let noise = match weighting {
+                    Weighting::PerObservation { .. } => calibration.sigma0 * sigma,
+                    Weighting::Unit => calibration.sigma0,
+                };
+                p.u = lin.observed_px[k].x + ru * sigma + noise * normal.sample();
+                p.v = lin.observed_px[k].y + rv * sigma + noise * normal.sample();
+            }
+        }
+        let refit = refine_core(
+            &sample,
+            target,
+            calibration.camera.clone(),
+            &calibration.cam_from_target,
+            &setup,
+        )?
+        .calibration;
+        let d = projection_difference(&calibration.camera, &refit.camera, cols, rows, true)?;
+        sum_sq += d.differences_px.iter().map(|x| x * x).sum::<f64>();
+        count += d.differences_px.len();
+    }
+    Ok((sum_sq / count.max(1) as f64 / 2.0).sqrt())
+}
+
+/// Every used observation's residual (observed - projected, pixels), per image.
+fn fill_residuals(
+    used: &ObservationSet,
+    target: &TargetField,
+    calibration: &Calibration,
+    weighting: Weighting,
+    result: &mut CalibrationResult,
+) -> Result<()> {
+    let lin = linearise(
+        used,
+        target,
+        calibration,
+        &[],
+        default_sigma(weighting),
+        false,
+    )?;
+    for (k, &(image, id)) in lin.keys.iter().enumerate() {
+        let sigma = lin.sigma_px[k];
+        let (ru, rv) = (lin.residuals[2 * k], lin.residuals[2 * k + 1]);
+        if let Some(record) = result.images.get_mut(image) {
+            record.residuals.push(PointResidual {
+                id,
+                observed_px: [lin.observed_px[k].x, lin.observed_px[k].y],
+                residual_px: [-ru * sigma, -rv * sigma],
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The correlation matrix of the estimated (not held) intrinsics.
+fn correlation_matrix(calibration: &Calibration) -> CorrelationMatrix {
+    let names = calibration.camera.model.param_names();
+    let free: Vec<usize> = (0..names.len())
+        .filter(|&i| calibration.param_sigmas[i] > 0.0)
+        .collect();
+    let values = free
+        .iter()
+        .flat_map(|&i| free.iter().map(move |&j| (i, j)))
+        .map(|(i, j)| calibration.correlations[(i, j)])
+        .collect();
+    CorrelationMatrix {
+        names: free.iter().map(|&i| names[i].to_string()).collect(),
+        values,
+    }
+}

@@ -1,0 +1,306 @@
+//! OpenCV calibration YAML, as `cv::FileStorage` writes it and OpenCV's calibration sample
+//! (`samples/cpp/tutorial_code/calib3d/camera_calibration`) saves it: `image_width`,
+//! `image_height`, `camera_matrix` and `distortion_coefficients` as `!!opencv-matrix`,
+//! `avg_reprojection_error`, `per_view_reprojection_errors` and the N x 6 `extrinsic_parameters`
+//! (rvec | tvec, `cam_from_world` of each view, translations in the target's units).
+
+use collinear_camera::{Camera, ImageSize};
+use collinear_io::CalibrationResult;
+
+use crate::numbers::float_text;
+use crate::opencv_form::{from_opencv_form, opencv_form, OpenCvForm};
+use crate::yaml_subset::{self, parse_error, Node, Value};
+use crate::{result_camera, Result};
+
+/// The OpenCV YAML of a calibration result. Views without a pose are left out of
+/// `per_view_reprojection_errors` and `extrinsic_parameters`; `image_names` lists the views
+/// that are in, in the same order. A Kannala-Brandt camera is written as cv::fisheye
+/// (`fisheye_model: 1`, 4 coefficients).
+pub fn opencv_yaml(result: &CalibrationResult) -> Result<String> {
+    let camera = result_camera(result)?;
+    let form = opencv_form(&camera)?;
+    let posed: Vec<_> = result
+        .images
+        .iter()
+        .filter_map(|image| image.cam_from_world.as_ref().map(|pose| (image, pose)))
+        .collect();
+    let mut out = String::from("%YAML:1.0\n---\n");
+    out.push_str(&format!(
+        "# collinear calibration (mode {}), lens model {}\n# pixel (0,0) is the centre of the top-left pixel; translations in {}\n",
+        if result.mode.is_empty() { "unknown" } else { &result.mode },
+        camera.model.name(),
+        if result.units.is_empty() { "target units" } else { &result.units }
+    ));
+    out.push_str(&format!("nr_of_frames: {}\n", posed.len()));
+    out.push_str(&format!("image_width: {}\n", form.image_size.width));
+    out.push_str(&format!("image_height: {}\n", form.image_size.height));
+    out.push_str(&format!("fisheye_model: {}\n", u8::from(form.fisheye)));
+    push_matrix(&mut out, "camera_matrix", 3, 3, &form.camera_matrix());
+    push_matrix(
+        &mut out,
+        "distortion_coefficients",
+        form.distortion.len(),
+        1,
+        &form.distortion,
+    );
+    out.push_str(&format!(
+        "avg_reprojection_error: {}\n",
+        float_text(result.rms_px)
+    ));
+    if !posed.is_empty() {
+        let errors: Vec<f64> = posed.iter().map(|(image, _)| image.rms_px).collect();
+        push_matrix(
+            &mut out,
+            "per_view_reprojection_errors",
+            errors.len(),
+            1,
+            &errors,
+        );
+        let extrinsics: Vec<f64> = posed
+            .iter()
+            .flat_map(|(_, pose)| pose.angle_axis.iter().chain(&pose.translation).copied())
+            .collect();
+        out.push_str("# a set of 6-tuples (rotation vector + translation vector) for each view\n");
+        push_matrix(
+            &mut out,
+            "extrinsic_parameters",
+            posed.len(),
+            6,
+            &extrinsics,
+        );
+        out.push_str("image_names:\n");
+        for (image, _) in &posed {
+            out.push_str(&format!("   - {}\n", quoted(&image.name)));
+        }
+    }
+    Ok(out)
+}
+
+fn quoted(s: &str) -> String {
+    format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\""))
+}
+
+/// A `!!opencv-matrix` of doubles, data wrapped as FileStorage wraps it.
+fn push_matrix(out: &mut String, key: &str, rows: usize, cols: usize, data: &[f64]) {
+    out.push_str(&format!(
+        "{key}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: ["
+    ));
+    let mut width = 12;
+    for (i, v) in data.iter().enumerate() {
+        let text = float_text(*v);
+        if width + text.len() > 70 {
+            out.push_str("\n      ");
+            width = 6;
+        }
+        out.push(' ');
+        out.push_str(&text);
+        width += text.len() + 2;
+        if i + 1 < data.len() {
+            out.push(',');
+        }
+    }
+    out.push_str(" ]\n");
+}
+
+/// What an OpenCV calibration YAML holds. Besides the calibration sample's names it accepts the
+/// keys OpenCV's other tools use: `cameraMatrix`/`K`/`M1`, `dist_coeffs`/`distCoeffs`/`D`/`D1`,
+/// `image_size`/`imageSize` as `[w, h]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OpenCvYaml {
+    /// fx, fy, cx, cy in pixels.
+    pub fx_fy_cx_cy: [f64; 4],
+    pub distortion: Vec<f64>,
+    pub fisheye: bool,
+    /// Absent in files that store only the matrices.
+    pub image_size: Option<ImageSize>,
+    pub avg_reprojection_error: Option<f64>,
+    pub per_view_reprojection_errors: Vec<f64>,
+    /// rvec | tvec of each view.
+    pub extrinsics: Vec<[f64; 6]>,
+    pub image_names: Vec<String>,
+}
+
+impl OpenCvYaml {
+    /// The camera, with `image_size` standing in when the file has none. Errors when neither
+    /// gives a size (the fix: pass the image size).
+    pub fn camera(&self, image_size: Option<ImageSize>) -> Result<Camera> {
+        let image_size = self.image_size.or(image_size).ok_or_else(|| {
+            parse_error(
+                0,
+                "the file has no image_width/image_height; give the image size (e.g. --image-size 640x480)"
+                    .into(),
+            )
+        })?;
+        from_opencv_form(&OpenCvForm {
+            fx_fy_cx_cy: self.fx_fy_cx_cy,
+            distortion: self.distortion.clone(),
+            fisheye: self.fisheye,
+            image_size,
+        })
+    }
+}
+
+fn first<'a>(doc: &'a Node, keys: &[&str]) -> Option<&'a Node> {
+    keys.iter().find_map(|k| doc.get(k))
+}
+
+/// A `!!opencv-matrix` as (rows, cols, row-major data); the data length must be rows x cols.
+fn matrix(node: &Node) -> Result<(usize, usize, Vec<f64>)> {
+    let dimension = |key: &str| -> Result<usize> {
+        let value = node
+            .get(key)
+            .ok_or_else(|| parse_error(node.line, format!("the matrix has no `{key}`")))?
+            .as_f64()?;
+        if value < 0.0 || value.fract() != 0.0 {
+            return Err(parse_error(
+                node.line,
+                format!("`{key}: {value}` is not a count"),
+            ));
+        }
+        Ok(value as usize)
+    };
+    let data = node
+        .get("data")
+        .ok_or_else(|| parse_error(node.line, "the matrix has no `data`".into()))?;
+    let (rows, cols, values) = (dimension("rows")?, dimension("cols")?, data.as_f64_list()?);
+    if values.len() != rows * cols {
+        return Err(parse_error(
+            data.line,
+            format!("{rows} x {cols} matrix with {} values", values.len()),
+        ));
+    }
+    Ok((rows, cols, values))
+}
+
+/// Reads an OpenCV calibration YAML (see [`OpenCvYaml`]). Errors name the line and the key:
+/// a camera matrix that is not 3x3 or has skew, a distortion matrix that is not a vector.
+pub fn parse_opencv_yaml(text: &str) -> Result<OpenCvYaml> {
+    let doc = yaml_subset::parse(text)?;
+    let k_node =
+        first(&doc, &["camera_matrix", "cameraMatrix", "K", "M1", "M"]).ok_or_else(|| {
+            parse_error(
+                0,
+                "no camera_matrix (nor cameraMatrix, K, M1) in the file".into(),
+            )
+        })?;
+    let (rows, cols, k) = matrix(k_node)?;
+    if (rows, cols) != (3, 3) {
+        return Err(parse_error(
+            k_node.line,
+            format!("the camera matrix is {rows} x {cols}, not 3 x 3"),
+        ));
+    }
+    if k[1] != 0.0 || k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0 {
+        return Err(parse_error(
+            k_node.line,
+            format!(
+                "the camera matrix {k:?} is not [fx 0 cx; 0 fy cy; 0 0 1] (skew is not supported)"
+            ),
+        ));
+    }
+    let distortion = match first(
+        &doc,
+        &[
+            "distortion_coefficients",
+            "dist_coeffs",
+            "distCoeffs",
+            "D",
+            "D1",
+        ],
+    ) {
+        Some(node) => {
+            let (rows, cols, d) = matrix(node)?;
+            if rows != 1 && cols != 1 {
+                return Err(parse_error(
+                    node.line,
+                    format!(
+                        "the distortion coefficients are a {rows} x {cols} matrix, not a vector"
+                    ),
+                ));
+            }
+            d
+        }
+        None => vec![0.0; 4],
+    };
+    let fisheye = doc
+        .get("fisheye_model")
+        .map(Node::as_f64)
+        .transpose()?
+        .is_some_and(|v| v != 0.0);
+    let extrinsics = match doc.get("extrinsic_parameters") {
+        Some(node) => {
+            let (_, cols, data) = matrix(node)?;
+            if cols != 6 {
+                return Err(parse_error(
+                    node.line,
+                    format!("extrinsic_parameters has {cols} columns, not 6 (rvec | tvec)"),
+                ));
+            }
+            data.chunks(6)
+                .map(|c| [c[0], c[1], c[2], c[3], c[4], c[5]])
+                .collect()
+        }
+        None => Vec::new(),
+    };
+    let per_view_reprojection_errors = match doc.get("per_view_reprojection_errors") {
+        Some(node) => matrix(node)?.2,
+        None => Vec::new(),
+    };
+    let image_names = match doc.get("image_names").map(|n| &n.value) {
+        Some(Value::Seq(items)) => items
+            .iter()
+            .map(|n| match &n.value {
+                Value::Scalar(s) => Ok(s.clone()),
+                _ => Err(parse_error(n.line, "an image name is not text".into())),
+            })
+            .collect::<Result<_>>()?,
+        _ => Vec::new(),
+    };
+    Ok(OpenCvYaml {
+        fx_fy_cx_cy: [k[0], k[4], k[2], k[5]],
+        distortion,
+        fisheye,
+        image_size: image_size(&doc)?,
+        avg_reprojection_error: doc
+            .get("avg_reprojection_error")
+            .map(Node::as_f64)
+            .transpose()?,
+        per_view_reprojection_errors,
+        extrinsics,
+        image_names,
+    })
+}
+
+fn image_size(doc: &Node) -> Result<Option<ImageSize>> {
+    let pixels = |node: &Node| -> Result<u32> {
+        let v = node.as_f64()?;
+        if v < 1.0 || v.fract() != 0.0 || v > f64::from(u32::MAX) {
+            return Err(parse_error(
+                node.line,
+                format!("{v} is not an image dimension in pixels"),
+            ));
+        }
+        Ok(v as u32)
+    };
+    if let (Some(w), Some(h)) = (doc.get("image_width"), doc.get("image_height")) {
+        return Ok(Some(ImageSize {
+            width: pixels(w)?,
+            height: pixels(h)?,
+        }));
+    }
+    if let Some(node) = first(doc, &["image_size", "imageSize"]) {
+        if let Value::Seq(items) = &node.value {
+            if let [w, h] = items.as_slice() {
+                return Ok(Some(ImageSize {
+                    width: pixels(w)?,
+                    height: pixels(h)?,
+                }));
+            }
+        }
+        return Err(parse_error(
+            node.line,
+            "the image size is not [width, height]".into(),
+        ));
+    }
+    Ok(None)
+}

@@ -1,0 +1,288 @@
+//! Start values from nothing but the image size and the control points.
+//!
+//! 1. Principal distance: per image seeing at least 6 non-coplanar control points, the DLT
+//!    projection matrix and its camera matrix; for a planar control field, Zhang's focal
+//!    constraints on the control-plane homographies with the principal point at the image
+//!    centre. The median (DLT) or the joint solution (planar) starts the camera, with the
+//!    principal point at the centre and no distortion.
+//! 2. Resection of every image that sees at least 4 control points (PnP), then triangulation
+//!    of every other point seen by two posed images; then, in rounds, resection of the images
+//!    that see at least [`MIN_RESECTION_POINTS`] known points (RANSAC PnP) and triangulation of
+//!    the points they add, until nothing changes.
+
+use std::collections::{BTreeMap, HashMap};
+
+use collinear_camera::{Camera, LensModel};
+use collinear_geom::{
+    decompose_projection, dlt_projection_matrix, estimate_homography, ransac_pnp, solve_pnp,
+    triangulate_linear, RansacOptions, Rigid3,
+};
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+use crate::error::{camera as camera_err, NetworkError, Result};
+
+/// Known points an image needs before it is resected from triangulated points.
+pub const MIN_RESECTION_POINTS: usize = 6;
+
+/// One image's measurements: (point id, pixel).
+pub(crate) type ImageMarks = Vec<(u32, Vector2<f64>)>;
+
+/// What initialisation found.
+#[derive(Clone, Debug)]
+pub(crate) struct Start {
+    pub camera: Camera,
+    pub poses: Vec<Option<Rigid3>>,
+    pub points: BTreeMap<u32, Vector3<f64>>,
+    /// Images resected from control alone.
+    pub from_control: usize,
+    /// Resection/triangulation rounds after the first.
+    pub rounds: usize,
+}
+
+/// Relative size of the smallest principal axis below which a point set counts as planar.
+const PLANAR_RATIO: f64 = 0.02;
+
+/// The control points' principal frame: returns `plane_from_world` and whether they are planar.
+fn principal_frame(points: &[Vector3<f64>]) -> Option<(Rigid3, bool)> {
+    if points.len() < 3 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let mean = points.iter().fold(Vector3::zeros(), |a, p| a + p) / n;
+    let mut cov = Matrix3::zeros();
+    for p in points {
+        let d = p - mean;
+        cov += d * d.transpose();
+    }
+    let eig = cov.symmetric_eigen();
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    let e1: Vector3<f64> = eig.eigenvectors.column(order[0]).into();
+    let e2: Vector3<f64> = eig.eigenvectors.column(order[1]).into();
+    let e3 = e1.cross(&e2);
+    let rotation = Matrix3::from_rows(&[e1.transpose(), e2.transpose(), e3.transpose()]);
+    let largest = eig.eigenvalues[order[0]].max(0.0).sqrt();
+    let smallest = eig.eigenvalues[order[2]].max(0.0).sqrt();
+    let planar = smallest <= PLANAR_RATIO * largest;
+    Some((Rigid3::new(rotation, -rotation * mean), planar))
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[v.len() / 2])
+}
+
+/// The control points an image sees: (world point, pixel).
+fn control_in(
+    marks: &ImageMarks,
+    control: &HashMap<u32, Vector3<f64>>,
+) -> (Vec<Vector3<f64>>, Vec<Vector2<f64>>) {
+    marks
+        .iter()
+        .filter_map(|(id, px)| control.get(id).map(|x| (*x, *px)))
+        .unzip()
+}
+
+fn focal_guess(
+    images: &[ImageMarks],
+    control: &HashMap<u32, Vector3<f64>>,
+    centre: Vector2<f64>,
+) -> Result<f64> {
+    let all: Vec<Vector3<f64>> = control.values().copied().collect();
+    let (plane_from_world, planar) = principal_frame(&all).ok_or_else(|| {
+        NetworkError::Initialisation(format!(
+            "{} control point(s): at least 4 are needed to start without a camera guess",
+            all.len()
+        ))
+    })?;
+    if !planar {
+        let focals: Vec<f64> = images
+            .iter()
+            .filter_map(|m| {
+                let (w, px) = control_in(m, control);
+                let p = dlt_projection_matrix(&w, &px).ok()?;
+                let (k, _, _) = decompose_projection(&p).ok()?;
+                Some(0.5 * (k[(0, 0)] + k[(1, 1)]))
+            })
+            .filter(|f| f.is_finite() && *f > 0.0)
+            .collect();
+        return median(focals).ok_or_else(|| {
+            NetworkError::Initialisation(
+                "no image sees 6 or more non-coplanar control points, which the DLT needs; add \
+                 control points or give an initial camera"
+                    .into(),
+            )
+        });
+    }
+    let homographies: Vec<Matrix3<f64>> = images
+        .iter()
+        .filter_map(|m| {
+            let (w, px) = control_in(m, control);
+            if w.len() < 4 {
+                return None;
+            }
+            let plane: Vec<Vector2<f64>> =
+                w.iter().map(|p| plane_from_world.apply(p).xy()).collect();
+            estimate_homography(&plane, &px).ok()
+        })
+        .collect();
+    if homographies.len() < 2 {
+        return Err(NetworkError::Initialisation(format!(
+            "the control points are coplanar and only {} image(s) see 4 or more of them; \
+             Zhang's focal constraints need 2 tilted views (or give an initial camera)",
+            homographies.len()
+        )));
+    }
+    let k = collinear_calib::focal_from_homographies(&homographies, (centre.x, centre.y))
+        .map_err(|e| NetworkError::Initialisation(e.to_string()))?;
+    Ok((k[(0, 0)] * k[(1, 1)]).sqrt())
+}
+
+/// The start camera: `model` with principal distance `f`, principal point at the centre.
+fn start_camera(model: LensModel, f: f64, size: collinear_camera::ImageSize) -> Result<Camera> {
+    let mut params = vec![0.0; model.num_params()];
+    let centre = size.center();
+    params[0] = f;
+    params[1] = centre.x;
+    params[2] = centre.y;
+    Camera::new(model, params, size).map_err(camera_err("start camera"))
+}
+
+fn normalized(camera: &Camera, px: &Vector2<f64>) -> Option<Vector2<f64>> {
+    camera.unproject_normalized(px).ok()
+}
+
+fn resect(
+    camera: &Camera,
+    marks: &ImageMarks,
+    known: &BTreeMap<u32, Vector3<f64>>,
+    threshold: f64,
+) -> Option<Rigid3> {
+    let (w, q): (Vec<Vector3<f64>>, Vec<Vector2<f64>>) = marks
+        .iter()
+        .filter_map(|(id, px)| Some((*known.get(id)?, normalized(camera, px)?)))
+        .unzip();
+    if w.len() < 4 {
+        return None;
+    }
+    if w.len() < MIN_RESECTION_POINTS {
+        return solve_pnp(&w, &q).ok();
+    }
+    ransac_pnp(&w, &q, threshold, &RansacOptions::default())
+        .ok()
+        .map(|(pose, _)| pose)
+}
+
+fn triangulate_new(
+    camera: &Camera,
+    images: &[ImageMarks],
+    poses: &[Option<Rigid3>],
+    points: &mut BTreeMap<u32, Vector3<f64>>,
+) -> usize {
+    let mut rays: HashMap<u32, (Vec<Rigid3>, Vec<Vector2<f64>>)> = HashMap::new();
+    for (marks, pose) in images.iter().zip(poses) {
+        let Some(pose) = pose else { continue };
+        for (id, px) in marks {
+            if points.contains_key(id) {
+                continue;
+            }
+            if let Some(q) = normalized(camera, px) {
+                let e = rays.entry(*id).or_default();
+                e.0.push(*pose);
+                e.1.push(q);
+            }
+        }
+    }
+    let mut added = 0;
+    for (id, (cams, qs)) in rays {
+        if cams.len() < 2 {
+            continue;
+        }
+        if let Ok(x) = triangulate_linear(&cams, &qs) {
+            points.insert(id, x);
+            added += 1;
+        }
+    }
+    added
+}
+
+/// Start values for the adjustment (see the module documentation). `initial`, when given,
+/// replaces the focal-length step.
+pub(crate) fn initialise(
+    images: &[ImageMarks],
+    control: &HashMap<u32, Vector3<f64>>,
+    model: LensModel,
+    size: collinear_camera::ImageSize,
+    initial: Option<&Camera>,
+) -> Result<Start> {
+    let camera = match initial {
+        Some(c) => c.clone(),
+        None => start_camera(model, focal_guess(images, control, size.center())?, size)?,
+    };
+    // Unmodelled distortion reaches a few percent of the image at the corners before the
+    // adjustment; the inlier bound must tolerate it.
+    let diagonal = f64::from(size.width).hypot(f64::from(size.height));
+    let threshold = (0.03 * diagonal).max(10.0) / camera.params[0];
+
+    let mut points: BTreeMap<u32, Vector3<f64>> = control.iter().map(|(id, x)| (*id, *x)).collect();
+    let mut poses: Vec<Option<Rigid3>> = images
+        .iter()
+        .map(|m| resect(&camera, m, &points, threshold))
+        .collect();
+    let from_control = poses.iter().filter(|p| p.is_some()).count();
+    if from_control == 0 {
+        return Err(NetworkError::Initialisation(
+            "no image sees 4 or more control points, so none can be resected; add control \
+             points or measure them in more images"
+                .into(),
+        ));
+    }
+    triangulate_new(&camera, images, &poses, &mut points);
+    let mut rounds = 0;
+    loop {
+        let mut changed = false;
+        for (i, marks) in images.iter().enumerate() {
+            if poses[i].is_none() {
+                poses[i] = resect(&camera, marks, &points, threshold);
+                changed |= poses[i].is_some();
+            }
+        }
+        let added = triangulate_new(&camera, images, &poses, &mut points);
+        if !changed && added == 0 {
+            break;
+        }
+        rounds += 1;
+    }
+    Ok(Start {
+        camera,
+        poses,
+        points,
+        from_control,
+        rounds,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn principal_frame_detects_planes() {
+        let pts: Vec<Vector3<f64>> = (0..10)
+            .map(|i| Vector3::new(i as f64, (i * i % 7) as f64, 0.001 * (i % 2) as f64))
+            .collect();
+        let (frame, planar) = principal_frame(&pts).unwrap();
+        assert!(planar);
+        for p in &pts {
+            assert!(frame.apply(p).z.abs() < 0.01);
+        }
+        let cube: Vec<Vector3<f64>> = (0..8)
+            .map(|i| Vector3::new((i & 1) as f64, ((i >> 1) & 1) as f64, (i >> 2) as f64))
+            .collect();
+        assert!(!principal_frame(&cube).unwrap().1);
+        assert!(principal_frame(&cube[..2]).is_none());
+    }
+}

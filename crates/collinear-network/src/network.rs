@@ -1,0 +1,544 @@
+//! The network adjustment: input, options, the two-stage bundle and its result.
+
+use std::collections::HashMap;
+
+use collinear_camera::photogrammetric::{to_photogrammetric, PhotogrammetricParams};
+use collinear_camera::{Camera, ImageSize, LensModel};
+use collinear_geom::Rigid3;
+use collinear_io::{ObservationSet, PointRole, TargetField};
+use collinear_solve::{
+    solve, CovarianceRequest, Datum, IntrinsicsBlock, Loss, Observation, PointBlock, PointPrior,
+    PoseBlock, Problem, SolverOptions, Summary,
+};
+use nalgebra::{DMatrix, Vector2, Vector3};
+
+use crate::correction::CorrectionCamera;
+use crate::error::{camera as camera_err, NetworkError, Result};
+use crate::init::{initialise, ImageMarks, Start};
+use crate::stats::{check_analysis, CheckAnalysis};
+
+/// What is measured: the images of one camera and the target field with point roles.
+#[derive(Clone, Debug)]
+pub struct NetworkInput {
+    /// Image measurements; exactly one camera.
+    pub observations: ObservationSet,
+    /// Object points with roles: `Control` (surveyed, fixes the datum), `Check` (surveyed,
+    /// withheld from the adjustment, compared afterwards), `Free` (estimated; coordinates,
+    /// if any, are not used).
+    pub target: TargetField,
+    /// Pixel sigma of the observations that state none, pixels.
+    pub default_sigma_px: f64,
+}
+
+/// How control points enter the adjustment.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ControlUse {
+    /// As surveyed: a control point with sigmas is a weighted prior, one without is fixed.
+    #[default]
+    AsSurveyed,
+    /// Every control point is held fixed.
+    Fixed,
+    /// Free network with inner constraints; control serves initialisation and the similarity
+    /// transform onto the surveyed frame only.
+    FreeNetwork,
+}
+
+/// How to adjust.
+#[derive(Clone, Debug)]
+pub struct NetworkOptions {
+    /// The lens model (Brown; e.g. c, x0, y0, K1-K3, P1, P2 as PhotoModeler and DBAT use).
+    pub model: LensModel,
+    /// Parameter names (`model.param_names()`) held at their start values, e.g. `["B2"]`.
+    pub fixed_parameters: Vec<String>,
+    /// Start camera (its model must be `model`); `None` = from the image size and control.
+    pub initial_camera: Option<Camera>,
+    /// Hold every intrinsic parameter at `initial_camera` (no self-calibration).
+    pub hold_camera: bool,
+    pub control: ControlUse,
+    /// Pixel pitch for the millimetre view of the result (square pixels), mm.
+    pub pixel_mm: Option<f64>,
+    /// Robust loss of the final stage (the first stage always uses Cauchy at 3 sigma-scaled px).
+    pub loss: Loss,
+    /// Iteration limit of each stage.
+    pub max_iterations: usize,
+    /// Point pairs for the distance check; `None` = every pair of check points.
+    pub distance_pairs: Option<Vec<(u32, u32)>>,
+    /// Weight each observation as DBAT's corrected-space residual does: its sigma is divided
+    /// by this camera's [`CorrectionCamera::residual_scale`] at the measured pixel.
+    pub correction_weights: Option<CorrectionCamera>,
+}
+
+impl Default for NetworkOptions {
+    fn default() -> Self {
+        NetworkOptions {
+            model: LensModel::Brown {
+                radial: 3,
+                decentering: true,
+                affinity: false,
+            },
+            fixed_parameters: Vec::new(),
+            initial_camera: None,
+            hold_camera: false,
+            control: ControlUse::AsSurveyed,
+            pixel_mm: None,
+            loss: Loss::Trivial,
+            max_iterations: 100,
+            distance_pairs: None,
+            correction_weights: None,
+        }
+    }
+}
+
+/// An adjusted object point.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdjustedPoint {
+    pub id: u32,
+    pub role: PointRole,
+    /// World coordinates, target units.
+    pub xyz: Vector3<f64>,
+    /// A posteriori standard deviations (None for a free network, whose point precision
+    /// depends on the datum, and for fixed points).
+    pub sigma: Option<[f64; 3]>,
+}
+
+/// The result of [`adjust_network`].
+#[derive(Clone, Debug)]
+pub struct NetworkResult {
+    /// The adjusted camera.
+    pub camera: Camera,
+    /// Names of the adjusted images and their poses `cam_from_world`; images that could not
+    /// be oriented are listed in `warnings` and left out.
+    pub images: Vec<(String, Rigid3)>,
+    pub points: Vec<AdjustedPoint>,
+    /// A posteriori sigma0 (dimensionless: relative to the a priori pixel sigmas).
+    pub sigma0: f64,
+    /// Redundancy r = observations - unknowns (priors count as observations).
+    pub redundancy: usize,
+    /// Image observations used (points, each two coordinates).
+    pub num_image_points: usize,
+    /// A posteriori standard deviations of the camera parameters (param order; 0 = fixed).
+    pub intrinsics_sigma: Vec<f64>,
+    /// A posteriori covariance of the camera parameters (param order), when free ones exist.
+    pub intrinsics_covariance: Option<DMatrix<f64>>,
+    /// The millimetre view and its sigmas (same field layout), when `pixel_mm` was given.
+    pub photogrammetric: Option<(PhotogrammetricParams, PhotogrammetricParams)>,
+    /// Check points and distances, when there are at least 3 control points.
+    pub check: Option<CheckAnalysis>,
+    /// The final bundle's summary.
+    pub summary: Summary,
+    /// Images resected from control alone at the start, and the resection/triangulation
+    /// rounds that oriented the rest.
+    pub images_from_control: usize,
+    pub init_rounds: usize,
+    pub warnings: Vec<String>,
+}
+
+fn validate(input: &NetworkInput, options: &NetworkOptions) -> Result<ImageSize> {
+    input
+        .observations
+        .validate()
+        .map_err(NetworkError::InvalidInput)?;
+    input
+        .target
+        .validate()
+        .map_err(NetworkError::InvalidInput)?;
+    if input.observations.cameras.len() != 1 {
+        return Err(NetworkError::InvalidInput(format!(
+            "{} cameras listed; the network adjustment calibrates exactly one",
+            input.observations.cameras.len()
+        )));
+    }
+    if !(input.default_sigma_px > 0.0 && input.default_sigma_px.is_finite()) {
+        return Err(NetworkError::InvalidInput(format!(
+            "default_sigma_px = {} must be finite and > 0",
+            input.default_sigma_px
+        )));
+    }
+    if !matches!(options.model, LensModel::Brown { .. }) {
+        return Err(NetworkError::InvalidInput(format!(
+            "model {} is not a Brown model",
+            options.model.name()
+        )));
+    }
+    let names = options.model.param_names();
+    if let Some(bad) = options
+        .fixed_parameters
+        .iter()
+        .find(|n| !names.contains(&n.as_str()))
+    {
+        return Err(NetworkError::InvalidInput(format!(
+            "fixed parameter {bad:?} is not a parameter of {} ({})",
+            options.model.name(),
+            names.join(", ")
+        )));
+    }
+    if let Some(c) = &options.initial_camera {
+        if c.model != options.model {
+            return Err(NetworkError::InvalidInput(format!(
+                "initial camera is {} but the model is {}",
+                c.model.name(),
+                options.model.name()
+            )));
+        }
+    } else if options.hold_camera {
+        return Err(NetworkError::InvalidInput(
+            "hold_camera needs an initial_camera to hold".into(),
+        ));
+    }
+    let size = input.observations.cameras[0].image_size;
+    if let Some(c) = &options.initial_camera {
+        if c.image_size != size {
+            return Err(NetworkError::InvalidInput(format!(
+                "initial camera is {}x{} but the images are {}x{}",
+                c.image_size.width, c.image_size.height, size.width, size.height
+            )));
+        }
+    }
+    Ok(size)
+}
+
+/// The marks of every image, and the sigma of each, in image order.
+fn image_marks(input: &NetworkInput) -> (Vec<ImageMarks>, Vec<Vec<f64>>) {
+    input
+        .observations
+        .images
+        .iter()
+        .map(|img| {
+            img.points
+                .iter()
+                .map(|p| {
+                    (
+                        (p.id, Vector2::new(p.u, p.v)),
+                        p.sigma_px.unwrap_or(input.default_sigma_px),
+                    )
+                })
+                .unzip()
+        })
+        .unzip()
+}
+
+struct Layout {
+    /// Problem pose index -> input image index.
+    images: Vec<usize>,
+    /// Problem point index -> id.
+    ids: Vec<u32>,
+}
+
+fn build_problem(
+    input: &NetworkInput,
+    options: &NetworkOptions,
+    start: &Start,
+    marks: &[ImageMarks],
+    sigmas: &[Vec<f64>],
+    free_intrinsics: &[bool],
+) -> (Problem, Layout) {
+    let mut problem = Problem::default();
+    let mut block = IntrinsicsBlock::free(start.camera.clone());
+    block.fixed = free_intrinsics.iter().map(|f| !f).collect();
+    problem.intrinsics.push(block);
+    let mut layout = Layout {
+        images: Vec::new(),
+        ids: Vec::new(),
+    };
+    let mut pose_index = HashMap::new();
+    for (i, pose) in start.poses.iter().enumerate() {
+        if let Some(p) = pose {
+            pose_index.insert(i, problem.poses.len());
+            problem.poses.push(PoseBlock::free(*p));
+            layout.images.push(i);
+        }
+    }
+    let mut point_index = HashMap::new();
+    for (id, x) in &start.points {
+        let mut block = PointBlock::free(*x);
+        if let Some(tp) = input.target.point(*id) {
+            if tp.role == PointRole::Control {
+                let surveyed = Vector3::from(tp.xyz);
+                match (options.control, tp.sigma) {
+                    (ControlUse::FreeNetwork, _) => {}
+                    (ControlUse::AsSurveyed, Some(s)) => {
+                        block.p_in_world = surveyed;
+                        block.prior = Some(PointPrior {
+                            mean: surveyed,
+                            sigma: Vector3::from(s),
+                        });
+                    }
+                    _ => {
+                        block.p_in_world = surveyed;
+                        block.fixed = [true; 3];
+                    }
+                }
+            }
+        }
+        point_index.insert(*id, problem.points.len());
+        problem.points.push(block);
+        layout.ids.push(*id);
+    }
+    for (i, (img, sig)) in marks.iter().zip(sigmas).enumerate() {
+        let Some(&pose) = pose_index.get(&i) else {
+            continue;
+        };
+        for ((id, px), s) in img.iter().zip(sig) {
+            let Some(&point) = point_index.get(id) else {
+                continue;
+            };
+            let scale = options
+                .correction_weights
+                .as_ref()
+                .map_or(1.0, |cc| cc.residual_scale(px));
+            problem.observations.push(Observation {
+                intrinsics: 0,
+                pose,
+                point,
+                px: *px,
+                sigma_px: s / scale,
+            });
+        }
+    }
+    (problem, layout)
+}
+
+fn free_mask(options: &NetworkOptions, stage_one: bool) -> Vec<bool> {
+    let names = options.model.param_names();
+    names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| {
+            !options.hold_camera
+                && !options.fixed_parameters.iter().any(|f| f == n)
+                && (!stage_one || i < 3)
+        })
+        .collect()
+}
+
+fn solver_options(
+    options: &NetworkOptions,
+    loss: Loss,
+    covariance: CovarianceRequest,
+) -> SolverOptions {
+    SolverOptions {
+        max_iterations: options.max_iterations,
+        loss,
+        datum: if options.control == ControlUse::FreeNetwork {
+            Datum::InnerConstraints
+        } else {
+            Datum::AsGiven
+        },
+        covariance,
+        ..SolverOptions::default()
+    }
+}
+
+/// Adjusts the network: initialisation from the image size and the control points (see
+/// [`crate::init`]), a first bundle with only c, cx, cy free under a Cauchy loss (the start has
+/// no distortion), then the bundle with every free parameter of `options.model`, the requested
+/// loss and covariance, then the statistics and the check-point analysis.
+///
+/// Errors: invalid input (the message names the option, image or point), no start (too little
+/// control), or a failed bundle. Images that cannot be oriented and points seen in fewer than
+/// two oriented images are dropped and listed in `warnings`.
+pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<NetworkResult> {
+    let size = validate(input, options)?;
+    let (marks, sigmas) = image_marks(input);
+    let control: HashMap<u32, Vector3<f64>> = input
+        .target
+        .points
+        .iter()
+        .filter(|p| p.role == PointRole::Control)
+        .map(|p| (p.id, Vector3::from(p.xyz)))
+        .collect();
+    let start = initialise(
+        &marks,
+        &control,
+        options.model,
+        size,
+        options.initial_camera.as_ref(),
+    )?;
+    let mut warnings = Vec::new();
+    for (i, pose) in start.poses.iter().enumerate() {
+        if pose.is_none() {
+            warnings.push(format!(
+                "image \"{}\" could not be oriented (too few known points) and is left out",
+                input.observations.images[i].name
+            ));
+        }
+    }
+
+    // Stage 1: no distortion yet, so a robust loss keeps the corners from dragging the start.
+    let stage_one_free = free_mask(options, true);
+    let (mut problem, layout) =
+        build_problem(input, options, &start, &marks, &sigmas, &stage_one_free);
+    let scale = 3.0 * input.default_sigma_px.max(1.0);
+    solve(
+        &mut problem,
+        &solver_options(options, Loss::Cauchy(scale), CovarianceRequest::default()),
+    )?;
+
+    // Stage 2: the full model.
+    for (block, free) in problem.intrinsics[0]
+        .fixed
+        .iter_mut()
+        .zip(free_mask(options, false))
+    {
+        *block = !free;
+    }
+    let covariance = CovarianceRequest {
+        intrinsics: true,
+        poses: Vec::new(),
+        points: if options.control == ControlUse::FreeNetwork {
+            Vec::new()
+        } else {
+            (0..problem.points.len()).collect()
+        },
+    };
+    let summary = solve(
+        &mut problem,
+        &solver_options(options, options.loss, covariance),
+    )?;
+    if !summary.termination.converged() {
+        warnings.push(format!(
+            "the bundle stopped without converging ({:?}); the statistics describe the last \
+             iterate",
+            summary.termination
+        ));
+    }
+    warnings.extend(summary.warnings.iter().cloned());
+    finish(
+        input,
+        options,
+        problem,
+        layout,
+        summary,
+        (start.from_control, start.rounds),
+        warnings,
+    )
+}
+
+fn finish(
+    input: &NetworkInput,
+    options: &NetworkOptions,
+    problem: Problem,
+    layout: Layout,
+    summary: Summary,
+    (from_control, init_rounds): (usize, usize),
+    warnings: Vec<String>,
+) -> Result<NetworkResult> {
+    let camera = problem.intrinsics[0].camera.clone();
+    let cov = summary.covariance.as_ref();
+    let intrinsics_covariance = cov
+        .and_then(|c| c.intrinsics.first().cloned().flatten())
+        .map(|m| m * summary.sigma0 * summary.sigma0);
+    let n = camera.params.len();
+    let intrinsics_sigma = intrinsics_covariance.as_ref().map_or(vec![0.0; n], |m| {
+        (0..n).map(|i| m[(i, i)].max(0.0).sqrt()).collect()
+    });
+    let point_cov: HashMap<usize, [f64; 3]> = cov.map_or_else(HashMap::new, |c| {
+        c.points
+            .iter()
+            .map(|(i, m)| {
+                let s2 = summary.sigma0 * summary.sigma0;
+                (*i, [0, 1, 2].map(|k| (m[(k, k)] * s2).max(0.0).sqrt()))
+            })
+            .collect()
+    });
+    let points: Vec<AdjustedPoint> = problem
+        .points
+        .iter()
+        .enumerate()
+        .map(|(i, b)| AdjustedPoint {
+            id: layout.ids[i],
+            role: input
+                .target
+                .point(layout.ids[i])
+                .map_or(PointRole::Free, |p| p.role),
+            xyz: b.p_in_world,
+            sigma: point_cov
+                .get(&i)
+                .copied()
+                .filter(|_| !b.fixed.iter().all(|f| *f)),
+        })
+        .collect();
+    let photogrammetric = match options.pixel_mm {
+        Some(s) => Some(millimetre_view(&camera, intrinsics_covariance.as_ref(), s)?),
+        None => None,
+    };
+    let check = check_analysis(&input.target, &points, options.distance_pairs.as_deref())?;
+    let images = layout
+        .images
+        .iter()
+        .zip(&problem.poses)
+        .map(|(i, p)| (input.observations.images[*i].name.clone(), p.cam_from_world))
+        .collect();
+    Ok(NetworkResult {
+        camera,
+        images,
+        points,
+        sigma0: summary.sigma0,
+        redundancy: summary.redundancy,
+        num_image_points: problem.observations.len(),
+        intrinsics_sigma,
+        intrinsics_covariance,
+        photogrammetric,
+        check,
+        summary,
+        images_from_control: from_control,
+        init_rounds,
+        warnings,
+    })
+}
+
+/// Values of the millimetre view in a fixed order: c, x0, y0, k.., p1, p2, b1, b2.
+fn mm_vector(pp: &PhotogrammetricParams) -> Vec<f64> {
+    let mut v = vec![pp.c_mm, pp.x0_mm, pp.y0_mm];
+    v.extend(&pp.k_mm);
+    v.extend(pp.p_mm);
+    v.extend(pp.b);
+    v
+}
+
+fn mm_from_vector(template: &PhotogrammetricParams, v: &[f64]) -> PhotogrammetricParams {
+    let n = template.k_mm.len();
+    PhotogrammetricParams {
+        c_mm: v[0],
+        x0_mm: v[1],
+        y0_mm: v[2],
+        k_mm: v[3..3 + n].to_vec(),
+        p_mm: [v[3 + n], v[4 + n]],
+        b: [v[5 + n], v[6 + n]],
+        ..template.clone()
+    }
+}
+
+/// The millimetre view of `camera` and the standard deviations of its values, propagated
+/// from the pixel covariance through the (central-difference) Jacobian of the conversion.
+pub fn millimetre_view(
+    camera: &Camera,
+    covariance: Option<&DMatrix<f64>>,
+    pixel_mm: f64,
+) -> Result<(PhotogrammetricParams, PhotogrammetricParams)> {
+    let context = "millimetre view";
+    let view = to_photogrammetric(camera, pixel_mm).map_err(camera_err(context))?;
+    let base = mm_vector(&view);
+    let n = camera.params.len();
+    let mut jac = DMatrix::zeros(base.len(), n);
+    for j in 0..n {
+        let h = 1e-6 * camera.params[j].abs().max(1e-3);
+        let mut plus = camera.clone();
+        let mut minus = camera.clone();
+        plus.params[j] += h;
+        minus.params[j] -= h;
+        let vp = mm_vector(&to_photogrammetric(&plus, pixel_mm).map_err(camera_err(context))?);
+        let vm = mm_vector(&to_photogrammetric(&minus, pixel_mm).map_err(camera_err(context))?);
+        for i in 0..base.len() {
+            jac[(i, j)] = (vp[i] - vm[i]) / (2.0 * h);
+        }
+    }
+    let sigmas: Vec<f64> = match covariance {
+        Some(c) => {
+            let m = &jac * c * jac.transpose();
+            (0..base.len()).map(|i| m[(i, i)].max(0.0).sqrt()).collect()
+        }
+        None => vec![0.0; base.len()],
+    };
+    Ok((view.clone(), mm_from_vector(&view, &sigmas)))
+}

@@ -1,0 +1,178 @@
+//! Stereo rectification on a simulated pair.
+// The sample camera's values are copied verbatim from OpenCV's left_intrinsics.yml.
+#![allow(clippy::excessive_precision)]
+
+use collinear_camera::{Camera, ImageSize, LensModel, OpenCvTerms};
+use collinear_geom::rotation::angle_axis_to_matrix;
+use collinear_geom::Rigid3;
+use collinear_rectify::{stereo_rectify, RectifyError, UndistortMap};
+use nalgebra::{Vector2, Vector3, Vector4};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+const VGA: ImageSize = ImageSize {
+    width: 640,
+    height: 480,
+};
+
+fn opencv5(params: [f64; 9]) -> Camera {
+    let terms = OpenCvTerms::from_num_coeffs(5).unwrap();
+    Camera::new(LensModel::OpenCv(terms), params.to_vec(), VGA).unwrap()
+}
+
+fn pair() -> (Camera, Camera) {
+    let left = opencv5([
+        535.91573396163199,
+        535.91573396163199,
+        342.28315473308373,
+        235.57082909788173,
+        -0.26637260909660682,
+        -0.038588898922304653,
+        0.0017831947042852964,
+        -0.00028122100441115472,
+        0.23839153080878486,
+    ]);
+    let right = opencv5([
+        530.1, 531.7, 330.2, 244.9, -0.17, -0.11, 0.0004, -0.0002, 0.05,
+    ]);
+    (left, right)
+}
+
+fn rig(t: Vector3<f64>) -> Rigid3 {
+    Rigid3::new(angle_axis_to_matrix(&Vector3::new(0.02, -0.03, 0.01)), t)
+}
+
+#[test]
+fn corresponding_points_share_a_row_and_q_recovers_depth() {
+    let (left, right) = pair();
+    let mut rng = StdRng::seed_from_u64(5);
+    for (t, vertical) in [
+        (Vector3::new(-0.12, 0.004, 0.002), false),
+        (Vector3::new(0.003, 0.1, -0.004), true),
+    ] {
+        let right_from_left = rig(t);
+        for alpha in [0.0, 1.0] {
+            let s = stereo_rectify(&left, &right, &right_from_left, alpha).unwrap();
+            assert_eq!(s.vertical, vertical);
+            let (along, across) = if vertical { (1, 0) } else { (0, 1) };
+            let b = s.right_rect_from_left_rect.translation;
+            assert!(b[across].abs() < 1e-12 && b.z.abs() < 1e-12, "{b:?}");
+            assert!((b.norm() - t.norm()).abs() < 1e-12);
+            for _ in 0..200 {
+                let p_left = Vector3::new(
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-0.8..0.8),
+                    rng.random_range(1.0..4.0),
+                );
+                let p_right = right_from_left.apply(&p_left);
+                let q_left = s.left_rect_from_left * p_left;
+                let q_right = s.right_rect_from_right * p_right;
+                // Both rectified frames are parallel and offset by the baseline.
+                assert!((s.right_rect_from_left_rect.apply(&q_left) - q_right).norm() < 1e-12);
+                let ul = s.left_camera.project(&q_left).unwrap();
+                let ur = s.right_camera.project(&q_right).unwrap();
+                assert!((ul[across] - ur[across]).abs() < 1e-6, "{ul:?} {ur:?}");
+                let d = ul[along] - ur[along];
+                let h = s.disparity_to_depth * Vector4::new(ul.x, ul.y, d, 1.0);
+                let x = h.xyz() / h.w;
+                assert!(
+                    (x - q_left).norm() < 1e-9 * q_left.norm(),
+                    "{x:?} vs {q_left:?}"
+                );
+            }
+        }
+    }
+}
+
+/// Reference: OpenCV 4.12 `cv2.stereoRectify(K1, d1, K2, d2, (640, 480), R, T, flags=0,
+/// alpha=0)` for this pair (R = Rodrigues(0.02, -0.03, 0.01), T = (-0.12, 0.004, 0.002)).
+#[test]
+fn rotations_match_opencv() {
+    let (left, right) = pair();
+    let s = stereo_rectify(&left, &right, &rig(Vector3::new(-0.12, 0.004, 0.002)), 0.0).unwrap();
+    let r1 = [
+        0.9979824488950717,
+        -0.04392289722812228,
+        -0.04584551010168239,
+        0.0434523984271048,
+        0.9989926073968717,
+        -0.01120979202893437,
+        0.04629169221715482,
+        0.00919507832960821,
+        0.998885643988432,
+    ];
+    let r2 = [
+        0.9993062780989564,
+        -0.03331020926996608,
+        -0.0166551046349833,
+        0.03347851113839374,
+        0.9993901015891401,
+        0.00993046512529305,
+        0.01631416084166212,
+        -0.0104811642501815,
+        0.9998119790000484,
+    ];
+    for (m, want) in [(s.left_rect_from_left, r1), (s.right_rect_from_right, r2)] {
+        for (i, w) in want.iter().enumerate() {
+            // nalgebra indexes column-major; the reference is row-major.
+            assert!((m[(i / 3, i % 3)] - w).abs() < 1e-12, "{m} vs {want:?}");
+        }
+    }
+}
+
+#[test]
+fn alpha_zero_maps_are_fully_valid_and_alpha_one_keeps_the_corners() {
+    let (left, right) = pair();
+    let right_from_left = rig(Vector3::new(-0.12, 0.004, 0.002));
+    let s0 = stereo_rectify(&left, &right, &right_from_left, 0.0).unwrap();
+    let s1 = stereo_rectify(&left, &right, &right_from_left, 1.0).unwrap();
+    assert!(s1.left_camera.params[0] < s0.left_camera.params[0]);
+    let views = [
+        (
+            &left,
+            &s0.left_camera,
+            &s0.left_rect_from_left,
+            &s1.left_camera,
+            &s1.left_rect_from_left,
+        ),
+        (
+            &right,
+            &s0.right_camera,
+            &s0.right_rect_from_right,
+            &s1.right_camera,
+            &s1.right_rect_from_right,
+        ),
+    ];
+    for (cam, new0, r0, new1, r1) in views {
+        let map = UndistortMap::new(cam, new0, Some(r0)).unwrap();
+        assert_eq!(map.num_invalid(), 0);
+        for (u, v) in [
+            (0.0, 0.0),
+            (639.0, 0.0),
+            (0.0, 479.0),
+            (639.0, 479.0),
+            (319.5, 0.0),
+            (0.0, 239.5),
+        ] {
+            let ray = r1 * cam.unproject(&Vector2::new(u, v)).unwrap();
+            let q = new1.project(&ray).unwrap();
+            assert!(
+                q.x > -1e-6 && q.x < 639.0 + 1e-6 && q.y > -1e-6 && q.y < 479.0 + 1e-6,
+                "{q:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn zero_baseline_is_an_error() {
+    let (left, right) = pair();
+    assert!(matches!(
+        stereo_rectify(&left, &right, &rig(Vector3::zeros()), 0.5),
+        Err(RectifyError::Degenerate { .. })
+    ));
+    assert!(matches!(
+        stereo_rectify(&left, &right, &rig(Vector3::new(-0.1, 0.0, 0.0)), 2.0),
+        Err(RectifyError::InvalidArgument { .. })
+    ));
+}

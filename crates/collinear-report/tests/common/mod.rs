@@ -1,0 +1,81 @@
+//! A realistic calibration result for the report tests: a simulated planar capture with known
+//! truth (Brown K1..K3 + P camera, 0.3 px noise, 1% gross errors), calibrated by psc and
+//! analysed by collinear-calib, so the report is exercised on the numbers it will be given.
+#![allow(dead_code)]
+
+use collinear_calib::{analyse_psc, calibrate_psc, AnalysisOptions, PscOptions};
+use collinear_camera::{Camera, ImageSize, LensModel};
+use collinear_io::{CalibrationResult, TargetGeometry, Warning};
+use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec, Simulation};
+
+/// The simulated noise, px.
+pub const SIGMA_PX: f64 = 0.3;
+
+pub fn true_camera() -> Camera {
+    Camera::new(
+        LensModel::Brown {
+            radial: 3,
+            decentering: true,
+            affinity: false,
+        },
+        vec![760.0, 652.0, 471.0, -0.2, 0.06, -0.02, 1.2e-3, -8e-4],
+        ImageSize {
+            width: 1280,
+            height: 960,
+        },
+    )
+    .unwrap()
+}
+
+/// The capture; image 0 is renamed to `first_name` (user input the report must escape).
+pub fn simulate(first_name: &str) -> Simulation {
+    let mut sim = simulate_planar(&PlanarSpec {
+        camera: true_camera(),
+        board: TargetGeometry::Chessboard {
+            cols: 9,
+            rows: 6,
+            square: 30.0,
+        },
+        units: "mm".into(),
+        warp: BoardWarp::default(),
+        num_images: 12,
+        max_tilt_deg: 45.0,
+        rolls: true,
+        fill: (0.5, 0.8),
+        noise: NoiseSpec {
+            sigma_px: SIGMA_PX,
+            outlier_fraction: 0.01,
+            ..NoiseSpec::default()
+        },
+        seed: 6,
+    })
+    .unwrap();
+    sim.observations.images[0].name = first_name.to_string();
+    sim
+}
+
+/// Only what `Calibration::to_result` writes (no analysis sections).
+pub fn bare_result(sim: &Simulation) -> CalibrationResult {
+    let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
+    psc.calibration.to_result(&sim.observations, "mm")
+}
+
+/// Every section filled in, by collinear-calib's analysis of the psc calibration, plus one
+/// warning with markup in it (user-visible text the report must escape).
+pub fn full_result(sim: &Simulation) -> CalibrationResult {
+    let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
+    let mut result = analyse_psc(
+        &sim.observations,
+        &sim.target,
+        &psc,
+        &AnalysisOptions::default(),
+    )
+    .unwrap();
+    result.target = "chessboard:9x6:30mm".into();
+    result.warnings.push(Warning {
+        code: "test-markup".into(),
+        message: "A warning with <markup> in it.".into(),
+        remedy: "Add images with the target near the corners & edges.".into(),
+    });
+    result
+}
