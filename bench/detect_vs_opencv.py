@@ -12,6 +12,9 @@ findChessboardCorners + cornerSubPix (11x11), findChessboardCornersSB, findCircl
 CharucoDetector. Every method's points are matched to the nearest true point (so ordering
 conventions do not matter) and the RMS error is over all points of the boards it found.
 Pixel convention everywhere: (0, 0) is the centre of the top-left pixel.
+Times are detector-only on one thread for both (image decoding excluded: detect_json reports
+collinear's separately as decode_ms, OpenCV's imread is outside its timer); single runs, so on a
+loaded machine compare medians over several invocations.
 """
 import argparse
 import json

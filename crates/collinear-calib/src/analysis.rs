@@ -5,7 +5,10 @@
 //! sigma0 and its test. The weighted modes ("psc", "joint") divide every residual by its
 //! a priori sigma, so their sigma0 is relative (1 when the sigmas are right) and is tested
 //! against 1. The unit-weighted "opencv" mode reports sigma0 in pixels; it is tested against
-//! [`AnalysisOptions::sigma_px`] (1 px when not given).
+//! [`AnalysisOptions::sigma_px`]. The test needs an a priori sigma stated by someone: when
+//! neither the options (or psc's options) nor any observation give one, the 1 px the weights
+//! fall back on is a placeholder, and testing sigma0 against it would only say that corners are
+//! not measured to 1 px; then there is no test (and no warning), and the report says so.
 
 use collinear_geom::LmOptions;
 use collinear_io::{
@@ -96,13 +99,14 @@ pub fn analyse_psc(
         }
     }
     let default_sigma_px = psc.sigma_px.unwrap_or(1.0);
+    let stated = psc.sigma_px.is_some() || has_point_sigmas(observations);
     let mut result = analyse(
         &used,
         psc.target.as_ref().unwrap_or(target),
         &psc.calibration,
         Weighting::PerObservation { default_sigma_px },
         "psc",
-        1.0,
+        stated.then_some(1.0),
         options,
     )?;
     result.models_tried = psc
@@ -178,15 +182,26 @@ pub fn analyse_calibration(
             )))
         }
     };
+    // OpenCV's unit weights ignore per-point sigmas: only an explicit sigma is its a priori.
+    let stated = options.sigma_px.is_some() || (mode != "opencv" && has_point_sigmas(observations));
     analyse(
         observations,
         target,
         calibration,
         weighting,
         mode,
-        a_priori,
+        stated.then_some(a_priori),
         options,
     )
+}
+
+/// Whether any observation carries its own a priori sigma.
+fn has_point_sigmas(observations: &ObservationSet) -> bool {
+    observations
+        .images
+        .iter()
+        .flat_map(|image| &image.points)
+        .any(|p| p.sigma_px.is_some())
 }
 
 fn default_sigma(weighting: Weighting) -> f64 {
@@ -202,15 +217,16 @@ fn analyse(
     calibration: &Calibration,
     weighting: Weighting,
     mode: &str,
-    a_priori: f64,
+    a_priori: Option<f64>,
     options: &AnalysisOptions,
 ) -> Result<CalibrationResult> {
     let mut result = calibration.to_result(used, &target.units);
     result.mode = mode.to_string();
     fill_residuals(used, target, calibration, weighting, &mut result)?;
     result.correlations = Some(correlation_matrix(calibration));
-    let test = (calibration.redundancy > 0)
-        .then(|| {
+    let test = a_priori
+        .filter(|_| calibration.redundancy > 0)
+        .map(|a_priori| {
             sigma0_test(
                 calibration.sigma0,
                 calibration.redundancy,

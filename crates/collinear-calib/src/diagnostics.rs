@@ -168,7 +168,7 @@ pub fn capture_diagnostics(
                     t.lower, t.upper, t.a_priori, t.alpha
                 ),
                 format!(
-                    "give the corners' real precision as the a priori sigma (about {sigma0:.2} times the one used), so that the standard deviations and tests mean what they say"
+                    "give the corners' real precision as the a priori sigma (--sigma-px; about {sigma0:.2} times the one used), so that the standard deviations and tests mean what they say"
                 ),
             )
         };

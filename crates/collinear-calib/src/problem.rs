@@ -4,10 +4,10 @@
 //! Jacobians are analytic: lens-model Jacobians chained with the angle-axis derivative.
 
 use collinear_camera::Camera;
-use collinear_geom::rotation::rotate_point_with_jacobians;
+use collinear_geom::rotation::{rotation_with_left_jacobian, skew};
 use collinear_geom::transform::Rigid3;
 use collinear_geom::LeastSquaresProblem;
-use nalgebra::{DMatrix, DVector, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
 
 /// One observation resolved against the target: which posed image, where the point is on the
 /// target, where it was measured, and its weight.
@@ -50,13 +50,7 @@ impl CalibrationProblem<'_> {
 
     /// Camera parameters and poses from a state vector.
     pub fn unpack(&self, x: &DVector<f64>) -> (Vec<f64>, Vec<Rigid3>) {
-        let mut params = self.camera.params.clone();
-        for (slot, &index) in self.free_intrinsics.iter().enumerate() {
-            params[index] = x[slot];
-        }
-        if let Some(aspect) = self.fx_from_fy {
-            params[0] = aspect * params[1];
-        }
+        let params = self.intrinsics(x);
         let poses = (0..self.num_poses)
             .map(|i| {
                 let base = self.pose_offset(i);
@@ -67,6 +61,19 @@ impl CalibrationProblem<'_> {
             })
             .collect();
         (params, poses)
+    }
+
+    /// Camera parameters (model order) of a state vector: the free ones from `x`, fx from the
+    /// tie, the others as in `camera`.
+    fn intrinsics(&self, x: &DVector<f64>) -> Vec<f64> {
+        let mut params = self.camera.params.clone();
+        for (slot, &index) in self.free_intrinsics.iter().enumerate() {
+            params[index] = x[slot];
+        }
+        if let Some(aspect) = self.fx_from_fy {
+            params[0] = aspect * params[1];
+        }
+        params
     }
 
     fn pose_offset(&self, pose: usize) -> usize {
@@ -89,23 +96,40 @@ impl LeastSquaresProblem for CalibrationProblem<'_> {
         residuals: &mut DVector<f64>,
         mut jacobian: Option<&mut DMatrix<f64>>,
     ) -> collinear_geom::Result<()> {
-        let (params, _) = self.unpack(x);
         let camera = Camera {
-            params,
+            params: self.intrinsics(x),
             ..self.camera.clone()
         };
-        if let Some(j) = jacobian.as_deref_mut() {
-            j.fill(0.0);
-        }
+        // One buffer for every point's d px / d params (the buffer the trait hands over is
+        // zero-filled, so only the non-zero entries are written).
+        let mut d_px_d_params = Vec::with_capacity(2 * camera.params.len());
+        // Per pose once: R, the left Jacobian of the angle-axis, and t.
+        let poses: Vec<(Matrix3<f64>, Matrix3<f64>, Vector3<f64>)> = (0..self.num_poses)
+            .map(|pose| {
+                let base = self.pose_offset(pose);
+                let angle_axis = x.fixed_rows::<3>(base).into_owned();
+                let (rotation, left_jacobian) = rotation_with_left_jacobian(&angle_axis);
+                (
+                    rotation,
+                    left_jacobian,
+                    x.fixed_rows::<3>(base + 3).into_owned(),
+                )
+            })
+            .collect();
         for (k, obs) in self.observations.iter().enumerate() {
             let base = self.pose_offset(obs.pose);
-            let angle_axis = x.fixed_rows::<3>(base).into_owned();
-            let translation = x.fixed_rows::<3>(base + 3).into_owned();
-            let (rotated, d_rotated_d_aa, _) =
-                rotate_point_with_jacobians(&angle_axis, &obs.p_in_target);
+            let (rotation, left_jacobian, translation) = &poses[obs.pose];
+            // The numbers of `rotate_point_with_jacobians`, without redoing R per point.
+            let rotated = rotation * obs.p_in_target;
             let p_in_cam = rotated + translation;
             let row = 2 * k;
-            let Ok(projection) = camera.project_with_jacobians(&p_in_cam) else {
+            let projection = match jacobian {
+                Some(_) => camera
+                    .project_with_jacobians_into(&p_in_cam, &mut d_px_d_params)
+                    .map(|(px, d_px_d_point)| (px, Some(d_px_d_point))),
+                None => camera.project(&p_in_cam).map(|px| (px, None)),
+            };
+            let Ok((px, d_px_d_point)) = projection else {
                 // A step that moves a point behind the camera is a bad step: a NaN cost makes
                 // the minimiser reject it and shorten the step.
                 residuals[row] = f64::NAN;
@@ -113,27 +137,28 @@ impl LeastSquaresProblem for CalibrationProblem<'_> {
                 continue;
             };
             let weight = 1.0 / obs.sigma_px;
-            residuals[row] = (projection.px.x - obs.px.x) * weight;
-            residuals[row + 1] = (projection.px.y - obs.px.y) * weight;
-            if let Some(j) = jacobian.as_deref_mut() {
-                for (slot, &index) in self.free_intrinsics.iter().enumerate() {
-                    let (mut du, mut dv) = (
-                        projection.d_px_d_params[(0, index)],
-                        projection.d_px_d_params[(1, index)],
-                    );
-                    // Chain rule through the tie fx = a * fy: d/dfy gains a * d/dfx.
-                    if let (Some(aspect), 1) = (self.fx_from_fy, index) {
-                        du += aspect * projection.d_px_d_params[(0, 0)];
-                        dv += aspect * projection.d_px_d_params[(1, 0)];
-                    }
-                    j[(row, slot)] = du * weight;
-                    j[(row + 1, slot)] = dv * weight;
+            residuals[row] = (px.x - obs.px.x) * weight;
+            residuals[row + 1] = (px.y - obs.px.y) * weight;
+            let (Some(j), Some(d_px_d_point)) = (jacobian.as_deref_mut(), d_px_d_point) else {
+                continue;
+            };
+            // Column-major 2 x num_params: entry (row, param) at 2 * param + row.
+            let d = |r: usize, index: usize| d_px_d_params[2 * index + r];
+            for (slot, &index) in self.free_intrinsics.iter().enumerate() {
+                let (mut du, mut dv) = (d(0, index), d(1, index));
+                // Chain rule through the tie fx = a * fy: d/dfy gains a * d/dfx.
+                if let (Some(aspect), 1) = (self.fx_from_fy, index) {
+                    du += aspect * d(0, 0);
+                    dv += aspect * d(1, 0);
                 }
-                let d_px_d_aa = projection.d_px_d_point * d_rotated_d_aa * weight;
-                let d_px_d_t = projection.d_px_d_point * weight;
-                j.fixed_view_mut::<2, 3>(row, base).copy_from(&d_px_d_aa);
-                j.fixed_view_mut::<2, 3>(row, base + 3).copy_from(&d_px_d_t);
+                j[(row, slot)] = du * weight;
+                j[(row + 1, slot)] = dv * weight;
             }
+            let d_rotated_d_aa = -skew(&rotated) * left_jacobian;
+            let d_px_d_aa = d_px_d_point * d_rotated_d_aa * weight;
+            let d_px_d_t = d_px_d_point * weight;
+            j.fixed_view_mut::<2, 3>(row, base).copy_from(&d_px_d_aa);
+            j.fixed_view_mut::<2, 3>(row, base + 3).copy_from(&d_px_d_t);
         }
         Ok(())
     }

@@ -59,9 +59,9 @@
 
 use collinear_camera::{Camera, LensModel};
 use collinear_geom::transform::Rigid3;
-use collinear_geom::LmOptions;
+use collinear_geom::{ColumnSupport, LmOptions};
 use collinear_io::{ObservationSet, TargetField};
-use nalgebra::{DMatrix, Matrix2, Vector2};
+use nalgebra::{Matrix2, Vector2};
 
 use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
 use crate::target_fit::estimate_target;
@@ -658,20 +658,26 @@ fn worst_per_image(
 
 /// The snooping statistic T_k = r_k^T Qvv_k^-1 r_k / s0^2 of every point, with
 /// Qvv_k = I - J_k N^-1 J_k^T; `None` for a point that cannot be tested.
+///
+/// Only the 2 x 2 diagonal blocks of Qvv are needed, and the two rows J_k of point k are
+/// non-zero only on the intrinsics and that image's pose, so each block is J_k restricted to
+/// those columns times the matching sub-block of N^-1: no m x n product is formed.
 fn test_values(lin: &Linearisation, s0: f64) -> Result<Vec<Option<f64>>> {
     let j = lin
         .jacobian
         .as_ref()
         .ok_or_else(|| CalibError::InvalidInput("snooping needs the Jacobian".into()))?;
-    let normal = j.tr_mul(j);
-    let inverse = normal.cholesky().map(|c| c.inverse()).ok_or_else(|| {
-        CalibError::Undetermined(
-            "the normal matrix is singular during data snooping: too few points remain in some image"
-                .into(),
-        )
-    })?;
-    // Rows of J N^-1, dotted with rows of J: the diagonal blocks of J N^-1 J^T.
-    let jn: DMatrix<f64> = j * &inverse;
+    let support = ColumnSupport::of(j);
+    let inverse = support
+        .normal_matrix(j)
+        .cholesky()
+        .map(|c| c.inverse())
+        .ok_or_else(|| {
+            CalibError::Undetermined(
+                "the normal matrix is singular during data snooping: too few points remain in some image"
+                    .into(),
+            )
+        })?;
     Ok((0..lin.keys.len())
         .map(|k| {
             let (ru, rv) = (lin.residuals[2 * k], lin.residuals[2 * k + 1]);
@@ -679,8 +685,23 @@ fn test_values(lin: &Linearisation, s0: f64) -> Result<Vec<Option<f64>>> {
                 return None;
             }
             let (a, b) = (2 * k, 2 * k + 1);
-            let h = |p: usize, q: usize| jn.row(p).dot(&j.row(q));
-            let q = Matrix2::new(1.0 - h(a, a), -h(a, b), -h(b, a), 1.0 - h(b, b));
+            let mut columns = support.columns_of_row(a);
+            columns.extend(support.columns_of_row(b));
+            columns.sort_unstable();
+            columns.dedup();
+            // H = J_k N^-1 J_k^T over the columns where J_k can be non-zero.
+            let mut h = Matrix2::zeros();
+            for &c in &columns {
+                let (ja, jb) = (j[(a, c)], j[(b, c)]);
+                for &d in &columns {
+                    let n_cd = inverse[(c, d)];
+                    h[(0, 0)] += ja * n_cd * j[(a, d)];
+                    h[(0, 1)] += ja * n_cd * j[(b, d)];
+                    h[(1, 0)] += jb * n_cd * j[(a, d)];
+                    h[(1, 1)] += jb * n_cd * j[(b, d)];
+                }
+            }
+            let q = Matrix2::identity() - h;
             // An observation with (almost) no redundancy cannot be checked by the others.
             if q.determinant() < 1e-8 {
                 return None;

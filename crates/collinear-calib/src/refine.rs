@@ -331,14 +331,19 @@ pub(crate) fn linearise(
     })
 }
 
-/// Standard deviations and correlations of the intrinsics from the normal matrix.
+/// Standard deviations and correlations of the intrinsics from the normal matrix, whose first
+/// `free.len()` unknowns are the free intrinsics.
 pub(crate) fn intrinsic_precision(
     normal: &DMatrix<f64>,
     free: &[usize],
     num_intrinsics: usize,
     sigma0: f64,
 ) -> Result<(Vec<f64>, DMatrix<f64>)> {
-    let inverse = normal.clone().cholesky().map(|c| c.inverse()).ok_or_else(|| {
+    // Only the intrinsics' block of N^-1 is needed: its first columns, N^-1 [I_k; 0], rather
+    // than all n of them (n = k + 6 per image).
+    let k = free.len().min(normal.nrows());
+    let first_columns = DMatrix::identity(normal.nrows(), k);
+    let inverse = normal.clone().cholesky().map(|c| c.solve(&first_columns)).ok_or_else(|| {
         CalibError::Undetermined(
             "the normal matrix is singular: some parameters are not determined by these images; fix them (e.g. k3, the tilt terms) or add images with more tilt and coverage of the sensor corners"
                 .into(),

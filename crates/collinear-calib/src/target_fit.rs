@@ -17,11 +17,11 @@
 use std::collections::HashMap;
 
 use collinear_camera::Camera;
-use collinear_geom::rotation::rotate_point_with_jacobians;
+use collinear_geom::rotation::{rotation_with_left_jacobian, skew};
 use collinear_geom::transform::Rigid3;
 use collinear_geom::{levenberg_marquardt, LeastSquaresProblem, LmOptions};
 use collinear_io::{ObservationSet, TargetField};
-use nalgebra::{DMatrix, DVector, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
 
 use crate::refine::{intrinsic_precision, ImageResidualStats};
 use crate::{CalibError, Calibration, Result};
@@ -80,10 +80,7 @@ impl TargetProblem<'_> {
     }
 
     fn unpack(&self, x: &DVector<f64>) -> (Vec<f64>, Vec<Rigid3>, Vec<Vector3<f64>>) {
-        let mut params = self.camera.params.clone();
-        for (slot, &i) in self.free_intrinsics.iter().enumerate() {
-            params[i] = x[slot];
-        }
+        let (params, points) = self.intrinsics_and_points(x);
         let poses = (0..self.num_poses)
             .map(|i| {
                 let base = self.pose_offset(i);
@@ -93,12 +90,21 @@ impl TargetProblem<'_> {
                 )
             })
             .collect();
+        (params, poses, points)
+    }
+
+    /// Camera parameters and target points of a state vector (the held ones as given).
+    fn intrinsics_and_points(&self, x: &DVector<f64>) -> (Vec<f64>, Vec<Vector3<f64>>) {
+        let mut params = self.camera.params.clone();
+        for (slot, &i) in self.free_intrinsics.iter().enumerate() {
+            params[i] = x[slot];
+        }
         let mut points = self.points.to_vec();
         let offset = self.coords_offset();
         for (k, &(p, axis)) in self.free_coords.iter().enumerate() {
             points[p][axis] = x[offset + k];
         }
-        (params, poses, points)
+        (params, points)
     }
 }
 
@@ -117,43 +123,66 @@ impl LeastSquaresProblem for TargetProblem<'_> {
         residuals: &mut DVector<f64>,
         mut jacobian: Option<&mut DMatrix<f64>>,
     ) -> collinear_geom::Result<()> {
-        let (params, _, points) = self.unpack(x);
+        let (params, points) = self.intrinsics_and_points(x);
         let camera = Camera {
             params,
             ..self.camera.clone()
         };
+        let mut d_px_d_params = Vec::with_capacity(2 * camera.params.len());
+        // Per pose once: R, the left Jacobian of the angle-axis, and t (the numbers of
+        // `rotate_point_with_jacobians`, without redoing R per point).
+        let poses: Vec<(Matrix3<f64>, Matrix3<f64>, Vector3<f64>)> = (0..self.num_poses)
+            .map(|pose| {
+                let base = self.pose_offset(pose);
+                let angle_axis = x.fixed_rows::<3>(base).into_owned();
+                let (rotation, left_jacobian) = rotation_with_left_jacobian(&angle_axis);
+                (
+                    rotation,
+                    left_jacobian,
+                    x.fixed_rows::<3>(base + 3).into_owned(),
+                )
+            })
+            .collect();
         for (k, obs) in self.observations.iter().enumerate() {
             let base = self.pose_offset(obs.pose);
-            let angle_axis = x.fixed_rows::<3>(base).into_owned();
-            let translation = x.fixed_rows::<3>(base + 3).into_owned();
-            let (rotated, d_rotated_d_aa, rotation) =
-                rotate_point_with_jacobians(&angle_axis, &points[obs.point]);
+            let (rotation, left_jacobian, translation) = &poses[obs.pose];
+            let rotated = rotation * points[obs.point];
             let row = 2 * k;
-            let Ok(projection) = camera.project_with_jacobians(&(rotated + translation)) else {
+            let p_in_cam = rotated + translation;
+            let projection = match jacobian {
+                Some(_) => camera
+                    .project_with_jacobians_into(&p_in_cam, &mut d_px_d_params)
+                    .map(|(px, d_px_d_point)| (px, Some(d_px_d_point))),
+                None => camera.project(&p_in_cam).map(|px| (px, None)),
+            };
+            let Ok((px, d_px_d_point)) = projection else {
                 // Behind the camera: a NaN cost makes the minimiser shorten the step.
                 residuals[row] = f64::NAN;
                 residuals[row + 1] = f64::NAN;
                 continue;
             };
             let weight = 1.0 / obs.sigma_px;
-            residuals[row] = (projection.px.x - obs.px.x) * weight;
-            residuals[row + 1] = (projection.px.y - obs.px.y) * weight;
-            if let Some(j) = jacobian.as_deref_mut() {
-                for (slot, &i) in self.free_intrinsics.iter().enumerate() {
-                    j[(row, slot)] = projection.d_px_d_params[(0, i)] * weight;
-                    j[(row + 1, slot)] = projection.d_px_d_params[(1, i)] * weight;
-                }
-                let d_px_d_aa = projection.d_px_d_point * d_rotated_d_aa * weight;
-                let d_px_d_t = projection.d_px_d_point * weight;
-                j.fixed_view_mut::<2, 3>(row, base).copy_from(&d_px_d_aa);
-                j.fixed_view_mut::<2, 3>(row, base + 3).copy_from(&d_px_d_t);
-                let d_px_d_p = projection.d_px_d_point * rotation * weight;
-                for (axis, slot) in self.coord_slot[obs.point].iter().enumerate() {
-                    if let Some(s) = slot {
-                        let col = self.coords_offset() + s;
-                        j[(row, col)] = d_px_d_p[(0, axis)];
-                        j[(row + 1, col)] = d_px_d_p[(1, axis)];
-                    }
+            residuals[row] = (px.x - obs.px.x) * weight;
+            residuals[row + 1] = (px.y - obs.px.y) * weight;
+            let (Some(j), Some(d_px_d_point)) = (jacobian.as_deref_mut(), d_px_d_point) else {
+                continue;
+            };
+            // Column-major 2 x num_params: entry (row, param) at 2 * param + row.
+            for (slot, &i) in self.free_intrinsics.iter().enumerate() {
+                j[(row, slot)] = d_px_d_params[2 * i] * weight;
+                j[(row + 1, slot)] = d_px_d_params[2 * i + 1] * weight;
+            }
+            let d_rotated_d_aa = -skew(&rotated) * left_jacobian;
+            let d_px_d_aa = d_px_d_point * d_rotated_d_aa * weight;
+            let d_px_d_t = d_px_d_point * weight;
+            j.fixed_view_mut::<2, 3>(row, base).copy_from(&d_px_d_aa);
+            j.fixed_view_mut::<2, 3>(row, base + 3).copy_from(&d_px_d_t);
+            let d_px_d_p = d_px_d_point * rotation * weight;
+            for (axis, slot) in self.coord_slot[obs.point].iter().enumerate() {
+                if let Some(s) = slot {
+                    let col = self.coords_offset() + s;
+                    j[(row, col)] = d_px_d_p[(0, axis)];
+                    j[(row + 1, col)] = d_px_d_p[(1, axis)];
                 }
             }
         }

@@ -263,12 +263,24 @@ fn a_good_capture_triggers_no_warning_and_fills_every_section() {
     assert_eq!(back.models_tried.len(), r.models_tried.len());
 }
 
-/// With the default 1 px a priori sigma on 0.3 px noise, the sigma0 test fails (sigma0 ~0.3,
-/// far below its interval) and the warning gives the measured level.
+/// A stated 1 px a priori sigma on 0.3 px noise fails the sigma0 test (sigma0 ~0.3, far below
+/// its interval) and the warning gives the measured level; with no stated sigma there is no
+/// test and no warning (the 1 px default of the weights is a placeholder, not a claim).
 #[test]
 fn a_wrong_a_priori_sigma_fails_the_sigma0_test() {
     let sim = simulate(brown_truth(), 20, 5);
-    let psc = calibrate_psc(&sim.observations, &sim.target, &psc_options(None)).unwrap();
+    let unstated = calibrate_psc(&sim.observations, &sim.target, &psc_options(None)).unwrap();
+    let r = analyse_psc(
+        &sim.observations,
+        &sim.target,
+        &unstated,
+        &AnalysisOptions::default(),
+    )
+    .unwrap();
+    assert!(r.sigma0_test.is_none());
+    assert!(codes(&r).is_empty(), "{:?}", codes(&r));
+
+    let psc = calibrate_psc(&sim.observations, &sim.target, &psc_options(Some(1.0))).unwrap();
     let r = analyse_psc(
         &sim.observations,
         &sim.target,

@@ -20,11 +20,11 @@ use collinear_calib::{
 use collinear_camera::{ImageSize, LensModel};
 use collinear_io::{
     parse_target_spec, read_corners_vnl, read_json, CalibrationResult, ObservationSet, TargetField,
-    TargetGeometry, VnlOptions,
+    VnlOptions,
 };
 use collinear_sim::board_target;
 
-use crate::detect::{detect_images, DetectOptions};
+use crate::detect::{detect_images, grid_of, DetectOptions};
 use crate::outputs::{
     build_outputs, check_output_dir, print_written, write_outputs, OutputOptions,
 };
@@ -70,6 +70,14 @@ pub struct CalibrateArgs {
     /// more calibrations.
     #[arg(long)]
     no_cross_validation: bool,
+    /// psc: estimate the target's points too (a board that is not flat or not printed to
+    /// scale), with a minimal datum on three board points, as calibrateCameraRO does.
+    #[arg(long)]
+    estimate_target: bool,
+    /// Check the predicted projection uncertainty by N Monte Carlo recalibrations with
+    /// simulated noise (0: off). Costs N calibrations.
+    #[arg(long, default_value_t = 0)]
+    monte_carlo: usize,
     /// Output folder (created if missing; its parent must exist): calibration.json, camera.yml
     /// (OpenCV), cameras.txt (COLMAP), camera.cameramodel (mrcal), camchain.yaml (Kalibr),
     /// summary.txt and report.html.
@@ -111,6 +119,8 @@ pub struct Settings {
     pub fix: String,
     pub sigma_px: Option<f64>,
     pub cross_validation: bool,
+    pub estimate_target: bool,
+    pub monte_carlo_runs: usize,
 }
 
 /// Observations with the target they measure, and the images they came from (if any).
@@ -142,7 +152,12 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
         fix: args.fix.clone(),
         sigma_px: args.sigma_px,
         cross_validation: !args.no_cross_validation,
+        estimate_target: args.estimate_target,
+        monte_carlo_runs: args.monte_carlo,
     };
+    if args.estimate_target && args.mode != Mode::Psc {
+        bail!("--estimate-target needs --mode psc");
+    }
     let result = calibrate(&inputs, &settings)?;
     let options = OutputOptions {
         pixel_pitch_mm: args.pixel_pitch_mm,
@@ -172,14 +187,13 @@ pub fn observation_inputs(
                 path.display()
             );
         };
-        let (cols, rows) = match target.geometry {
-            TargetGeometry::Chessboard { cols, rows, .. }
-            | TargetGeometry::CircleGrid { cols, rows, .. } => (cols, rows),
-            _ => bail!(
-                "{}: a corners.vnl is read for chessboards and circle grids only",
+        let (cols, rows) = grid_of(&target.geometry);
+        if cols == 0 || rows == 0 {
+            bail!(
+                "{}: a corners.vnl needs a board target (chessboard, circles, acircles, charuco, aprilgrid), not a 3D field",
                 path.display()
-            ),
-        };
+            );
+        }
         read_corners_vnl(
             path,
             &VnlOptions {
@@ -280,6 +294,7 @@ pub fn calibrate(inputs: &Inputs, settings: &Settings) -> anyhow::Result<Calibra
     let analysis = AnalysisOptions {
         sigma_px: settings.sigma_px,
         cross_validation: settings.cross_validation,
+        monte_carlo_runs: settings.monte_carlo_runs,
         ..AnalysisOptions::default()
     };
     let stage = Instant::now();
@@ -291,6 +306,7 @@ pub fn calibrate(inputs: &Inputs, settings: &Settings) -> anyhow::Result<Calibra
         Mode::Psc => {
             let options = PscOptions {
                 sigma_px: settings.sigma_px,
+                estimate_target: settings.estimate_target,
                 ..PscOptions::default()
             };
             let psc = calibrate_psc(observations, target, &options).with_context(context)?;

@@ -33,10 +33,10 @@ pub struct DemoArgs {
     /// model calibrated.
     #[arg(long, default_value = "opencv5")]
     model: String,
-    /// How to calibrate, as `collinear calibrate --mode`. joint (the default) refines the true
-    /// model, so every parameter can be compared with the truth; psc chooses the model itself
-    /// (tens of seconds).
-    #[arg(long, value_enum, default_value_t = Mode::Joint)]
+    /// How to calibrate, as `collinear calibrate --mode`. psc (the default) chooses the lens
+    /// model itself, as a user's calibration would; joint refines the true model, so every
+    /// parameter can be compared with the truth.
+    #[arg(long, value_enum, default_value_t = Mode::Psc)]
     mode: Mode,
 }
 
@@ -111,6 +111,8 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
         fix: String::new(),
         sigma_px: None,
         cross_validation: true,
+        estimate_target: false,
+        monte_carlo_runs: 0,
     };
     let stage = Instant::now();
     let result = calibrate(&inputs, &settings)?;

@@ -4,11 +4,9 @@
 //! --target SPEC IMAGES...`); [`run`] is the command: it prints a summary, writes the
 //! observations (JSON or mrcal's corners.vnl) and decides the exit code.
 
-use std::io::{IsTerminal, Write};
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
@@ -176,47 +174,35 @@ pub fn detect_images(
     })
 }
 
-/// A one-line progress bar on stderr, drawn only when stderr is a terminal.
+/// A progress bar on stderr (indicatif), drawn only when stderr is a terminal.
 struct Progress {
-    total: usize,
-    done: AtomicUsize,
-    enabled: bool,
-    start: Instant,
+    bar: Option<indicatif::ProgressBar>,
 }
 
 impl Progress {
     fn new(total: usize, wanted: bool) -> Progress {
-        Progress {
-            total,
-            done: AtomicUsize::new(0),
-            enabled: wanted && total > 1 && std::io::stderr().is_terminal(),
-            start: Instant::now(),
-        }
+        let enabled = wanted && total > 1 && std::io::stderr().is_terminal();
+        let bar = enabled.then(|| {
+            let bar = indicatif::ProgressBar::new(total as u64);
+            if let Ok(style) =
+                indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} images, {eta} left")
+            {
+                bar.set_style(style);
+            }
+            bar
+        });
+        Progress { bar }
     }
 
     fn tick(&self) {
-        let done = self.done.fetch_add(1, Ordering::Relaxed) + 1;
-        if !self.enabled {
-            return;
+        if let Some(bar) = &self.bar {
+            bar.inc(1);
         }
-        let width = 30;
-        let filled = done * width / self.total.max(1);
-        let elapsed = self.start.elapsed().as_secs_f64();
-        let eta = elapsed / done as f64 * (self.total - done.min(self.total)) as f64;
-        let mut err = std::io::stderr().lock();
-        let _ = write!(
-            err,
-            "\r[{}{}] {done}/{} images, {eta:.0} s left ",
-            "#".repeat(filled),
-            "-".repeat(width - filled),
-            self.total
-        );
-        let _ = err.flush();
     }
 
     fn finish(&self) {
-        if self.enabled {
-            let _ = writeln!(std::io::stderr());
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
         }
     }
 }
@@ -306,7 +292,7 @@ fn print_summary(args: &DetectArgs, target: &TargetField, run: &DetectionRun) {
 
 /// A corners.vnl lists a board's points in id order as cols x rows; an AprilGrid's 4 corners per
 /// tag are written as rows of 4.
-fn grid_of(geometry: &TargetGeometry) -> (u32, u32) {
+pub fn grid_of(geometry: &TargetGeometry) -> (u32, u32) {
     match *geometry {
         TargetGeometry::Chessboard { cols, rows, .. }
         | TargetGeometry::CircleGrid { cols, rows, .. }

@@ -47,8 +47,8 @@ fn demo_calibrates_and_compares_with_the_truth() {
     for expected in [
         "simulated:",
         "rendered:",
-        "calibrated:",
-        "err/sigma",
+        "models tried",
+        "calibrated: psc mode",
         "projection difference",
     ] {
         assert!(text.contains(expected), "missing {expected:?} in\n{text}");
@@ -79,9 +79,23 @@ fn demo_calibrates_and_compares_with_the_truth() {
     );
     let result: CalibrationResult = read_json(&dir.join("calibration.json")).unwrap();
     let truth: SimulationTruth = read_json(&dir.join("truth.json")).unwrap();
-    assert_eq!(result.camera.model, truth.cameras[0].model);
-    // The corners come from the rendered images; against the 1 px a priori sigma, sigma0 is the
-    // detector's per-coordinate error, which must be a small fraction of a pixel.
+    // psc chose its own model: compare projections. The rms length of the difference is
+    // expected near sqrt(2) times the predicted per-coordinate projection uncertainty (plus the
+    // renderer's and detector's small systematic error); 4 times that says the pipeline is off.
+    assert_eq!(result.mode, "psc");
+    let estimate = result.camera.to_camera().unwrap();
+    let true_camera = truth.cameras[0].to_camera().unwrap();
+    let diff =
+        collinear_calib::projection_difference(&true_camera, &estimate, 32, 24, true).unwrap();
+    let predicted = result.projection_uncertainty.as_ref().unwrap().rms_px;
+    assert!(
+        diff.rms_px < 4.0 * std::f64::consts::SQRT_2 * predicted,
+        "projection difference to the truth {} px, predicted uncertainty {} px",
+        diff.rms_px,
+        predicted
+    );
+    // The corners come from the rendered images: sigma0 (relative to the 1 px the weights use
+    // without a stated sigma) is the detector's per-coordinate error, a small fraction of a pixel.
     assert!(
         result.sigma0 > 0.0 && result.sigma0 < 0.1,
         "sigma0 {}",

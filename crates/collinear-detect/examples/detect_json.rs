@@ -1,5 +1,6 @@
 //! Runs collinear's detector on images and prints one JSON object per image (one per line):
-//! `{"image": PATH, "found": bool, "ms": detection time, "ids": [...], "points": [[u, v], ...]}`
+//! `{"image": PATH, "found": bool, "ms": detection time, "decode_ms": image loading time, "ids":
+//! [...], "points": [[u, v], ...]}`
 //! or `{"image": PATH, "error": MESSAGE}`. Pixel convention: (0, 0) is the centre of the
 //! top-left pixel. Used by bench/detect_vs_opencv.py.
 //!
@@ -24,7 +25,10 @@ fn main() {
         }
     };
     for path in images {
-        let line = match load_gray(path) {
+        let loading = Instant::now();
+        let loaded = load_gray(path);
+        let decode_ms = loading.elapsed().as_secs_f64() * 1e3;
+        let line = match loaded {
             Err(e) => serde_json::json!({"image": path, "error": e.to_string()}),
             Ok(image) => {
                 let start = Instant::now();
@@ -32,11 +36,17 @@ fn main() {
                 let ms = start.elapsed().as_secs_f64() * 1e3;
                 match result {
                     Err(e) => serde_json::json!({"image": path, "error": e.to_string()}),
-                    Ok(None) => serde_json::json!({"image": path, "found": false, "ms": ms}),
+                    Ok(None) => serde_json::json!({
+                        "image": path,
+                        "found": false,
+                        "ms": ms,
+                        "decode_ms": decode_ms,
+                    }),
                     Ok(Some(d)) => serde_json::json!({
                         "image": path,
                         "found": true,
                         "ms": ms,
+                        "decode_ms": decode_ms,
                         "ids": d.ids,
                         "points": d.pixels.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>(),
                     }),

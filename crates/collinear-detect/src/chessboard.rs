@@ -40,7 +40,9 @@
 use image::GrayImage;
 use nalgebra::Vector2;
 
-use crate::grid::{front_facing_labellings, Grid, PointIndex};
+use crate::grid::{
+    front_facing_labellings, search_seeded_grids, Grid, PointIndex, Prediction, SeedSearch,
+};
 use crate::raster::Raster;
 use crate::saddle::SaddleFit;
 use crate::{DetectError, Result};
@@ -140,7 +142,7 @@ pub fn detect_chessboard(
     }
     let raster = Raster::from_gray(image);
     let smooth = raster.blurred(options.refine_smoothing_px);
-    let candidates = corner_candidates(&raster, options);
+    let candidates = corner_candidates(&raster, &smooth, options);
     // Keep the candidates that look like X-junctions at some small radius.
     let (points, scores): (Vec<Vector2<f64>>, Vec<f64>) = candidates
         .into_iter()
@@ -157,58 +159,96 @@ pub fn detect_chessboard(
     Ok(label_and_refine(&smooth, &grid, cols, rows))
 }
 
-/// Saddle-response maxima over all scales, strongest first: (position, response).
-fn corner_candidates(raster: &Raster, options: &ChessboardOptions) -> Vec<(Vector2<f64>, f64)> {
+/// Saddle-response maxima over all scales, strongest first: (position, response). `smooth` is
+/// `raster` blurred by `options.refine_smoothing_px`, reused at a detection scale equal to it.
+fn corner_candidates(
+    raster: &Raster,
+    smooth: &Raster,
+    options: &ChessboardOptions,
+) -> Vec<(Vector2<f64>, f64)> {
     let (w, h) = (raster.width, raster.height);
     // Allow corners at 60 degrees and some blur: half the ideal response.
     let threshold = 0.5 * (options.min_contrast / std::f64::consts::PI).powi(2);
     let mut all: Vec<(Vector2<f64>, f64)> = Vec::new();
+    let mut scratch = Vec::new();
+    let mut blurred = Raster {
+        width: w,
+        height: h,
+        data: Vec::new(),
+    };
+    let mut resp = Vec::new();
     for &sigma in &options.detection_scales_px {
-        let b = raster.blurred(sigma);
-        let norm = (sigma * sigma * sigma * sigma) as f32;
-        let mut resp = vec![0.0f32; w * h];
-        for y in 1..h.saturating_sub(1) {
-            for x in 1..w.saturating_sub(1) {
-                let (xi, yi) = (x as isize, y as isize);
-                let c = b.at(xi, yi);
-                let ixx = b.at(xi + 1, yi) - 2.0 * c + b.at(xi - 1, yi);
-                let iyy = b.at(xi, yi + 1) - 2.0 * c + b.at(xi, yi - 1);
-                let ixy = 0.25
-                    * (b.at(xi + 1, yi + 1) - b.at(xi + 1, yi - 1) - b.at(xi - 1, yi + 1)
-                        + b.at(xi - 1, yi - 1));
-                resp[y * w + x] = norm * (ixy * ixy - ixx * iyy);
-            }
-        }
-        let r = (1.5 * sigma).round().max(2.0) as isize;
-        let get = |x: isize, y: isize| -> f32 {
-            if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
-                0.0
-            } else {
-                resp[y as usize * w + x as usize]
-            }
+        let b = if sigma == options.refine_smoothing_px {
+            smooth
+        } else {
+            raster.blur_into(sigma, &mut scratch, &mut blurred);
+            &blurred
         };
-        for y in 1..h.saturating_sub(1) {
-            for x in 1..w.saturating_sub(1) {
-                let v = resp[y * w + x];
-                if f64::from(v) < threshold {
-                    continue;
-                }
-                let (xi, yi) = (x as isize, y as isize);
-                let mut is_max = true;
-                'nms: for dy in -r..=r {
-                    for dx in -r..=r {
-                        let o = get(xi + dx, yi + dy);
-                        // Ties go to the first pixel in raster order.
-                        if o > v || (o == v && (dy < 0 || (dy == 0 && dx < 0))) {
-                            is_max = false;
-                            break 'nms;
-                        }
+        let norm = (sigma * sigma * sigma * sigma) as f32;
+        saddle_response(b, norm, &mut resp);
+        let r = (1.5 * sigma).round().max(2.0) as isize;
+        response_peaks(&resp, w, h, threshold, r, &mut all);
+    }
+    // Unstable sort: elements that compare equal are equal, so the order is the stable one.
+    all.sort_unstable_by(|a, b| {
+        b.1.total_cmp(&a.1)
+            .then(a.0.y.total_cmp(&b.0.y))
+            .then(a.0.x.total_cmp(&b.0.x))
+    });
+    // Merge the scales: keep the strongest of candidates closer than 2 px.
+    let mut kept: Vec<(Vector2<f64>, f64)> = Vec::new();
+    let mut merged = MergeIndex::new(w, h);
+    for (p, s) in all {
+        if merged.insert_if_apart(p) {
+            kept.push((p, s));
+        }
+        if kept.len() >= 20_000 {
+            break;
+        }
+    }
+    kept
+}
+
+/// Appends the local maxima of `resp` (`w x h`) of at least `threshold` (windows of radius `r`,
+/// see [`is_peak`]) to `out`, with parabolic sub-pixel positions: (position, response).
+fn response_peaks(
+    resp: &[f32],
+    w: usize,
+    h: usize,
+    threshold: f64,
+    r: isize,
+    out: &mut Vec<(Vector2<f64>, f64)>,
+) {
+    // The smallest f32 >= threshold: for an f32 v, `v < t32` iff `f64::from(v) < threshold`
+    // (NaN passes both tests, as before).
+    let t32 = f32_at_least(threshold);
+    let get = |x: isize, y: isize| -> f64 {
+        if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+            0.0
+        } else {
+            resp.get(y as usize * w + x as usize)
+                .map_or(0.0, |&v| f64::from(v))
+        }
+    };
+    const BLOCK: usize = 16;
+    for y in 1..h.saturating_sub(1) {
+        let Some(row) = resp.get(y * w + 1..(y + 1) * w - 1) else {
+            continue;
+        };
+        for (b, block) in row.chunks(BLOCK).enumerate() {
+            // Most of the image is below threshold: skip a block with one branch.
+            if block
+                .iter()
+                .fold(false, |any, &v| any | (v >= t32 || v.is_nan()))
+            {
+                for (i, &v) in block.iter().enumerate() {
+                    let x = 1 + b * BLOCK + i;
+                    if v < t32 || !is_peak(resp, w, h, x, y, r) {
+                        continue;
                     }
-                }
-                if is_max {
-                    // Parabolic sub-pixel peak along each axis.
-                    let fx = |d: isize| f64::from(get(xi + d, yi));
-                    let fy = |d: isize| f64::from(get(xi, yi + d));
+                    let (xi, yi) = (x as isize, y as isize);
+                    let fx = |d: isize| get(xi + d, yi);
+                    let fy = |d: isize| get(xi, yi + d);
                     let off = |m: f64, c: f64, p: f64| {
                         let den = m - 2.0 * c + p;
                         if den < 0.0 {
@@ -221,53 +261,198 @@ fn corner_candidates(raster: &Raster, options: &ChessboardOptions) -> Vec<(Vecto
                         x as f64 + off(fx(-1), fx(0), fx(1)),
                         y as f64 + off(fy(-1), fy(0), fy(1)),
                     );
-                    all.push((p, f64::from(v)));
+                    out.push((p, f64::from(v)));
                 }
             }
         }
     }
-    all.sort_by(|a, b| {
-        b.1.total_cmp(&a.1)
-            .then(a.0.y.total_cmp(&b.0.y))
-            .then(a.0.x.total_cmp(&b.0.x))
-    });
-    // Merge the scales: keep the strongest of candidates closer than 2 px.
-    let mut kept: Vec<(Vector2<f64>, f64)> = Vec::new();
-    let mut index_points: Vec<Vector2<f64>> = Vec::new();
-    let mut buckets: std::collections::HashMap<(i64, i64), Vec<usize>> = Default::default();
-    for (p, s) in all {
-        let key = ((p.x / 4.0).floor() as i64, (p.y / 4.0).floor() as i64);
-        let mut near = false;
-        for dy in -1..=1 {
-            for dx in -1..=1 {
-                if let Some(b) = buckets.get(&(key.0 + dx, key.1 + dy)) {
-                    near |= b
-                        .iter()
-                        .any(|&k| index_points.get(k).is_some_and(|q| (q - p).norm() < 2.0));
-                }
-            }
-        }
-        if !near {
-            buckets.entry(key).or_default().push(index_points.len());
-            index_points.push(p);
-            kept.push((p, s));
-        }
-        if kept.len() >= 20_000 {
-            break;
-        }
-    }
-    kept
 }
+
+/// The smallest f32 that is >= `t` (for finite `t` within the f32 range).
+fn f32_at_least(t: f64) -> f32 {
+    let t32 = t as f32;
+    if f64::from(t32) >= t || t.is_nan() {
+        t32
+    } else if t32 == 0.0 {
+        f32::from_bits(1)
+    } else if t32 > 0.0 {
+        f32::from_bits(t32.to_bits() + 1)
+    } else {
+        f32::from_bits(t32.to_bits() - 1)
+    }
+}
+
+/// The points kept so far when merging candidates, in 4 px buckets over the image (2 px apart
+/// means at most one bucket apart); points outside the image go in a list scanned in full.
+struct MergeIndex {
+    cols: usize,
+    rows: usize,
+    buckets: Vec<Vec<Vector2<f64>>>,
+    outside: Vec<Vector2<f64>>,
+}
+
+impl MergeIndex {
+    const CELL: f64 = 4.0;
+    const APART: f64 = 2.0;
+
+    fn new(w: usize, h: usize) -> MergeIndex {
+        // One spare bucket on each side, so a bucket's neighbours always exist.
+        let (cols, rows) = (w.div_ceil(4) + 2, h.div_ceil(4) + 2);
+        MergeIndex {
+            cols,
+            rows,
+            buckets: vec![Vec::new(); cols * rows],
+            outside: Vec::new(),
+        }
+    }
+
+    /// The bucket (column, row) of `p`, if it has neighbours on all sides.
+    fn bucket(&self, p: &Vector2<f64>) -> Option<(usize, usize)> {
+        let c = crate::raster::floor(p.x / Self::CELL) + 1.0;
+        let r = crate::raster::floor(p.y / Self::CELL) + 1.0;
+        let inside = |v: f64, n: usize| v >= 1.0 && v <= n as f64 - 2.0;
+        (inside(c, self.cols) && inside(r, self.rows)).then_some((c as usize, r as usize))
+    }
+
+    /// Adds `p` unless a kept point lies closer than 2 px; whether it was added.
+    fn insert_if_apart(&mut self, p: Vector2<f64>) -> bool {
+        let close = |q: &Vector2<f64>| (q - p).norm() < Self::APART;
+        let near = match self.bucket(&p) {
+            Some((c, r)) => {
+                self.outside.iter().any(close)
+                    || (r - 1..=r + 1).any(|rr| {
+                        (c - 1..=c + 1).any(|cc| {
+                            self.buckets
+                                .get(rr * self.cols + cc)
+                                .is_some_and(|b| b.iter().any(close))
+                        })
+                    })
+            }
+            None => self
+                .outside
+                .iter()
+                .chain(self.buckets.iter().flatten())
+                .any(close),
+        };
+        if near {
+            return false;
+        }
+        match self.bucket(&p) {
+            Some((c, r)) => {
+                if let Some(b) = self.buckets.get_mut(r * self.cols + c) {
+                    b.push(p);
+                }
+            }
+            None => self.outside.push(p),
+        }
+        true
+    }
+}
+
+/// Whether `resp[(x, y)] = v` is the maximum of the `(2 r + 1)^2` window around it (r >= 1),
+/// ties going to the first pixel in raster order and pixels outside the image counting as 0.
+fn is_peak(resp: &[f32], w: usize, h: usize, x: usize, y: usize, r: isize) -> bool {
+    let Some(&v) = resp.get(y * w + x) else {
+        return false;
+    };
+    let r = r.max(1) as usize;
+    // A neighbour beats the centre if it is larger, or equal and earlier in raster order.
+    let beats_before = |row: &[f32]| row.iter().any(|&o| o >= v);
+    let beats_after = |row: &[f32]| row.iter().any(|&o| o > v);
+    let window = |half: usize| -> Option<bool> {
+        let span = |yy: usize| resp.get(yy * w + x - half..=yy * w + x + half);
+        for yy in y - half..y {
+            if beats_before(span(yy)?) {
+                return Some(false);
+            }
+        }
+        let row = span(y)?;
+        if beats_before(&row[..half]) || beats_after(&row[half + 1..]) {
+            return Some(false);
+        }
+        for yy in y + 1..=y + half {
+            if beats_after(span(yy)?) {
+                return Some(false);
+            }
+        }
+        Some(true)
+    };
+    if x >= r && y >= r && x + r < w && y + r < h {
+        // The 3 x 3 neighbourhood (part of the window) rejects most pixels cheaply.
+        return window(1) == Some(true) && window(r) == Some(true);
+    }
+    // Near the border: the window reaches outside the image, where the response is 0.
+    let get = |xx: isize, yy: isize| -> f32 {
+        if xx < 0 || yy < 0 || xx >= w as isize || yy >= h as isize {
+            0.0
+        } else {
+            resp.get(yy as usize * w + xx as usize)
+                .copied()
+                .unwrap_or(0.0)
+        }
+    };
+    let (xi, yi, r) = (x as isize, y as isize, r as isize);
+    for dy in -r..=r {
+        for dx in -r..=r {
+            let o = get(xi + dx, yi + dy);
+            if o > v || (o == v && (dy < 0 || (dy == 0 && dx < 0))) {
+                return false;
+            }
+        }
+    }
+    true
+}
+
+/// The scale-normalised saddle response `norm (Ixy^2 - Ixx Iyy)` of `b` from central
+/// differences, into `resp`; 0 on the one-pixel border.
+fn saddle_response(b: &Raster, norm: f32, resp: &mut Vec<f32>) {
+    let (w, h) = (b.width, b.height);
+    resp.clear();
+    resp.resize(w * h, 0.0);
+    if w < 3 || h < 3 {
+        return;
+    }
+    let rows = b.data.chunks_exact(w);
+    for (((up, mid), down), out) in rows
+        .clone()
+        .zip(rows.clone().skip(1))
+        .zip(rows.skip(2))
+        .zip(resp.chunks_exact_mut(w).skip(1))
+    {
+        let taps = up.windows(3).zip(mid.windows(3)).zip(down.windows(3));
+        for (o, ((u, m), d)) in out[1..w - 1].iter_mut().zip(taps) {
+            let c = m[1];
+            let ixx = m[2] - 2.0 * c + m[0];
+            let iyy = d[1] - 2.0 * c + u[1];
+            let ixy = 0.25 * (d[2] - u[2] - d[0] + u[0]);
+            *o = norm * (ixy * ixy - ixx * iyy);
+        }
+    }
+}
+
+/// Unit vectors at the `N` ring angles `2 pi k / N` of [`ring_test`], computed once.
+fn ring_directions() -> &'static [(f64, f64); RING_SAMPLES] {
+    static DIRECTIONS: std::sync::OnceLock<[(f64, f64); RING_SAMPLES]> = std::sync::OnceLock::new();
+    DIRECTIONS.get_or_init(|| {
+        let mut d = [(0.0, 0.0); RING_SAMPLES];
+        for (k, e) in d.iter_mut().enumerate() {
+            let a = std::f64::consts::TAU * k as f64 / RING_SAMPLES as f64;
+            *e = (a.cos(), a.sin());
+        }
+        d
+    })
+}
+
+const RING_SAMPLES: usize = 32;
 
 /// Contrast of the four-sector pattern on a ring of radius `r` around `p`, if the ring crosses
 /// exactly four alternating dark/light sectors.
 fn ring_test(image: &Raster, p: &Vector2<f64>, r: f64, min_contrast: f64) -> Option<f64> {
-    const N: usize = 32;
+    const N: usize = RING_SAMPLES;
     let r = r.max(1.5);
     let mut samples = [0.0f64; N];
-    for (k, s) in samples.iter_mut().enumerate() {
-        let a = std::f64::consts::TAU * k as f64 / N as f64;
-        *s = image.sample(p.x + r * a.cos(), p.y + r * a.sin());
+    for (s, &(c, si)) in samples.iter_mut().zip(ring_directions()) {
+        *s = image.sample(p.x + r * c, p.y + r * si);
     }
     let (lo, hi) = samples
         .iter()
@@ -280,18 +465,15 @@ fn ring_test(image: &Raster, p: &Vector2<f64>, r: f64, min_contrast: f64) -> Opt
     }
     let mid = 0.5 * (hi + lo);
     let band = 0.15 * contrast;
-    let labels: Vec<i8> = samples
-        .iter()
-        .map(|&s| {
-            if s > mid + band {
-                1
-            } else if s < mid - band {
-                -1
-            } else {
-                0
-            }
-        })
-        .collect();
+    let labels: [i8; N] = samples.map(|s| {
+        if s > mid + band {
+            1
+        } else if s < mid - band {
+            -1
+        } else {
+            0
+        }
+    });
     let first = labels.iter().position(|&l| l != 0)?;
     let mut state = labels[first];
     let mut changes = 0;
@@ -338,23 +520,18 @@ fn find_grid(
     if n < cols * rows {
         return None;
     }
-    // Room to grow a little past the board (its outline) before giving up on a seed.
-    let max_span = cols.max(rows) as i32 + 4;
     let diag = (image.width as f64).hypot(image.height as f64);
     let index = PointIndex::new(points, 16.0);
-    let mut tried = vec![false; n];
     let mc = options.min_contrast;
     let ring_ok = |k: usize, step: f64| {
         points
             .get(k)
             .is_some_and(|p| ring_test(image, p, 0.35 * step, mc).is_some())
     };
-    let mut seeds = 0;
-    for s in 0..n {
-        if tried[s] {
-            continue;
-        }
-        let ps = points[s];
+    // A seed: a corner and two neighbours along non-parallel edges of similar length, all three
+    // X-junctions at the scale of that step.
+    let mut seed = |s: usize| {
+        let ps = *points.get(s)?;
         // Neighbours by distance, up to a quarter of the image diagonal.
         let near: Vec<usize> = index
             .within(points, &ps, 0.25 * diag)
@@ -362,7 +539,6 @@ fn find_grid(
             .filter(|&k| k != s)
             .take(8)
             .collect();
-        let mut seeded = false;
         for &a in near.iter().take(4) {
             let step = (points[a] - ps).norm();
             if step < options.min_square_px
@@ -380,82 +556,65 @@ fn find_grid(
                 let eb = points[b] - ps;
                 let ratio = eb.norm() / step;
                 let cos = ea.dot(&eb) / (step * eb.norm());
-                if !(0.4..=2.5).contains(&ratio)
-                    || cos.abs() > 0.77
-                    || !ring_ok(b, eb.norm().min(step))
-                    || !edge_test(image, &ps, &points[b], mc)
+                if (0.4..=2.5).contains(&ratio)
+                    && cos.abs() <= 0.77
+                    && ring_ok(b, eb.norm().min(step))
+                    && edge_test(image, &ps, &points[b], mc)
                 {
-                    continue;
+                    return Some((a, b));
                 }
-                seeds += 1;
-                seeded = true;
-                let mut grid = Grid::default();
-                grid.cells.insert((0, 0), s);
-                grid.cells.insert((1, 0), a);
-                grid.cells.insert((0, 1), b);
-                let mut used = vec![false; n];
-                for k in [s, a, b] {
-                    used[k] = true;
-                }
-                let mut accept = |k: usize, pred: &crate::grid::Prediction| {
-                    let Some(pk) = points.get(k) else {
-                        return false;
-                    };
-                    ring_ok(k, pred.step)
-                        && pred
-                            .neighbours
-                            .iter()
-                            .all(|&m| points.get(m).is_some_and(|pm| edge_test(image, pm, pk, mc)))
-                };
-                let fits = grid.grow(points, &index, &mut used, max_span, 0.35, &mut accept);
-                for &k in grid.cells.values() {
-                    tried[k] = true;
-                }
-                if fits {
-                    // The grid may have grown past the board onto junctions of its outline (a
-                    // white margin on a darker backing makes X-like T-junctions) or into the
-                    // background: of the complete windows that end where the squares end, take
-                    // the one whose corners respond best. A window of a larger board fails.
-                    let mut best: Option<(f64, FoundGrid)> = None;
-                    for (gc, gr, cells) in grid.complete_windows(cols, rows) {
-                        let grid_points: Vec<Vector2<f64>> = cells
-                            .iter()
-                            .filter_map(|&k| points.get(k).copied())
-                            .collect();
-                        if grid_points.len() != gc * gr
-                            || !squares_alternate(image, &grid_points, gc, gr)
-                            || continues_beyond(image, &grid_points, gc, gr)
-                        {
-                            continue;
-                        }
-                        let score: f64 = cells.iter().filter_map(|&k| scores.get(k)).sum();
-                        if best.as_ref().is_none_or(|b| score > b.0) {
-                            best = Some((
-                                score,
-                                FoundGrid {
-                                    gc,
-                                    gr,
-                                    points: grid_points,
-                                },
-                            ));
-                        }
-                    }
-                    if let Some((_, found)) = best {
-                        return Some(found);
-                    }
-                }
-                break;
-            }
-            if seeded {
-                break;
             }
         }
-        tried[s] = true;
-        if seeds >= options.max_seeds {
-            break;
+        None
+    };
+    let mut accept = |k: usize, pred: &Prediction| {
+        let Some(pk) = points.get(k) else {
+            return false;
+        };
+        ring_ok(k, pred.step)
+            && pred
+                .neighbours
+                .iter()
+                .all(|&m| points.get(m).is_some_and(|pm| edge_test(image, pm, pk, mc)))
+    };
+    // The grid may have grown past the board onto junctions of its outline (a white margin on a
+    // darker backing makes X-like T-junctions) or into the background: of the complete windows
+    // that end where the squares end, take the one whose corners respond best. A window of a
+    // larger board fails.
+    let mut judge = |grid: &Grid| {
+        let mut best: Option<(f64, FoundGrid)> = None;
+        for (gc, gr, cells) in grid.complete_windows(cols, rows) {
+            let grid_points: Vec<Vector2<f64>> = cells
+                .iter()
+                .filter_map(|&k| points.get(k).copied())
+                .collect();
+            if grid_points.len() != gc * gr
+                || !squares_alternate(image, &grid_points, gc, gr)
+                || continues_beyond(image, &grid_points, gc, gr)
+            {
+                continue;
+            }
+            let score: f64 = cells.iter().filter_map(|&k| scores.get(k)).sum();
+            if best.as_ref().is_none_or(|b| score > b.0) {
+                best = Some((
+                    score,
+                    FoundGrid {
+                        gc,
+                        gr,
+                        points: grid_points,
+                    },
+                ));
+            }
         }
-    }
-    None
+        best.map(|(_, found)| found)
+    };
+    let limits = SeedSearch {
+        max_seeds: options.max_seeds,
+        // Room to grow a little past the board (its outline) before giving up on a seed.
+        max_span: cols.max(rows) as i32 + 4,
+        search: 0.35,
+    };
+    search_seeded_grids(points, &index, limits, &mut seed, &mut accept, &mut judge)
 }
 
 /// Signed darkness vote of the squares: sum over squares (c, r) of (-1)^(c+r) (grey at the
@@ -612,7 +771,13 @@ fn label_and_refine(
             if radius < 1.5 {
                 return None;
             }
-            let refined = SaddleFit::new(radius)?.refine(image, rough, 1.0)?;
+            // Away from the border the second pass uses the same window as the first.
+            let second = if radius == wanted {
+                first
+            } else {
+                SaddleFit::new(radius)?
+            };
+            let refined = second.refine(image, rough, 1.0)?;
             contrasts.push(ring_test(image, &refined, 0.35 * step, 0.0).unwrap_or(0.0));
             corners.push(refined);
         }
@@ -625,4 +790,83 @@ fn label_and_refine(
         corners,
         contrast,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn f32_threshold_matches_the_f64_comparison() {
+        for t in [20.26, 1e-30, 3.0, 0.1, 1e-45, 123456.789] {
+            let t32 = f32_at_least(t);
+            assert!(f64::from(t32) >= t, "{t}");
+            for v in [
+                t32,
+                f32::from_bits(t32.to_bits().saturating_sub(1)),
+                t as f32,
+            ] {
+                assert_eq!(v < t32, f64::from(v) < t, "t {t}, v {v}");
+            }
+        }
+    }
+
+    /// The definition: the maximum of the window, ties to the first pixel in raster order,
+    /// outside pixels 0.
+    fn reference_peak(resp: &[f32], w: usize, h: usize, x: usize, y: usize, r: isize) -> bool {
+        let v = resp[y * w + x];
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (xx, yy) = (x as isize + dx, y as isize + dy);
+                let o = if xx < 0 || yy < 0 || xx >= w as isize || yy >= h as isize {
+                    0.0
+                } else {
+                    resp[yy as usize * w + xx as usize]
+                };
+                if o > v || (o == v && (dy < 0 || (dy == 0 && dx < 0))) {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    #[test]
+    fn peaks_follow_the_window_definition_with_ties_and_borders() {
+        let (w, h) = (23, 17);
+        // Coarse values make ties common; zeros test the outside-is-zero rule at the border.
+        let resp: Vec<f32> = (0..w * h)
+            .map(|i| ((i * 7919 + (i / w) * 31) % 5) as f32)
+            .collect();
+        for r in [1, 2, 3, 5] {
+            for y in 0..h {
+                for x in 0..w {
+                    assert_eq!(
+                        is_peak(&resp, w, h, x, y, r),
+                        reference_peak(&resp, w, h, x, y, r),
+                        "({x}, {y}), r {r}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn merging_keeps_a_candidate_only_if_no_kept_one_is_within_2_px() {
+        let mut index = MergeIndex::new(40, 30);
+        let mut kept: Vec<Vector2<f64>> = Vec::new();
+        for k in 0..600 {
+            // Points over the image and a little outside it.
+            let p = Vector2::new(
+                -6.0 + (k as f64 * 0.618_034 % 1.0) * 52.0,
+                -6.0 + (k as f64 * 0.414_214 % 1.0) * 42.0,
+            );
+            let expected = kept.iter().all(|q| (q - p).norm() >= 2.0);
+            assert_eq!(index.insert_if_apart(p), expected, "{p:?}");
+            if expected {
+                kept.push(p);
+            }
+        }
+        assert!(kept.len() > 50);
+    }
 }

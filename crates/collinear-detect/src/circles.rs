@@ -34,7 +34,9 @@ use image::GrayImage;
 use nalgebra::{Matrix2, Vector2};
 
 use crate::chessboard::check_pattern;
-use crate::grid::{front_facing_labellings, Grid, PointIndex};
+use crate::grid::{
+    front_facing_labellings, search_seeded_grids, Grid, PointIndex, Prediction, SeedSearch,
+};
 use crate::raster::Raster;
 use crate::{DetectError, Result};
 
@@ -478,13 +480,7 @@ fn search_grids<T>(
         (Some(x), Some(y)) => (0.4..=2.5).contains(&(x.area / y.area)),
         _ => false,
     };
-    let mut tried = vec![false; n];
-    let mut seeds = 0;
-    for s in 0..n {
-        if tried[s] {
-            continue;
-        }
-        tried[s] = true;
+    let mut seed = |s: usize| {
         let ps = points[s];
         let radius = 2.0 * blobs[s].area.sqrt();
         let near: Vec<usize> = index
@@ -493,47 +489,35 @@ fn search_grids<T>(
             .filter(|&k| k != s && similar(s, k))
             .take(8)
             .collect();
-        let Some(&a) = near.first() else {
-            continue;
-        };
+        let &a = near.first()?;
         let ea = points[a] - ps;
         let step = ea.norm();
         // The gap between circles must exceed their size: no touching blobs.
         if step < 1.5 * (blobs[s].area / std::f64::consts::PI).sqrt() * 2.0 / 1.5 {
-            continue;
+            return None;
         }
-        let Some(&b) = near.iter().find(|&&b| {
+        let &b = near.iter().find(|&&b| {
             let eb = points[b] - ps;
             let ratio = eb.norm() / step;
             let cos = ea.dot(&eb) / (step * eb.norm());
             b != a && (0.4..=2.5).contains(&ratio) && cos.abs() < 0.77
-        }) else {
-            continue;
-        };
-        seeds += 1;
-        let mut grid = Grid::default();
-        grid.cells.insert((0, 0), s);
-        grid.cells.insert((1, 0), a);
-        grid.cells.insert((0, 1), b);
-        let mut used = vec![false; n];
-        for k in [s, a, b] {
-            used[k] = true;
-        }
-        let mut accept = |k: usize, pred: &crate::grid::Prediction| {
-            pred.neighbours.iter().all(|&m| similar(k, m))
-        };
-        grid.grow(&points, &index, &mut used, max_span, 0.3, &mut accept);
-        for &k in grid.cells.values() {
-            tried[k] = true;
-        }
-        if let Some(found) = judge(&grid, &points) {
-            return Some(found);
-        }
-        if seeds >= options.max_seeds {
-            break;
-        }
-    }
-    None
+        })?;
+        Some((a, b))
+    };
+    let mut accept = |k: usize, pred: &Prediction| pred.neighbours.iter().all(|&m| similar(k, m));
+    let limits = SeedSearch {
+        max_seeds: options.max_seeds,
+        max_span,
+        search: 0.3,
+    };
+    search_seeded_grids(
+        &points,
+        &index,
+        limits,
+        &mut seed,
+        &mut accept,
+        &mut |grid: &Grid| judge(grid, &points),
+    )
 }
 
 /// Centroid of darkness over the blob's ellipse scaled by up to 1.5 (kept clear of neighbours

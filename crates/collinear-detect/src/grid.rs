@@ -217,6 +217,74 @@ impl Grid {
     }
 }
 
+/// The limits of [`search_seeded_grids`].
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SeedSearch {
+    /// Seeds (grids grown) to try before giving up.
+    pub(crate) max_seeds: usize,
+    /// The most cells a grid may span along either axis.
+    pub(crate) max_span: i32,
+    /// Search radius for the next point, a fraction of the local step (see [`Grid::grow`]).
+    pub(crate) search: f64,
+}
+
+/// The seed-and-grow search shared by the detectors: for each point `s` (in index order) not yet
+/// part of a grown grid, `seed(s)` picks two neighbours `(a, b)` along two grid directions (or
+/// none); the grid `s -> (0, 0)`, `a -> (1, 0)`, `b -> (0, 1)` is grown with `accept` (see
+/// [`Grid::grow`]) and handed to `judge`. The first grid `judge` accepts is returned. Points of
+/// a grown grid seed no further grids, so each grid is grown about once.
+pub(crate) fn search_seeded_grids<T>(
+    points: &[Vector2<f64>],
+    index: &PointIndex,
+    limits: SeedSearch,
+    seed: &mut dyn FnMut(usize) -> Option<(usize, usize)>,
+    accept: &mut dyn FnMut(usize, &Prediction) -> bool,
+    judge: &mut dyn FnMut(&Grid) -> Option<T>,
+) -> Option<T> {
+    let n = points.len();
+    let mut tried = vec![false; n];
+    let mut seeds = 0;
+    for s in 0..n {
+        if tried[s] {
+            continue;
+        }
+        tried[s] = true;
+        let Some((a, b)) = seed(s) else {
+            continue;
+        };
+        if a >= n || b >= n || a == s || b == s || a == b {
+            continue;
+        }
+        seeds += 1;
+        let mut grid = Grid::default();
+        grid.cells.insert((0, 0), s);
+        grid.cells.insert((1, 0), a);
+        grid.cells.insert((0, 1), b);
+        let mut used = vec![false; n];
+        for k in [s, a, b] {
+            used[k] = true;
+        }
+        grid.grow(
+            points,
+            index,
+            &mut used,
+            limits.max_span,
+            limits.search,
+            accept,
+        );
+        for &k in grid.cells.values() {
+            tried[k] = true;
+        }
+        if let Some(found) = judge(&grid) {
+            return Some(found);
+        }
+        if seeds >= limits.max_seeds {
+            break;
+        }
+    }
+    None
+}
+
 /// The orientations of a dense `gc x gr` grid that label it as a `cols x rows` board: for each,
 /// the grid index of board point (c, r) is `map(c, r)`. A dihedral transform of the grid.
 #[derive(Clone, Copy, Debug)]

@@ -18,10 +18,16 @@
 //!
 //! # Modules
 //!
+//! - [`distribution`]: the chi-square distribution (CDF, survival function, quantile) and the
+//!   regularised incomplete gamma function behind it, for the statistical tests of the
+//!   adjustments (collinear-solve re-exports it; collinear-calib's tests use it).
 //! - [`error`]: [`GeomError`] and [`Result`]. No function in this crate panics on user input;
 //!   degenerate geometry is an error that says what is degenerate and how to fix it.
 //! - [`lm`]: [`levenberg_marquardt`] for dense problems up to a few thousand parameters, and
 //!   [`lm::finite_difference_jacobian`] for testing analytic Jacobians.
+//! - [`normal`]: [`ColumnSupport`], `J^T J` and `J^T r` over the row ranges where each Jacobian
+//!   column is non-zero (the block structure of calibration and small adjustments), used by
+//!   [`levenberg_marquardt`].
 //! - [`rotation`]: Rodrigues, quaternions, axis rotations, omega-phi-kappa, and
 //!   [`rotate_point_with_jacobians`] with the exact derivative in the angle-axis components.
 //! - [`transform`]: [`Rigid3`], [`Similarity3`], homogeneous 4x4 builders, and
@@ -40,11 +46,13 @@
 )]
 #![warn(missing_docs)]
 
+pub mod distribution;
 pub mod epnp;
 pub mod error;
 pub mod homography;
 mod linalg;
 pub mod lm;
+pub mod normal;
 pub mod pnp;
 pub mod ransac;
 pub mod resection;
@@ -59,6 +67,7 @@ pub use homography::{
     refine_homography, rotation_homography_inverse,
 };
 pub use lm::{levenberg_marquardt, LeastSquaresProblem, LmOptions, LmSummary, Termination};
+pub use normal::ColumnSupport;
 pub use pnp::{ransac_pnp, refine_pnp, solve_pnp};
 pub use ransac::{ransac, Estimator, RansacOptions, RansacReport};
 pub use resection::{
@@ -67,7 +76,8 @@ pub use resection::{
 pub use rotation::{
     angle_axis_to_matrix, angle_axis_to_quaternion, matrix_to_angle_axis,
     matrix_to_omega_phi_kappa, matrix_to_quaternion, omega_phi_kappa_to_matrix,
-    quaternion_to_angle_axis, quaternion_to_matrix, rotate_point_with_jacobians, rx, ry, rz,
+    quaternion_to_angle_axis, quaternion_to_matrix, rotate_point_with_jacobians,
+    rotation_with_left_jacobian, rx, ry, rz,
 };
 pub use transform::{
     apply_homogeneous, estimate_rigid, estimate_similarity, homogeneous_reflection,

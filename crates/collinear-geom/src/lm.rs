@@ -1,9 +1,11 @@
 //! A small dense Levenberg-Marquardt solver.
 //!
 //! Minimises the cost `F(x) = 0.5 * |r(x)|^2` for problems of up to a few thousand parameters,
-//! where forming and factorising the dense normal matrix `J^T J` is affordable. Bundle
-//! adjustment with many points needs a sparse solver; this one serves resection, PnP,
-//! triangulation, homography refinement and single-camera calibration.
+//! where factorising the dense normal matrix `J^T J` is affordable. Bundle adjustment with many
+//! points needs a sparse solver; this one serves resection, PnP, triangulation, homography
+//! refinement and single-camera calibration. The Jacobian is dense storage, but `J^T J` and
+//! `J^T r` are formed only where its columns are non-zero ([`crate::normal::ColumnSupport`]),
+//! once per accepted point, so a calibration's pose blocks cost little.
 //!
 //! Each iteration solves the damped normal equations
 //!
@@ -22,6 +24,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{invalid, non_finite, Result};
+use crate::normal::ColumnSupport;
 
 /// A nonlinear least-squares problem `min_x 0.5 * |r(x)|^2`.
 pub trait LeastSquaresProblem {
@@ -155,9 +158,9 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem + ?Sized>(
     if x0.iter().any(|v| !v.is_finite()) {
         return Err(non_finite("initial parameter vector x0"));
     }
-    let mut state = State::at(problem, x0, m, n)?;
-    let initial_cost = state.cost;
     let mut solver = Solver::new(options.initial_lambda);
+    let mut state = State::at(problem, x0, m, n, &mut solver.jacobian)?;
+    let initial_cost = state.cost;
     let mut iterations = 0;
     let termination = loop {
         if let Some(reason) = state.converged_by_gradient(options) {
@@ -173,7 +176,7 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem + ?Sized>(
         }
     };
     Ok(LmSummary {
-        normal_matrix: state.jacobian.tr_mul(&state.jacobian),
+        normal_matrix: state.normal,
         x: state.x,
         initial_cost,
         final_cost: state.cost,
@@ -182,43 +185,54 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem + ?Sized>(
     })
 }
 
-/// The current (accepted) point with its residuals and Jacobian.
+/// The current (accepted) point with its residuals, gradient `J^T r` and normal matrix `J^T J`.
+///
+/// Both products are formed once per accepted point (rejected steps reuse them) over the row
+/// ranges where each Jacobian column is non-zero ([`ColumnSupport`]): for a calibration the pose
+/// columns of different images never overlap, which makes this the cheap part of an iteration.
 struct State {
     x: DVector<f64>,
     residuals: DVector<f64>,
-    jacobian: DMatrix<f64>,
+    gradient: DVector<f64>,
+    normal: DMatrix<f64>,
     cost: f64,
 }
 
 impl State {
+    /// Evaluates `problem` at `x`, its Jacobian into `buffer`.
     fn at<P: LeastSquaresProblem + ?Sized>(
         problem: &P,
         x: DVector<f64>,
         m: usize,
         n: usize,
+        buffer: &mut JacobianBuffer,
     ) -> Result<Self> {
-        let (residuals, jacobian) = evaluate_full(problem, &x, m, n)?;
+        let residuals = evaluate_full(problem, &x, m, n, buffer.zeroed(m, n))?;
+        let jacobian = &buffer.matrix;
         let cost = half_squared_norm(&residuals);
-        if !cost.is_finite() || jacobian.iter().any(|v| !v.is_finite()) {
+        let support = ColumnSupport::of(jacobian);
+        let normal = support.normal_matrix(jacobian);
+        // A NaN or infinite Jacobian entry lies inside its column's support (it is not 0), so
+        // it makes that column's diagonal entry of J^T J non-finite: no separate scan needed.
+        if !cost.is_finite() || normal.diagonal().iter().any(|v| !v.is_finite()) {
             return Err(non_finite("residuals or Jacobian at the initial point x0"));
         }
+        let gradient = support.gradient(jacobian, &residuals);
+        buffer.support = Some(support);
         Ok(Self {
+            gradient,
+            normal,
             x,
             residuals,
-            jacobian,
             cost,
         })
-    }
-
-    fn gradient(&self) -> DVector<f64> {
-        self.jacobian.tr_mul(&self.residuals)
     }
 
     fn converged_by_gradient(&self, options: &LmOptions) -> Option<Termination> {
         if self.cost == 0.0 {
             return Some(Termination::FunctionTolerance);
         }
-        let g_max = self.gradient().amax();
+        let g_max = self.gradient.amax();
         (g_max <= options.gradient_tolerance).then_some(Termination::GradientTolerance)
     }
 }
@@ -232,11 +246,48 @@ enum StepOutcome {
 struct Solver {
     lambda: f64,
     nu: f64,
+    /// The Jacobian buffer, allocated once per solve.
+    jacobian: JacobianBuffer,
+}
+
+/// The m x n Jacobian storage reused by every evaluation, with the support of what it holds.
+struct JacobianBuffer {
+    matrix: DMatrix<f64>,
+    /// Where `matrix` may be non-zero after the last successful evaluation; `None` when that is
+    /// unknown (never evaluated, or an evaluation that failed part-way).
+    support: Option<ColumnSupport>,
+}
+
+impl JacobianBuffer {
+    /// The buffer zero-filled at m x n: only the last support is cleared when it is known
+    /// (for a calibration about 1/6 of the matrix), else all of it.
+    fn zeroed(&mut self, m: usize, n: usize) -> &mut DMatrix<f64> {
+        let cleared = match self.support.take() {
+            Some(support) => support.clear(&mut self.matrix),
+            None => false,
+        };
+        if !cleared {
+            if self.matrix.shape() == (m, n) {
+                // The slice's fill is a memset; the matrix's goes through an iterator.
+                self.matrix.as_mut_slice().fill(0.0);
+            } else {
+                self.matrix = DMatrix::zeros(m, n);
+            }
+        }
+        &mut self.matrix
+    }
 }
 
 impl Solver {
     fn new(lambda: f64) -> Self {
-        Self { lambda, nu: 2.0 }
+        Self {
+            lambda,
+            nu: 2.0,
+            jacobian: JacobianBuffer {
+                matrix: DMatrix::zeros(0, 0),
+                support: None,
+            },
+        }
     }
 
     /// One iteration: solve the damped system, try the step, accept or reject it.
@@ -246,9 +297,8 @@ impl Solver {
         state: &mut State,
         options: &LmOptions,
     ) -> StepOutcome {
-        let normal = state.jacobian.tr_mul(&state.jacobian);
-        let gradient = state.gradient();
-        let Some(dx) = self.damped_step(&normal, &gradient) else {
+        let (normal, gradient) = (&state.normal, &state.gradient);
+        let Some(dx) = self.damped_step(normal, gradient) else {
             return self.reject();
         };
         let x_norm = state.x.norm();
@@ -256,7 +306,7 @@ impl Solver {
             return StepOutcome::Stop(Termination::ParameterTolerance);
         }
         // Predicted reduction of the quadratic model: -g.dx - 0.5 dx^T (J^T J) dx.
-        let predicted = -gradient.dot(&dx) - 0.5 * dx.dot(&(&normal * &dx));
+        let predicted = -gradient.dot(&dx) - 0.5 * dx.dot(&(normal * &dx));
         let x_new = &state.x + &dx;
         let Some(new_cost) = trial_cost(problem, &x_new, state.residuals.len()) else {
             return self.reject();
@@ -272,7 +322,7 @@ impl Solver {
         }
         let m = state.residuals.len();
         let n = state.x.len();
-        let Ok(new_state) = State::at(problem, x_new, m, n) else {
+        let Ok(new_state) = State::at(problem, x_new, m, n, &mut self.jacobian) else {
             return self.reject();
         };
         let old_cost = state.cost;
@@ -323,15 +373,16 @@ fn trial_cost<P: LeastSquaresProblem + ?Sized>(
     cost.is_finite().then_some(cost)
 }
 
+/// Residuals at `x`, and the Jacobian into `jacobian` (zero-filled, m x n).
 fn evaluate_full<P: LeastSquaresProblem + ?Sized>(
     problem: &P,
     x: &DVector<f64>,
     m: usize,
     n: usize,
-) -> Result<(DVector<f64>, DMatrix<f64>)> {
+    jacobian: &mut DMatrix<f64>,
+) -> Result<DVector<f64>> {
     let mut residuals = DVector::zeros(m);
-    let mut jacobian = DMatrix::zeros(m, n);
-    problem.evaluate(x, &mut residuals, Some(&mut jacobian))?;
+    problem.evaluate(x, &mut residuals, Some(jacobian))?;
     if residuals.len() != m || jacobian.shape() != (m, n) {
         return Err(invalid(format!(
             "evaluate resized its buffers: residuals {} (expected {m}), Jacobian {:?} (expected {:?})",
@@ -340,7 +391,7 @@ fn evaluate_full<P: LeastSquaresProblem + ?Sized>(
             (m, n)
         )));
     }
-    Ok((residuals, jacobian))
+    Ok(residuals)
 }
 
 fn half_squared_norm(r: &DVector<f64>) -> f64 {

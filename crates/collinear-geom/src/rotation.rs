@@ -96,14 +96,22 @@ pub fn rotate_point_with_jacobians(
     r: &Vector3<f64>,
     p: &Vector3<f64>,
 ) -> (Vector3<f64>, Matrix3<f64>, Matrix3<f64>) {
+    let (rot, left_jacobian) = rotation_with_left_jacobian(r);
+    let rp = rot * p;
+    let d_rp_d_r = -skew(&rp) * left_jacobian;
+    (rp, d_rp_d_r, rot)
+}
+
+/// `R(r)` and the left Jacobian `J_l(r)` of [`rotate_point_with_jacobians`], the parts that
+/// depend on the angle-axis vector only: with them, `R p` and `d(R p)/dr = -[R p]x J_l` of many
+/// points cost a few products each, with the very numbers that function gives.
+pub fn rotation_with_left_jacobian(r: &Vector3<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
     let (a, b, c) = rodrigues_coefficients(r.norm());
     let k = skew(r);
     let k2 = k * k;
     let rot = Matrix3::identity() + k * a + k2 * b;
-    let rp = rot * p;
     let left_jacobian = Matrix3::identity() + k * b + k2 * c;
-    let d_rp_d_r = -skew(&rp) * left_jacobian;
-    (rp, d_rp_d_r, rot)
+    (rot, left_jacobian)
 }
 
 /// Rotation about the x axis by `a` radians (right-handed, active).
@@ -389,6 +397,26 @@ mod tests {
             j.set_column(k, &col);
         }
         j
+    }
+
+    /// The per-rotation parts give exactly the numbers of the per-point function.
+    #[test]
+    fn rotation_with_left_jacobian_reproduces_rotate_point() {
+        let mut rng = StdRng::seed_from_u64(3);
+        for r in [
+            Vector3::zeros(),
+            random_unit(&mut rng) * 1e-9,
+            random_angle_axis(&mut rng),
+        ] {
+            let (rot, left_jacobian) = rotation_with_left_jacobian(&r);
+            for _ in 0..5 {
+                let p = random_unit(&mut rng) * 3.0;
+                let (rp, d_r, d_p) = rotate_point_with_jacobians(&r, &p);
+                assert_eq!(rot * p, rp);
+                assert_eq!(-skew(&rp) * left_jacobian, d_r);
+                assert_eq!(rot, d_p);
+            }
+        }
     }
 
     #[test]

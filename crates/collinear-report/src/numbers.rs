@@ -323,7 +323,7 @@ fn photogrammetric_view(
     }
     let pitch_note = match pitch {
         Some(p) => format!("pixel pitch {p} mm"),
-        None => "in pixels: give the pixel pitch (ReportOptions::pixel_pitch_mm) for millimetres"
+        None => "in pixels: give the pixel pitch with --pixel-pitch-mm (calibrate or report) for millimetres"
             .to_string(),
     };
     format!(

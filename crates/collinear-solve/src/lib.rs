@@ -65,7 +65,8 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod bal;
-pub mod distribution;
+/// The chi-square distribution, shared with collinear-calib: see [`collinear_geom::distribution`].
+pub use collinear_geom::distribution;
 mod engine;
 pub mod error;
 mod linear;

@@ -60,10 +60,15 @@ pub fn bare_result(sim: &Simulation) -> CalibrationResult {
     psc.calibration.to_result(&sim.observations, "mm")
 }
 
-/// Every section filled in, by collinear-calib's analysis of the psc calibration, plus one
-/// warning with markup in it (user-visible text the report must escape).
+/// Every section filled in, by collinear-calib's analysis of the psc calibration with the
+/// a priori sigma stated (so sigma0 is tested), plus one warning with markup in it
+/// (user-visible text the report must escape).
 pub fn full_result(sim: &Simulation) -> CalibrationResult {
-    let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
+    let options = PscOptions {
+        sigma_px: Some(SIGMA_PX),
+        ..PscOptions::default()
+    };
+    let psc = calibrate_psc(&sim.observations, &sim.target, &options).unwrap();
     let mut result = analyse_psc(
         &sim.observations,
         &sim.target,

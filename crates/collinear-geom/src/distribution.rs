@@ -13,6 +13,9 @@
 //! quantile `z` of Abramowitz-Stegun 26.2.23, then safeguarded Newton steps on
 //! `F(x) - p` (bisection whenever a step leaves the bracket), to a relative 1e-14.
 
+// `!(x > 0.0)` is the deliberate NaN-rejecting form of the range checks.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use std::f64::consts::PI;
 
 /// `ln Gamma(x)` for `x > 0` (NaN otherwise).
