@@ -2,13 +2,14 @@
 //!
 //! ```sh
 //! cargo run --release -p collinear-calib --example calib_json -- psc OBS.json TARGET.json \
-//!     [--sigma PX] [--estimate-target] [--model NAME] [--no-analysis]
+//!     [--sigma PX] [--estimate-target] [--model NAME] [--no-snooping] [--no-analysis]
 //! cargo run --release -p collinear-calib --example calib_json -- diff A.json B.json
 //! ```
 //!
 //! `psc` prints the chosen camera (a `CameraRecord`), wall times of the calibration and of the
 //! analysis, the number of rejected observations and the predicted projection uncertainty.
-//! `--model` fixes the lens model (one candidate). `diff` reads two camera records (bare JSON
+//! `--model` fixes the lens model (one candidate); `--no-snooping` turns data snooping off (to
+//! see what its rejections cost on clean data). `diff` reads two camera records (bare JSON
 //! objects `{"model", "image_size", "parameters"}`) and prints their projection difference
 //! over a 16 x 12 grid, with the rotation between the camera frames fitted. Used by
 //! `bench/calib_vs_peers.py`; independent of the CLI.
@@ -39,6 +40,7 @@ fn psc(args: &[String]) -> Result<serde_json::Value, Box<dyn std::error::Error>>
     if let Some(s) = flag_value(args, "--sigma") {
         options.sigma_px = Some(s.parse()?);
     }
+    options.snooping = !args.iter().any(|a| a == "--no-snooping");
     if let Some(m) = flag_value(args, "--model") {
         options.candidates = vec![LensModel::from_name(m)?];
     }
@@ -78,7 +80,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = match (args.first().map(String::as_str), args.len()) {
         (Some("psc"), n) if n >= 3 => psc(&args[1..])?,
         (Some("diff"), 3) => diff(&args[1..])?,
-        _ => return Err("usage: calib_json psc OBS.json TARGET.json [--sigma PX] [--estimate-target] [--model NAME] [--no-analysis] | calib_json diff A.json B.json".into()),
+        _ => return Err("usage: calib_json psc OBS.json TARGET.json [--sigma PX] [--estimate-target] [--model NAME] [--no-snooping] [--no-analysis] | calib_json diff A.json B.json".into()),
     };
     println!("{out}");
     Ok(())

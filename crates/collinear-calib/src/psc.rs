@@ -44,7 +44,14 @@
 //!    (max |t| > `t_critical` in the group; K_i are single groups, P1 P2 one group, B1 B2 one
 //!    group, likewise OpenCV's p, s and tau groups). The rule: among the acceptable candidates the
 //!    one with the smallest BIC; if none is acceptable, the smallest BIC overall, and the reason
-//!    says so.
+//!    says so. The default candidates span two families: Brown (one principal distance c; the
+//!    affinity and shear B1 B2 one group) and OpenCV (fx and fy, no shear). A pixel affinity
+//!    without shear costs OpenCV one parameter (fx != fy) and Brown two, so BIC picks the family
+//!    the data need; fx / fy is not a significance-tested term (it is not a distortion
+//!    coefficient), BIC alone weighs it. Every trial starts from the cleaning solution carried
+//!    into its model (exactly where the cleaning model contains it: fx = c (1 + B1), fy = c,
+//!    K_i = k_i, P1 = p2, P2 = p1), and its added terms are listed against the previous
+//!    candidate of its own family (all its parameters for a family's first).
 //!
 //! Target estimation ([`PscOptions::estimate_target`], for a board that is not flat or not
 //! printed exactly, as OpenCV's calibrateCameraRO and paper 003's field correction): the board
@@ -57,7 +64,7 @@
 //! Snooping uses the largest candidate (or [`PscOptions::cleaning_model`]): a too small model
 //! leaves systematic residuals at the image corners, which the test would take for gross errors.
 
-use collinear_camera::{Camera, LensModel};
+use collinear_camera::{Camera, LensModel, OpenCvTerms};
 use collinear_geom::transform::Rigid3;
 use collinear_geom::{ColumnSupport, LmOptions};
 use collinear_io::{ObservationSet, TargetField};
@@ -70,12 +77,15 @@ use crate::{initialise_planar, CalibError, Calibration, Result};
 /// Settings of [`calibrate_psc`].
 #[derive(Clone, Debug)]
 pub struct PscOptions {
-    /// Lens models to try, smallest first (the "added terms" of a trial are those not in the
-    /// previous candidate). Default: Brown K1; K1 K2; K1..K3; K1 K2 + P; K1..K3 + P;
-    /// K1..K3 + P + B.
+    /// Lens models to try, each family smallest first (the "added terms" of a trial are those
+    /// not in the previous candidate of the same family). Default: Brown K1; K1 K2; K1..K3;
+    /// K1 K2 + P; K1..K3 + P; K1..K3 + P + B; then OpenCV opencv4 (fx fy, k1 k2 p1 p2) and
+    /// opencv5 (+ k3): an affinity without shear is OpenCV's fx != fy, one parameter fewer
+    /// than Brown's B1 B2, so the data choose between the families by BIC.
     pub candidates: Vec<LensModel>,
     /// Model used for the robust stage and data snooping; `None`: the candidate with the most
-    /// parameters.
+    /// parameters (by default Brown K1..K3 + P + B, which contains opencv5 as B2 = 0, so it
+    /// leaves no systematic residuals for either family).
     pub cleaning_model: Option<LensModel>,
     /// A priori standard deviation of observations without their own, pixels. `Some`: the
     /// sigmas are asserted and snooping is Baarda's test; `None`: 1 px is used as a relative
@@ -117,6 +127,14 @@ impl Default for PscOptions {
             decentering,
             affinity,
         };
+        let opencv = |k3| {
+            LensModel::OpenCv(OpenCvTerms {
+                k3,
+                rational: false,
+                thin_prism: false,
+                tilt: false,
+            })
+        };
         PscOptions {
             candidates: vec![
                 brown(1, false, false),
@@ -125,6 +143,8 @@ impl Default for PscOptions {
                 brown(2, true, false),
                 brown(3, true, false),
                 brown(3, true, true),
+                opencv(false),
+                opencv(true),
             ],
             cleaning_model: None,
             sigma_px: None,
@@ -330,7 +350,11 @@ pub fn calibrate_psc(
     let mut model_table = Vec::with_capacity(options.candidates.len());
     let mut fits: Vec<Option<Calibration>> = Vec::with_capacity(options.candidates.len());
     for (i, &model) in options.candidates.iter().enumerate() {
-        let previous = i.checked_sub(1).map(|p| options.candidates[p]);
+        let previous = options.candidates[..i]
+            .iter()
+            .rev()
+            .copied()
+            .find(|p| same_family(p, &model));
         let (trial, fit) = try_model(&cleaned_set, target, &cleaned, model, previous, options);
         model_table.push(trial);
         fits.push(fit);
@@ -713,9 +737,18 @@ fn test_values(lin: &Linearisation, s0: f64) -> Result<Vec<Option<f64>>> {
         .collect())
 }
 
+/// Whether two lens models belong to the same family (Brown, OpenCV, ...), whose members
+/// nest, so that the terms one adds over the other are meaningful.
+fn same_family(a: &LensModel, b: &LensModel) -> bool {
+    std::mem::discriminant(a) == std::mem::discriminant(b)
+}
+
 /// Starting camera of `model` from a calibration of another model: same-named parameters,
-/// the principal distance for focal lengths, Brown's K_i for OpenCV's k_i and P1 = p2,
-/// P2 = p1 (see collinear-camera's brown module); everything else zero.
+/// Brown's K_i for OpenCV's k_i and P1 = p2, P2 = p1, and the focal lengths through the affinity
+/// fx = c (1 + B1), fy = c, back c = fy, B1 = fx / fy - 1 (the exact relations of
+/// collinear-camera's convert module, which also holds when the source has terms the target
+/// lacks: those are dropped, e.g. the shear B2, as the target cannot hold them); a focal length
+/// with no counterpart is the mean focal length; everything else zero.
 fn transfer(from: &Camera, model: LensModel) -> Result<Camera> {
     let names = from.model.param_names();
     let get = |name: &str| {
@@ -745,11 +778,20 @@ fn transfer(from: &Camera, model: LensModel) -> Result<Camera> {
             _ => return None,
         })
     };
+    let b1 = get("B1").unwrap_or(0.0);
     let params = model
         .param_names()
         .iter()
         .map(|&name| match name {
-            "c" | "fx" | "fy" => get(name).unwrap_or(focal),
+            "fx" => get("fx")
+                .or_else(|| get("c").map(|c| c * (1.0 + b1)))
+                .unwrap_or(focal),
+            "fy" | "c" => get(name)
+                .or_else(|| get(if name == "c" { "fy" } else { "c" }))
+                .unwrap_or(focal),
+            "B1" => get("B1")
+                .or_else(|| Some(get("fx")? / get("fy")? - 1.0))
+                .unwrap_or(0.0),
             _ => get(name)
                 .or_else(|| alias(name).and_then(get))
                 .unwrap_or(0.0),
@@ -1029,6 +1071,55 @@ mod tests {
         assert!((robust_scale(&l, 0).unwrap() - 1.0).abs() < 1e-12);
         assert!(robust_scale(&[0.0; 4], 0).is_err());
         assert!(robust_scale(&[1.0; 2], 4).is_err());
+    }
+
+    /// Where the target model contains the source (B2 = 0), `transfer` is collinear-camera's
+    /// exact conversion, both ways; the shear B2 is dropped going to OpenCV.
+    #[test]
+    fn transfer_across_families_is_the_exact_conversion() {
+        use collinear_camera::convert::{brown_to_opencv, opencv_to_brown};
+        let size = collinear_camera::ImageSize {
+            width: 1280,
+            height: 960,
+        };
+        let full = LensModel::Brown {
+            radial: 3,
+            decentering: true,
+            affinity: true,
+        };
+        let params = vec![
+            760.0, 652.0, 471.0, -0.2, 0.06, -0.02, 1.2e-3, -8e-4, 2e-3, 0.0,
+        ];
+        let brown = Camera::new(full, params, size).unwrap();
+        let exact = brown_to_opencv(&brown).unwrap();
+        let moved = transfer(&brown, exact.model).unwrap();
+        assert_eq!(moved.model, exact.model);
+        for (a, b) in moved.params.iter().zip(&exact.params) {
+            assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{a} vs {b}");
+        }
+        let back = transfer(&exact, full).unwrap();
+        let exact_back = opencv_to_brown(&exact).unwrap();
+        for (a, b) in back.params.iter().zip(&exact_back.params) {
+            assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{a} vs {b}");
+        }
+        let mut sheared = brown.clone();
+        sheared.params[9] = 1e-3;
+        assert!(brown_to_opencv(&sheared).is_err());
+        let dropped = transfer(&sheared, exact.model).unwrap();
+        assert_eq!(dropped.params, moved.params);
+    }
+
+    #[test]
+    fn same_family_compares_the_variant_only() {
+        let brown = LensModel::Brown {
+            radial: 1,
+            decentering: false,
+            affinity: false,
+        };
+        let opencv = PscOptions::default().candidates[7];
+        assert!(matches!(opencv, LensModel::OpenCv(_)));
+        assert!(same_family(&brown, &PscOptions::default().candidates[5]));
+        assert!(!same_family(&brown, &opencv));
     }
 
     #[test]

@@ -269,6 +269,45 @@ fn model_selection_finds_decentering_and_the_radial_test_flags_a_small_model() {
     );
 }
 
+/// OpenCV truth (opencv5, fx / fy - 1 = 2e-3, no shear): the OpenCV family wins. Brown needs
+/// B1 B2 for the same affinity (B2 = 0 wasted, BIC ln m worse); opencv4 fails on k3 (t ~ 10 for
+/// the simulated -0.02 over this capture). The chosen parameters are within 4 sigmas, and the
+/// added terms of opencv5 are counted against opencv4, not against the Brown candidate before.
+#[test]
+fn model_selection_chooses_opencv_for_non_square_pixels() {
+    let opencv5 = LensModel::from_name("opencv5").unwrap();
+    let opencv4 = LensModel::from_name("opencv4").unwrap();
+    let params = vec![
+        761.52, 760.0, 652.0, 471.0, -0.2, 0.06, -8e-4, 1.2e-3, -0.02,
+    ];
+    let truth = Camera::new(
+        opencv5,
+        params,
+        ImageSize {
+            width: 1280,
+            height: 960,
+        },
+    )
+    .unwrap();
+    let sim = simulate(truth.clone(), 0.0, 12, 17);
+    let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
+    print_table(&psc);
+    let chosen = &psc.calibration;
+    assert_eq!(chosen.camera.model, opencv5, "{}", psc.chosen_reason);
+    for (i, name) in opencv5.param_names().iter().enumerate() {
+        let err = chosen.camera.params[i] - truth.params[i];
+        assert!(err.abs() < 4.0 * chosen.param_sigmas[i], "{name}: {err}");
+    }
+    let row = |m: LensModel| psc.model_table.iter().find(|t| t.model == m).unwrap();
+    assert_eq!(row(opencv5).added_terms, vec!["k3".to_string()]);
+    assert_eq!(row(opencv4).added_terms.len(), opencv4.num_params());
+    // The same affinity with the shear as an extra parameter is worse by BIC.
+    assert!(row(brown(3, true, true)).bic > row(opencv5).bic);
+    // The square-pixel model of the same terms is worse too: its BIC exceeds opencv5's by
+    // about t(B1)^2 - ln m (t(B1) ~ 4 here, so ~ 11).
+    assert!(row(brown(3, true, false)).bic > row(opencv5).bic);
+}
+
 #[test]
 fn bad_input_is_a_clear_error() {
     let truth = camera(brown(2, false, false), K3_TRUTH, P_TRUTH);
