@@ -104,18 +104,7 @@ impl LeastSquaresProblem for CalibrationProblem<'_> {
         // zero-filled, so only the non-zero entries are written).
         let mut d_px_d_params = Vec::with_capacity(2 * camera.params.len());
         // Per pose once: R, the left Jacobian of the angle-axis, and t.
-        let poses: Vec<(Matrix3<f64>, Matrix3<f64>, Vector3<f64>)> = (0..self.num_poses)
-            .map(|pose| {
-                let base = self.pose_offset(pose);
-                let angle_axis = x.fixed_rows::<3>(base).into_owned();
-                let (rotation, left_jacobian) = rotation_with_left_jacobian(&angle_axis);
-                (
-                    rotation,
-                    left_jacobian,
-                    x.fixed_rows::<3>(base + 3).into_owned(),
-                )
-            })
-            .collect();
+        let poses = pose_factors(x, (0..self.num_poses).map(|pose| self.pose_offset(pose)));
         for (k, obs) in self.observations.iter().enumerate() {
             let base = self.pose_offset(obs.pose);
             let (rotation, left_jacobian, translation) = &poses[obs.pose];
@@ -162,6 +151,25 @@ impl LeastSquaresProblem for CalibrationProblem<'_> {
         }
         Ok(())
     }
+}
+
+/// R, the left Jacobian of the angle-axis, and t of every pose, from the angle-axis and
+/// translation at `offsets` in `x` (once per pose, not per point).
+pub(crate) fn pose_factors(
+    x: &DVector<f64>,
+    offsets: impl Iterator<Item = usize>,
+) -> Vec<(Matrix3<f64>, Matrix3<f64>, Vector3<f64>)> {
+    offsets
+        .map(|base| {
+            let angle_axis = x.fixed_rows::<3>(base).into_owned();
+            let (rotation, left_jacobian) = rotation_with_left_jacobian(&angle_axis);
+            (
+                rotation,
+                left_jacobian,
+                x.fixed_rows::<3>(base + 3).into_owned(),
+            )
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -17,12 +17,13 @@
 use std::collections::HashMap;
 
 use collinear_camera::Camera;
-use collinear_geom::rotation::{rotation_with_left_jacobian, skew};
+use collinear_geom::rotation::skew;
 use collinear_geom::transform::Rigid3;
 use collinear_geom::{levenberg_marquardt, LeastSquaresProblem, LmOptions};
 use collinear_io::{ObservationSet, TargetField};
-use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 
+use crate::problem::pose_factors;
 use crate::refine::{intrinsic_precision, ImageResidualStats};
 use crate::{CalibError, Calibration, Result};
 
@@ -129,20 +130,8 @@ impl LeastSquaresProblem for TargetProblem<'_> {
             ..self.camera.clone()
         };
         let mut d_px_d_params = Vec::with_capacity(2 * camera.params.len());
-        // Per pose once: R, the left Jacobian of the angle-axis, and t (the numbers of
-        // `rotate_point_with_jacobians`, without redoing R per point).
-        let poses: Vec<(Matrix3<f64>, Matrix3<f64>, Vector3<f64>)> = (0..self.num_poses)
-            .map(|pose| {
-                let base = self.pose_offset(pose);
-                let angle_axis = x.fixed_rows::<3>(base).into_owned();
-                let (rotation, left_jacobian) = rotation_with_left_jacobian(&angle_axis);
-                (
-                    rotation,
-                    left_jacobian,
-                    x.fixed_rows::<3>(base + 3).into_owned(),
-                )
-            })
-            .collect();
+        // Per pose once: R, the left Jacobian of the angle-axis, and t.
+        let poses = pose_factors(x, (0..self.num_poses).map(|pose| self.pose_offset(pose)));
         for (k, obs) in self.observations.iter().enumerate() {
             let base = self.pose_offset(obs.pose);
             let (rotation, left_jacobian, translation) = &poses[obs.pose];
