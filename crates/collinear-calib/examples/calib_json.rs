@@ -2,14 +2,15 @@
 //!
 //! ```sh
 //! cargo run --release -p collinear-calib --example calib_json -- psc OBS.json TARGET.json \
-//!     [--sigma PX] [--estimate-target] [--model NAME] [--no-snooping] [--no-analysis]
+//!     [--sigma PX] [--estimate-target] [--model NAME] [--no-snooping] [--alpha A] [--per-point] [--no-analysis]
 //! cargo run --release -p collinear-calib --example calib_json -- diff A.json B.json
 //! ```
 //!
 //! `psc` prints the chosen camera (a `CameraRecord`), wall times of the calibration and of the
-//! analysis, the number of rejected observations and the predicted projection uncertainty.
+//! analysis, the rejected observations (count, and image, id and test value of each) with the critical value, and the predicted projection uncertainty.
 //! `--model` fixes the lens model (one candidate); `--no-snooping` turns data snooping off (to
-//! see what its rejections cost on clean data). `diff` reads two camera records (bare JSON
+//! see what its rejections cost on clean data); `--alpha` sets the snooping level and `--per-point`
+//! makes it a per-observation level instead of the familywise one. `diff` reads two camera records (bare JSON
 //! objects `{"model", "image_size", "parameters"}`) and prints their projection difference
 //! over a 16 x 12 grid, with the rotation between the camera frames fitted. Used by
 //! `bench/calib_vs_peers.py`; independent of the CLI.
@@ -41,6 +42,10 @@ fn psc(args: &[String]) -> Result<serde_json::Value, Box<dyn std::error::Error>>
         options.sigma_px = Some(s.parse()?);
     }
     options.snooping = !args.iter().any(|a| a == "--no-snooping");
+    if let Some(a) = flag_value(args, "--alpha") {
+        options.alpha = a.parse()?;
+    }
+    options.familywise = !args.iter().any(|a| a == "--per-point");
     if let Some(m) = flag_value(args, "--model") {
         options.candidates = vec![LensModel::from_name(m)?];
     }
@@ -51,6 +56,12 @@ fn psc(args: &[String]) -> Result<serde_json::Value, Box<dyn std::error::Error>>
         "camera": CameraRecord::from(&result.calibration.camera),
         "calibrate_s": calibrate_s,
         "rejected": result.rejected.len(),
+        "rejected_points": result
+            .rejected
+            .iter()
+            .map(|r| json!({"image": r.image, "id": r.id, "test_value": r.test_value}))
+            .collect::<Vec<_>>(),
+        "critical_value": result.critical_value,
         "sigma0": result.calibration.sigma0,
     });
     if !args.iter().any(|a| a == "--no-analysis") {
@@ -80,7 +91,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = match (args.first().map(String::as_str), args.len()) {
         (Some("psc"), n) if n >= 3 => psc(&args[1..])?,
         (Some("diff"), 3) => diff(&args[1..])?,
-        _ => return Err("usage: calib_json psc OBS.json TARGET.json [--sigma PX] [--estimate-target] [--model NAME] [--no-snooping] [--no-analysis] | calib_json diff A.json B.json".into()),
+        _ => return Err("usage: calib_json psc OBS.json TARGET.json [--sigma PX] [--estimate-target] [--model NAME] [--no-snooping] [--alpha A] [--per-point] [--no-analysis] | calib_json diff A.json B.json".into()),
     };
     println!("{out}");
     Ok(())

@@ -66,6 +66,11 @@ pub fn projection_difference(
             "fewer than 3 pixels of the grid can be unprojected with the first camera".into(),
         ));
     }
+    // A ray b cannot project (its model folds over, or the point is behind it) would otherwise
+    // surface as an opaque non-finite residual inside the rotation fit: name the cause first.
+    for ray in &rays {
+        b.project(ray)?;
+    }
     let b_from_a = if fit_rotation {
         let problem = RotationFit {
             camera: b,

@@ -23,9 +23,23 @@
 //!    P^-1 - A (A^T P A)^-1 A^T in the normalised system, P = I). Each point is tested with the
 //!    2-dof statistic T_k = r_k^T Qvv_k^-1 r_k / s0^2 ~ chi-square(2), Qvv_k the 2 x 2 diagonal block
 //!    of point k: a gross error of a corner has an arbitrary direction, so both coordinates are
-//!    tested together. chi-square(2) has the closed-form quantile c = -2 ln(alpha) (13.8 for
-//!    alpha = 0.001). s0 = 1 when the a priori sigmas are asserted ([`PscOptions::sigma_px`] set:
-//!    Baarda's test); otherwise s0 is the robust stage's sigma0 (the "tau test" variant, because
+//!    tested together. chi-square(2) has the closed-form quantile c = -2 ln(alpha') at level
+//!    alpha'. By default ([`PscOptions::familywise`]) alpha is the familywise level of the test
+//!    of all n observations, split evenly over them (Bonferroni): alpha' = alpha / n, so a
+//!    capture without gross errors loses a good point with probability at most alpha whatever
+//!    its size (c = 28.3 for alpha = 0.001, n = 1400). A fixed per-point level instead
+//!    (alpha' = alpha, c = 13.8 for 0.001) rejects n alpha good points on average, which are
+//!    the largest residuals of the sample, so removing them biases the solution (simulated
+//!    20-view captures, 0.3 px noise, 1400 points: 1.35 false rejections per capture and 0.279 px
+//!    mean projection difference to the truth over 20 seeds, against none and 0.270 px, the
+//!    value without snooping, familywise). The price is a larger minimal detectable error: at
+//!    power 0.8 and redundancy 0.9, 6.4 sigma for n = 1400 instead of 4.7 sigma, still far
+//!    below a misdetected corner's. A rejected point is not tested again for re-admission: with
+//!    known sigmas its test against the solution without it (predicted residual, cofactor
+//!    I + J_k N^-1 J_k^T) is, to first order, the same T as the test that rejected it, so
+//!    re-admission would only undo rejections made while other errors were still present.
+//!    s0 = 1 when the a priori sigmas are asserted ([`PscOptions::sigma_px`] set: Baarda's test);
+//!    otherwise s0 is the robust stage's sigma0 (the "tau test" variant, because
 //!    a default 1 px says nothing about the real noise). In each image the point with the
 //!    largest T_k > c is removed (one per image and round: a gross error inflates the other
 //!    residuals of its own image through the pose, while across images the coupling is only
@@ -99,8 +113,13 @@ pub struct PscOptions {
     pub tukey_iterations: usize,
     /// Run data snooping; off, no observation is rejected.
     pub snooping: bool,
-    /// Significance level of the per-point snooping test (chi-square, 2 dof).
+    /// Significance level of the snooping test (chi-square, 2 dof): familywise over all the
+    /// observations tested ([`PscOptions::familywise`]) or per observation.
     pub alpha: f64,
+    /// `true`: `alpha` is the probability that a capture without gross errors loses any point,
+    /// each point tested at alpha / n for n observations (Bonferroni; module header).
+    /// `false`: each point is tested at `alpha` (Baarda's classic per-observation level).
+    pub familywise: bool,
     /// Largest fraction of the observations snooping may reject before giving up with
     /// [`CalibError::TooManyOutliers`].
     pub max_rejected_fraction: f64,
@@ -153,6 +172,7 @@ impl Default for PscOptions {
             tukey_iterations: 3,
             snooping: true,
             alpha: 1e-3,
+            familywise: true,
             max_rejected_fraction: 0.2,
             t_critical: 3.0,
             radial_bins: 10,
@@ -285,7 +305,8 @@ pub struct PscCalibration {
     /// A posteriori sigma0 of the robust stage (relative to the a priori sigmas).
     pub robust_stage_sigma0: f64,
     pub snooping_test: SnoopingTest,
-    /// Critical value of T used by snooping, -2 ln(alpha).
+    /// Critical value of T used by snooping, -2 ln(alpha / n) ([`PscOptions::familywise`], n
+    /// observations tested) or -2 ln(alpha).
     pub critical_value: f64,
     /// The cleaning model and its calibration after snooping.
     pub cleaning_model: LensModel,
@@ -329,7 +350,10 @@ pub fn calibrate_psc(
         Some(_) => (SnoopingTest::Baarda, 1.0),
         None => (SnoopingTest::Tau, robust.sigma0),
     };
-    let critical_value = -2.0 * options.alpha.ln();
+    let num_tested = linearise(&base, target, &robust.calibration, &[], 1.0, false)?
+        .keys
+        .len();
+    let critical_value = snooping_critical_value(options, num_tested);
     let (cleaned_set, cleaned, rejected) = if options.snooping {
         snoop(
             &base,
@@ -337,6 +361,7 @@ pub fn calibrate_psc(
             robust.calibration,
             s0,
             critical_value,
+            num_tested,
             options,
         )?
     } else {
@@ -594,6 +619,17 @@ fn reweighted(base: &ObservationSet, lin: &Linearisation, weights: &[f64]) -> Ob
     out
 }
 
+/// The chi-square(2) critical value of the snooping test on `num_tested` observations: the
+/// quantile -2 ln(alpha') at the per-point level alpha' = alpha / n (familywise) or alpha.
+fn snooping_critical_value(options: &PscOptions, num_tested: usize) -> f64 {
+    let per_point = if options.familywise {
+        options.alpha / num_tested.max(1) as f64
+    } else {
+        options.alpha
+    };
+    -2.0 * per_point.ln()
+}
+
 /// Baarda's iterative data snooping (module header), one rejection per image and round.
 fn snoop(
     base: &ObservationSet,
@@ -601,13 +637,11 @@ fn snoop(
     start: Calibration,
     s0: f64,
     critical_value: f64,
+    total: usize,
     options: &PscOptions,
 ) -> Result<(ObservationSet, Calibration, Vec<RejectedObservation>)> {
     let free: Vec<usize> = (0..start.camera.model.num_params()).collect();
     let mut working = base.clone();
-    let total = linearise(&working, target, &start, &[], 1.0, false)?
-        .keys
-        .len();
     let max_rejections = (options.max_rejected_fraction * total as f64).floor() as usize;
     let mut calibration = start;
     let mut rejected: Vec<RejectedObservation> = Vec::new();
@@ -1061,6 +1095,22 @@ mod tests {
         let c: f64 = -2.0 * 1e-3f64.ln();
         assert!((c - 13.8155).abs() < 1e-3);
         assert!(((-c / 2.0).exp() - 1e-3).abs() < 1e-15);
+    }
+
+    #[test]
+    fn familywise_critical_value_splits_alpha_over_the_observations() {
+        let mut options = PscOptions {
+            alpha: 1e-3,
+            ..PscOptions::default()
+        };
+        assert!(options.familywise);
+        let n = 1400;
+        let c = snooping_critical_value(&options, n);
+        // n P(chi2_2 > c) = alpha: the expected number of false rejections among n good points.
+        assert!((n as f64 * (-c / 2.0).exp() - 1e-3).abs() < 1e-15);
+        assert!((c - 28.31).abs() < 0.01, "{c}");
+        options.familywise = false;
+        assert!((snooping_critical_value(&options, n) - 13.8155).abs() < 1e-3);
     }
 
     #[test]

@@ -112,18 +112,18 @@ fn snooping_removes_gross_errors_and_lists_them() {
     let caught = outliers.intersection(&rejected).count();
     let false_rejections = rejected.len() - caught;
     // Gross errors of at least 5 px = 17 sigma are all detectable (minimal detectable error at
-    // alpha = 0.001, power 0.8, redundancy ~0.9: ~5 sigma).
+    // alpha = 0.001 familywise over ~800 points, power 0.8, redundancy ~0.9: 6.3 sigma).
     assert_eq!(
         caught,
         outliers.len(),
         "caught {caught} of {}",
         outliers.len()
     );
-    // alpha = 0.001 per point on ~800 good points: 0.8 false rejections expected; P(X >= 5)
-    // for Poisson(0.8) is 0.0014.
-    let expected_false = psc.num_observations as f64 * 1e-3;
+    // alpha = 0.001 familywise per round, a few rounds: ~0.005 false rejections expected;
+    // P(X >= 2) ~ 1e-5.
+    let expected_false = psc.rejected.iter().map(|r| r.round).max().unwrap_or(1) as f64 * 1e-3;
     assert!(
-        false_rejections <= 4,
+        false_rejections <= 1,
         "{false_rejections} false rejections (expected {expected_false:.1})"
     );
     eprintln!(
@@ -178,6 +178,38 @@ fn snooping_removes_gross_errors_and_lists_them() {
         assert!(err.abs() < 4.0 * chosen.param_sigmas[i], "{name}: {err}");
     }
     print_table(&psc);
+}
+
+/// Clean captures (no gross errors): the familywise level (default) loses no good point, the
+/// per-point level loses n alpha of them on average, as its documentation says.
+#[test]
+fn snooping_on_clean_captures_rejects_at_the_documented_rate() {
+    let truth = camera(brown(3, true, false), K3_TRUTH, P_TRUTH);
+    let per_point = PscOptions {
+        familywise: false,
+        ..PscOptions::default()
+    };
+    let (mut familywise_false, mut per_point_false, mut points) = (0, 0, 0);
+    for seed in 1..=5 {
+        let sim = simulate(truth.clone(), 0.0, 15, 100 + seed);
+        let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
+        familywise_false += psc.rejected.len();
+        let classic = calibrate_psc(&sim.observations, &sim.target, &per_point).unwrap();
+        per_point_false += classic.rejected.len();
+        points += sim.observations.num_observations();
+    }
+    // Familywise: P(any rejection in a capture) <= 0.001 a round, so none in 5 captures
+    // (P(X >= 1) ~ 0.005). Per point: Poisson(n alpha ~ 4), P(X >= 12) ~ 1e-3; P(X = 0) ~ 0.02,
+    // which these seeds (2 rejections) are not, so the check also shows the option takes effect.
+    let expected = points as f64 * 1e-3;
+    eprintln!(
+        "{points} good points: familywise {familywise_false} rejections, per point {per_point_false} (expected {expected:.1})"
+    );
+    assert_eq!(familywise_false, 0);
+    assert!(
+        (1..=12).contains(&per_point_false),
+        "{per_point_false} false rejections per point, expected {expected:.1}"
+    );
 }
 
 fn print_table(psc: &collinear_calib::PscCalibration) {

@@ -353,8 +353,9 @@ fn detect_then_calibrate_opencv_left_images() {
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let opencv: CalibrationResult = read_json(&dir.join("ocv/calibration.json")).unwrap();
-    // The default mode, psc, lists the models it tried and what it rejected, and fits at least
-    // as well per point as the fixed OpenCV model on the points it kept.
+    // The default mode, psc, lists the models it tried and what it rejected. It may choose a
+    // smaller model than opencv5 (here brown-k2-p: 7 parameters instead of 9, k3 insignificant);
+    // dropping insignificant terms may raise the rms only marginally: at most 1%.
     let out = collinear(&[
         "calibrate",
         "--observations",
@@ -374,7 +375,7 @@ fn detect_then_calibrate_opencv_left_images() {
     );
     let psc: CalibrationResult = read_json(&dir.join("psc/calibration.json")).unwrap();
     assert!(
-        psc.rms_px <= result.rms_px,
+        psc.rms_px <= 1.01 * result.rms_px,
         "psc rms {} vs {}",
         psc.rms_px,
         result.rms_px
