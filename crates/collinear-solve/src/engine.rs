@@ -34,7 +34,7 @@ use rayon::prelude::*;
 use crate::error::BlockId;
 use crate::loss::{correction, Loss};
 use crate::problem::Problem;
-use crate::structure::{split_by, Structure};
+use crate::structure::{split_by, RowGroups, Structure};
 
 /// Marquardt scaling bounds (as Ceres: keeps D positive and finite).
 pub(crate) const MIN_DIAG: f64 = 1e-6;
@@ -444,35 +444,140 @@ fn sub_ywt_dyn(blk: &mut [f64], y: &[f64], n1: usize, w: &[f64], n2: usize) {
     }
 }
 
-/// How many incidences ahead the row-major assembly touches the data it will read.
-const AHEAD: usize = 2;
+/// One block row of S being assembled, with its slices of the camera-side vectors.
+struct RowOut<'a> {
+    b: usize,
+    row: &'a mut Vec<f64>,
+    rhs: &'a mut [f64],
+    gc: &'a mut [f64],
+    dg: &'a mut [f64],
+}
 
-/// Reads (and discards) one value per cache line of what the row-major assembly will read for
-/// incidence `inc`: the point's incidence records and W blocks, its Y block and gradient. The
-/// loads are independent of the work in flight, so their misses overlap it; nothing is
-/// computed from them.
-#[inline]
-fn touch(
+/// What the camera-side terms of every row are formed from.
+struct RowInput<'a> {
+    st: &'a Structure,
+    problem: &'a Problem,
+    masks: &'a Masks,
+    evals: &'a [ObsEval],
+    cam_prior: &'a [Vec<(usize, f64, f64)>],
+    lambda: f64,
+}
+
+impl RowInput<'_> {
+    /// Row `out.b` before the Schur terms: U and the cross blocks of observations that see two
+    /// camera blocks, priors, pinned parameters, damping; `gc`, its undamped diagonal, and
+    /// `rhs = -gc`.
+    fn camera_terms(&self, out: &mut RowOut) {
+        let (st, b1) = (self.st, out.b);
+        let (row, rhs, gc, dg) = (&mut *out.row, &mut *out.rhs, &mut *out.gc, &mut *out.dg);
+        row.fill(0.0);
+        gc.fill(0.0);
+        let Some(cb) = st.blocks.get(b1) else { return };
+        let n1 = cb.size;
+        for &o in st.block_obs.get(b1) {
+            let (Some(ev), Some(obs)) = (self.evals.get(o), self.problem.observations.get(o))
+            else {
+                continue;
+            };
+            let j1 = cam_jac(ev, cb.id);
+            add_jtj(&mut row[..n1 * n1], j1, n1, j1, n1);
+            for r in 0..n1 {
+                gc[r] += j1[r] * ev.e[0] + j1[n1 + r] * ev.e[1];
+            }
+            // The other camera block of this observation, if it comes later.
+            let other = match cb.id {
+                BlockId::Pose(_) => st.intr_cb.get(obs.intrinsics),
+                _ => st.pose_cb.get(obs.pose),
+            };
+            if let (Some(Some(b2)), Some(Some(off))) = (other, st.obs_pair_off.get(o)) {
+                if *b2 > b1 {
+                    if let Some(cb2) = st.blocks.get(*b2) {
+                        let n2 = cb2.size;
+                        add_jtj(
+                            &mut row[*off..*off + n1 * n2],
+                            j1,
+                            n1,
+                            cam_jac(ev, cb2.id),
+                            n2,
+                        );
+                    }
+                }
+            }
+        }
+        for &(k, r, wt) in self.cam_prior.get(b1).map(|v| v.as_slice()).unwrap_or(&[]) {
+            row[k * n1 + k] += wt * wt;
+            gc[k] += wt * r;
+        }
+        for k in 0..n1 {
+            if is_pinned(self.masks, cb.id, k) {
+                for c in 0..n1 {
+                    row[k * n1 + c] = 0.0;
+                    row[c * n1 + k] = 0.0;
+                }
+                row[k * n1 + k] = 1.0;
+                gc[k] = 0.0;
+            }
+            dg[k] = row[k * n1 + k];
+            row[k * n1 + k] += self.lambda * dg[k].clamp(MIN_DIAG, MAX_DIAG);
+            rhs[k] = -gc[k];
+        }
+    }
+}
+
+/// The Schur terms `S(b1, b2) -= Y_b1j W_b2j^T` and `rhs_b1 += Y_b1j gp_j` of the rows of
+/// group `g` (`group`, in [`RowGroups::local`] order): the group's points in increasing
+/// order, each point's W and Y read once for all its incidences in the group.
+fn group_schur_terms(
     st: &Structure,
-    w_start: &[usize],
+    rg: &RowGroups,
+    g: usize,
+    group: &mut [RowOut],
     w: &[f64],
     y: &[f64],
     gp: &[Vector3<f64>],
-    inc: &crate::structure::Incidence,
 ) {
-    let j = inc.point;
-    let mut acc = 0.0;
-    if let Some(&first) = st.point_inc.get(j).first() {
-        acc += st.incidences.get(first).map_or(0, |r| r.block) as f64;
-    }
-    if let (Some(&a), Some(&b)) = (w_start.get(j), w_start.get(j + 1)) {
-        for k in (a..b).step_by(8) {
-            acc += w.get(k).copied().unwrap_or(0.0);
+    for &j in rg.points.get(g) {
+        let Some(gv) = gp.get(j) else { continue };
+        let incs = st.point_inc.get(j);
+        for &i1 in incs {
+            let Some(a) = st.incidences.get(i1) else {
+                continue;
+            };
+            if rg.owner.get(a.block) != Some(&g) {
+                continue;
+            }
+            let (Some(out), Some(cb1), Some(&p0), Some(&p1)) = (
+                rg.local.get(a.block).and_then(|&l| group.get_mut(l)),
+                st.blocks.get(a.block),
+                rg.pair_start.get(i1),
+                rg.pair_start.get(i1 + 1),
+            ) else {
+                continue;
+            };
+            let n1 = cb1.size;
+            let y1 = &y[a.w_off..a.w_off + 3 * n1];
+            let mut offs = rg.pair_off.get(p0..p1).unwrap_or(&[]).iter();
+            for &i2 in incs {
+                let Some(b) = st.incidences.get(i2) else {
+                    continue;
+                };
+                if b.block < a.block {
+                    continue;
+                }
+                let (Some(&off), Some(cb2)) = (offs.next(), st.blocks.get(b.block)) else {
+                    break;
+                };
+                let (off, n2) = (off as usize, cb2.size);
+                let w2 = &w[b.w_off..b.w_off + 3 * n2];
+                if let Some(blk) = out.row.get_mut(off..off + n1 * n2) {
+                    sub_ywt(blk, y1, n1, w2, n2);
+                }
+            }
+            for (r, v) in out.rhs.iter_mut().enumerate().take(n1) {
+                *v += y1[3 * r] * gv[0] + y1[3 * r + 1] * gv[1] + y1[3 * r + 2] * gv[2];
+            }
         }
     }
-    acc += y.get(inc.w_off).copied().unwrap_or(0.0);
-    acc += gp.get(j).map_or(0.0, |g| g[0]);
-    std::hint::black_box(acc);
 }
 
 /// The Jacobian of observation `ev` with respect to camera block `id` (2 x n row-major).
@@ -707,132 +812,76 @@ impl Schur {
                 });
         }
         let (part, part_rhs) = (&self.part, &self.part_rhs);
-        let nb = st.blocks.len();
         // 2. Camera block rows: U, damping, minus the Schur terms.
+        let input = RowInput {
+            st,
+            problem,
+            masks,
+            evals,
+            cam_prior: &cam_prior,
+            lambda,
+        };
         let rhs_chunks = split_by(&mut self.rhs, &self.c_start);
         let gc_chunks = split_by(&mut self.gc, &self.c_start);
         let dg_chunks = split_by(&mut self.diag_c, &self.c_start);
-        self.rows
-            .par_iter_mut()
+        let outs = self
+            .rows
+            .iter_mut()
             .zip(rhs_chunks)
             .zip(gc_chunks)
             .zip(dg_chunks)
             .enumerate()
-            .for_each_init(
-                || vec![usize::MAX; nb],
-                |pos, (b1, (((row, rhs), gc), dg))| {
-                    row.fill(0.0);
-                    gc.fill(0.0);
-                    let Some(cb) = st.blocks.get(b1) else { return };
-                    let n1 = cb.size;
-                    for &o in st.block_obs.get(b1) {
-                        let (Some(ev), Some(obs)) = (evals.get(o), problem.observations.get(o))
-                        else {
-                            continue;
-                        };
-                        let j1 = cam_jac(ev, cb.id);
-                        add_jtj(&mut row[..n1 * n1], j1, n1, j1, n1);
-                        for r in 0..n1 {
-                            gc[r] += j1[r] * ev.e[0] + j1[n1 + r] * ev.e[1];
-                        }
-                        // The other camera block of this observation, if it comes later.
-                        let other = match cb.id {
-                            BlockId::Pose(_) => st.intr_cb.get(obs.intrinsics),
-                            _ => st.pose_cb.get(obs.pose),
-                        };
-                        if let (Some(Some(b2)), Some(Some(off))) = (other, st.obs_pair_off.get(o)) {
-                            if *b2 > b1 {
-                                if let Some(cb2) = st.blocks.get(*b2) {
-                                    let n2 = cb2.size;
-                                    add_jtj(
-                                        &mut row[*off..*off + n1 * n2],
-                                        j1,
-                                        n1,
-                                        cam_jac(ev, cb2.id),
-                                        n2,
-                                    );
-                                }
-                            }
-                        }
-                    }
-                    for &(k, r, wt) in cam_prior.get(b1).map(|v| v.as_slice()).unwrap_or(&[]) {
-                        row[k * n1 + k] += wt * wt;
-                        gc[k] += wt * r;
-                    }
-                    for k in 0..n1 {
-                        if is_pinned(masks, cb.id, k) {
-                            for c in 0..n1 {
-                                row[k * n1 + c] = 0.0;
-                                row[c * n1 + k] = 0.0;
-                            }
-                            row[k * n1 + k] = 1.0;
-                            gc[k] = 0.0;
-                        }
-                        dg[k] = row[k * n1 + k];
-                        row[k * n1 + k] += lambda * dg[k].clamp(MIN_DIAG, MAX_DIAG);
-                        rhs[k] = -gc[k];
-                    }
-                    if let Some(pm) = &st.point_major {
-                        let (s0, s1) = (pm.row_start[b1], pm.row_start[b1 + 1]);
-                        for c in 0..pm.chunks {
-                            let p = &part[c * s_len + s0..c * s_len + s1];
-                            for (v, x) in row.iter_mut().zip(p) {
-                                *v += x;
-                            }
-                            let pr = &part_rhs[c * ncp + cb.offset..c * ncp + cb.offset + n1];
-                            for (v, x) in rhs.iter_mut().zip(pr) {
-                                *v += x;
-                            }
-                        }
+            .map(|(b, (((row, rhs), gc), dg))| RowOut {
+                b,
+                row,
+                rhs,
+                gc,
+                dg,
+            });
+        if let Some(pm) = &st.point_major {
+            outs.collect::<Vec<_>>()
+                .into_par_iter()
+                .for_each(|mut out| {
+                    input.camera_terms(&mut out);
+                    let (Some(cb), Some(&s0), Some(&s1)) = (
+                        st.blocks.get(out.b),
+                        pm.row_start.get(out.b),
+                        pm.row_start.get(out.b + 1),
+                    ) else {
                         return;
-                    }
-                    // Row-major Schur terms `S(b1, b2) -= Y_i1 W_i2^T`: for each incidence of
-                    // b1 (in point order), the incidences of the same point with b2 >= b1; `pos`
-                    // maps b2 to its block's offset in this row.
-                    for rb in st.rows.get(b1).map(|r| r.as_slice()).unwrap_or(&[]) {
-                        if let Some(p) = pos.get_mut(rb.b2) {
-                            *p = rb.off;
+                    };
+                    for c in 0..pm.chunks {
+                        let p = &part[c * s_len + s0..c * s_len + s1];
+                        for (v, x) in out.row.iter_mut().zip(p) {
+                            *v += x;
+                        }
+                        let pr = &part_rhs[c * ncp + cb.offset..c * ncp + cb.offset + cb.size];
+                        for (v, x) in out.rhs.iter_mut().zip(pr) {
+                            *v += x;
                         }
                     }
-                    // The incidences of b1, copied in block order so that this loop reads
-                    // them sequentially; the data of the incidence AHEAD places on is touched
-                    // early so that its cache misses overlap the work on this one.
-                    let recs = st
-                        .block_inc_rec
-                        .get(b1)
-                        .map(|r| r.as_slice())
-                        .unwrap_or(&[]);
-                    for (k, inc1) in recs.iter().enumerate() {
-                        if let Some(next) = recs.get(k + AHEAD) {
-                            touch(st, &self.w_start, w, y, gp, next);
-                        }
-                        let y1 = &y[inc1.w_off..inc1.w_off + 3 * n1];
-                        for &i2 in st.point_inc.get(inc1.point) {
-                            let Some(inc2) = st.incidences.get(i2) else {
-                                continue;
-                            };
-                            if inc2.block < b1 {
-                                continue;
-                            }
-                            let (Some(&off), Some(cb2)) =
-                                (pos.get(inc2.block), st.blocks.get(inc2.block))
-                            else {
-                                continue;
-                            };
-                            let n2 = cb2.size;
-                            let w2 = &w[inc2.w_off..inc2.w_off + 3 * n2];
-                            sub_ywt(&mut row[off..off + n1 * n2], y1, n1, w2, n2);
-                        }
-                        let Some(g) = gp.get(inc1.point) else {
-                            continue;
-                        };
-                        for r in 0..n1 {
-                            rhs[r] +=
-                                y1[3 * r] * g[0] + y1[3 * r + 1] * g[1] + y1[3 * r + 2] * g[2];
-                        }
+                });
+        } else if let Some(rg) = &st.row_groups {
+            let mut groups: Vec<Vec<RowOut>> = rg
+                .group_len
+                .iter()
+                .map(|&n| Vec::with_capacity(n))
+                .collect();
+            for out in outs {
+                if let Some(group) = rg.owner.get(out.b).and_then(|&g| groups.get_mut(g)) {
+                    group.push(out);
+                }
+            }
+            groups
+                .into_par_iter()
+                .enumerate()
+                .for_each(|(g, mut group)| {
+                    for out in &mut group {
+                        input.camera_terms(out);
                     }
-                },
-            );
+                    group_schur_terms(st, rg, g, &mut group, w, y, gp);
+                });
+        }
         true
     }
 

@@ -92,6 +92,6 @@ pub use summary::{correlation, Chi2Test, Covariance, IterationLog, Summary, Term
 #[doc(hidden)]
 pub mod testing {
     //! Hooks for the crate's own tests: the linearization, one reduced-system step with a
-    //! chosen solver, and a solve with the row-major Schur assembly forced.
+    //! chosen solver, and a solve with the row-group Schur assembly (large systems) forced.
     pub use crate::solver::{debug_linearization, debug_step, solve_row_major};
 }

@@ -50,14 +50,14 @@ pub fn solve(problem: &mut Problem, options: &SolverOptions) -> Result<Summary> 
     solve_with_assembly(problem, options, true)
 }
 
-/// [`solve`] with the row-major Schur assembly forced (the path of large reduced systems).
+/// [`solve`] with the row-group Schur assembly forced (the path of large reduced systems).
 /// For tests.
 pub fn solve_row_major(problem: &mut Problem, options: &SolverOptions) -> Result<Summary> {
     solve_with_assembly(problem, options, false)
 }
 
 /// Validates, then solves in a pool of `options.threads` workers; `allow_point_major` lets
-/// small reduced systems use the point-major Schur assembly.
+/// small reduced systems use the chunked point-major Schur assembly (else row groups).
 fn solve_with_assembly(
     problem: &mut Problem,
     options: &SolverOptions,

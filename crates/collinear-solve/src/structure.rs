@@ -11,13 +11,23 @@
 //! and the reduced camera matrix `S = U - W V^-1 W^T` has a nonzero block `(b1, b2)` when the
 //! two camera blocks share an observation or a point. `W` is stored per incidence
 //! (camera block b, point j) as an `n_b x 3` block; `S` is stored per block row `b1` as the
-//! blocks `(b1, b2)`, `b2 >= b1`, diagonal first, each row-major. Building every row from the
-//! incidences of its own block only makes the assembly lock-free and its summation order
-//! independent of the thread count. When S is small ([`PointMajor`]), the Schur terms are
-//! summed point-major instead: the points are split into a fixed number of ranges (chosen
-//! from the problem size only), each range sums into its own copy of S, and the copies are
-//! added in range order, so that each point's W and Y are read once per iteration and the
-//! result still does not depend on the thread count.
+//! blocks `(b1, b2)`, `b2 >= b1`, diagonal first, each row-major.
+//!
+//! Two assemblies of the Schur terms, both point-major (each point's W and Y are read while
+//! they are in cache, not once per incidence from a store far larger than the cache) and both
+//! with a summation order that does not depend on the thread count:
+//!
+//! - small S ([`PointMajor`]): the points are split into a fixed number of ranges (chosen
+//!   from the problem size only), each range sums into its own copy of S, and the copies are
+//!   added in range order;
+//! - large S ([`RowGroups`]): the block rows are split into groups of cameras that see the
+//!   same points (one task per group owns its rows, so no copies and no locks); each group
+//!   sweeps the points that touch it in increasing order and adds the terms of its own rows.
+//!   Every entry of S then receives its terms in increasing point order, whatever the number
+//!   of groups, so the grouping may follow the thread count and the result is bit for bit
+//!   the same.
+
+use rayon::prelude::*;
 
 use crate::error::BlockId;
 
@@ -95,9 +105,6 @@ pub(crate) struct Structure {
     pub obs_inc: Vec<[Option<usize>; 2]>,
     /// Observations touching each camera block.
     pub block_obs: Csr<usize>,
-    /// Incidences of each camera block, copied in point order (sequential reads in the
-    /// row-major assembly).
-    pub block_inc_rec: Vec<Vec<Incidence>>,
     /// Blocks of each row of S, diagonal first then increasing b2.
     pub rows: Vec<Vec<RowBlock>>,
     pub row_len: Vec<usize>,
@@ -106,6 +113,27 @@ pub(crate) struct Structure {
     /// Point-major assembly of the Schur terms (small S): the points are split into
     /// `chunks` fixed ranges, each summing its terms into its own copy of S.
     pub point_major: Option<PointMajor>,
+    /// Row-group assembly (large S): present exactly when `point_major` is not.
+    pub row_groups: Option<RowGroups>,
+}
+
+/// Layout of the row-group Schur assembly of large reduced systems; see the module doc.
+#[derive(Clone, Debug)]
+pub(crate) struct RowGroups {
+    /// Group of each camera block: the task that sums its row of S.
+    pub owner: Vec<usize>,
+    /// Position of each camera block among the blocks of its group (increasing block order).
+    pub local: Vec<usize>,
+    /// Number of blocks in each group.
+    pub group_len: Vec<usize>,
+    /// Free points with an incidence in each group, increasing.
+    pub points: Csr<usize>,
+    /// Per incidence `i1` (length incidences + 1): where its pair offsets start in `pair_off`.
+    pub pair_start: Vec<usize>,
+    /// For each incidence `i1` and each incidence `i2` of the same point whose block `b2` is
+    /// not below the block `b1` of `i1`, in [`Structure::point_inc`] order: the offset of
+    /// block `(b1, b2)` in row `b1` of S (a row of S never nears 2^32 entries).
+    pub pair_off: Vec<u32>,
 }
 
 /// Layout of the point-major Schur assembly; see [`Structure::point_major`].
@@ -127,6 +155,9 @@ const POINT_MAJOR_MAX_CHUNKS: usize = 32;
 const POINT_MAJOR_MIN_CHUNKS: usize = 4;
 /// ... and at most this many camera blocks squared (the pair table).
 const POINT_MAJOR_MAX_PAIRS: usize = 1 << 20;
+/// Row groups per worker thread (load balance against re-reading the points a group shares
+/// with its neighbours; the result does not depend on it).
+const GROUPS_PER_THREAD: usize = 4;
 
 pub(crate) struct ObsRef {
     pub intrinsics: usize,
@@ -145,7 +176,7 @@ fn row_offset(row: &[RowBlock], b2: usize) -> Option<usize> {
 impl Structure {
     /// `intr_sizes[i]`: parameters of intrinsics block i in the reduced system;
     /// `intr_free[i]`, `pose_free[i]`, `point_free[i]`: whether the block has a free parameter.
-    /// `allow_point_major`: false forces the row-major Schur assembly (tests).
+    /// `allow_point_major`: false forces the row-group Schur assembly (tests).
     pub fn new(
         intr_sizes: &[usize],
         intr_free: &[bool],
@@ -242,47 +273,82 @@ impl Structure {
         for (i, inc) in incidences.iter().enumerate() {
             block_inc_l[inc.block].push(i);
         }
-        // Row patterns of S: row b1 holds b2 >= b1 when an observation or a point links them.
-        // One pass per row with a marker array (no global set of pairs).
-        let mut mark = vec![usize::MAX; nb];
-        let mut rows = Vec::with_capacity(nb);
-        let mut row_len = Vec::with_capacity(nb);
         let block_obs = Csr::from_lists(block_obs_l);
         let block_inc = Csr::from_lists(block_inc_l);
         let point_inc = Csr::from_lists(point_inc_l);
-        for b1 in 0..nb {
-            let mut cols = vec![b1];
-            mark[b1] = b1;
-            for &k in block_obs.get(b1) {
-                if let Some(o) = obs.get(k) {
-                    for b2 in cb_of(o).into_iter().flatten() {
-                        if b2 > b1 && mark[b2] != b1 {
-                            mark[b2] = b1;
-                            cols.push(b2);
+        let pair_start = pair_starts(&incidences, &point_inc);
+        // Row patterns of S: row b1 holds b2 >= b1 when an observation or a point links them.
+        // One pass per row with a marker array (no global set of pairs); the pair offsets of
+        // the row's incidences are taken right after, while their points are in cache.
+        let patterns: Vec<RowPattern> = (0..nb)
+            .into_par_iter()
+            .map_init(
+                || (vec![usize::MAX; nb], vec![0; nb]),
+                |(mark, pos), b1| {
+                    let mut cols = vec![b1];
+                    mark[b1] = b1;
+                    for &k in block_obs.get(b1) {
+                        if let Some(o) = obs.get(k) {
+                            for b2 in cb_of(o).into_iter().flatten() {
+                                if b2 > b1 && mark[b2] != b1 {
+                                    mark[b2] = b1;
+                                    cols.push(b2);
+                                }
+                            }
                         }
                     }
-                }
-            }
+                    for &i1 in block_inc.get(b1) {
+                        for &i2 in point_inc.get(incidences[i1].point) {
+                            let b2 = incidences[i2].block;
+                            if b2 > b1 && mark[b2] != b1 {
+                                mark[b2] = b1;
+                                cols.push(b2);
+                            }
+                        }
+                    }
+                    cols.sort_unstable();
+                    let n1 = blocks[b1].size;
+                    let mut off = 0;
+                    let mut row = Vec::with_capacity(cols.len());
+                    for b2 in cols {
+                        row.push(RowBlock { b2, off });
+                        pos[b2] = off;
+                        off += n1 * blocks[b2].size;
+                    }
+                    let mut work = off;
+                    let mut pairs = Vec::new();
+                    for &i1 in block_inc.get(b1) {
+                        for &i2 in point_inc.get(incidences[i1].point) {
+                            let b2 = incidences[i2].block;
+                            if b2 >= b1 {
+                                pairs.push(u32::try_from(pos[b2]).unwrap_or(u32::MAX));
+                                work += n1 * blocks[b2].size;
+                            }
+                        }
+                    }
+                    RowPattern {
+                        row,
+                        len: off,
+                        pairs,
+                        work,
+                    }
+                },
+            )
+            .collect();
+        let mut pair_off = vec![0; pair_start.last().copied().unwrap_or(0)];
+        for (b1, pat) in patterns.iter().enumerate() {
+            let mut src = pat.pairs.iter();
             for &i1 in block_inc.get(b1) {
-                for &i2 in point_inc.get(incidences[i1].point) {
-                    let b2 = incidences[i2].block;
-                    if b2 > b1 && mark[b2] != b1 {
-                        mark[b2] = b1;
-                        cols.push(b2);
+                if let (Some(&p0), Some(&p1)) = (pair_start.get(i1), pair_start.get(i1 + 1)) {
+                    for (d, &x) in pair_off[p0..p1].iter_mut().zip(&mut src) {
+                        *d = x;
                     }
                 }
             }
-            cols.sort_unstable();
-            let n1 = blocks[b1].size;
-            let mut off = 0;
-            let mut row = Vec::with_capacity(cols.len());
-            for b2 in cols {
-                row.push(RowBlock { b2, off });
-                off += n1 * blocks[b2].size;
-            }
-            rows.push(row);
-            row_len.push(off);
         }
+        let work: Vec<usize> = patterns.iter().map(|p| p.work).collect();
+        let row_len: Vec<usize> = patterns.iter().map(|p| p.len).collect();
+        let rows: Vec<Vec<RowBlock>> = patterns.into_iter().map(|p| p.row).collect();
         let obs_pair_off = obs
             .iter()
             .map(|o| match cb_of(o) {
@@ -314,17 +380,30 @@ impl Structure {
                 pair_off,
             }
         });
-        let block_inc_rec = (0..nb)
-            .map(|b| {
-                block_inc
-                    .get(b)
-                    .iter()
-                    .filter_map(|&i| incidences.get(i).copied())
-                    .collect()
-            })
-            .collect();
+        let row_groups = point_major.is_none().then(|| {
+            let anchors: Vec<usize> = blocks
+                .iter()
+                .enumerate()
+                .map(|(b, cb)| match cb.id {
+                    BlockId::Pose(i) => i,
+                    _ => block_obs
+                        .get(b)
+                        .first()
+                        .and_then(|&k| obs.get(k))
+                        .map_or(0, |o| o.pose),
+                })
+                .collect();
+            row_groups(
+                &incidences,
+                &point_inc,
+                pair_start,
+                pair_off,
+                &work,
+                &anchors,
+            )
+        });
         Structure {
-            block_inc_rec,
+            row_groups,
             blocks,
             num_cam_params,
             pose_cb,
@@ -343,6 +422,82 @@ impl Structure {
             point_major,
         }
     }
+}
+
+/// The row groups: blocks ordered by anchor (a pose index: the pose itself, or the pose of an
+/// intrinsics block's first observation, so that a camera's intrinsics join its pose), cut
+/// into contiguous groups of about equal work (multiply-adds of the Schur terms of their rows).
+fn row_groups(
+    incidences: &[Incidence],
+    point_inc: &Csr<usize>,
+    pair_start: Vec<usize>,
+    pair_off: Vec<u32>,
+    work: &[usize],
+    anchors: &[usize],
+) -> RowGroups {
+    let nb = work.len();
+    let block_of = |i: usize| incidences.get(i).map_or(usize::MAX, |inc| inc.block);
+    let groups = (GROUPS_PER_THREAD * rayon::current_num_threads()).clamp(1, nb.max(1));
+    let mut order: Vec<usize> = (0..nb).collect();
+    order.sort_by_key(|&b| (anchors.get(b).copied().unwrap_or(0), b));
+    let total: usize = work.iter().sum();
+    let mut owner = vec![0; nb];
+    let mut done = 0;
+    for &b in &order {
+        // The group whose share of the total work this block's first multiply-add falls in.
+        owner[b] = (done * groups / total.max(1)).min(groups - 1);
+        done += work.get(b).copied().unwrap_or(0);
+    }
+    let mut group_len = vec![0; groups];
+    let mut local = vec![0; nb];
+    for b in 0..nb {
+        local[b] = group_len[owner[b]];
+        group_len[owner[b]] += 1;
+    }
+    let mut lists: Vec<Vec<usize>> = vec![Vec::new(); groups];
+    for j in 0..point_inc.start.len().saturating_sub(1) {
+        for &i in point_inc.get(j) {
+            if let Some(list) = owner.get(block_of(i)).and_then(|&g| lists.get_mut(g)) {
+                if list.last() != Some(&j) {
+                    list.push(j);
+                }
+            }
+        }
+    }
+    RowGroups {
+        owner,
+        local,
+        group_len,
+        points: Csr::from_lists(lists),
+        pair_start,
+        pair_off,
+    }
+}
+
+/// Per incidence `i1` (and one past the last): where its pair offsets start, in incidence
+/// order; see [`RowGroups::pair_off`].
+fn pair_starts(incidences: &[Incidence], point_inc: &Csr<usize>) -> Vec<usize> {
+    let mut start = Vec::with_capacity(incidences.len() + 1);
+    let mut total = 0;
+    start.push(0);
+    for inc in incidences {
+        total += point_inc
+            .get(inc.point)
+            .iter()
+            .filter(|&&i2| incidences.get(i2).is_some_and(|b| b.block >= inc.block))
+            .count();
+        start.push(total);
+    }
+    start
+}
+
+/// One row of S as found by the pattern pass, with the pair offsets of its incidences (in
+/// [`Structure::point_inc`] order per incidence, incidences in block order) and its work.
+struct RowPattern {
+    row: Vec<RowBlock>,
+    len: usize,
+    pairs: Vec<u32>,
+    work: usize,
 }
 
 /// Splits `data` into consecutive mutable chunks whose boundaries are `start` (as in [`Csr`]),

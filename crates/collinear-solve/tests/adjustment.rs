@@ -460,7 +460,7 @@ fn thread_count_does_not_change_the_result() {
     }
 }
 
-/// The row-major Schur assembly (used when S is too large for point-major copies) gives the
+/// The row-group Schur assembly (used when S is too large for point-major copies) gives the
 /// same solution as the point-major one, with fixed intrinsics compacted out and a robust loss.
 #[test]
 fn row_major_assembly_matches_point_major() {
@@ -505,6 +505,44 @@ fn row_major_assembly_matches_point_major() {
     // Pinned intrinsics stay exactly where they were.
     assert_eq!(runs[0].1[1], s.start.intrinsics[0].camera.params[1]);
     assert_eq!(runs[0].1[2], s.start.intrinsics[0].camera.params[2]);
+}
+
+/// The row-group Schur assembly of large reduced systems splits the rows into a number of
+/// groups that follows the thread count (4, 8 and 12 of the 13 camera blocks here, one of
+/// them the shared intrinsics that every point touches); every entry of S still receives its
+/// terms in point order, so the solution is the same bit for bit.
+#[test]
+fn row_group_assembly_does_not_depend_on_the_thread_count() {
+    let s = scene(12, 60, 0.5, 13);
+    let mut runs = Vec::new();
+    for threads in [1, 2, 3] {
+        let mut p = s.start.clone();
+        minimal_datum(&mut p);
+        let o = SolverOptions {
+            threads,
+            linear_solver: LinearSolverKind::SparseSchur,
+            ..Default::default()
+        };
+        let summary = collinear_solve::testing::solve_row_major(&mut p, &o).unwrap();
+        assert!(summary.termination.converged(), "{}", summary.full_report());
+        let poses: Vec<_> = p.poses.iter().map(|b| b.cam_from_world).collect();
+        runs.push((
+            summary.final_cost,
+            p.intrinsics[0].camera.params.clone(),
+            poses,
+        ));
+    }
+    for r in &runs[1..] {
+        assert_eq!(
+            r.0.to_bits(),
+            runs[0].0.to_bits(),
+            "{} vs {}",
+            r.0,
+            runs[0].0
+        );
+        assert_eq!(r.1, runs[0].1);
+        assert_eq!(r.2, runs[0].2);
+    }
 }
 
 /// All three linear solvers converge to the same solution.
