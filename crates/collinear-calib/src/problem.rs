@@ -7,7 +7,7 @@ use collinear_camera::Camera;
 use collinear_geom::rotation::{rotation_with_left_jacobian, skew};
 use collinear_geom::transform::Rigid3;
 use collinear_geom::LeastSquaresProblem;
-use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, Vector2, Vector3};
 
 /// One observation resolved against the target: which posed image, where the point is on the
 /// target, where it was measured, and its weight.
@@ -105,52 +105,108 @@ impl LeastSquaresProblem for CalibrationProblem<'_> {
         let mut d_px_d_params = Vec::with_capacity(2 * camera.params.len());
         // Per pose once: R, the left Jacobian of the angle-axis, and t.
         let poses = pose_factors(x, (0..self.num_poses).map(|pose| self.pose_offset(pose)));
+        let columns = IntrinsicColumns {
+            free: &self.free_intrinsics,
+            fx_from_fy: self.fx_from_fy,
+        };
         for (k, obs) in self.observations.iter().enumerate() {
-            let base = self.pose_offset(obs.pose);
-            let (rotation, left_jacobian, translation) = &poses[obs.pose];
-            // The numbers of `rotate_point_with_jacobians`, without redoing R per point.
-            let rotated = rotation * obs.p_in_target;
-            let p_in_cam = rotated + translation;
-            let row = 2 * k;
-            let projection = match jacobian {
-                Some(_) => camera
-                    .project_with_jacobians_into(&p_in_cam, &mut d_px_d_params)
-                    .map(|(px, d_px_d_point)| (px, Some(d_px_d_point))),
-                None => camera.project(&p_in_cam).map(|px| (px, None)),
+            let rows = ObservationRows {
+                row: 2 * k,
+                pose_column: self.pose_offset(obs.pose),
+                observed: &obs.px,
+                sigma_px: obs.sigma_px,
             };
-            let Ok((px, d_px_d_point)) = projection else {
-                // A step that moves a point behind the camera is a bad step: a NaN cost makes
-                // the minimiser reject it and shorten the step.
-                residuals[row] = f64::NAN;
-                residuals[row + 1] = f64::NAN;
-                continue;
-            };
-            let weight = 1.0 / obs.sigma_px;
-            residuals[row] = (px.x - obs.px.x) * weight;
-            residuals[row + 1] = (px.y - obs.px.y) * weight;
-            let (Some(j), Some(d_px_d_point)) = (jacobian.as_deref_mut(), d_px_d_point) else {
-                continue;
-            };
-            // Column-major 2 x num_params: entry (row, param) at 2 * param + row.
-            let d = |r: usize, index: usize| d_px_d_params[2 * index + r];
-            for (slot, &index) in self.free_intrinsics.iter().enumerate() {
-                let (mut du, mut dv) = (d(0, index), d(1, index));
-                // Chain rule through the tie fx = a * fy: d/dfy gains a * d/dfx.
-                if let (Some(aspect), 1) = (self.fx_from_fy, index) {
-                    du += aspect * d(0, 0);
-                    dv += aspect * d(1, 0);
-                }
-                j[(row, slot)] = du * weight;
-                j[(row + 1, slot)] = dv * weight;
-            }
-            let d_rotated_d_aa = -skew(&rotated) * left_jacobian;
-            let d_px_d_aa = d_px_d_point * d_rotated_d_aa * weight;
-            let d_px_d_t = d_px_d_point * weight;
-            j.fixed_view_mut::<2, 3>(row, base).copy_from(&d_px_d_aa);
-            j.fixed_view_mut::<2, 3>(row, base + 3).copy_from(&d_px_d_t);
+            write_reprojection(
+                &camera,
+                &poses[obs.pose],
+                &obs.p_in_target,
+                &rows,
+                &columns,
+                residuals,
+                jacobian.as_deref_mut(),
+                &mut d_px_d_params,
+            );
         }
         Ok(())
     }
+}
+
+/// The free intrinsics' Jacobian columns of a calibration problem: `free[slot]` is the model
+/// parameter of column `slot`; with `fx_from_fy`, fx is tied to fy (fx = a * fy).
+pub(crate) struct IntrinsicColumns<'a> {
+    pub free: &'a [usize],
+    pub fx_from_fy: Option<f64>,
+}
+
+/// Where one observation goes in the residual vector and the Jacobian.
+pub(crate) struct ObservationRows<'a> {
+    /// First of its two rows.
+    pub row: usize,
+    /// First of its pose's six columns (angle-axis, then translation).
+    pub pose_column: usize,
+    pub observed: &'a Vector2<f64>,
+    pub sigma_px: f64,
+}
+
+/// Writes one observation's weighted residual (projected - observed) / sigma and, when asked,
+/// its intrinsics and pose Jacobian entries; `pose` is [`pose_factors`]'s (R, left Jacobian, t).
+/// Returns the weighted d px / d p_in_cam times R (d px / d p_in_target), for problems with
+/// further columns for the target point; `None` without a Jacobian or when the projection failed
+/// (then the residuals are NaN: a step that moves a point behind the camera is a bad step, and a
+/// NaN cost makes the minimiser reject it and shorten the step).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn write_reprojection(
+    camera: &Camera,
+    pose: &(Matrix3<f64>, Matrix3<f64>, Vector3<f64>),
+    p_in_target: &Vector3<f64>,
+    rows: &ObservationRows,
+    columns: &IntrinsicColumns,
+    residuals: &mut DVector<f64>,
+    jacobian: Option<&mut DMatrix<f64>>,
+    d_px_d_params: &mut Vec<f64>,
+) -> Option<Matrix2x3<f64>> {
+    let (rotation, left_jacobian, translation) = pose;
+    let row = rows.row;
+    // The numbers of `rotate_point_with_jacobians`, without redoing R per point.
+    let rotated = rotation * p_in_target;
+    let p_in_cam = rotated + translation;
+    let projection = match jacobian {
+        Some(_) => camera
+            .project_with_jacobians_into(&p_in_cam, d_px_d_params)
+            .map(|(px, d_px_d_point)| (px, Some(d_px_d_point))),
+        None => camera.project(&p_in_cam).map(|px| (px, None)),
+    };
+    let Ok((px, d_px_d_point)) = projection else {
+        residuals[row] = f64::NAN;
+        residuals[row + 1] = f64::NAN;
+        return None;
+    };
+    let weight = 1.0 / rows.sigma_px;
+    residuals[row] = (px.x - rows.observed.x) * weight;
+    residuals[row + 1] = (px.y - rows.observed.y) * weight;
+    let (Some(j), Some(d_px_d_point)) = (jacobian, d_px_d_point) else {
+        return None;
+    };
+    // Column-major 2 x num_params: entry (row, param) at 2 * param + row.
+    let d = |r: usize, index: usize| d_px_d_params[2 * index + r];
+    for (slot, &index) in columns.free.iter().enumerate() {
+        let (mut du, mut dv) = (d(0, index), d(1, index));
+        // Chain rule through the tie fx = a * fy: d/dfy gains a * d/dfx.
+        if let (Some(aspect), 1) = (columns.fx_from_fy, index) {
+            du += aspect * d(0, 0);
+            dv += aspect * d(1, 0);
+        }
+        j[(row, slot)] = du * weight;
+        j[(row + 1, slot)] = dv * weight;
+    }
+    let d_rotated_d_aa = -skew(&rotated) * left_jacobian;
+    let d_px_d_aa = d_px_d_point * d_rotated_d_aa * weight;
+    let d_px_d_t = d_px_d_point * weight;
+    j.fixed_view_mut::<2, 3>(row, rows.pose_column)
+        .copy_from(&d_px_d_aa);
+    j.fixed_view_mut::<2, 3>(row, rows.pose_column + 3)
+        .copy_from(&d_px_d_t);
+    Some(d_px_d_point * rotation * weight)
 }
 
 /// R, the left Jacobian of the angle-axis, and t of every pose, from the angle-axis and

@@ -379,29 +379,36 @@ fn residual_stats(
             entry.1 += (px - obs.px).norm_squared();
         }
     }
+    rms_from_sums(observations, &sums)
+}
+
+/// The overall and per-image RMS from per-image (count, sum of squared residual lengths), in
+/// observation-set image order; 0 where an image has no residual.
+pub(crate) fn rms_from_sums(
+    observations: &ObservationSet,
+    sums: &[(usize, f64)],
+) -> (f64, Vec<ImageResidualStats>) {
+    let rms = |count: usize, sum: f64| {
+        if count > 0 {
+            (sum / count as f64).sqrt()
+        } else {
+            0.0
+        }
+    };
     let per_image = observations
         .images
         .iter()
-        .zip(&sums)
+        .zip(sums)
         .map(|(image, &(count, sum))| ImageResidualStats {
             name: image.name.clone(),
             num_points: count,
-            rms_px: if count > 0 {
-                (sum / count as f64).sqrt()
-            } else {
-                0.0
-            },
+            rms_px: rms(count, sum),
         })
         .collect();
     let (count, sum) = sums
         .iter()
         .fold((0, 0.0), |acc, s| (acc.0 + s.0, acc.1 + s.1));
-    let rms = if count > 0 {
-        (sum / count as f64).sqrt()
-    } else {
-        0.0
-    };
-    (rms, per_image)
+    (rms(count, sum), per_image)
 }
 
 impl Calibration {

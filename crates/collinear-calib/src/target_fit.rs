@@ -17,14 +17,13 @@
 use std::collections::HashMap;
 
 use collinear_camera::Camera;
-use collinear_geom::rotation::skew;
 use collinear_geom::transform::Rigid3;
 use collinear_geom::{levenberg_marquardt, LeastSquaresProblem, LmOptions};
 use collinear_io::{ObservationSet, TargetField};
 use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 
-use crate::problem::pose_factors;
-use crate::refine::{intrinsic_precision, ImageResidualStats};
+use crate::problem::{pose_factors, write_reprojection, IntrinsicColumns, ObservationRows};
+use crate::refine::{intrinsic_precision, rms_from_sums};
 use crate::{CalibError, Calibration, Result};
 
 /// A calibration with the target points estimated.
@@ -132,46 +131,35 @@ impl LeastSquaresProblem for TargetProblem<'_> {
         let mut d_px_d_params = Vec::with_capacity(2 * camera.params.len());
         // Per pose once: R, the left Jacobian of the angle-axis, and t.
         let poses = pose_factors(x, (0..self.num_poses).map(|pose| self.pose_offset(pose)));
+        let columns = IntrinsicColumns {
+            free: self.free_intrinsics,
+            fx_from_fy: None,
+        };
         for (k, obs) in self.observations.iter().enumerate() {
-            let base = self.pose_offset(obs.pose);
-            let (rotation, left_jacobian, translation) = &poses[obs.pose];
-            let rotated = rotation * points[obs.point];
-            let row = 2 * k;
-            let p_in_cam = rotated + translation;
-            let projection = match jacobian {
-                Some(_) => camera
-                    .project_with_jacobians_into(&p_in_cam, &mut d_px_d_params)
-                    .map(|(px, d_px_d_point)| (px, Some(d_px_d_point))),
-                None => camera.project(&p_in_cam).map(|px| (px, None)),
+            let rows = ObservationRows {
+                row: 2 * k,
+                pose_column: self.pose_offset(obs.pose),
+                observed: &obs.px,
+                sigma_px: obs.sigma_px,
             };
-            let Ok((px, d_px_d_point)) = projection else {
-                // Behind the camera: a NaN cost makes the minimiser shorten the step.
-                residuals[row] = f64::NAN;
-                residuals[row + 1] = f64::NAN;
+            let d_px_d_p = write_reprojection(
+                &camera,
+                &poses[obs.pose],
+                &points[obs.point],
+                &rows,
+                &columns,
+                residuals,
+                jacobian.as_deref_mut(),
+                &mut d_px_d_params,
+            );
+            let (Some(j), Some(d_px_d_p)) = (jacobian.as_deref_mut(), d_px_d_p) else {
                 continue;
             };
-            let weight = 1.0 / obs.sigma_px;
-            residuals[row] = (px.x - obs.px.x) * weight;
-            residuals[row + 1] = (px.y - obs.px.y) * weight;
-            let (Some(j), Some(d_px_d_point)) = (jacobian.as_deref_mut(), d_px_d_point) else {
-                continue;
-            };
-            // Column-major 2 x num_params: entry (row, param) at 2 * param + row.
-            for (slot, &i) in self.free_intrinsics.iter().enumerate() {
-                j[(row, slot)] = d_px_d_params[2 * i] * weight;
-                j[(row + 1, slot)] = d_px_d_params[2 * i + 1] * weight;
-            }
-            let d_rotated_d_aa = -skew(&rotated) * left_jacobian;
-            let d_px_d_aa = d_px_d_point * d_rotated_d_aa * weight;
-            let d_px_d_t = d_px_d_point * weight;
-            j.fixed_view_mut::<2, 3>(row, base).copy_from(&d_px_d_aa);
-            j.fixed_view_mut::<2, 3>(row, base + 3).copy_from(&d_px_d_t);
-            let d_px_d_p = d_px_d_point * rotation * weight;
             for (axis, slot) in self.coord_slot[obs.point].iter().enumerate() {
                 if let Some(s) = slot {
                     let col = self.coords_offset() + s;
-                    j[(row, col)] = d_px_d_p[(0, axis)];
-                    j[(row + 1, col)] = d_px_d_p[(1, axis)];
+                    j[(rows.row, col)] = d_px_d_p[(0, axis)];
+                    j[(rows.row + 1, col)] = d_px_d_p[(1, axis)];
                 }
             }
         }
@@ -306,28 +294,7 @@ pub(crate) fn estimate_target(
             sums[image].1 += (px - o.px).norm_squared();
         }
     }
-    let per_image = observations
-        .images
-        .iter()
-        .zip(&sums)
-        .map(|(image, &(count, sum))| ImageResidualStats {
-            name: image.name.clone(),
-            num_points: count,
-            rms_px: if count > 0 {
-                (sum / count as f64).sqrt()
-            } else {
-                0.0
-            },
-        })
-        .collect();
-    let (count, sum) = sums
-        .iter()
-        .fold((0, 0.0), |acc, s| (acc.0 + s.0, acc.1 + s.1));
-    let rms_px = if count > 0 {
-        (sum / count as f64).sqrt()
-    } else {
-        0.0
-    };
+    let (rms_px, per_image) = rms_from_sums(observations, &sums);
     let mut estimated = target.clone();
     for (p, xyz) in estimated.points.iter_mut().zip(&refined_points) {
         p.xyz = [xyz.x, xyz.y, xyz.z];
