@@ -8,9 +8,11 @@ For each seed, `collinear simulate planar` makes a capture of 20 views (10 x 7 c
 plus a board sag of 1 mm at the centre (--warp 0.5,0.5, mrcal's parabolic warp model). Each
 capture is calibrated with
 
-- collinear psc (model selection, robust stage, data snooping; on the sagging board also with
-  --estimate-target), through `examples/calib_json` so that the CLI is not needed; its time is
-  the calibration's, and separately the analysis (uncertainty, diagnostics, cross-validation);
+- collinear psc (model selection, robust stage, data snooping, the board-warp test; on the
+  sagging board also with --no-warp, the board taken as flat, and with --estimate-target),
+  through `examples/calib_json` so that the CLI is not needed; its time is the calibration's,
+  and separately the analysis (uncertainty, diagnostics, cross-validation); the warp column is
+  psc's decision per seed (kept or not, the test value T against chi-square(2) at 0.001: 13.8);
 - cv2.calibrateCamera with its default 5-coefficient model (the true model);
 - mrcal.optimize with LENSMODEL_OPENCV5 (the true model), seeded from OpenCV's solution, with
   its outlier rejection and regularisation and, on the sagging board, its board-warp
@@ -180,22 +182,26 @@ def main():
 
                 variants = [("collinear psc", [])]
                 if extra:
+                    variants.append(("collinear psc --no-warp", ["--no-warp"]))
                     variants.append(("collinear psc --estimate-target", ["--estimate-target"]))
                 for label, flags in variants:
                     outs = [json.loads(run([args.example, "psc", obs_path, target_path,
                                             "--sigma", "0.3"] + flags))
                             for _ in range(args.runs)]
                     d = diff(args.example, truth, outs[0]["camera"], tmp)
+                    w = outs[0].get("board_warp")
+                    warp = "-" if w is None else (
+                        f"{'kept' if w['kept'] else 'no'} (T {w['test_value']:.0f})")
                     rows.setdefault((name, label), []).append(
                         (d, statistics.median(o["calibrate_s"] for o in outs),
                          statistics.median(o["analysis_s"] for o in outs),
-                         outs[0]["camera"]["model"]))
+                         outs[0]["camera"]["model"], warp))
 
                 results = [calibrate_opencv(views, size) for _ in range(args.runs)]
                 t, k, dist, rvecs, tvecs = results[0]
                 d = diff(args.example, truth, opencv_record(k, dist, size), tmp)
                 rows.setdefault((name, "OpenCV calibrateCamera"), []).append(
-                    (d, statistics.median(r[0] for r in results), None, "opencv5"))
+                    (d, statistics.median(r[0] for r in results), None, "opencv5", "-"))
 
                 if mrcal_ok:
                     try:
@@ -204,26 +210,26 @@ def main():
                             bool(extra), args.runs, tmp)
                         d = diff(args.example, truth, opencv_record(k2, d2, size), tmp)
                         rows.setdefault((name, "mrcal (OPENCV5)"), []).append(
-                            (d, statistics.median(times), None, "opencv5"))
+                            (d, statistics.median(times), None, "opencv5",
+                             "estimated" if extra else "-"))
                     except Exception as e:  # noqa: BLE001
                         print(f"note: mrcal failed on seed {seed}: {e}", file=sys.stderr)
 
     print(f"seeds {args.seeds}; projection difference to the truth, rms px (16 x 12 grid, rotation fitted); "
           f"times median of {args.runs} runs")
     print()
-    print("| data | method | diff per seed (px) | mean diff (px) | calibrate s (median) | analysis s | model |")
-    print("|---|---|---|---|---|---|---|")
+    print("| data | method | diff per seed (px) | mean diff (px) | calibrate s (median) | analysis s | model | board warp per seed |")
+    print("|---|---|---|---|---|---|---|---|")
     for (name, label), values in rows.items():
         diffs = [v[0] for v in values]
         times = [v[1] for v in values]
         analysis = [v[2] for v in values if v[2] is not None]
         models = sorted({v[3] for v in values})
+        warps = ", ".join(v[4] for v in values)
+        analysis_s = f"{statistics.median(analysis):.3f}" if analysis else "-"
         print(f"| {name} | {label} | {', '.join(f'{x:.3f}' for x in diffs)} | "
               f"{statistics.mean(diffs):.3f} | {statistics.median(times):.4f} | "
-              f"{statistics.median(analysis):.3f} | {', '.join(models)} |" if analysis else
-              f"| {name} | {label} | {', '.join(f'{x:.3f}' for x in diffs)} | "
-              f"{statistics.mean(diffs):.3f} | {statistics.median(times):.4f} | - | "
-              f"{', '.join(models)} |")
+              f"{analysis_s} | {', '.join(models)} | {warps} |")
 
 
 if __name__ == "__main__":

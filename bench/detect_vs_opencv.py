@@ -158,9 +158,15 @@ def real_sets():
                 continue
             per_spec = [collinear(spec, files) for spec in specs]
             for f in files:
-                hits = [r[f] for r in per_spec if r[f].get("found")]
-                n = len(hits[0]["ids"]) if hits else None
-                results.setdefault("collinear", []).append((n, sum(r[f].get("ms", 0) for r in per_spec)))
+                # As for OpenCV below: the specs in turn, stopping at the first that finds the
+                # board; the time is that of the specs tried.
+                n, ms = None, 0.0
+                for r in per_spec:
+                    ms += r[f].get("ms", 0)
+                    if r[f].get("found"):
+                        n = len(r[f]["ids"])
+                        break
+                results.setdefault("collinear", []).append((n, ms))
             for spec in specs[:1]:
                 methods = opencv_methods(spec)
             for mname in methods:

@@ -19,11 +19,15 @@ in /work/shared/data/opencv_chessboard_stereo/REFERENCE_VALUES.md section 2), im
 4. Time per 640 x 480 map and per remap (fastest of --repeat runs); both sides use all
    threads they are given (--threads sets cv2.setNumThreads and RAYON_NUM_THREADS); wall and
    process-CPU time, fastest of the runs (the machine may be shared).
+4b. Map building at 640 x 480 and 1280 x 960 (the sample camera scaled by 2): median wall and
+   CPU time of --repeat runs, ours against cv2.initUndistortRectifyMap (CV_32FC1) for the
+   same new camera (collinear's alpha 0.5), and the ratio ours / cv2; --baseline-exe adds
+   another build of the driver (e.g. one from before a change) to the same table.
 5. Stereo: cv2.stereoRectify (flags=0) vs stereo_rectify on a simulated pair: rotations, new
    cameras, and invalid pixels of both maps.
 
     cargo build --release -p collinear-rectify --example rectify_bench
-    python3 bench/rectify_vs_opencv.py [--repeat 50] [--threads 2]
+    python3 bench/rectify_vs_opencv.py [--repeat 50] [--threads 2] [--baseline-exe OLD]
 """
 
 import argparse
@@ -66,9 +70,10 @@ def converged_rule(alpha, n=9):
     return fit(inner) * (1 - alpha) + fit(outer) * alpha
 
 
-def run_ours(exe, alpha, samples, repeat, threads, image=None, map_out=None, image_out=None):
-    cmd = [exe, "--params", ",".join(repr(float(v)) for v in k_params(K).tolist() + DIST.tolist()),
-           "--size", f"{SIZE[0]}x{SIZE[1]}", "--alpha", str(alpha), "--repeat", str(repeat)]
+def run_ours(exe, alpha, samples, repeat, threads, image=None, map_out=None, image_out=None,
+             k=K, size=SIZE):
+    cmd = [exe, "--params", ",".join(repr(float(v)) for v in k_params(k).tolist() + DIST.tolist()),
+           "--size", f"{size[0]}x{size[1]}", "--alpha", str(alpha), "--repeat", str(repeat)]
     if samples:
         cmd += ["--samples", str(samples)]
     if image:
@@ -105,12 +110,59 @@ def best_ms(f, repeat):
     return 1e3 * min(wall), 1e3 * min(cpu)
 
 
+def median_ms(f, repeat):
+    """Median wall and median process-CPU time of `repeat` runs, in ms."""
+    wall, cpu = [], []
+    for _ in range(repeat):
+        t, c = time.perf_counter(), time.process_time()
+        f()
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return 1e3 * float(np.median(wall)), 1e3 * float(np.median(cpu))
+
+
+def timing_section(exe, baseline, repeat, threads):
+    """Map-building time, ours (and a baseline build) against cv2, at two image sizes."""
+    print(f"\n## Map building time, median of {repeat} runs, {threads} threads\n")
+    cols = "| size | ours wall / CPU ms | cv2 wall / CPU ms | ours / cv2 wall | ours / cv2 CPU |"
+    if baseline:
+        cols += " baseline wall / CPU ms | baseline / cv2 wall | baseline / cv2 CPU |"
+    print(cols)
+    print("|---" * (5 + 3 * bool(baseline)) + "|")
+    for scale in (1, 2):
+        size = (SIZE[0] * scale, SIZE[1] * scale)
+        # Scaling the image by s maps pixel centre c to s (c + 0.5) - 0.5.
+        k = K.copy()
+        k[0, 0] *= scale
+        k[1, 1] *= scale
+        k[0, 2] = scale * (K[0, 2] + 0.5) - 0.5
+        k[1, 2] = scale * (K[1, 2] + 0.5) - 0.5
+        ours = run_ours(exe, 0.5, None, repeat, threads, k=k, size=size)
+        nk = np.array(ours["new_camera"])
+        newk = np.array([[nk[0], 0, nk[2]], [0, nk[1], nk[3]], [0, 0, 1]])
+        cv = median_ms(lambda: cv2.initUndistortRectifyMap(k, DIST, None, newk, size,
+                                                           cv2.CV_32FC1), repeat)
+        ow, oc = ours["map_median_ms"], ours["map_cpu_median_ms"]
+        row = (f"| {size[0]}x{size[1]} | {ow:.2f} / {oc:.2f} | {cv[0]:.2f} / {cv[1]:.2f} | "
+               f"{ow / cv[0]:.2f} | {oc / cv[1]:.2f} |")
+        if baseline:
+            b = run_ours(baseline, 0.5, None, repeat, threads, k=k, size=size)
+            # A driver from before the medians were added reports only the fastest run.
+            bw = b.get("map_median_ms", b["map_ms"])
+            bc = b.get("map_cpu_median_ms", b["map_cpu_ms"])
+            row += f" {bw:.2f} / {bc:.2f} | {bw / cv[0]:.2f} | {bc / cv[1]:.2f} |"
+        print(row)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--exe", default="target/release/examples/rectify_bench")
     ap.add_argument("--repeat", type=int, default=50)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--image", default=os.path.join(DATA, "left01.jpg"))
+    ap.add_argument("--baseline-exe", default=None,
+                    help="another build of rectify_bench to time alongside (section 4b)")
+    ap.add_argument("--timing-only", action="store_true", help="only section 4b")
     args = ap.parse_args()
     if not os.path.exists(args.exe):
         sys.exit(f"{args.exe} missing: cargo build --release -p collinear-rectify --example rectify_bench")
@@ -119,6 +171,9 @@ def main():
     cv2.setNumThreads(args.threads)
     print(f"OpenCV {cv2.__version__}, threads {args.threads}, camera left_intrinsics.yml, "
           f"{SIZE[0]}x{SIZE[1]}\n")
+    if args.timing_only:
+        timing_section(args.exe, args.baseline_exe, args.repeat, args.threads)
+        return
 
     print("## New camera matrix (fx, fy, cx, cy), differences in px\n")
     print("| alpha | cv2 getOptimalNewCameraMatrix | ours 9/edge - cv2 | ours 9/edge - converged rule "
@@ -164,6 +219,7 @@ def main():
                   f"{ours['map_ms']:.2f} / {t_map[0]:.2f} | {ours['map_cpu_ms']:.2f} / {t_map[1]:.2f} | "
                   f"{ours['remap_ms']:.2f} / {t_remap[0]:.2f} | "
                   f"{ours['remap_cpu_ms']:.2f} / {t_remap[1]:.2f} |")
+    timing_section(args.exe, args.baseline_exe, args.repeat, args.threads)
     stereo_section(args.exe)
 
 

@@ -2,7 +2,7 @@
 //!
 //! ```sh
 //! cargo run --release -p collinear-calib --example calib_json -- psc OBS.json TARGET.json \
-//!     [--sigma PX] [--estimate-target] [--model NAME] [--no-snooping] [--alpha A] [--per-point] [--no-analysis]
+//!     [--sigma PX] [--estimate-target] [--model NAME] [--no-snooping] [--alpha A] [--per-point] [--no-warp] [--no-analysis]
 //! cargo run --release -p collinear-calib --example calib_json -- diff A.json B.json
 //! ```
 //!
@@ -10,7 +10,9 @@
 //! analysis, the rejected observations (count, and image, id and test value of each) with the critical value, and the predicted projection uncertainty.
 //! `--model` fixes the lens model (one candidate); `--no-snooping` turns data snooping off (to
 //! see what its rejections cost on clean data); `--alpha` sets the snooping level and `--per-point`
-//! makes it a per-observation level instead of the familywise one. `diff` reads two camera records (bare JSON
+//! makes it a per-observation level instead of the familywise one; `--no-warp` turns the
+//! board-warp test off (the board taken as flat). `board_warp` is the warp test (estimate, sigmas,
+//! test value, decision), `final_board_warp` the warp of the result when kept. `diff` reads two camera records (bare JSON
 //! objects `{"model", "image_size", "parameters"}`) and prints their projection difference
 //! over a 16 x 12 grid, with the rotation between the camera frames fitted. Used by
 //! `bench/calib_vs_peers.py`; independent of the CLI.
@@ -42,6 +44,7 @@ fn psc(args: &[String]) -> Result<serde_json::Value, Box<dyn std::error::Error>>
         options.sigma_px = Some(s.parse()?);
     }
     options.snooping = !args.iter().any(|a| a == "--no-snooping");
+    options.board_warp = !args.iter().any(|a| a == "--no-warp");
     if let Some(a) = flag_value(args, "--alpha") {
         options.alpha = a.parse()?;
     }
@@ -63,6 +66,19 @@ fn psc(args: &[String]) -> Result<serde_json::Value, Box<dyn std::error::Error>>
             .collect::<Vec<_>>(),
         "critical_value": result.critical_value,
         "sigma0": result.calibration.sigma0,
+        "board_warp": result.board_warp_test.as_ref().map(|t| json!({
+            "kept": t.kept,
+            "test_value": t.test_value,
+            "critical_value": t.critical_value,
+            "x_sag": t.estimate.warp.x_sag,
+            "y_sag": t.estimate.warp.y_sag,
+            "sigmas": t.estimate.sigmas,
+        })),
+        "final_board_warp": result.calibration.board_warp.map(|e| json!({
+            "x_sag": e.warp.x_sag,
+            "y_sag": e.warp.y_sag,
+            "sigmas": e.sigmas,
+        })),
     });
     if !args.iter().any(|a| a == "--no-analysis") {
         let start = std::time::Instant::now();
@@ -91,7 +107,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = match (args.first().map(String::as_str), args.len()) {
         (Some("psc"), n) if n >= 3 => psc(&args[1..])?,
         (Some("diff"), 3) => diff(&args[1..])?,
-        _ => return Err("usage: calib_json psc OBS.json TARGET.json [--sigma PX] [--estimate-target] [--model NAME] [--no-snooping] [--alpha A] [--per-point] [--no-analysis] | calib_json diff A.json B.json".into()),
+        _ => return Err("usage: calib_json psc OBS.json TARGET.json [--sigma PX] [--estimate-target] [--model NAME] [--no-snooping] [--alpha A] [--per-point] [--no-warp] [--no-analysis] | calib_json diff A.json B.json".into()),
     };
     println!("{out}");
     Ok(())

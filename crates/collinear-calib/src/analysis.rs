@@ -16,11 +16,14 @@ use collinear_io::{
     PointResidual, ProjectionUncertainty, RadialBinRecord, RejectedRecord, TargetField, Warning,
 };
 
+use crate::compare::projection_difference_at_distance;
 use crate::crossval::cross_validate;
 use crate::diagnostics::{capture_diagnostics, DiagnosticsOptions};
 use crate::refine::{linearise, refine_core, RefineSetup, Weighting};
 use crate::stats::sigma0_test;
-use crate::uncertainty::calibration_uncertainty;
+use crate::uncertainty::{
+    calibration_uncertainty, calibration_uncertainty_at_distance, centre_displacement,
+};
 use crate::{projection_difference, CalibError, Calibration, PscCalibration, Result};
 
 /// What to analyse and how.
@@ -47,6 +50,16 @@ pub struct AnalysisOptions {
     pub monte_carlo_runs: usize,
     /// Seed of the Monte Carlo noise.
     pub monte_carlo_seed: u64,
+    /// Range from the camera centre (target units) of the points whose projection uncertainty
+    /// is reported; `None`: points at infinity. At a finite distance the camera centre's
+    /// uncertainty relative to the boards (the poses' covariance, mapped through them as mrcal
+    /// does) adds to the intrinsics', with the rotation still fitted
+    /// ([`crate::projection_uncertainty_at_distance`]); the Monte Carlo check then applies the
+    /// same definition to each re-calibration. The covariance then comes from the fixed-board
+    /// problem linearised at the solution (the problem the Monte Carlo check re-adjusts): with
+    /// an estimated target (psc's target estimation) it leaves out the target points'
+    /// uncertainty, and an OpenCV fx = a fy tie is treated as two free focal lengths.
+    pub uncertainty_distance: Option<f64>,
     pub lm: LmOptions,
 }
 
@@ -60,6 +73,7 @@ impl Default for AnalysisOptions {
             diagnostics: DiagnosticsOptions::default(),
             monte_carlo_runs: 0,
             monte_carlo_seed: 1,
+            uncertainty_distance: None,
             lm: LmOptions::default(),
         }
     }
@@ -78,6 +92,11 @@ impl AnalysisOptions {
         }
         if !(self.alpha > 0.0 && self.alpha < 1.0) {
             return bad("alpha must be in (0, 1)");
+        }
+        if let Some(d) = self.uncertainty_distance {
+            if !(d.is_finite() && d > 0.0) {
+                return bad("uncertainty_distance must be a positive number of target units (leave it unset for points at infinity)");
+            }
         }
         Ok(())
     }
@@ -138,6 +157,36 @@ pub fn analyse_psc(
         })
         .collect();
     result.model_choice = psc.chosen_reason.clone();
+    // The result file has no board-warp section yet: a kept warp is also a warning, since it
+    // says the target is not what its file describes.
+    if let Some(test) = psc.board_warp_test.as_ref().filter(|t| t.kept) {
+        let units = &target.units;
+        let warp = psc.calibration.board_warp.unwrap_or(test.estimate);
+        result.warnings.push(Warning {
+            code: "board-warp".into(),
+            message: format!(
+                "the board is not flat: estimated sag x_sag = {:.4} +- {:.4} {units}, y_sag = {:.4} +- {:.4} {units} (mrcal's parabolic warp along the target's +z; {:.4} {units} at the centre), test value {:.1} > {:.1}; the calibration estimates it",
+                warp.warp.x_sag,
+                warp.sigmas[0],
+                warp.warp.y_sag,
+                warp.sigmas[1],
+                warp.warp.x_sag + warp.warp.y_sag,
+                test.test_value,
+                test.critical_value,
+            ),
+            remedy: "nothing is needed for a bow; for other deformations or a misprinted board estimate the target points (--estimate-target), and mount the board on a flat rigid backing".into(),
+        });
+    }
+    if let Some(test) = psc.board_warp_test.as_ref().filter(|t| t.not_reproduced()) {
+        result.warnings.push(Warning {
+            code: "board-not-flat-irregular".into(),
+            message: format!(
+                "the board deviates from flat, but not as a sag both halves of the images agree on; it was not estimated: {}",
+                test.describe(&target.units)
+            ),
+            remedy: "check that the board is flat and rigid, or estimate its points (--estimate-target) if it cannot be made flat".into(),
+        });
+    }
     result.rejected = psc
         .rejected
         .iter()
@@ -238,11 +287,20 @@ fn analyse(
 
     let (cols, rows) = options.grid;
     let mut uncertainty_warning = None;
-    match calibration_uncertainty(calibration, cols, rows) {
+    let map = match options.uncertainty_distance {
+        None => calibration_uncertainty(calibration, cols, rows),
+        Some(d) => {
+            calibration_uncertainty_at_distance(used, target, calibration, weighting, d, cols, rows)
+        }
+    };
+    match map {
         Ok(map) => {
             result.projection_uncertainty = Some(ProjectionUncertainty {
-                distance: 0.0,
-                method: "intrinsics covariance (marginal over the poses) propagated to the projection of points at infinity, with the best-fitting rotation of the camera frame over the grid removed (as projection_difference with fit_rotation); camera_frame_rms_px keeps it".into(),
+                distance: options.uncertainty_distance.unwrap_or(0.0),
+                method: match options.uncertainty_distance {
+                    None => "intrinsics covariance (marginal over the poses) propagated to the projection of points at infinity, with the best-fitting rotation of the camera frame over the grid removed (as projection_difference with fit_rotation); camera_frame_rms_px keeps it".into(),
+                    Some(_) => "joint covariance of the intrinsics and the camera centre's displacement relative to the boards (mean over the images of the perturbed poses applied to the nominal ones, as mrcal) propagated to the projection of points at this range along the rays, with the best-fitting rotation of the camera frame over the grid removed; camera_frame_rms_px is the intrinsics' part alone without the rotation removed".into(),
+                },
                 grid: ImageGrid {
                     cols,
                     rows,
@@ -347,7 +405,8 @@ impl Normal {
 
 /// The Monte Carlo check of [`AnalysisOptions::monte_carlo_runs`]: per-coordinate rms over the
 /// grid and the runs of the projection difference (rotation fitted) between each
-/// re-calibration and the solution.
+/// re-calibration and the solution; at [`AnalysisOptions::uncertainty_distance`], of points at
+/// that range moved by the camera centre's displacement the re-calibrated poses give.
 fn monte_carlo_rms(
     used: &ObservationSet,
     target: &TargetField,
@@ -369,6 +428,8 @@ fn monte_carlo_rms(
     let setup = RefineSetup {
         free_intrinsics: free,
         fx_from_fy: None,
+        // Each sample re-estimates the board warp, as the calibration did.
+        board_warp: calibration.board_warp.map(|e| e.warp),
         weighting,
         lm: &options.lm,
     };
@@ -411,7 +472,26 @@ fn monte_carlo_rms(
             &setup,
         )?
         .calibration;
-        let d = projection_difference(&calibration.camera, &refit.camera, cols, rows, true)?;
+        let d = match options.uncertainty_distance {
+            None => projection_difference(&calibration.camera, &refit.camera, cols, rows, true)?,
+            Some(distance) => {
+                let offset =
+                    centre_displacement(&calibration.cam_from_target, &refit.cam_from_target)
+                        .ok_or_else(|| {
+                            CalibError::Undetermined(
+                                "a Monte Carlo re-calibration kept none of the poses".into(),
+                            )
+                        })?;
+                projection_difference_at_distance(
+                    &calibration.camera,
+                    &refit.camera,
+                    cols,
+                    rows,
+                    distance,
+                    offset,
+                )?
+            }
+        };
         sum_sq += d.differences_px.iter().map(|x| x * x).sum::<f64>();
         count += d.differences_px.len();
     }

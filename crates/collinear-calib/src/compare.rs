@@ -37,6 +37,48 @@ pub fn projection_difference(
     rows: usize,
     fit_rotation: bool,
 ) -> Result<ProjectionDifference> {
+    difference_core(a, b, cols, rows, fit_rotation, None, false)
+}
+
+/// [`projection_difference`] over the pixels both cameras can map: a pixel whose ray `b` cannot
+/// project (its distortion folds over there, typically in a sensor corner that one calibration
+/// extrapolates to) is left out of the grid instead of failing the comparison. At least half of
+/// the grid must remain. The pixels compared are in [`ProjectionDifference::pixels`].
+pub fn projection_difference_where_valid(
+    a: &Camera,
+    b: &Camera,
+    cols: usize,
+    rows: usize,
+    fit_rotation: bool,
+) -> Result<ProjectionDifference> {
+    difference_core(a, b, cols, rows, fit_rotation, None, true)
+}
+
+/// [`projection_difference`] of points at range `distance` (a's units) along a's rays, each
+/// moved by `offset` (b's frame) before the fitted rotation is applied:
+/// |project_b(R d ray/|ray| + offset) - px|, R fitted. It is the Monte Carlo counterpart of
+/// [`crate::uncertainty`]'s finite-distance definition, `offset` the displacement of the
+/// camera centre that the poses give.
+pub(crate) fn projection_difference_at_distance(
+    a: &Camera,
+    b: &Camera,
+    cols: usize,
+    rows: usize,
+    distance: f64,
+    offset: Vector3<f64>,
+) -> Result<ProjectionDifference> {
+    difference_core(a, b, cols, rows, true, Some((distance, offset)), false)
+}
+
+fn difference_core(
+    a: &Camera,
+    b: &Camera,
+    cols: usize,
+    rows: usize,
+    fit_rotation: bool,
+    at: Option<(f64, Vector3<f64>)>,
+    skip_invalid: bool,
+) -> Result<ProjectionDifference> {
     if cols < 2 || rows < 2 {
         return Err(CalibError::InvalidInput(
             "the comparison grid needs at least 2 x 2 pixels".into(),
@@ -57,7 +99,10 @@ pub fn projection_difference(
             // Pixels outside a's valid region have no ray to compare.
             if let Ok(ray) = a.unproject(&px) {
                 pixels.push(px);
-                rays.push(ray);
+                rays.push(match at {
+                    Some((distance, _)) => ray * (distance / ray.norm()),
+                    None => ray,
+                });
             }
         }
     }
@@ -68,25 +113,51 @@ pub fn projection_difference(
     }
     // A ray b cannot project (its model folds over, or the point is behind it) would otherwise
     // surface as an opaque non-finite residual inside the rotation fit: name the cause first.
+    let offset = at.map(|(_, offset)| offset);
+    let moved = |p: Vector3<f64>| offset.map_or(p, |t| p + t);
+    if skip_invalid {
+        let keep: Vec<bool> = rays.iter().map(|r| b.project(&moved(*r)).is_ok()).collect();
+        let mut flags = keep.iter();
+        pixels.retain(|_| *flags.next().unwrap_or(&false));
+        let mut flags = keep.iter();
+        rays.retain(|_| *flags.next().unwrap_or(&false));
+        if 2 * pixels.len() < cols * rows {
+            return Err(CalibError::InvalidInput(format!(
+                "only {} of the {} grid pixels can be mapped by both cameras",
+                pixels.len(),
+                cols * rows
+            )));
+        }
+    }
     for ray in &rays {
-        b.project(ray)?;
+        b.project(&moved(*ray))?;
     }
     let b_from_a = if fit_rotation {
         let problem = RotationFit {
             camera: b,
             pixels: &pixels,
             rays: &rays,
+            offset,
         };
         let summary = levenberg_marquardt(&problem, DVector::zeros(3), &LmOptions::default())?;
         angle_axis_to_matrix(&Vector3::new(summary.x[0], summary.x[1], summary.x[2]))
     } else {
         Matrix3::identity()
     };
-    let differences_px = pixels
-        .iter()
-        .zip(&rays)
-        .map(|(px, ray)| Ok((b.project(&(b_from_a * ray))? - px).norm()))
-        .collect::<Result<Vec<f64>>>()?;
+    let mut differences_px = Vec::with_capacity(pixels.len());
+    let mut compared = Vec::with_capacity(pixels.len());
+    for (px, ray) in pixels.iter().zip(&rays) {
+        match b.project(&moved(b_from_a * ray)) {
+            Ok(q) => {
+                differences_px.push((q - px).norm());
+                compared.push(*px);
+            }
+            // The fitted rotation moved this ray just past b's valid region.
+            Err(_) if skip_invalid => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
+    let pixels = compared;
     let rms_px =
         (differences_px.iter().map(|d| d * d).sum::<f64>() / differences_px.len() as f64).sqrt();
     let max_px = differences_px.iter().copied().fold(0.0, f64::max);
@@ -104,6 +175,8 @@ struct RotationFit<'a> {
     camera: &'a Camera,
     pixels: &'a [Vector2<f64>],
     rays: &'a [Vector3<f64>],
+    /// Added after the rotation (`None`: directions, nothing added).
+    offset: Option<Vector3<f64>>,
 }
 
 impl LeastSquaresProblem for RotationFit<'_> {
@@ -124,7 +197,8 @@ impl LeastSquaresProblem for RotationFit<'_> {
         let r = Vector3::new(x[0], x[1], x[2]);
         for (k, (px, ray)) in self.pixels.iter().zip(self.rays).enumerate() {
             let (rotated, d_rotated_d_r, _) = rotate_point_with_jacobians(&r, ray);
-            match self.camera.project_with_jacobians(&rotated) {
+            let moved = self.offset.map_or(rotated, |t| rotated + t);
+            match self.camera.project_with_jacobians(&moved) {
                 Ok(p) => {
                     residuals[2 * k] = p.px.x - px.x;
                     residuals[2 * k + 1] = p.px.y - px.y;
@@ -190,5 +264,23 @@ mod tests {
         let d = projection_difference(&camera(512.0), &b, 16, 12, true).unwrap();
         // fx 1% larger: at the image edge (|u - cx| ~ 500 px) about 5 px, less after the fit.
         assert!(d.max_px > 1.0, "{}", d.max_px);
+    }
+
+    /// A camera whose k3 makes its distortion fold over inside a's sensor corners: the plain
+    /// comparison names the fold; the valid-only one compares the rest of the grid, and agrees
+    /// with the plain one where both cameras are valid.
+    #[test]
+    fn where_valid_leaves_out_the_pixels_b_folds_over() {
+        let a = camera(512.0);
+        let mut b = camera(512.0);
+        b.params[8] = -0.6;
+        assert!(projection_difference(&a, &b, 16, 12, false).is_err());
+        let d = projection_difference_where_valid(&a, &b, 16, 12, false).unwrap();
+        let compared = d.pixels.len();
+        assert!(compared < 16 * 12 && 2 * compared >= 16 * 12, "{compared}");
+        // Without the fold (k3 as a's), every pixel is compared and nothing differs.
+        let same = projection_difference_where_valid(&a, &a, 16, 12, true).unwrap();
+        assert_eq!(same.pixels.len(), 16 * 12);
+        assert!(same.rms_px < 1e-9);
     }
 }

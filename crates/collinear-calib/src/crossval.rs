@@ -24,7 +24,7 @@ use collinear_io::{CameraRecord, CrossValidation, ImageGrid, ObservationSet, Tar
 use crate::refine::{refine_core, RefineSetup, Weighting};
 use crate::stats::chi_square_quantile;
 use crate::uncertainty::{effective_dof, intrinsic_covariance, linearise_grid};
-use crate::{projection_difference, CalibError, Calibration, Result};
+use crate::{projection_difference_where_valid, CalibError, Calibration, Result};
 
 /// Fewest posed images per half.
 const MIN_HALF: usize = 3;
@@ -57,6 +57,8 @@ pub(crate) fn cross_validate(
     let setup = RefineSetup {
         free_intrinsics: free,
         fx_from_fy: None,
+        // Each half estimates its own warp of the board, as the full calibration did.
+        board_warp: calibration.board_warp.map(|e| e.warp),
         weighting,
         lm,
     };
@@ -86,7 +88,8 @@ pub(crate) fn cross_validate(
             .collect()
     };
     let (cols, rows) = grid;
-    let diff = projection_difference(&a.camera, &b.camera, cols, rows, true)?;
+    // The halves extrapolate to the sensor corners differently: compare where both can map.
+    let diff = projection_difference_where_valid(&a.camera, &b.camera, cols, rows, true)?;
     let grid_px = crate::uncertainty::grid_pixels(&a.camera, cols, rows);
     let values = grid_px
         .iter()

@@ -9,11 +9,14 @@
 //! ([`OpenCvFlags`]), unweighted cost and reported statistics.
 //! [`calibrate_psc`] is photogrammetric self-calibration: a robust first stage, data snooping
 //! that removes and lists gross errors, and model selection over candidate lens models with
-//! the table of what was tried ([`ModelTrial`]).
+//! the table of what was tried ([`ModelTrial`]); a sagging board is detected and modelled by
+//! a two-parameter warp ([`BoardWarp`], [`BoardWarpTest`]).
 //! [`analyse_psc`] and [`analyse_calibration`] turn a calibration into the result file's
 //! [`collinear_io::CalibrationResult`]: residuals, correlations, the sigma0 test
 //! ([`sigma0_test`]), projection uncertainty ([`projection_uncertainty`]), capture diagnostics
 //! with warnings ([`capture_diagnostics`]) and cross-validation on halves of the images.
+//! [`calibrate_rig`] calibrates cameras rigidly mounted together (stereo pairs, multi-camera
+//! heads) from synchronised views, as OpenCV's `stereoCalibrate`.
 
 // Library code returns typed errors; a panic on user input is a bug.
 #![cfg_attr(
@@ -31,13 +34,15 @@ mod opencv;
 mod problem;
 mod psc;
 mod refine;
+mod rig;
 mod stats;
 mod target_fit;
 mod uncertainty;
+mod warp;
 mod zhang;
 
 pub use analysis::{analyse_calibration, analyse_psc, AnalysisOptions};
-pub use compare::{projection_difference, ProjectionDifference};
+pub use compare::{projection_difference, projection_difference_where_valid, ProjectionDifference};
 pub use diagnostics::{capture_diagnostics, tilt_roll_deg, DiagnosticsOptions};
 pub use error::{CalibError, Result};
 pub use init::{camera_from_pinhole, initialise_planar, PlanarInit};
@@ -45,14 +50,17 @@ pub use opencv::{
     calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,
 };
 pub use psc::{
-    calibrate_psc, ModelTrial, PscCalibration, PscOptions, RadialBin, RejectedObservation,
-    SnoopingTest,
+    calibrate_psc, BoardWarpTest, ModelTrial, PscCalibration, PscOptions, RadialBin,
+    RejectedObservation, SnoopingTest, WarpHalvesTest,
 };
 pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOptions};
+pub use rig::{calibrate_rig, RigCalibration, RigCamera, RigCameraStart, RigFrame, RigOptions};
 pub use stats::{chi_square_cdf, chi_square_quantile, sigma0_test};
 pub use uncertainty::{
-    calibration_uncertainty, intrinsic_covariance, projection_uncertainty, ProjectionUncertaintyMap,
+    calibration_uncertainty, intrinsic_covariance, projection_uncertainty,
+    projection_uncertainty_at_distance, ProjectionUncertaintyMap,
 };
+pub use warp::{BoardWarp, BoardWarpEstimate};
 pub use zhang::{focal_from_homographies, intrinsics_from_homographies, pose_from_homography};
 
 use collinear_camera::LensModel;

@@ -365,6 +365,7 @@ pub fn calibrate_opencv_with(
     let pose_setup = RefineSetup {
         free_intrinsics: Vec::new(),
         fx_from_fy: None,
+        board_warp: None,
         weighting: Weighting::Unit,
         lm,
     };
@@ -382,6 +383,7 @@ pub fn calibrate_opencv_with(
     let setup = RefineSetup {
         free_intrinsics: free_intrinsics.clone(),
         fx_from_fy: aspect,
+        board_warp: None,
         weighting: Weighting::Unit,
         lm,
     };

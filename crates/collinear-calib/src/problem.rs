@@ -1,12 +1,17 @@
 //! The joint least-squares problem of a single-camera calibration with a known target:
-//! state x = [free intrinsics (in the model's parameter order) | per image: angle-axis (3),
-//! translation (3) of cam_from_target], residuals (u_obs - u, v_obs - v) / sigma per observation.
-//! Jacobians are analytic: lens-model Jacobians chained with the angle-axis derivative.
+//! state x = [free intrinsics (in the model's parameter order) | board warp x_sag, y_sag (when
+//! estimated, [`crate::BoardWarp`]) | per image: angle-axis (3), translation (3) of
+//! cam_from_target], residuals (u - u_obs, v - v_obs) / sigma per observation.
+//! Jacobians are analytic: lens-model Jacobians chained with the angle-axis derivative; the warp
+//! moves a target point along the target's +z by dz, so its columns are
+//! d px / d p_in_cam * R * e_z * d dz / d sag.
 
 use collinear_camera::Camera;
 use collinear_geom::rotation::{rotation_with_left_jacobian, skew};
 use collinear_geom::transform::Rigid3;
 use collinear_geom::LeastSquaresProblem;
+
+use crate::warp::BoardWarp;
 use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, Vector2, Vector3};
 
 /// One observation resolved against the target: which posed image, where the point is on the
@@ -27,11 +32,16 @@ pub(crate) struct CalibrationProblem<'a> {
     /// 0) must not be in `free_intrinsics`; fy (index 1) carries both focal lengths when free.
     /// The tie is a reduced parameterisation, not a fixed value: fx follows fy at every step.
     pub fx_from_fy: Option<f64>,
+    /// `Some`: the board warp is an unknown (two columns after the intrinsics) over this warp's
+    /// span, starting at its sags; `None`: the target is taken as it is.
+    pub board_warp: Option<BoardWarp>,
     pub num_poses: usize,
     pub observations: &'a [Observation],
 }
 
 pub(crate) const POSE_DOF: usize = 6;
+/// Unknowns of a board warp: x_sag, y_sag.
+pub(crate) const WARP_DOF: usize = 2;
 
 impl CalibrationProblem<'_> {
     /// The state vector for a camera and poses.
@@ -39,6 +49,11 @@ impl CalibrationProblem<'_> {
         let mut x = DVector::zeros(self.num_params());
         for (slot, &index) in self.free_intrinsics.iter().enumerate() {
             x[slot] = camera.params[index];
+        }
+        if let Some(warp) = &self.board_warp {
+            let first = self.free_intrinsics.len();
+            x[first] = warp.x_sag;
+            x[first + 1] = warp.y_sag;
         }
         for (i, pose) in poses.iter().enumerate() {
             let base = self.pose_offset(i);
@@ -76,14 +91,33 @@ impl CalibrationProblem<'_> {
         params
     }
 
+    /// The board warp of a state vector (`None` when it is not an unknown).
+    pub fn warp(&self, x: &DVector<f64>) -> Option<BoardWarp> {
+        let first = self.free_intrinsics.len();
+        self.board_warp.map(|span| BoardWarp {
+            x_sag: x[first],
+            y_sag: x[first + 1],
+            ..span
+        })
+    }
+
+    /// Number of board-warp unknowns (0 or [`WARP_DOF`]).
+    pub fn warp_dof(&self) -> usize {
+        if self.board_warp.is_some() {
+            WARP_DOF
+        } else {
+            0
+        }
+    }
+
     fn pose_offset(&self, pose: usize) -> usize {
-        self.free_intrinsics.len() + POSE_DOF * pose
+        self.free_intrinsics.len() + self.warp_dof() + POSE_DOF * pose
     }
 }
 
 impl LeastSquaresProblem for CalibrationProblem<'_> {
     fn num_params(&self) -> usize {
-        self.free_intrinsics.len() + POSE_DOF * self.num_poses
+        self.free_intrinsics.len() + self.warp_dof() + POSE_DOF * self.num_poses
     }
 
     fn num_residuals(&self) -> usize {
@@ -108,7 +142,10 @@ impl LeastSquaresProblem for CalibrationProblem<'_> {
         let columns = IntrinsicColumns {
             free: &self.free_intrinsics,
             fx_from_fy: self.fx_from_fy,
+            first_column: 0,
         };
+        let warp = self.warp(x);
+        let warp_column = self.free_intrinsics.len();
         for (k, obs) in self.observations.iter().enumerate() {
             let rows = ObservationRows {
                 row: 2 * k,
@@ -116,26 +153,38 @@ impl LeastSquaresProblem for CalibrationProblem<'_> {
                 observed: &obs.px,
                 sigma_px: obs.sigma_px,
             };
-            write_reprojection(
+            let p_in_target = warp.map_or(obs.p_in_target, |w| w.apply(&obs.p_in_target));
+            let d_px_d_p = write_reprojection(
                 &camera,
                 &poses[obs.pose],
-                &obs.p_in_target,
+                &p_in_target,
                 &rows,
                 &columns,
                 residuals,
                 jacobian.as_deref_mut(),
                 &mut d_px_d_params,
             );
+            if let (Some(w), Some(d_px_d_p), Some(j)) = (warp, d_px_d_p, jacobian.as_deref_mut()) {
+                // dz moves the point along the target's +z: d px / d p_in_target * e_z * basis.
+                let d_px_d_dz = d_px_d_p.column(2);
+                for (slot, b) in w.basis(&obs.p_in_target).into_iter().enumerate() {
+                    j[(rows.row, warp_column + slot)] = d_px_d_dz[0] * b;
+                    j[(rows.row + 1, warp_column + slot)] = d_px_d_dz[1] * b;
+                }
+            }
         }
         Ok(())
     }
 }
 
 /// The free intrinsics' Jacobian columns of a calibration problem: `free[slot]` is the model
-/// parameter of column `slot`; with `fx_from_fy`, fx is tied to fy (fx = a * fy).
+/// parameter of column `first_column + slot`; with `fx_from_fy`, fx is tied to fy
+/// (fx = a * fy). `first_column` is 0 for one camera; a rig puts each camera's block after the
+/// previous camera's.
 pub(crate) struct IntrinsicColumns<'a> {
     pub free: &'a [usize],
     pub fx_from_fy: Option<f64>,
+    pub first_column: usize,
 }
 
 /// Where one observation goes in the residual vector and the Jacobian.
@@ -196,8 +245,8 @@ pub(crate) fn write_reprojection(
             du += aspect * d(0, 0);
             dv += aspect * d(1, 0);
         }
-        j[(row, slot)] = du * weight;
-        j[(row + 1, slot)] = dv * weight;
+        j[(row, columns.first_column + slot)] = du * weight;
+        j[(row + 1, columns.first_column + slot)] = dv * weight;
     }
     let d_rotated_d_aa = -skew(&rotated) * left_jacobian;
     let d_px_d_aa = d_px_d_point * d_rotated_d_aa * weight;
@@ -309,6 +358,7 @@ mod tests {
             camera: &camera,
             free_intrinsics: (0..camera.params.len()).collect(),
             fx_from_fy: None,
+            board_warp: None,
             num_poses: 2,
             observations: &observations,
         };
@@ -327,6 +377,7 @@ mod tests {
             camera: &camera,
             free_intrinsics: (1..camera.params.len()).collect(),
             fx_from_fy: Some(aspect),
+            board_warp: None,
             num_poses: 2,
             observations: &observations,
         };
@@ -343,6 +394,7 @@ mod tests {
             camera: &camera,
             free_intrinsics: (0..camera.params.len()).collect(),
             fx_from_fy: None,
+            board_warp: None,
             num_poses: 2,
             observations: &observations,
         };
@@ -353,5 +405,36 @@ mod tests {
         for col in 1..j_tied.ncols() {
             assert_eq!(j_tied.column(col), j_full.column(col + 1));
         }
+    }
+
+    /// The board-warp columns (d px / d p_in_cam * R * e_z * d dz / d sag) against central
+    /// differences, on points spread over the span so that both bases vary.
+    #[test]
+    fn board_warp_jacobian_matches_finite_differences() {
+        // The fixture's points are a flat 4 x 3 grid spanning 0.09 x 0.04.
+        let (camera, observations, poses) = fixture();
+        let warp = BoardWarp {
+            x_sag: 2e-3,
+            y_sag: -1e-3,
+            centre: [0.045, 0.02],
+            half_span: [0.045, 0.02],
+        };
+        let problem = CalibrationProblem {
+            camera: &camera,
+            free_intrinsics: (0..camera.params.len()).collect(),
+            fx_from_fy: None,
+            board_warp: Some(warp),
+            num_poses: 2,
+            observations: &observations,
+        };
+        let x = problem.pack(&camera, &poses);
+        assert_eq!(x.len(), camera.params.len() + WARP_DOF + 12);
+        assert_eq!(problem.warp(&x), Some(warp));
+        assert_matches_finite_differences(&problem, &x);
+        // The warp columns are not zero (the test above would pass on two zero columns only if
+        // the residuals ignored the warp too).
+        let j = analytic_jacobian(&problem, &x);
+        let first = camera.params.len();
+        assert!(j.column(first).amax() > 1.0 && j.column(first + 1).amax() > 1.0);
     }
 }

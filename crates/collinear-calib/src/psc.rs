@@ -56,7 +56,11 @@
 //!    too small radial model (paper 001's identification loop). A candidate is *acceptable* when
 //!    it passes the radial test and every group of its additional parameters is significant
 //!    (max |t| > `t_critical` in the group; K_i are single groups, P1 P2 one group, B1 B2 one
-//!    group, likewise OpenCV's p, s and tau groups). The rule: among the acceptable candidates the
+//!    group, likewise OpenCV's p, s and tau groups; in a rational model (opencv8) k1..k6 are
+//!    one group, the radial function as a whole: numerator and denominator can trade a common
+//!    factor (1 + a r^2) almost freely, so their single t say nothing, and whether the
+//!    denominator is needed is decided by the radial test of the polynomial models and BIC).
+//!    The rule: among the acceptable candidates the
 //!    one with the smallest BIC; if none is acceptable, the smallest BIC overall, and the reason
 //!    says so. The default candidates span two families: Brown (one principal distance c; the
 //!    affinity and shear B1 B2 one group) and OpenCV (fx and fy, no shear). A pixel affinity
@@ -75,17 +79,43 @@
 //! chosen model is adjusted once more with the points free, so its standard deviations include
 //! the board's uncertainty.
 //!
-//! Snooping uses the largest candidate (or [`PscOptions::cleaning_model`]): a too small model
-//! leaves systematic residuals at the image corners, which the test would take for gross errors.
+//! Board warp ([`PscOptions::board_warp`], on by default; not with `estimate_target`): a printed
+//! board on a stand sags, and a flat model cannot absorb even 1 mm of it (on 20 views of a
+//! 10 x 7 board the intrinsics move by many sigma, ~6 px of projection difference). The warp is
+//! mrcal's parabola [`BoardWarp`], two unknowns x_sag, y_sag along the target's +z. Between
+//! stages 1 and 2 the cleaning model is adjusted once more, unweighted, on the points the
+//! robust stage keeps (|r| < 5 s) with the warp free, and the two sags are tested together: the
+//! Wald statistic T = s^T C^-1 s, C = sigma0^2 N^-1 restricted to the sags (sigma0 the fit's
+//! a posteriori value, so the test holds when the a priori sigmas are off; with a redundancy of
+//! thousands chi-square(2) and 2 F(2, r) coincide), against the chi-square(2) quantile
+//! -2 ln(alpha) at psc's level alpha ([`PscOptions::alpha`], 0.001: a flat board keeps a warp
+//! with probability 0.001). It is one test of one 2-parameter group, like a term group of
+//! stage 3, but a joint one (two sags of one bent sheet), and it is made with the cleaning
+//! model because that model contains every candidate, so no missing lens term is taken for a
+//! bow. When T exceeds the quantile, the Tukey iterations are repeated from that fit with the
+//! warp estimated, before snooping: a sag puts systematic residuals of 1-2 px at the board
+//! centre of near views, which snooping with a flat board rejects as gross errors. Snooping,
+//! every model trial (so BIC's n counts the warp) and the result then estimate it
+//! ([`Calibration::board_warp`], [`PscCalibration::board_warp_test`], and a sentence of the
+//! model-choice text). A warp not kept leaves the flat result exactly as it was: the test fit is
+//! the only extra work.
+//!
+//! Snooping uses the largest candidate without the rational denominator (or
+//! [`PscOptions::cleaning_model`]): a too small model leaves systematic residuals at the image
+//! corners, which the test would take for gross errors. When that cleaning solution fails the
+//! radial test and a rational candidate is offered (a wide-angle lens), stages 1 and 2 are run
+//! again with the rational candidate and its cleaning is used.
 
 use collinear_camera::{Camera, LensModel, OpenCvTerms};
 use collinear_geom::transform::Rigid3;
 use collinear_geom::{ColumnSupport, LmOptions};
 use collinear_io::{ObservationSet, TargetField};
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::{Matrix2, Vector2, Vector3};
 
+use crate::problem::WARP_DOF;
 use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
 use crate::target_fit::estimate_target;
+use crate::warp::{BoardWarp, BoardWarpEstimate};
 use crate::{initialise_planar, CalibError, Calibration, Result};
 
 /// Settings of [`calibrate_psc`].
@@ -95,11 +125,15 @@ pub struct PscOptions {
     /// not in the previous candidate of the same family). Default: Brown K1; K1 K2; K1..K3;
     /// K1 K2 + P; K1..K3 + P; K1..K3 + P + B; then OpenCV opencv4 (fx fy, k1 k2 p1 p2) and
     /// opencv5 (+ k3): an affinity without shear is OpenCV's fx != fy, one parameter fewer
-    /// than Brown's B1 B2, so the data choose between the families by BIC.
+    /// than Brown's B1 B2, so the data choose between the families by BIC; last opencv8
+    /// (+ the rational denominator k4 k5 k6), for wide-angle lenses whose distortion a
+    /// polynomial in r^2 cannot follow to the image corners.
     pub candidates: Vec<LensModel>,
     /// Model used for the robust stage and data snooping; `None`: the candidate with the most
-    /// parameters (by default Brown K1..K3 + P + B, which contains opencv5 as B2 = 0, so it
-    /// leaves no systematic residuals for either family).
+    /// parameters among those without the rational denominator (by default Brown
+    /// K1..K3 + P + B, which contains opencv5 as B2 = 0, so it leaves no systematic residuals
+    /// for either family); the rational model is nearly singular on an ordinary lens (at zero
+    /// distortion d/dk4 = -d/dk1), so it cleans only when named here or the only kind offered.
     pub cleaning_model: Option<LensModel>,
     /// A priori standard deviation of observations without their own, pixels. `Some`: the
     /// sigmas are asserted and snooping is Baarda's test; `None`: 1 px is used as a relative
@@ -136,6 +170,10 @@ pub struct PscOptions {
     /// it in x, y, z (origin, direction and the nominal scale), and the point farthest from
     /// their line in z. Points seen in fewer than two images keep their nominal coordinates.
     pub estimate_target: bool,
+    /// Test whether the board is warped ([`BoardWarp`], mrcal's parabolic sag) after the robust
+    /// stage and, when the warp is significant at `alpha`, estimate it from there on (module
+    /// header, "Board warp"). Not with `estimate_target`, whose free points hold any deformation.
+    pub board_warp: bool,
     pub lm: LmOptions,
 }
 
@@ -146,10 +184,10 @@ impl Default for PscOptions {
             decentering,
             affinity,
         };
-        let opencv = |k3| {
+        let opencv = |k3, rational| {
             LensModel::OpenCv(OpenCvTerms {
                 k3,
-                rational: false,
+                rational,
                 thin_prism: false,
                 tilt: false,
             })
@@ -162,8 +200,9 @@ impl Default for PscOptions {
                 brown(2, true, false),
                 brown(3, true, false),
                 brown(3, true, true),
-                opencv(false),
-                opencv(true),
+                opencv(false, false),
+                opencv(true, false),
+                opencv(true, true),
             ],
             cleaning_model: None,
             sigma_px: None,
@@ -178,6 +217,7 @@ impl Default for PscOptions {
             radial_bins: 10,
             radial_factor: 3.0,
             estimate_target: false,
+            board_warp: true,
             lm: LmOptions::default(),
         }
     }
@@ -319,6 +359,82 @@ pub struct PscCalibration {
     /// With [`PscOptions::estimate_target`]: the target with its estimated points, the one
     /// `calibration` belongs to.
     pub target: Option<TargetField>,
+    /// The board-warp test and decision (`None` when it was not made: a target estimated
+    /// point by point, or one that is not a planar board). When the warp is kept,
+    /// `calibration.board_warp` (and `cleaned.board_warp`) hold its final estimate.
+    pub board_warp_test: Option<BoardWarpTest>,
+}
+
+/// The test whether a planar board is warped ([`BoardWarp`]), made with the cleaning model
+/// between the robust stage and snooping (module header, "Board warp").
+#[derive(Clone, Debug, PartialEq)]
+pub struct BoardWarpTest {
+    /// The warp estimated with the cleaning model on the observations the robust stage kept.
+    pub estimate: BoardWarpEstimate,
+    /// The Wald statistic s^T C^-1 s of the two sags (chi-square, 2 dof, on a flat board).
+    pub test_value: f64,
+    /// -2 ln(alpha): the chi-square(2) quantile at [`PscOptions::alpha`].
+    pub critical_value: f64,
+    /// RMS displacement of the observations that the estimated warp makes, in units of the
+    /// robust stage's sigma0 (a significant warp is estimated only from 1 on).
+    pub effect_sigmas: f64,
+    /// For a significant warp: whether the two halves of the images agree on it (`None` when
+    /// the warp was not significant or a half could not be adjusted).
+    pub halves: Option<WarpHalvesTest>,
+    /// Whether the warp is significant and reproduced by both halves, and therefore estimated
+    /// in the robust stage's Tukey iterations (again), snooping, every model trial and the
+    /// result.
+    pub kept: bool,
+}
+
+impl BoardWarpTest {
+    /// Whether the warp was significant but the two halves of the images disagree on it: the
+    /// board (or the corners) deviates from flat in a way the parabolic sag does not describe.
+    pub fn not_reproduced(&self) -> bool {
+        self.test_value > self.critical_value && !self.kept && self.halves.is_some()
+    }
+
+    /// Whether the warp was significant but moves the points by less than the noise.
+    pub fn below_noise(&self) -> bool {
+        self.test_value > self.critical_value && self.effect_sigmas < MIN_WARP_EFFECT_SIGMAS
+    }
+
+    /// The decision in words, with the estimate (`units`: the target's).
+    pub fn describe(&self, units: &str) -> String {
+        let w = &self.estimate;
+        let decision = if self.kept {
+            "estimated, the board is not flat"
+        } else if self.below_noise() {
+            "significant but smaller than the noise, so not estimated"
+        } else if self.not_reproduced() {
+            "significant but not reproduced by the two halves of the images, so not estimated"
+        } else {
+            "not significant, the board is taken as flat"
+        };
+        let halves = self.halves.map_or(String::new(), |h| {
+            format!(
+                "; halves x_sag {:.4} / {:.4}, y_sag {:.4} / {:.4} {units}, difference T = {:.1} {} {:.1}",
+                h.halves[0].warp.x_sag,
+                h.halves[1].warp.x_sag,
+                h.halves[0].warp.y_sag,
+                h.halves[1].warp.y_sag,
+                h.test_value,
+                if h.test_value <= h.critical_value { "<=" } else { ">" },
+                h.critical_value
+            )
+        });
+        format!(
+            "{decision} (x_sag = {:.4} +- {:.4} {units}, y_sag = {:.4} +- {:.4} {units} along the target's +z, T = {:.1} {} chi-square(2) critical value {:.1}; it moves the points by {:.2} sigma rms{halves})",
+            w.warp.x_sag,
+            w.sigmas[0],
+            w.warp.y_sag,
+            w.sigmas[1],
+            self.test_value,
+            if self.test_value > self.critical_value { ">" } else { "<=" },
+            self.critical_value,
+            self.effect_sigmas,
+        )
+    }
 }
 
 /// Photogrammetric self-calibration of camera 0 of `observations` on the planar `target`:
@@ -329,45 +445,51 @@ pub fn calibrate_psc(
     options: &PscOptions,
 ) -> Result<PscCalibration> {
     options.validate()?;
-    let cleaning_model = match options.cleaning_model {
+    let mut cleaning_model = match options.cleaning_model {
         Some(m) => m,
-        None => options
-            .candidates
-            .iter()
-            .copied()
-            .max_by_key(LensModel::num_params)
+        None => default_cleaning_model(&options.candidates)
             .ok_or_else(|| CalibError::InvalidInput("no candidate lens models".into()))?,
     };
     let base = with_explicit_sigmas(observations, options.sigma_px.unwrap_or(1.0));
-    let init = initialise_planar(&base, target, 0, cleaning_model)?;
-    let all_free: Vec<usize> = (0..cleaning_model.num_params()).collect();
-    let lm = &options.lm;
-
-    let robust = robust_stage(&base, target, init.camera, &init.cam_from_target, options)?;
-    let estimated_target = robust.target.clone();
-    let target = estimated_target.as_ref().unwrap_or(target);
-    let (snooping_test, s0) = match options.sigma_px {
-        Some(_) => (SnoopingTest::Baarda, 1.0),
-        None => (SnoopingTest::Tau, robust.sigma0),
+    let first = clean(&base, target, cleaning_model, options);
+    // The default cleaning model leaves systematic radial residuals on a lens only the
+    // rational model follows (a wide angle): snooping then takes good corner points for gross
+    // errors, or gives up. Clean again with the rational candidate when it is offered.
+    let rational = options
+        .candidates
+        .iter()
+        .copied()
+        .filter(is_rational)
+        .max_by_key(LensModel::num_params);
+    let retry = match (&first, options.cleaning_model, rational) {
+        (Ok(stage), None, Some(rational)) if !is_rational(&cleaning_model) => {
+            (!passes_radial_test(&stage.0, target, options)?).then_some(rational)
+        }
+        (Err(_), None, Some(rational)) if !is_rational(&cleaning_model) => Some(rational),
+        _ => None,
     };
-    let num_tested = linearise(&base, target, &robust.calibration, &[], 1.0, false)?
-        .keys
-        .len();
-    let critical_value = snooping_critical_value(options, num_tested);
-    let (cleaned_set, cleaned, rejected) = if options.snooping {
-        snoop(
-            &base,
-            target,
-            robust.calibration,
-            s0,
+    let again = retry.and_then(|model| Some((model, clean(&base, target, model, options).ok()?)));
+    let stage = match (again, first) {
+        (Some((model, again)), _) => {
+            cleaning_model = model;
+            again
+        }
+        (None, first) => first?,
+    };
+    let (
+        Cleaning {
+            robust_sigma0,
+            estimated_target,
+            snooping_test,
             critical_value,
-            num_tested,
-            options,
-        )?
-    } else {
-        let c = refine(&base, target, &robust.calibration, &all_free, lm)?;
-        (base.clone(), c, Vec::new())
-    };
+            cleaned_set,
+            cleaned,
+            rejected,
+        },
+        board_warp_test,
+    ) = stage;
+    let target = estimated_target.as_ref().unwrap_or(target);
+    let lm = &options.lm;
     let num_observations = linearise(&cleaned_set, target, &cleaned, &[], 1.0, false)?
         .keys
         .len();
@@ -384,7 +506,10 @@ pub fn calibrate_psc(
         model_table.push(trial);
         fits.push(fit);
     }
-    let (chosen, chosen_reason) = choose(&model_table, options)?;
+    let (chosen, mut chosen_reason) = choose(&model_table, options)?;
+    if let Some(test) = &board_warp_test {
+        chosen_reason.push_str(&format!(". Board warp: {}", test.describe(&target.units)));
+    }
     let mut calibration = fits
         .get_mut(chosen)
         .and_then(Option::take)
@@ -402,7 +527,7 @@ pub fn calibrate_psc(
         chosen,
         chosen_reason,
         rejected,
-        robust_stage_sigma0: robust.sigma0,
+        robust_stage_sigma0: robust_sigma0,
         snooping_test,
         critical_value,
         cleaning_model,
@@ -410,7 +535,281 @@ pub fn calibrate_psc(
         num_observations,
         sigma_px: options.sigma_px,
         target: final_target,
+        board_warp_test,
     })
+}
+
+/// The outcome of the robust stage and data snooping with one cleaning model.
+struct Cleaning {
+    robust_sigma0: f64,
+    /// With [`PscOptions::estimate_target`].
+    estimated_target: Option<TargetField>,
+    snooping_test: SnoopingTest,
+    critical_value: f64,
+    cleaned_set: ObservationSet,
+    cleaned: Calibration,
+    rejected: Vec<RejectedObservation>,
+}
+
+/// Stages 1 and 2 of the module header with `model`, with the board-warp decision between
+/// them (module header, "Board warp"): the robust stage with the target as given, the warp's
+/// test on the points it keeps and, when the warp is significant, the Tukey iterations again
+/// with the warp estimated, then snooping (with the warp, when kept). Without a kept warp the
+/// cleaning is exactly the flat one; the test fit is the only extra work.
+fn clean(
+    base: &ObservationSet,
+    target: &TargetField,
+    model: LensModel,
+    options: &PscOptions,
+) -> Result<(Cleaning, Option<BoardWarpTest>)> {
+    let init = initialise_planar(base, target, 0, model)?;
+    let all_free: Vec<usize> = (0..model.num_params()).collect();
+    let start = refine_from(
+        base,
+        target,
+        init.camera,
+        &init.cam_from_target,
+        &all_free,
+        None,
+        &options.lm,
+    )?;
+    let mut robust = robust_stage(base, target, start, options.huber_iterations, options)?;
+    let span = if options.board_warp && !options.estimate_target {
+        BoardWarp::flat_over(target)
+    } else {
+        None
+    };
+    // A warp fit that fails (a degenerate capture) leaves the board flat.
+    let warp = span.and_then(|span| warp_test(base, target, &robust, span, options).ok());
+    let board_warp_test = match warp {
+        Some((test, fit)) => {
+            if test.kept {
+                // The fit is near the warped optimum with the gross errors out, so Tukey's
+                // weights can be taken from it directly (Huber's convex start is not needed).
+                robust = robust_stage(base, target, fit, 0, options)?;
+            }
+            Some(test)
+        }
+        None => None,
+    };
+    let estimated_target = robust.target.clone();
+    let target = estimated_target.as_ref().unwrap_or(target);
+    let (snooping_test, s0) = match options.sigma_px {
+        Some(_) => (SnoopingTest::Baarda, 1.0),
+        None => (SnoopingTest::Tau, robust.sigma0),
+    };
+    let num_tested = linearise(base, target, &robust.calibration, &[], 1.0, false)?
+        .keys
+        .len();
+    let critical_value = snooping_critical_value(options, num_tested);
+    let robust_sigma0 = robust.sigma0;
+    let (cleaned_set, cleaned, rejected) = if options.snooping {
+        snoop(
+            base,
+            target,
+            robust.calibration,
+            s0,
+            critical_value,
+            num_tested,
+            options,
+        )?
+    } else {
+        let c = refine(base, target, &robust.calibration, &all_free, &options.lm)?;
+        (base.clone(), c, Vec::new())
+    };
+    let cleaning = Cleaning {
+        robust_sigma0,
+        estimated_target,
+        snooping_test,
+        critical_value,
+        cleaned_set,
+        cleaned,
+        rejected,
+    };
+    Ok((cleaning, board_warp_test))
+}
+
+/// The warp's test on the robust stage: the cleaning model adjusted with the warp over `span`
+/// on the points Tukey keeps (unweighted; keeping |r| < 5 s drops exp(-12.5) of a
+/// chi-square(2)'s mass, so on a flat board the sags' Wald statistic is chi-square(2)), against
+/// -2 ln(alpha); with that adjustment.
+fn warp_test(
+    base: &ObservationSet,
+    target: &TargetField,
+    robust: &RobustStage,
+    span: BoardWarp,
+    options: &PscOptions,
+) -> Result<(BoardWarpTest, Calibration)> {
+    let calibration = &robust.calibration;
+    let lin = linearise(base, target, calibration, &[], 1.0, false)?;
+    let lengths = point_lengths(&lin);
+    let kept: Vec<bool> = match robust.scale {
+        Some(s) => lengths.iter().map(|&l| l < TUKEY_C * s).collect(),
+        None => lengths.iter().map(|l| l.is_finite()).collect(),
+    };
+    let mut set = base.clone();
+    let dropped: std::collections::HashSet<_> = lin
+        .keys
+        .iter()
+        .zip(&kept)
+        .filter(|(_, k)| !**k)
+        .map(|(key, _)| *key)
+        .collect();
+    for (image_index, image) in set.images.iter_mut().enumerate() {
+        image
+            .points
+            .retain(|p| !dropped.contains(&(image_index, p.id)));
+    }
+    let free: Vec<usize> = (0..calibration.camera.model.num_params()).collect();
+    let fit = refine_from(
+        &set,
+        target,
+        calibration.camera.clone(),
+        &calibration.cam_from_target,
+        &free,
+        Some(span),
+        &options.lm,
+    )?;
+    let estimate = fit
+        .board_warp
+        .ok_or_else(|| CalibError::Undetermined("the board warp was not estimated".into()))?;
+    let test_value = estimate.flatness_test_value();
+    let critical_value = -2.0 * options.alpha.ln();
+    let significant = test_value > critical_value;
+    // A sag that moves the points by less than the noise (RMS, at the fitted camera and poses)
+    // cannot be told apart from the noise in any one image; two such unknowns mostly trade with
+    // the distortion terms. On OpenCV's real 9 x 6 sample boards a significant sag moved them
+    // by 0.5-0.8 noise sigma and made the two halves' calibrations disagree twice as much; a
+    // 1 mm sag of a 10 x 7 board at 0.3 px noise moves them by about 2 sigma.
+    let effect_sigmas = warp_effect(&set, target, &fit) / robust.sigma0;
+    let visible = effect_sigmas >= MIN_WARP_EFFECT_SIGMAS;
+    // A significant sag must also be the same sag in two independent halves of the images; a
+    // deformation the parabola does not describe (or a systematic error of the corners) gives
+    // halves that disagree, and estimating it then trades with the focal length and the
+    // distortion and makes the calibration worse, not better.
+    let halves = if significant && visible {
+        warp_halves_test(&set, target, &fit, span, options)
+    } else {
+        None
+    };
+    let test = BoardWarpTest {
+        estimate,
+        test_value,
+        critical_value,
+        effect_sigmas,
+        halves,
+        kept: significant && visible && halves.is_none_or(|h| h.test_value <= h.critical_value),
+    };
+    Ok((test, fit))
+}
+
+/// The warp estimated on the alternating halves of the posed images (as cross-validation splits
+/// them), from the full set's solution `fit`, and the chi-square(2) test that both halves see one
+/// warp, at 1 - `HALVES_CONFIDENCE`. `None` when a half cannot be adjusted (too few images).
+fn warp_halves_test(
+    set: &ObservationSet,
+    target: &TargetField,
+    fit: &Calibration,
+    span: BoardWarp,
+    options: &PscOptions,
+) -> Option<WarpHalvesTest> {
+    let posed: Vec<usize> = (0..set.images.len())
+        .filter(|&i| fit.cam_from_target.get(i).is_some_and(|p| p.is_some()))
+        .collect();
+    let free: Vec<usize> = (0..fit.camera.model.num_params()).collect();
+    let half = |parity: usize| -> Option<BoardWarpEstimate> {
+        let chosen: Vec<usize> = posed
+            .iter()
+            .enumerate()
+            .filter(|(rank, _)| rank % 2 == parity)
+            .map(|(_, &i)| i)
+            .collect();
+        let mut subset = set.clone();
+        subset.images = chosen.iter().map(|&i| set.images[i].clone()).collect();
+        let poses: Vec<Option<Rigid3>> = chosen.iter().map(|&i| fit.cam_from_target[i]).collect();
+        let start = fit.camera.clone();
+        refine_from(
+            &subset,
+            target,
+            start,
+            &poses,
+            &free,
+            Some(span),
+            &options.lm,
+        )
+        .ok()?
+        .board_warp
+    };
+    let (a, b) = (half(0)?, half(1)?);
+    Some(WarpHalvesTest {
+        halves: [a, b],
+        test_value: a.difference_test_value(&b),
+        critical_value: -2.0 * (1.0 - HALVES_CONFIDENCE).ln(),
+    })
+}
+
+/// RMS over the observations of `set` of the pixel displacement the fitted warp of `fit` makes
+/// at fit's camera and poses, each in units of its a priori sigma.
+fn warp_effect(set: &ObservationSet, target: &TargetField, fit: &Calibration) -> f64 {
+    let Some(estimate) = fit.board_warp else {
+        return 0.0;
+    };
+    let (mut sum, mut count) = (0.0, 0usize);
+    for (image, pose) in set.images.iter().zip(&fit.cam_from_target) {
+        let Some(pose) = pose else { continue };
+        for p in &image.points {
+            let Some(point) = target.point(p.id) else {
+                continue;
+            };
+            let flat = Vector3::from(point.xyz);
+            let warped = estimate.warp.apply(&flat);
+            let (Ok(a), Ok(b)) = (
+                fit.camera.project(&pose.apply(&flat)),
+                fit.camera.project(&pose.apply(&warped)),
+            ) else {
+                continue;
+            };
+            let sigma = p.sigma_px.unwrap_or(1.0);
+            sum += ((a - b) / sigma).norm_squared();
+            count += 1;
+        }
+    }
+    if count == 0 {
+        0.0
+    } else {
+        (sum / count as f64).sqrt()
+    }
+}
+
+/// The smallest RMS displacement of the observations, in units of the robust stage's sigma0,
+/// for which a significant board warp is estimated (see [`warp_test`]).
+const MIN_WARP_EFFECT_SIGMAS: f64 = 1.0;
+
+/// Confidence of the test that the two halves of the images see the same board warp: a true
+/// sag is dropped with probability 1 - this.
+const HALVES_CONFIDENCE: f64 = 0.99;
+
+/// The warp of each half of the images and the test that they are one warp
+/// ([`BoardWarpEstimate::difference_test_value`], chi-square with 2 dof).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WarpHalvesTest {
+    pub halves: [BoardWarpEstimate; 2],
+    pub test_value: f64,
+    /// The chi-square(2) quantile at 99%.
+    pub critical_value: f64,
+}
+
+/// The binned radial residual test of stage 3 on a cleaning solution.
+fn passes_radial_test(
+    stage: &Cleaning,
+    target: &TargetField,
+    options: &PscOptions,
+) -> Result<bool> {
+    let target = stage.estimated_target.as_ref().unwrap_or(target);
+    let lin = linearise(&stage.cleaned_set, target, &stage.cleaned, &[], 1.0, false)?;
+    Ok(radial_bins(&stage.cleaned, &lin, options.radial_bins)
+        .iter()
+        .all(|b| b.ratio() <= options.radial_factor))
 }
 
 /// A copy of the observations where every point carries its a priori sigma explicitly, so that
@@ -425,7 +824,8 @@ fn with_explicit_sigmas(observations: &ObservationSet, default_sigma_px: f64) ->
     out
 }
 
-/// Unweighted (a priori sigmas) refinement with every intrinsic free, from `start`.
+/// Unweighted (a priori sigmas) refinement with the intrinsics in `free` free, from `start`
+/// (its board warp estimated again when it has one).
 fn refine(
     observations: &ObservationSet,
     target: &TargetField,
@@ -439,21 +839,26 @@ fn refine(
         start.camera.clone(),
         &start.cam_from_target,
         free,
+        start.board_warp.map(|e| e.warp),
         lm,
     )
 }
 
+/// Refinement of `camera` and `poses` with every intrinsic in `free` free and, when `warp` is
+/// given, the board warp estimated from its sags.
 fn refine_from(
     observations: &ObservationSet,
     target: &TargetField,
     camera: Camera,
     poses: &[Option<Rigid3>],
     free: &[usize],
+    warp: Option<BoardWarp>,
     lm: &LmOptions,
 ) -> Result<Calibration> {
     let setup = RefineSetup {
         free_intrinsics: free.to_vec(),
         fx_from_fy: None,
+        board_warp: warp,
         // Every point carries an explicit sigma (see `with_explicit_sigmas`).
         weighting: Weighting::PerObservation {
             default_sigma_px: 1.0,
@@ -468,21 +873,28 @@ struct RobustStage {
     sigma0: f64,
     /// The estimated target, with [`PscOptions::estimate_target`].
     target: Option<TargetField>,
+    /// The robust scale s at the solution (`None` without the robust iterations): Tukey keeps
+    /// the points with |r| < 5 s.
+    scale: Option<f64>,
 }
 
 /// Huber's and Tukey's thresholds on e = |r| / s (see the module header).
 const HUBER_C: f64 = 2.5;
 const TUKEY_C: f64 = 5.0;
 
+/// Stage 1 from `start` (an unweighted solution of all of `base`, or one near the robust
+/// optimum), with `huber_iterations` Huber steps before the Tukey ones; the board warp is
+/// estimated throughout when `start` has one.
 fn robust_stage(
     base: &ObservationSet,
     target: &TargetField,
-    camera: Camera,
-    poses: &[Option<Rigid3>],
+    start: Calibration,
+    huber_iterations: usize,
     options: &PscOptions,
 ) -> Result<RobustStage> {
-    let free: Vec<usize> = (0..camera.model.num_params()).collect();
-    let mut calibration = refine_from(base, target, camera, poses, &free, &options.lm)?;
+    let free: Vec<usize> = (0..start.camera.model.num_params()).collect();
+    let warp = start.board_warp;
+    let mut calibration = start;
     let mut estimated: Option<TargetField> = None;
     // One refit of the (re)weighted observations, with the target points when asked for.
     // The Huber iterations keep the nominal points (a sag of a few tenths of a pixel is
@@ -502,9 +914,10 @@ fn robust_stage(
     if options.estimate_target && !options.robust {
         (calibration, estimated) = refit(base, target, &calibration, true)?;
     }
-    let n = free.len() + 6 * calibration.cam_from_target.iter().flatten().count();
+    let warp_dof = if warp.is_some() { WARP_DOF } else { 0 };
+    let n = free.len() + warp_dof + 6 * calibration.cam_from_target.iter().flatten().count();
     if options.robust {
-        let schedule = std::iter::repeat_n(false, options.huber_iterations)
+        let schedule = std::iter::repeat_n(false, huber_iterations)
             .chain(std::iter::repeat_n(true, options.tukey_iterations));
         for tukey in schedule {
             let current = estimated.as_ref().unwrap_or(target);
@@ -556,6 +969,7 @@ fn robust_stage(
         calibration,
         sigma0,
         target: estimated,
+        scale: options.robust.then_some(s),
     })
 }
 
@@ -771,6 +1185,24 @@ fn test_values(lin: &Linearisation, s0: f64) -> Result<Vec<Option<f64>>> {
         .collect())
 }
 
+/// The default cleaning model of [`PscOptions::cleaning_model`]: the candidate with the most
+/// parameters among those without OpenCV's rational denominator, or the largest of all when
+/// every candidate has it. On an ordinary lens the rational model is nearly singular (at zero
+/// distortion d/dk4 = -d/dk1), which would leave the snooping test's Qvv to round-off.
+fn default_cleaning_model(candidates: &[LensModel]) -> Option<LensModel> {
+    candidates
+        .iter()
+        .copied()
+        .filter(|m| !is_rational(m))
+        .max_by_key(LensModel::num_params)
+        .or_else(|| candidates.iter().copied().max_by_key(LensModel::num_params))
+}
+
+/// Whether a model has OpenCV's rational denominator k4 k5 k6.
+fn is_rational(model: &LensModel) -> bool {
+    matches!(model, LensModel::OpenCv(t) if t.rational)
+}
+
 /// Whether two lens models belong to the same family (Brown, OpenCV, ...), whose members
 /// nest, so that the terms one adds over the other are meaningful.
 fn same_family(a: &LensModel, b: &LensModel) -> bool {
@@ -782,7 +1214,8 @@ fn same_family(a: &LensModel, b: &LensModel) -> bool {
 /// fx = c (1 + B1), fy = c, back c = fy, B1 = fx / fy - 1 (the exact relations of
 /// collinear-camera's convert module, which also holds when the source has terms the target
 /// lacks: those are dropped, e.g. the shear B2, as the target cannot hold them); a focal length
-/// with no counterpart is the mean focal length; everything else zero.
+/// with no counterpart is the mean focal length; everything else zero (and the radial terms
+/// when the source is rational and the target is not).
 fn transfer(from: &Camera, model: LensModel) -> Result<Camera> {
     let names = from.model.param_names();
     let get = |name: &str| {
@@ -826,6 +1259,13 @@ fn transfer(from: &Camera, model: LensModel) -> Result<Camera> {
             "B1" => get("B1")
                 .or_else(|| Some(get("fx")? / get("fy")? - 1.0))
                 .unwrap_or(0.0),
+            // A rational model's numerator alone is no approximation of a polynomial radial
+            // function (the denominator cancels much of it): such a target starts undistorted.
+            "k1" | "k2" | "k3" | "K1" | "K2" | "K3"
+                if is_rational(&from.model) && !is_rational(&model) =>
+            {
+                0.0
+            }
             _ => get(name)
                 .or_else(|| alias(name).and_then(get))
                 .unwrap_or(0.0),
@@ -866,16 +1306,18 @@ fn try_model(
         note: String::new(),
     };
     let free: Vec<usize> = (0..names.len()).collect();
-    let fit = transfer(&cleaned.camera, model).and_then(|camera| {
+    let adjust = |camera: Camera| {
         refine_from(
             cleaned_set,
             target,
             camera,
             &cleaned.cam_from_target,
             &free,
+            cleaned.board_warp.map(|e| e.warp),
             &options.lm,
         )
-    });
+    };
+    let fit = transfer(&cleaned.camera, model).and_then(adjust);
     let fit = match fit {
         Ok(f) => f,
         Err(e) => {
@@ -967,9 +1409,11 @@ fn try_model(
 /// groups (a decentering pair is one physical effect, whose orientation splits it between
 /// the two).
 fn term_groups(t_values: &[(String, f64)]) -> Vec<(String, f64)> {
+    let rational = t_values.iter().any(|(name, _)| name == "k4");
     let mut groups: Vec<(String, f64)> = Vec::new();
     for (name, t) in t_values {
         let group = match name.as_str() {
+            "k1" | "k2" | "k3" | "k4" | "k5" | "k6" if rational => "k1..k6".to_string(),
             "P1" | "P2" => "P1,P2".to_string(),
             "B1" | "B2" => "B1,B2".to_string(),
             "p1" | "p2" => "p1,p2".to_string(),

@@ -10,7 +10,8 @@ use collinear_geom::{levenberg_marquardt, LmOptions};
 use collinear_io::{ObservationSet, TargetField};
 use nalgebra::{DMatrix, Vector2, Vector3};
 
-use crate::problem::{CalibrationProblem, Observation};
+use crate::problem::{CalibrationProblem, Observation, WARP_DOF};
+use crate::warp::{BoardWarp, BoardWarpEstimate};
 use crate::{CalibError, Result};
 
 /// How to refine.
@@ -51,7 +52,11 @@ pub struct Calibration {
     /// parameter's units, from sigma0^2 (J^T J)^-1.
     pub param_sigmas: Vec<f64>,
     /// Correlation matrix of the intrinsic parameters (model order; fixed ones have 0 rows).
+    /// With a board warp estimated, sigmas and correlations are marginal over it.
     pub correlations: DMatrix<f64>,
+    /// The board warp when it was estimated with the intrinsics (`None`: the target was taken
+    /// as given). Every residual of this calibration is of the warped target.
+    pub board_warp: Option<BoardWarpEstimate>,
     /// A posteriori standard deviation of unit weight (1 when the sigmas were right).
     pub sigma0: f64,
     /// Degrees of freedom m - n.
@@ -93,6 +98,7 @@ pub fn refine_calibration(
     let setup = RefineSetup {
         free_intrinsics,
         fx_from_fy: None,
+        board_warp: None,
         weighting: Weighting::PerObservation {
             default_sigma_px: options.default_sigma_px,
         },
@@ -116,6 +122,8 @@ pub(crate) struct RefineSetup<'a> {
     pub free_intrinsics: Vec<usize>,
     /// fx = a * fy tie (see `CalibrationProblem::fx_from_fy`).
     pub fx_from_fy: Option<f64>,
+    /// Estimate this board warp (its span, from its sags) with the intrinsics.
+    pub board_warp: Option<BoardWarp>,
     pub weighting: Weighting,
     pub lm: &'a LmOptions,
 }
@@ -123,7 +131,8 @@ pub(crate) struct RefineSetup<'a> {
 /// A refinement with what the OpenCV view of it needs beyond [`Calibration`].
 pub(crate) struct Refined {
     pub calibration: Calibration,
-    /// J^T J at the solution, in state order (free intrinsics, then 6 per posed image).
+    /// J^T J at the solution, in state order (free intrinsics, the warp when estimated, then
+    /// 6 per posed image).
     pub normal_matrix: DMatrix<f64>,
     /// Image index of each pose of the state.
     pub image_of_pose: Vec<usize>,
@@ -157,6 +166,7 @@ pub(crate) fn refine_core(
         camera: &camera,
         free_intrinsics: setup.free_intrinsics.clone(),
         fx_from_fy: setup.fx_from_fy,
+        board_warp: setup.board_warp,
         num_poses: poses.len(),
         observations: &resolved,
     };
@@ -175,6 +185,7 @@ pub(crate) fn refine_core(
     let x0 = problem.pack(&camera, &poses);
     let summary = levenberg_marquardt(&problem, x0, setup.lm)?;
     let (params, refined_poses) = problem.unpack(&summary.x);
+    let warp = problem.warp(&summary.x);
     let refined = Camera {
         params,
         ..camera.clone()
@@ -200,6 +211,15 @@ pub(crate) fn refine_core(
             correlations[(0, 0)] = 1.0;
         }
     }
+    let board_warp = match warp {
+        Some(warp) => Some(warp_precision(
+            &summary.normal_matrix,
+            problem.free_intrinsics.len(),
+            warp,
+            sigma0,
+        )?),
+        None => None,
+    };
     let mut cam_from_target = vec![None; observations.images.len()];
     for (pose, &image) in refined_poses.iter().zip(&image_of_pose) {
         cam_from_target[image] = Some(*pose);
@@ -210,6 +230,7 @@ pub(crate) fn refine_core(
         &cam_from_target,
         &resolved,
         &image_of_pose,
+        warp.as_ref(),
     );
     let num_points = resolved.len();
     let sum_squared_px = rms_px * rms_px * num_points as f64;
@@ -219,6 +240,7 @@ pub(crate) fn refine_core(
             cam_from_target,
             param_sigmas,
             correlations,
+            board_warp,
             sigma0,
             redundancy,
             rms_px,
@@ -287,12 +309,14 @@ pub(crate) struct Linearisation {
     /// (projected - observed) / sigma, u then v per observation (NaN where a point does not
     /// project).
     pub residuals: nalgebra::DVector<f64>,
-    /// d residuals / d state (free intrinsics, then 6 per posed image) when asked for.
+    /// d residuals / d state (free intrinsics, the warp's two when estimated, then 6 per posed
+    /// image) when asked for.
     pub jacobian: Option<DMatrix<f64>>,
 }
 
 /// Residuals (and the Jacobian) of the same problem [`refine_core`] solves, evaluated at
-/// `calibration`'s camera and poses with `free_intrinsics` as the intrinsic unknowns.
+/// `calibration`'s camera, poses and board warp, with `free_intrinsics` as the intrinsic
+/// unknowns and, when `calibration` has one, the warp's two (after the intrinsics).
 pub(crate) fn linearise(
     observations: &ObservationSet,
     target: &TargetField,
@@ -311,6 +335,7 @@ pub(crate) fn linearise(
         camera: &calibration.camera,
         free_intrinsics: free_intrinsics.to_vec(),
         fx_from_fy: None,
+        board_warp: calibration.board_warp.map(|e| e.warp),
         num_poses: poses.len(),
         observations: &resolved,
     };
@@ -339,16 +364,7 @@ pub(crate) fn intrinsic_precision(
     num_intrinsics: usize,
     sigma0: f64,
 ) -> Result<(Vec<f64>, DMatrix<f64>)> {
-    // Only the intrinsics' block of N^-1 is needed: its first columns, N^-1 [I_k; 0], rather
-    // than all n of them (n = k + 6 per image).
-    let k = free.len().min(normal.nrows());
-    let first_columns = DMatrix::identity(normal.nrows(), k);
-    let inverse = normal.clone().cholesky().map(|c| c.solve(&first_columns)).ok_or_else(|| {
-        CalibError::Undetermined(
-            "the normal matrix is singular: some parameters are not determined by these images; fix them (e.g. k3, the tilt terms) or add images with more tilt and coverage of the sensor corners"
-                .into(),
-        )
-    })?;
+    let inverse = leading_columns_of_inverse(normal, free.len())?;
     let mut sigmas = vec![0.0; num_intrinsics];
     let mut correlations = DMatrix::zeros(num_intrinsics, num_intrinsics);
     for (a, &ia) in free.iter().enumerate() {
@@ -360,12 +376,78 @@ pub(crate) fn intrinsic_precision(
     Ok((sigmas, correlations))
 }
 
+/// Standard deviations and correlation of the warp, whose two unknowns follow the
+/// `num_free` free intrinsics in the normal matrix.
+fn warp_precision(
+    normal: &DMatrix<f64>,
+    num_free: usize,
+    warp: BoardWarp,
+    sigma0: f64,
+) -> Result<BoardWarpEstimate> {
+    let inverse = leading_columns_of_inverse(normal, num_free + WARP_DOF)?;
+    let (a, b) = (num_free, num_free + 1);
+    Ok(BoardWarpEstimate {
+        warp,
+        sigmas: [
+            sigma0 * inverse[(a, a)].sqrt(),
+            sigma0 * inverse[(b, b)].sqrt(),
+        ],
+        correlation: inverse[(a, b)] / (inverse[(a, a)] * inverse[(b, b)]).sqrt(),
+    })
+}
+
+/// The first `k` columns of N^-1, N^-1 [I_k; 0]: the covariance block of the leading unknowns
+/// (intrinsics, rig extrinsics) without inverting all n of them (n = k + 6 per image or frame).
+///
+/// The factorisation is of the Jacobi-scaled S = D^-1 N D^-1, D = diag(sqrt(N_ii)), and
+/// N^-1 = D^-1 S^-1 D^-1: the units of the unknowns (a focal length in pixels beside a
+/// distortion coefficient of r^6) spread N's diagonal over many orders of magnitude, which
+/// alone can make an unscaled Cholesky fail although the scaled problem is well posed.
+pub(crate) fn leading_columns_of_inverse(normal: &DMatrix<f64>, k: usize) -> Result<DMatrix<f64>> {
+    let n = normal.nrows();
+    let k = k.min(n);
+    inverse_times(
+        normal,
+        &DMatrix::from_fn(n, k, |i, j| f64::from(u8::from(i == j))),
+    )
+}
+
+/// N^-1 B for a normal matrix N (n x n) and B (n x k), by the Jacobi-scaled Cholesky of
+/// [`leading_columns_of_inverse`]: the covariance of linear functions B^T x of the unknowns is
+/// sigma0^2 B^T N^-1 B, without inverting N.
+pub(crate) fn inverse_times(normal: &DMatrix<f64>, rhs: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    let n = normal.nrows();
+    let k = rhs.ncols();
+    let d: Vec<f64> = (0..n)
+        .map(|i| {
+            let v = normal[(i, i)];
+            if v > 0.0 && v.is_finite() {
+                v.sqrt()
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let scaled = DMatrix::from_fn(n, n, |i, j| normal[(i, j)] / (d[i] * d[j]));
+    let scaled_rhs = DMatrix::from_fn(n, k, |i, j| rhs[(i, j)] / d[i]);
+    let solved = scaled.cholesky().map(|c| c.solve(&scaled_rhs));
+    solved
+        .map(|y| DMatrix::from_fn(n, k, |i, j| y[(i, j)] / d[i]))
+        .ok_or_else(|| {
+        CalibError::Undetermined(
+            "the normal matrix is singular: some parameters are not determined by these images; fix them (e.g. k3, the tilt terms) or add images with more tilt and coverage of the sensor corners"
+                .into(),
+        )
+    })
+}
+
 fn residual_stats(
     observations: &ObservationSet,
     camera: &Camera,
     cam_from_target: &[Option<Rigid3>],
     resolved: &[Observation],
     image_of_pose: &[usize],
+    warp: Option<&BoardWarp>,
 ) -> (f64, Vec<ImageResidualStats>) {
     let mut sums = vec![(0usize, 0.0f64); observations.images.len()];
     for obs in resolved {
@@ -373,7 +455,8 @@ fn residual_stats(
         let Some(pose) = cam_from_target[image] else {
             continue;
         };
-        if let Ok(px) = camera.project(&pose.apply(&obs.p_in_target)) {
+        let p_in_target = warp.map_or(obs.p_in_target, |w| w.apply(&obs.p_in_target));
+        if let Ok(px) = camera.project(&pose.apply(&p_in_target)) {
             let entry = &mut sums[image];
             entry.0 += 1;
             entry.1 += (px - obs.px).norm_squared();

@@ -134,6 +134,7 @@ impl LeastSquaresProblem for TargetProblem<'_> {
         let columns = IntrinsicColumns {
             free: self.free_intrinsics,
             fx_from_fy: None,
+            first_column: 0,
         };
         for (k, obs) in self.observations.iter().enumerate() {
             let rows = ObservationRows {
@@ -305,6 +306,7 @@ pub(crate) fn estimate_target(
             cam_from_target,
             param_sigmas,
             correlations,
+            board_warp: None,
             sigma0,
             redundancy,
             rms_px,

@@ -17,15 +17,44 @@
 //! R_k = d project(exp(w) v_k) / d w (2 x 3) into R (2P x 3), the least-squares rotation leaves
 //! P G d_theta with P = I - R (R^T R)^-1 R^T, so the covariance is P G Sigma G^T P. This
 //! "rotation-compensated" figure is the one reported; it is what a cross-validation with a
-//! rotation fit measures, and a Monte Carlo test checks it. Points are at infinity (distance 0):
-//! at a finite distance the translation uncertainty of the poses would add to it.
+//! rotation fit measures, and a Monte Carlo test checks it. Points are at infinity (distance 0
+//! in the result file) unless a distance is asked for.
+//!
+//! At a finite distance d (target units, [`projection_uncertainty_at_distance`]) the point is
+//! p_k = d v_k / |v_k|: range d (not depth z) from the nominal camera centre along the ray of
+//! q_k, in the nominal camera frame. Another calibration of the same capture has another camera
+//! frame; what ties the two frames together is the board, seen through each calibration's
+//! poses. As mrcal does, the point goes through the nominal cam_from_target_i into each board
+//! frame and back out through the perturbed poses, averaged over the N posed images:
+//! p' = (1/N) sum_i T'_i T_i^-1 p. To first order p' = p + w x p + tau with
+//! w = mean_i J_l(a_i) d a_i (a_i the angle-axis of pose i, J_l its left Jacobian) and
+//! tau = (1/N) sum_i (d t_i + [t_i]x J_l(a_i) d a_i): tau is where the nominal camera centre
+//! lands in the perturbed frame, the camera centre's displacement relative to the boards
+//! (target units). The translation is kept as the poses give it, since it is what a point at
+//! a finite distance feels; the rotation w is replaced by the best-fitting rotation over the
+//! grid, exactly as at infinity. The pixel moves by P (G d_theta + T tau), T_k the 2 x 3
+//! d project(p_k) / d point, and the covariance is P H Sigma_z H^T P with H = [G | T] and
+//! Sigma_z the joint covariance of (intrinsics, tau): the pose blocks of the full covariance
+//! are no longer marginalised out but mapped to tau, with their correlation to the intrinsics.
+//! As d -> infinity, T_k ~ f / d -> 0 (a central projection of s p has d px / d point scaled
+//! by 1 / s) while G and P do not depend on d, so the figure tends to the one at infinity; a
+//! finite d adds the camera centre's uncertainty (and its correlation with the intrinsics can
+//! take some away near the board distances, where the observations pin projections down).
+//! The camera-frame figure stays G Sigma G^T at every distance. Replacing w by the fitted
+//! rotation can only lower the figure against mrcal's (the fit minimises over w), and keeps
+//! it continuous with the figure at infinity, which mrcal's mean rotation would not.
 //!
 //! Per pixel the reported value is sqrt(trace / 2): the standard deviation of one coordinate,
 //! as mrcal reports it.
 
 use collinear_camera::Camera;
+use collinear_geom::rotation::rotation_with_left_jacobian;
+use collinear_geom::transform::Rigid3;
+use collinear_io::{ObservationSet, TargetField};
 use nalgebra::{DMatrix, Matrix3, Vector2, Vector3};
 
+use crate::problem::POSE_DOF;
+use crate::refine::{inverse_times, linearise, Weighting};
 use crate::{CalibError, Calibration, Result};
 
 /// Projection uncertainty on a grid of pixel centres.
@@ -73,6 +102,8 @@ pub(crate) struct GridLinearisation {
     pub pixels: Vec<Vector2<f64>>,
     /// Index into `pixels` of each valid cell, in stacking order.
     pub valid: Vec<usize>,
+    /// Unprojected ray of each valid cell (stacking order).
+    pub rays: Vec<Vector3<f64>>,
     /// d px / d intrinsics, stacked (2 V x n).
     pub g: DMatrix<f64>,
     /// P = I - R (R^T R)^-1 R^T (2 V x 2 V).
@@ -126,6 +157,7 @@ pub(crate) fn linearise_grid(
     let pixels = grid_pixels(camera, cols, rows);
     let n = camera.params.len();
     let mut valid = Vec::new();
+    let mut rays = Vec::new();
     let mut g_blocks = Vec::new();
     let mut r_blocks = Vec::new();
     for (k, px) in pixels.iter().enumerate() {
@@ -139,6 +171,7 @@ pub(crate) fn linearise_grid(
         g_blocks.push(p.d_px_d_params.clone());
         // exp(w) v ~ v + w x v = v - [v]x w.
         r_blocks.push(p.d_px_d_point * (-skew(&ray)));
+        rays.push(ray);
     }
     if valid.len() < 3 {
         return Err(CalibError::InvalidInput(
@@ -160,6 +193,7 @@ pub(crate) fn linearise_grid(
     Ok(GridLinearisation {
         pixels,
         valid,
+        rays,
         g,
         rotation_projector,
     })
@@ -203,22 +237,7 @@ pub fn projection_uncertainty(
     }
     let lin = linearise_grid(camera, cols, rows)?;
     let compensated = lin.covariance(covariance, true);
-    let effective_dof = effective_dof(&compensated);
-    let sigma_px = cell_sigmas(&lin, &compensated);
-    let camera_frame_sigma_px = cell_sigmas(&lin, &lin.covariance(covariance, false));
-    let (rms_px, max_px) = rms_max(&sigma_px);
-    let (camera_frame_rms_px, _) = rms_max(&camera_frame_sigma_px);
-    Ok(ProjectionUncertaintyMap {
-        cols,
-        rows,
-        pixels: lin.pixels,
-        sigma_px,
-        camera_frame_sigma_px,
-        rms_px,
-        max_px,
-        camera_frame_rms_px,
-        effective_dof,
-    })
+    map_from(lin, &compensated, covariance, cols, rows)
 }
 
 /// Satterthwaite's effective degrees of freedom tr(C)^2 / tr(C^2) of a covariance (NaN when
@@ -245,4 +264,262 @@ pub fn calibration_uncertainty(
         cols,
         rows,
     )
+}
+
+/// Projection uncertainty of `camera` at range `distance` (target units, > 0) on a `cols` x
+/// `rows` grid (see the module documentation). `covariance` is the joint covariance of the
+/// intrinsics (model order, n) and the camera centre's displacement tau relative to the boards
+/// (3, target units, camera frame): (n + 3) x (n + 3), as the analysis
+/// ([`crate::AnalysisOptions::uncertainty_distance`]) computes it from the full covariance of
+/// the intrinsics and the poses. `camera_frame_sigma_px` uses the intrinsics'
+/// block only, as at infinity.
+pub fn projection_uncertainty_at_distance(
+    camera: &Camera,
+    covariance: &DMatrix<f64>,
+    distance: f64,
+    cols: usize,
+    rows: usize,
+) -> Result<ProjectionUncertaintyMap> {
+    let n = camera.params.len();
+    if covariance.nrows() != n + 3 || covariance.ncols() != n + 3 {
+        return Err(CalibError::InvalidInput(format!(
+            "covariance is {} x {}; at a finite distance it must be (intrinsics + camera centre) {} x {}",
+            covariance.nrows(),
+            covariance.ncols(),
+            n + 3,
+            n + 3
+        )));
+    }
+    if !(distance.is_finite() && distance > 0.0) {
+        return Err(CalibError::InvalidInput(format!(
+            "the uncertainty distance must be a positive number of target units, not {distance}"
+        )));
+    }
+    let lin = linearise_grid(camera, cols, rows)?;
+    let mut h = DMatrix::zeros(lin.g.nrows(), n + 3);
+    h.view_mut((0, 0), (lin.g.nrows(), n)).copy_from(&lin.g);
+    for (i, ray) in lin.rays.iter().enumerate() {
+        let point = ray * (distance / ray.norm());
+        let p = camera.project_with_jacobians(&point)?;
+        h.view_mut((2 * i, n), (2, 3)).copy_from(&p.d_px_d_point);
+    }
+    let stacked = &h * covariance * h.transpose();
+    let compensated = &lin.rotation_projector * stacked * &lin.rotation_projector;
+    let intrinsics = covariance.view((0, 0), (n, n)).into_owned();
+    map_from(lin, &compensated, &intrinsics, cols, rows)
+}
+
+/// The map's figures from the rotation-compensated stacked covariance and the intrinsics'
+/// covariance (for the camera-frame figure).
+fn map_from(
+    lin: GridLinearisation,
+    compensated: &DMatrix<f64>,
+    intrinsics: &DMatrix<f64>,
+    cols: usize,
+    rows: usize,
+) -> Result<ProjectionUncertaintyMap> {
+    let effective_dof = effective_dof(compensated);
+    let sigma_px = cell_sigmas(&lin, compensated);
+    let camera_frame_sigma_px = cell_sigmas(&lin, &lin.covariance(intrinsics, false));
+    let (rms_px, max_px) = rms_max(&sigma_px);
+    let (camera_frame_rms_px, _) = rms_max(&camera_frame_sigma_px);
+    Ok(ProjectionUncertaintyMap {
+        cols,
+        rows,
+        pixels: lin.pixels,
+        sigma_px,
+        camera_frame_sigma_px,
+        rms_px,
+        max_px,
+        camera_frame_rms_px,
+        effective_dof,
+    })
+}
+
+/// Displacement tau of the camera centre relative to the boards between a nominal and a
+/// perturbed set of `cam_from_target` poses: where the nominal centre lands in the perturbed
+/// camera frame through each board, (1/N) sum_i (t'_i - R'_i R_i^T t_i), over the N images
+/// posed in both (target units; `None` when there is none).
+pub(crate) fn centre_displacement(
+    nominal: &[Option<Rigid3>],
+    perturbed: &[Option<Rigid3>],
+) -> Option<Vector3<f64>> {
+    let (sum, count) = nominal
+        .iter()
+        .zip(perturbed)
+        .filter_map(|(a, b)| Some((a.as_ref()?, b.as_ref()?)))
+        .fold((Vector3::zeros(), 0usize), |(sum, count), (a, b)| {
+            (
+                sum + b.translation - b.rotation * (a.rotation.transpose() * a.translation),
+                count + 1,
+            )
+        });
+    (count > 0).then(|| sum / count as f64)
+}
+
+/// d tau / d (angle-axis, translation) of each pose, at the nominal poses (3 x 6 per pose, in
+/// the order given): (1/N) [[t_i]x J_l(a_i) | I].
+pub(crate) fn centre_displacement_jacobian(poses: &[Rigid3]) -> Vec<nalgebra::Matrix3x6<f64>> {
+    let scale = 1.0 / poses.len().max(1) as f64;
+    poses
+        .iter()
+        .map(|pose| {
+            let (_, left_jacobian) = rotation_with_left_jacobian(&pose.angle_axis());
+            let mut block = nalgebra::Matrix3x6::zeros();
+            block
+                .fixed_view_mut::<3, 3>(0, 0)
+                .copy_from(&(skew(&pose.translation) * left_jacobian * scale));
+            block
+                .fixed_view_mut::<3, 3>(0, 3)
+                .copy_from(&(Matrix3::identity() * scale));
+            block
+        })
+        .collect()
+}
+
+/// Joint covariance of the intrinsics (model order; held ones, those with a zero sigma, have
+/// zero rows) and the camera centre's displacement tau ([`centre_displacement`]), (n + 3) x
+/// (n + 3), from the problem the calibration solved with the board fixed (its warp estimated
+/// when the calibration has one), linearised at the solution: sigma0^2 L N^-1 L^T, L mapping
+/// the state to (free intrinsics, tau). Every pose block of N takes part, with its
+/// correlation to the intrinsics.
+pub(crate) fn intrinsics_and_centre_covariance(
+    observations: &ObservationSet,
+    target: &TargetField,
+    calibration: &Calibration,
+    weighting: Weighting,
+) -> Result<DMatrix<f64>> {
+    let n = calibration.camera.params.len();
+    let free: Vec<usize> = (0..n)
+        .filter(|&i| calibration.param_sigmas[i] > 0.0)
+        .collect();
+    let default_sigma = match weighting {
+        Weighting::PerObservation { default_sigma_px } => default_sigma_px,
+        Weighting::Unit => 1.0,
+    };
+    let lin = linearise(
+        observations,
+        target,
+        calibration,
+        &free,
+        default_sigma,
+        true,
+    )?;
+    let Some(mut jacobian) = lin.jacobian else {
+        return Err(CalibError::Undetermined(
+            "the calibration problem could not be linearised".into(),
+        ));
+    };
+    if let Weighting::Unit = weighting {
+        // Unit weights, as the refinement used them: undo the per-point sigmas.
+        for (k, sigma) in lin.sigma_px.iter().enumerate() {
+            for row in [2 * k, 2 * k + 1] {
+                jacobian.row_mut(row).scale_mut(*sigma);
+            }
+        }
+    }
+    if jacobian.iter().any(|v| !v.is_finite()) {
+        return Err(CalibError::Undetermined(
+            "a target point does not project with the calibration: the uncertainty at a distance cannot be computed".into(),
+        ));
+    }
+    // The state's poses: the posed images of the observation set, in order.
+    let poses: Vec<Rigid3> = (0..observations.images.len())
+        .filter_map(|i| calibration.cam_from_target.get(i).copied().flatten())
+        .collect();
+    let num_state = jacobian.ncols();
+    let first_pose = num_state
+        .checked_sub(POSE_DOF * poses.len())
+        .filter(|&first| first >= free.len())
+        .ok_or_else(|| {
+            CalibError::InvalidInput(
+                "the calibration's poses do not match the observation set it is analysed with"
+                    .into(),
+            )
+        })?;
+    let k = free.len();
+    let mut l_t = DMatrix::zeros(num_state, k + 3);
+    for slot in 0..k {
+        l_t[(slot, slot)] = 1.0;
+    }
+    for (i, block) in centre_displacement_jacobian(&poses).iter().enumerate() {
+        l_t.view_mut((first_pose + POSE_DOF * i, k), (POSE_DOF, 3))
+            .copy_from(&block.transpose());
+    }
+    let normal = jacobian.transpose() * &jacobian;
+    let z = l_t.transpose() * inverse_times(&normal, &l_t)? * calibration.sigma0.powi(2);
+    // Back to model order, tau last.
+    let index = |slot: usize| if slot < k { free[slot] } else { n + slot - k };
+    let mut out = DMatrix::zeros(n + 3, n + 3);
+    for a in 0..k + 3 {
+        for b in 0..k + 3 {
+            out[(index(a), index(b))] = z[(a, b)];
+        }
+    }
+    Ok(out)
+}
+
+/// [`projection_uncertainty_at_distance`] of a calibration of `observations` on `target`, with
+/// the covariance of [`intrinsics_and_centre_covariance`].
+pub(crate) fn calibration_uncertainty_at_distance(
+    observations: &ObservationSet,
+    target: &TargetField,
+    calibration: &Calibration,
+    weighting: Weighting,
+    distance: f64,
+    cols: usize,
+    rows: usize,
+) -> Result<ProjectionUncertaintyMap> {
+    let covariance =
+        intrinsics_and_centre_covariance(observations, target, calibration, weighting)?;
+    projection_uncertainty_at_distance(&calibration.camera, &covariance, distance, cols, rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn poses() -> Vec<Rigid3> {
+        vec![
+            Rigid3::from_angle_axis(
+                &Vector3::new(0.3, -0.2, 0.1),
+                &Vector3::new(-40.0, 25.0, 400.0),
+            ),
+            Rigid3::from_angle_axis(
+                &Vector3::new(-0.1, 0.5, 1.4),
+                &Vector3::new(60.0, -10.0, 550.0),
+            ),
+        ]
+    }
+
+    /// The linear map of the poses' (angle-axis, translation) to the camera centre's
+    /// displacement against central differences of [`centre_displacement`]. The step (1e-6 rad,
+    /// 1e-4 mm) leaves a truncation error of order h^2 times the second derivative
+    /// (|t| ~ 500 mm): ~1e-9, so 1e-6 absolute is a strict bound.
+    #[test]
+    fn centre_displacement_jacobian_matches_finite_differences() {
+        let nominal: Vec<Option<Rigid3>> = poses().into_iter().map(Some).collect();
+        let analytic = centre_displacement_jacobian(&poses());
+        for (i, pose) in poses().iter().enumerate() {
+            for column in 0..6 {
+                let h = if column < 3 { 1e-6 } else { 1e-4 };
+                let moved = |sign: f64| {
+                    let (mut a, mut t) = (pose.angle_axis(), pose.translation);
+                    if column < 3 {
+                        a[column] += sign * h;
+                    } else {
+                        t[column - 3] += sign * h;
+                    }
+                    let mut perturbed = nominal.clone();
+                    perturbed[i] = Some(Rigid3::from_angle_axis(&a, &t));
+                    centre_displacement(&nominal, &perturbed).unwrap()
+                };
+                let numeric = (moved(1.0) - moved(-1.0)) / (2.0 * h);
+                let error = (numeric - analytic[i].column(column)).norm();
+                assert!(error < 1e-6, "pose {i} column {column}: {error}");
+            }
+        }
+        // Identical poses do not displace the centre.
+        assert!(centre_displacement(&nominal, &nominal).unwrap().norm() < 1e-12);
+    }
 }

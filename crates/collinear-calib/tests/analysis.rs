@@ -7,8 +7,7 @@ use collinear_calib::{
     projection_difference, refine_calibration, AnalysisOptions, PscOptions, RefineOptions,
 };
 use collinear_camera::{Camera, ImageSize, LensModel};
-use collinear_io::TargetGeometry;
-use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec, Simulation};
+use collinear_sim::{simulate_planar, PlanarSpec, Simulation};
 
 fn brown(radial: u8, decentering: bool) -> LensModel {
     LensModel::Brown {
@@ -32,29 +31,11 @@ fn brown_truth() -> Camera {
 }
 
 fn spec(truth: Camera, num_images: usize, seed: u64) -> PlanarSpec {
-    PlanarSpec {
-        camera: truth,
-        board: TargetGeometry::Chessboard {
-            cols: 9,
-            rows: 6,
-            square: 30.0,
-        },
-        units: "mm".into(),
-        warp: BoardWarp::default(),
-        num_images,
-        max_tilt_deg: 45.0,
-        rolls: true,
-        fill: (0.5, 0.8),
-        noise: NoiseSpec {
-            sigma_px: 0.3,
-            ..NoiseSpec::default()
-        },
-        seed,
-    }
+    common::capture_spec(truth, 0.3, 0.0, num_images, seed)
 }
 
 fn simulate(truth: Camera, num_images: usize, seed: u64) -> Simulation {
-    simulate_planar(&spec(truth, num_images, seed)).unwrap()
+    common::simulate_capture(truth, 0.3, 0.0, num_images, seed)
 }
 
 /// Predicted projection uncertainty against the spread of N = 50 recalibrations of the same
@@ -509,4 +490,109 @@ fn the_analysis_runs_its_monte_carlo_check_when_asked() {
         .unwrap()
         .monte_carlo_rms_px
         .is_none());
+}
+
+/// The uncertainty at a finite distance (`uncertainty_distance`), at the capture's mean board
+/// range, against the analysis's Monte Carlo check with the same definition (each
+/// re-calibration's camera-centre displacement from its poses, rotation fitted), N = 50 runs.
+/// The same at a fifth of that range, near the camera. The empirical rms scatters by
+/// 0.5 sqrt(2 / (N nu)); nu, the effective number of error modes of the map
+/// (`ProjectionUncertaintyMap::effective_dof`), measured 2.9 at the board range and 1.1 at a
+/// fifth of it, so the scatter is 6% and 9.5% and 20% is over 2 of it (measured: -9% and -1%).
+/// A very large distance must give the figures at infinity: the centre's term falls as
+/// f / d (here 1e-9 px per target unit), far below the 1e-6 relative asked.
+#[test]
+fn uncertainty_at_a_distance_matches_monte_carlo_and_tends_to_infinity() {
+    let sim = simulate(brown_truth(), 20, 5);
+    let cal = calibrate_planar(
+        &sim.observations,
+        &sim.target,
+        brown(2, false),
+        &RefineOptions::default(),
+    )
+    .unwrap();
+    // Mean range of the board centres, target units (mm).
+    let centre = sim
+        .target
+        .points
+        .iter()
+        .map(|p| nalgebra::Vector3::from(p.xyz))
+        .sum::<nalgebra::Vector3<f64>>()
+        / sim.target.points.len() as f64;
+    let ranges: Vec<f64> = cal
+        .cam_from_target
+        .iter()
+        .flatten()
+        .map(|pose| pose.apply(&centre).norm())
+        .collect();
+    let board_range = ranges.iter().sum::<f64>() / ranges.len() as f64;
+    let analysed = |distance: Option<f64>, runs: usize| {
+        let options = AnalysisOptions {
+            uncertainty_distance: distance,
+            monte_carlo_runs: runs,
+            cross_validation: false,
+            ..AnalysisOptions::default()
+        };
+        analyse_calibration(&sim.observations, &sim.target, &cal, "joint", &options)
+            .unwrap()
+            .projection_uncertainty
+            .unwrap()
+    };
+    let at_infinity = analysed(None, 0);
+    let near = analysed(Some(board_range), 50);
+    let far = analysed(Some(1e9 * board_range), 0);
+    let close = analysed(Some(0.2 * board_range), 50);
+    eprintln!(
+        "board range {board_range:.0} mm: predicted {:.4} px (max {:.4}), Monte Carlo {:.4} px; at 0.2 x range: predicted {:.4} px, Monte Carlo {:.4} px; at infinity {:.4} px (max {:.4}); at 1e9 x range {:.6} px",
+        near.rms_px,
+        near.max_px,
+        near.monte_carlo_rms_px.unwrap(),
+        close.rms_px,
+        close.monte_carlo_rms_px.unwrap(),
+        at_infinity.rms_px,
+        at_infinity.max_px,
+        far.rms_px
+    );
+    assert_eq!(near.distance, board_range);
+    assert_eq!(at_infinity.distance, 0.0);
+    for map in [&near, &close] {
+        let mc = map.monte_carlo_rms_px.unwrap();
+        assert!(
+            (mc / map.rms_px - 1.0).abs() < 0.2,
+            "at {}: Monte Carlo {mc} vs predicted {}",
+            map.distance,
+            map.rms_px
+        );
+    }
+    // mrcal's shape: near the camera the centre's uncertainty dominates (here 3x the figure
+    // at infinity); at the board range the observations pin the projections down, since the
+    // centre's displacement is correlated with the intrinsics' errors and cancels part of
+    // them, so the figure there is below the one at infinity (here 0.4x).
+    assert!(close.rms_px > 2.0 * at_infinity.rms_px);
+    assert!(near.rms_px < 0.7 * at_infinity.rms_px);
+    assert!(
+        (far.rms_px / at_infinity.rms_px - 1.0).abs() < 1e-6,
+        "{} vs {}",
+        far.rms_px,
+        at_infinity.rms_px
+    );
+    assert!((far.max_px / at_infinity.max_px - 1.0).abs() < 1e-6);
+    assert!(
+        (far.camera_frame_rms_px.unwrap() / at_infinity.camera_frame_rms_px.unwrap() - 1.0).abs()
+            < 1e-6
+    );
+    for (a, b) in far.grid.values.iter().zip(&at_infinity.grid.values) {
+        let (a, b) = (a.unwrap(), b.unwrap());
+        assert!((a / b - 1.0).abs() < 1e-5, "cell {a} vs {b}");
+    }
+    // The figure at infinity is unchanged by the new option: identical to the library's.
+    assert_eq!(
+        at_infinity.rms_px,
+        calibration_uncertainty(&cal, 16, 12).unwrap().rms_px
+    );
+    let bad = AnalysisOptions {
+        uncertainty_distance: Some(-1.0),
+        ..AnalysisOptions::default()
+    };
+    assert!(analyse_calibration(&sim.observations, &sim.target, &cal, "joint", &bad).is_err());
 }

@@ -9,32 +9,11 @@ use collinear_calib::{
     OPENCV_INTRINSIC_NAMES,
 };
 use collinear_camera::Camera;
-use collinear_io::TargetGeometry;
-use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec, Simulation};
+use collinear_sim::Simulation;
 use nalgebra::Vector3;
 
 fn simulate(noise_px: f64, num_images: usize, seed: u64) -> Simulation {
-    simulate_planar(&PlanarSpec {
-        camera: true_camera(),
-        board: TargetGeometry::Chessboard {
-            cols: 9,
-            rows: 6,
-            square: 30.0,
-        },
-        units: "mm".into(),
-        warp: BoardWarp::default(),
-        num_images,
-        max_tilt_deg: 45.0,
-        rolls: true,
-        fill: (0.5, 0.8),
-        noise: NoiseSpec {
-            sigma_px: noise_px,
-            outlier_fraction: 0.0,
-            ..NoiseSpec::default()
-        },
-        seed,
-    })
-    .unwrap()
+    common::simulate_capture(true_camera(), noise_px, 0.0, num_images, seed)
 }
 
 fn flags(text: &str) -> OpenCvFlags {

@@ -9,33 +9,13 @@ use collinear_calib::{
 };
 use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_geom::transform::Rigid3;
-use collinear_io::TargetGeometry;
-use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec};
+use collinear_sim::{simulate_planar, PlanarSpec};
 use nalgebra::{Matrix3, Vector3};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 
 fn spec(noise_px: f64, outliers: f64, num_images: usize, seed: u64) -> PlanarSpec {
-    PlanarSpec {
-        camera: true_camera(),
-        board: TargetGeometry::Chessboard {
-            cols: 9,
-            rows: 6,
-            square: 30.0,
-        },
-        units: "mm".into(),
-        warp: BoardWarp::default(),
-        num_images,
-        max_tilt_deg: 45.0,
-        rolls: true,
-        fill: (0.5, 0.8),
-        noise: NoiseSpec {
-            sigma_px: noise_px,
-            outlier_fraction: outliers,
-            ..NoiseSpec::default()
-        },
-        seed,
-    }
+    common::capture_spec(true_camera(), noise_px, outliers, num_images, seed)
 }
 
 #[test]

@@ -1,12 +1,13 @@
 //! Photogrammetric self-calibration (robust stage, data snooping, model selection) on simulated
 //! captures with known truth.
 
+mod common;
+
 use std::collections::HashSet;
 
 use collinear_calib::{calibrate_planar, calibrate_psc, CalibError, PscOptions, RefineOptions};
 use collinear_camera::{Camera, ImageSize, LensModel};
-use collinear_io::TargetGeometry;
-use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec, Simulation};
+use collinear_sim::Simulation;
 
 fn brown(radial: u8, decentering: bool, affinity: bool) -> LensModel {
     LensModel::Brown {
@@ -46,27 +47,7 @@ fn camera(model: LensModel, k: [f64; 3], p: [f64; 2]) -> Camera {
 }
 
 fn simulate(truth: Camera, outliers: f64, num_images: usize, seed: u64) -> Simulation {
-    simulate_planar(&PlanarSpec {
-        camera: truth,
-        board: TargetGeometry::Chessboard {
-            cols: 9,
-            rows: 6,
-            square: 30.0,
-        },
-        units: "mm".into(),
-        warp: BoardWarp::default(),
-        num_images,
-        max_tilt_deg: 45.0,
-        rolls: true,
-        fill: (0.5, 0.8),
-        noise: NoiseSpec {
-            sigma_px: 0.3,
-            outlier_fraction: outliers,
-            ..NoiseSpec::default()
-        },
-        seed,
-    })
-    .unwrap()
+    common::simulate_capture(truth, 0.3, outliers, num_images, seed)
 }
 
 const K3_TRUTH: [f64; 3] = [-0.2, 0.06, -0.02];

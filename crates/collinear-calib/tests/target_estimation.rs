@@ -68,11 +68,14 @@ fn with_outliers(obs: &ObservationSet) -> ObservationSet {
 }
 
 /// The true model as the only candidate: this test is about the target, not model selection
-/// (and one candidate keeps it fast).
+/// (and one candidate keeps it fast). Without target estimation the board is taken as flat
+/// (psc's two-parameter warp off: tests/board_warp.rs covers it), so that the comparison shows
+/// what an unmodelled sag costs.
 fn options(estimate_target: bool) -> PscOptions {
     PscOptions {
         sigma_px: Some(0.3),
         estimate_target,
+        board_warp: false,
         candidates: vec![truth().model],
         ..PscOptions::default()
     }

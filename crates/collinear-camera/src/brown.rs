@@ -37,6 +37,7 @@ pub(crate) struct Coeffs {
     pub b: [f64; 2],
 }
 
+#[inline]
 pub(crate) fn coeffs(
     radial: u8,
     decentering: bool,
@@ -75,15 +76,31 @@ pub(crate) fn coeffs(
     Ok((c, l))
 }
 
-pub(crate) fn image_from_normalized(
+/// The coefficients of one camera unpacked once.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Prepared {
+    c: Coeffs,
+    layout: BrownLayout,
+}
+
+#[inline(always)]
+pub(crate) fn prepare(
     radial: u8,
     decentering: bool,
     affinity: bool,
     params: &[f64],
+) -> Result<Prepared> {
+    let (c, layout) = coeffs(radial, decentering, affinity, params)?;
+    Ok(Prepared { c, layout })
+}
+
+#[inline]
+pub(crate) fn image_from_normalized(
+    prepared: &Prepared,
     xy: &Vector2<f64>,
     d_params: Option<&mut DMatrix<f64>>,
-) -> Result<FromNormalized> {
-    let (c, layout) = coeffs(radial, decentering, affinity, params)?;
+) -> FromNormalized {
+    let Prepared { c, layout } = prepared;
     let (x, y) = (xy.x, xy.y);
     let r2 = x * x + y * y;
     // dr = r2 q(r2) with q(t) = K1 + K2 t + ... + Kn t^(n-1)
@@ -108,12 +125,12 @@ pub(crate) fn image_from_normalized(
     let px = Vector2::new(c.cx + lin[(0, 0)] * xd + lin[(0, 1)] * yd, c.cy + c.c * yd);
     if let Some(j) = d_params {
         let dist = Vector2::new(xd, yd);
-        write_param_jacobian(&c, &layout, xy, r2, &dist, &lin, j);
+        write_param_jacobian(c, layout, xy, r2, &dist, &lin, j);
     }
-    Ok(FromNormalized {
+    FromNormalized {
         px,
         d_px_d_xy: lin * d_dist,
-    })
+    }
 }
 
 fn write_param_jacobian(
@@ -152,15 +169,9 @@ fn write_param_jacobian(
 }
 
 /// Distortion-free guess: undo c, B1, B2 and the principal point.
-pub(crate) fn initial_normalized(
-    radial: u8,
-    decentering: bool,
-    affinity: bool,
-    params: &[f64],
-    px: &Vector2<f64>,
-) -> Result<Vector2<f64>> {
-    let (c, _) = coeffs(radial, decentering, affinity, params)?;
+pub(crate) fn initial_normalized(prepared: &Prepared, px: &Vector2<f64>) -> Vector2<f64> {
+    let c = &prepared.c;
     let yd = (px.y - c.cy) / c.c;
     let xd = (px.x - c.cx - c.c * c.b[1] * yd) / (c.c * (1.0 + c.b[0]));
-    Ok(Vector2::new(xd, yd))
+    Vector2::new(xd, yd)
 }

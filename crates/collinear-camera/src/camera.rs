@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{CameraError, Result};
 use crate::model::{BrownLayout, LensModel, OpenCvLayout};
-use crate::{kannala_brandt, perspective};
+use crate::projector::PreparedModel;
 
 /// Largest accepted reprojection residual of [`Camera::unproject`], in pixels: an unprojection
 /// whose ray does not project back to within this distance of the pixel is an error. Newton's
@@ -89,7 +89,7 @@ impl Camera {
     }
 
     /// Runs on every projection, so it allocates nothing unless it fails.
-    fn validate_params(&self) -> Result<()> {
+    pub(crate) fn validate_params(&self) -> Result<()> {
         let expected = self.model.num_params();
         if self.params.len() != expected {
             return Err(CameraError::WrongParameterCount {
@@ -216,42 +216,14 @@ impl Camera {
         Ok((px, d_px_d_point))
     }
 
+    #[inline]
     fn project_impl(
         &self,
         p: &Vector3<f64>,
         d_params: Option<&mut DMatrix<f64>>,
     ) -> Result<(Vector2<f64>, Matrix2x3<f64>)> {
         self.validate_params()?;
-        if !p.iter().all(|v| v.is_finite()) {
-            return Err(CameraError::NonFiniteInput {
-                what: format!("camera-frame point ({}, {}, {})", p.x, p.y, p.z),
-            });
-        }
-        let (px, d_point) = if self.model.is_perspective() {
-            self.project_perspective(p, d_params)?
-        } else {
-            kannala_brandt::project(&self.params, p, d_params)?
-        };
-        if !(px.iter().all(|v| v.is_finite()) && d_point.iter().all(|v| v.is_finite())) {
-            return Err(CameraError::OutsideValidRegion {
-                what: format!("projection of ({}, {}, {}) is not finite", p.x, p.y, p.z),
-            });
-        }
-        Ok((px, d_point))
-    }
-
-    fn project_perspective(
-        &self,
-        p: &Vector3<f64>,
-        d_params: Option<&mut DMatrix<f64>>,
-    ) -> Result<(Vector2<f64>, Matrix2x3<f64>)> {
-        if !(p.z > 0.0) {
-            return Err(CameraError::PointBehindCamera { z: p.z });
-        }
-        let xy = Vector2::new(p.x / p.z, p.y / p.z);
-        let d_xy_d_p = Matrix2x3::new(1.0 / p.z, 0.0, -xy.x / p.z, 0.0, 1.0 / p.z, -xy.y / p.z);
-        let f = perspective::image_from_normalized(&self.model, &self.params, &xy, d_params)?;
-        Ok((f.px, f.d_px_d_xy * d_xy_d_p))
+        PreparedModel::new(&self.model, &self.params)?.project(p, d_params)
     }
 
     /// Unit ray in the camera frame (x right, y down, z forward) for pixel `px`
@@ -263,69 +235,14 @@ impl Camera {
     /// `UnprojectionDidNotConverge`, or `OutsideValidRegion` when the pixel has no preimage in
     /// the valid region.
     pub fn unproject(&self, px: &Vector2<f64>) -> Result<Vector3<f64>> {
-        self.check_pixel(px)?;
-        if self.model.is_perspective() {
-            let xy = self.unproject_perspective(px)?;
-            return Ok(Vector3::new(xy.x, xy.y, 1.0).normalize());
-        }
-        let (ray, iterations) = kannala_brandt::unproject(&self.params, px)?;
-        let back = self.project(&ray)?;
-        let residual_px = (back - px).norm();
-        if !(residual_px <= UNPROJECT_TOLERANCE_PX) {
-            return Err(CameraError::UnprojectionDidNotConverge {
-                u: px.x,
-                v: px.y,
-                iterations,
-                residual_px,
-            });
-        }
-        Ok(ray)
+        self.projector()?.unproject(px)
     }
 
     /// Normalised coordinates (x/z, y/z) of the ray of pixel `px`. Errors as
     /// [`Camera::unproject`], and `OutsideValidRegion` for a fisheye ray at or beyond 90 degrees
     /// (z <= 0), which has no normalised coordinates.
     pub fn unproject_normalized(&self, px: &Vector2<f64>) -> Result<Vector2<f64>> {
-        if self.model.is_perspective() {
-            self.check_pixel(px)?;
-            return self.unproject_perspective(px);
-        }
-        let ray = self.unproject(px)?;
-        if !(ray.z > 0.0) {
-            return Err(CameraError::OutsideValidRegion {
-                what: format!(
-                    "pixel ({}, {}) looks at {:.3} degrees from the optical axis; normalised \
-                     coordinates exist only below 90 degrees",
-                    px.x,
-                    px.y,
-                    ray.z.clamp(-1.0, 1.0).acos().to_degrees()
-                ),
-            });
-        }
-        Ok(Vector2::new(ray.x / ray.z, ray.y / ray.z))
-    }
-
-    fn check_pixel(&self, px: &Vector2<f64>) -> Result<()> {
-        self.validate_params()?;
-        if !px.iter().all(|v| v.is_finite()) {
-            return Err(CameraError::NonFiniteInput {
-                what: format!("pixel ({}, {})", px.x, px.y),
-            });
-        }
-        Ok(())
-    }
-
-    fn unproject_perspective(&self, px: &Vector2<f64>) -> Result<Vector2<f64>> {
-        let inv = perspective::normalized_from_image(&self.model, &self.params, px)?;
-        if !(inv.residual_px <= UNPROJECT_TOLERANCE_PX) {
-            return Err(CameraError::UnprojectionDidNotConverge {
-                u: px.x,
-                v: px.y,
-                iterations: inv.iterations,
-                residual_px: inv.residual_px,
-            });
-        }
-        Ok(inv.xy)
+        self.projector()?.unproject_normalized(px)
     }
 }
 

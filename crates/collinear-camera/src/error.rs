@@ -100,4 +100,15 @@ pub enum CameraError {
         /// Why, including any solver message.
         reason: String,
     },
+    /// A batch call got an output slice whose length differs from the input's.
+    #[error(
+        "batch of {points} points but {out} output slots; pass an output slice of the same \
+         length as the points"
+    )]
+    BatchLengthMismatch {
+        /// Number of input points.
+        points: usize,
+        /// Length of the output slice.
+        out: usize,
+    },
 }

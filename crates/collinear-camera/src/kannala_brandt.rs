@@ -31,7 +31,7 @@ use crate::error::{CameraError, Result};
 
 /// Kannala-Brandt parameters.
 #[derive(Clone, Copy, Debug)]
-struct Coeffs {
+pub(crate) struct Coeffs {
     fx: f64,
     fy: f64,
     cx: f64,
@@ -39,7 +39,8 @@ struct Coeffs {
     k: [f64; 4],
 }
 
-fn coeffs(params: &[f64]) -> Result<Coeffs> {
+#[inline]
+pub(crate) fn coeffs(params: &[f64]) -> Result<Coeffs> {
     match params {
         &[fx, fy, cx, cy, k1, k2, k3, k4] => Ok(Coeffs {
             fx,
@@ -107,12 +108,12 @@ fn angle(p: &Vector3<f64>) -> Result<(f64, f64, f64)> {
 
 /// Pixel and d px / d p of a camera-frame point; `d_params` (zeroed, 2 x 8) receives
 /// d px / d params.
+#[inline]
 pub(crate) fn project(
-    params: &[f64],
+    c: &Coeffs,
     p: &Vector3<f64>,
     d_params: Option<&mut DMatrix<f64>>,
 ) -> Result<(Vector2<f64>, Matrix2x3<f64>)> {
-    let c = coeffs(params)?;
     let (r, rho, theta) = angle(p)?;
     let (poly, q, slope) = polys(&c.k, theta);
     if !(slope > 0.0) {
@@ -155,8 +156,7 @@ const MAX_ITERATIONS: usize = 100;
 
 /// Unit ray for a pixel, and the iterations used. The caller verifies the result by
 /// reprojection.
-pub(crate) fn unproject(params: &[f64], px: &Vector2<f64>) -> Result<(Vector3<f64>, usize)> {
-    let c = coeffs(params)?;
+pub(crate) fn unproject(c: &Coeffs, px: &Vector2<f64>) -> Result<(Vector3<f64>, usize)> {
     let xd = Vector2::new((px.x - c.cx) / c.fx, (px.y - c.cy) / c.fy);
     let theta_d = xd.norm();
     if !theta_d.is_finite() {

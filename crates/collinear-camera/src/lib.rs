@@ -31,9 +31,11 @@ pub mod opencv;
 mod perspective;
 pub mod photogrammetric;
 pub mod pinhole;
+mod projector;
 #[cfg(test)]
 mod test_models;
 
 pub use camera::{Camera, ImageSize, Projection, UNPROJECT_TOLERANCE_PX};
 pub use error::{CameraError, Result};
 pub use model::{LensModel, OpenCvTerms, BROWN_MAX_RADIAL};
+pub use projector::Projector;

@@ -23,37 +23,132 @@ pub(crate) struct FromNormalized {
     pub d_px_d_xy: Matrix2<f64>,
 }
 
-/// Pixel from normalised coordinates; `d_params`, when given, is a zeroed 2 x num_params
-/// matrix that receives d px / d params.
-///
-/// Errors when the mapping folds over at (x, y) (det d px/d(x,y) <= 0: the distortion is not
-/// one-to-one there), or when anything is non-finite.
-pub(crate) fn image_from_normalized(
-    model: &LensModel,
-    params: &[f64],
-    xy: &Vector2<f64>,
-    d_params: Option<&mut DMatrix<f64>>,
-) -> Result<FromNormalized> {
-    let out = match model {
-        LensModel::Pinhole { .. } | LensModel::PinholeSquare => {
-            pinhole::image_from_normalized(model, params, xy, d_params)?
-        }
-        LensModel::OpenCv(terms) => opencv::image_from_normalized(terms, params, xy, d_params)?,
-        LensModel::Brown {
-            radial,
-            decentering,
-            affinity,
-        } => brown::image_from_normalized(*radial, *decentering, *affinity, params, xy, d_params)?,
-        LensModel::KannalaBrandt => {
-            return Err(CameraError::OutsideValidRegion {
-                what: "kannala-brandt is not a perspective model".to_string(),
-            })
-        }
-    };
-    check_one_to_one(&out, xy)?;
-    Ok(out)
+/// A perspective model with its coefficients unpacked once (see [`crate::Projector`]): the
+/// Newton inverse evaluates the forward map several times per pixel, and a batch of
+/// projections shares one unpacking.
+// Built on the stack by every `Camera::project` call: boxing the large OpenCV variant (its
+// precomputed tilt matrices) would allocate on each call instead.
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Perspective {
+    Pinhole(pinhole::Intrinsics),
+    OpenCv(opencv::Prepared),
+    Brown(brown::Prepared),
 }
 
+impl Perspective {
+    /// Unpacks `params` of `model`; errors for a wrong parameter count or a model that is not
+    /// perspective. The values are not range-checked here (see `Camera::validate`).
+    #[inline(always)]
+    pub(crate) fn new(model: &LensModel, params: &[f64]) -> Result<Perspective> {
+        Ok(match model {
+            LensModel::Pinhole { .. } | LensModel::PinholeSquare => {
+                Perspective::Pinhole(pinhole::intrinsics(model, params)?)
+            }
+            LensModel::OpenCv(terms) => Perspective::OpenCv(opencv::prepare(terms, params)?),
+            LensModel::Brown {
+                radial,
+                decentering,
+                affinity,
+            } => Perspective::Brown(brown::prepare(*radial, *decentering, *affinity, params)?),
+            LensModel::KannalaBrandt => {
+                return Err(CameraError::OutsideValidRegion {
+                    what: "kannala-brandt is not a perspective model".to_string(),
+                })
+            }
+        })
+    }
+
+    /// Pixel from normalised coordinates; `d_params`, when given, is a zeroed
+    /// 2 x num_params matrix that receives d px / d params.
+    ///
+    /// Errors when the mapping folds over at (x, y) (det d px/d(x,y) <= 0: the distortion is
+    /// not one-to-one there), or when anything is non-finite.
+    #[inline]
+    pub(crate) fn image_from_normalized(
+        &self,
+        xy: &Vector2<f64>,
+        d_params: Option<&mut DMatrix<f64>>,
+    ) -> Result<FromNormalized> {
+        let out = match self {
+            Perspective::Pinhole(k) => pinhole::image_from_normalized(k, xy, d_params),
+            Perspective::OpenCv(c) => opencv::image_from_normalized(c, xy, d_params)?,
+            Perspective::Brown(c) => brown::image_from_normalized(c, xy, d_params),
+        };
+        check_one_to_one(&out, xy)?;
+        Ok(out)
+    }
+
+    /// Distortion-free starting point for the inverse.
+    fn initial_normalized(&self, px: &Vector2<f64>) -> Vector2<f64> {
+        match self {
+            Perspective::Pinhole(k) => pinhole::normalized_from_image(k, px),
+            Perspective::OpenCv(c) => opencv::initial_normalized(c, px),
+            Perspective::Brown(c) => brown::initial_normalized(c, px),
+        }
+    }
+
+    /// Newton inverse of [`Perspective::image_from_normalized`] for pixel `px`.
+    pub(crate) fn normalized_from_image(&self, px: &Vector2<f64>) -> Result<Inverse> {
+        let mut xy = self.initial_normalized(px);
+        let Some((mut residual, mut f)) = self.residual_at(&xy, px) else {
+            return Err(CameraError::OutsideValidRegion {
+                what: format!(
+                    "distortion-free starting point ({}, {}) for pixel ({}, {}) is outside the valid region",
+                    xy.x, xy.y, px.x, px.y
+                ),
+            });
+        };
+        let mut iterations = 0;
+        while iterations < MAX_ITERATIONS && residual > 0.0 {
+            iterations += 1;
+            let Some(step) = f.d_px_d_xy.lu().solve(&(px - f.px)) else {
+                break;
+            };
+            let Some((next_xy, next_residual, next_f)) = self.line_search(px, &xy, &step, residual)
+            else {
+                break; // no decrease possible: at the rounding floor (or stuck)
+            };
+            xy = next_xy;
+            residual = next_residual;
+            f = next_f;
+        }
+        Ok(Inverse {
+            xy,
+            residual_px: residual,
+            iterations,
+        })
+    }
+
+    /// Residual of a trial point; a point where the forward map fails counts as infinitely
+    /// bad, so that the line search backs away from invalid regions instead of failing.
+    fn residual_at(&self, xy: &Vector2<f64>, px: &Vector2<f64>) -> Option<(f64, FromNormalized)> {
+        let f = self.image_from_normalized(xy, None).ok()?;
+        Some(((f.px - px).norm(), f))
+    }
+
+    fn line_search(
+        &self,
+        px: &Vector2<f64>,
+        xy: &Vector2<f64>,
+        step: &Vector2<f64>,
+        residual: f64,
+    ) -> Option<(Vector2<f64>, f64, FromNormalized)> {
+        let mut scale = 1.0;
+        for _ in 0..MAX_HALVINGS {
+            let trial = xy + step * scale;
+            if let Some((r, f)) = self.residual_at(&trial, px) {
+                if r < residual {
+                    return Some((trial, r, f));
+                }
+            }
+            scale *= 0.5;
+        }
+        None
+    }
+}
+
+#[inline]
 fn check_one_to_one(out: &FromNormalized, xy: &Vector2<f64>) -> Result<()> {
     let det = out.d_px_d_xy.determinant();
     if !(out.px.iter().all(|v| v.is_finite()) && det.is_finite()) {
@@ -76,28 +171,6 @@ fn check_one_to_one(out: &FromNormalized, xy: &Vector2<f64>) -> Result<()> {
     Ok(())
 }
 
-/// Distortion-free starting point for the inverse.
-fn initial_normalized(
-    model: &LensModel,
-    params: &[f64],
-    px: &Vector2<f64>,
-) -> Result<Vector2<f64>> {
-    match model {
-        LensModel::Pinhole { .. } | LensModel::PinholeSquare => {
-            pinhole::normalized_from_image(model, params, px)
-        }
-        LensModel::OpenCv(terms) => opencv::initial_normalized(terms, params, px),
-        LensModel::Brown {
-            radial,
-            decentering,
-            affinity,
-        } => brown::initial_normalized(*radial, *decentering, *affinity, params, px),
-        LensModel::KannalaBrandt => Err(CameraError::OutsideValidRegion {
-            what: "kannala-brandt is not a perspective model".to_string(),
-        }),
-    }
-}
-
 /// Most Newton iterations before giving up.
 const MAX_ITERATIONS: usize = 50;
 /// Most step halvings within one iteration.
@@ -108,74 +181,4 @@ pub(crate) struct Inverse {
     pub xy: Vector2<f64>,
     pub residual_px: f64,
     pub iterations: usize,
-}
-
-/// Residual of a trial point; a point where the forward map fails counts as infinitely bad, so
-/// that the line search backs away from invalid regions instead of failing.
-fn residual_at(
-    model: &LensModel,
-    params: &[f64],
-    xy: &Vector2<f64>,
-    px: &Vector2<f64>,
-) -> Option<(f64, FromNormalized)> {
-    let f = image_from_normalized(model, params, xy, None).ok()?;
-    Some(((f.px - px).norm(), f))
-}
-
-/// Newton inverse of [`image_from_normalized`] for pixel `px`.
-pub(crate) fn normalized_from_image(
-    model: &LensModel,
-    params: &[f64],
-    px: &Vector2<f64>,
-) -> Result<Inverse> {
-    let mut xy = initial_normalized(model, params, px)?;
-    let Some((mut residual, mut f)) = residual_at(model, params, &xy, px) else {
-        return Err(CameraError::OutsideValidRegion {
-            what: format!(
-                "distortion-free starting point ({}, {}) for pixel ({}, {}) is outside the valid region",
-                xy.x, xy.y, px.x, px.y
-            ),
-        });
-    };
-    let mut iterations = 0;
-    while iterations < MAX_ITERATIONS && residual > 0.0 {
-        iterations += 1;
-        let Some(step) = f.d_px_d_xy.lu().solve(&(px - f.px)) else {
-            break;
-        };
-        let Some((next_xy, next_residual, next_f)) =
-            line_search(model, params, px, &xy, &step, residual)
-        else {
-            break; // no decrease possible: at the rounding floor (or stuck)
-        };
-        xy = next_xy;
-        residual = next_residual;
-        f = next_f;
-    }
-    Ok(Inverse {
-        xy,
-        residual_px: residual,
-        iterations,
-    })
-}
-
-fn line_search(
-    model: &LensModel,
-    params: &[f64],
-    px: &Vector2<f64>,
-    xy: &Vector2<f64>,
-    step: &Vector2<f64>,
-    residual: f64,
-) -> Option<(Vector2<f64>, f64, FromNormalized)> {
-    let mut scale = 1.0;
-    for _ in 0..MAX_HALVINGS {
-        let trial = xy + step * scale;
-        if let Some((r, f)) = residual_at(model, params, &trial, px) {
-            if r < residual {
-                return Some((trial, r, f));
-            }
-        }
-        scale *= 0.5;
-    }
-    None
 }

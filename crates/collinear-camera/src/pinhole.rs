@@ -17,7 +17,7 @@ use crate::perspective::FromNormalized;
 
 /// The intrinsic matrix entries of a pinhole model (skew = 0 and fx = fy = c where absent).
 #[derive(Clone, Copy, Debug)]
-struct Intrinsics {
+pub(crate) struct Intrinsics {
     fx: f64,
     fy: f64,
     cx: f64,
@@ -27,7 +27,8 @@ struct Intrinsics {
     has_skew: bool,
 }
 
-fn intrinsics(model: &LensModel, p: &[f64]) -> Result<Intrinsics> {
+#[inline(always)]
+pub(crate) fn intrinsics(model: &LensModel, p: &[f64]) -> Result<Intrinsics> {
     let wrong = || CameraError::WrongParameterCount {
         model: model.name(),
         expected: model.num_params(),
@@ -65,21 +66,20 @@ fn intrinsics(model: &LensModel, p: &[f64]) -> Result<Intrinsics> {
     }
 }
 
+#[inline]
 pub(crate) fn image_from_normalized(
-    model: &LensModel,
-    params: &[f64],
+    k: &Intrinsics,
     xy: &Vector2<f64>,
     d_params: Option<&mut DMatrix<f64>>,
-) -> Result<FromNormalized> {
-    let k = intrinsics(model, params)?;
+) -> FromNormalized {
     let px = Vector2::new(k.fx * xy.x + k.skew * xy.y + k.cx, k.fy * xy.y + k.cy);
     if let Some(j) = d_params {
-        write_param_jacobian(&k, xy, j);
+        write_param_jacobian(k, xy, j);
     }
-    Ok(FromNormalized {
+    FromNormalized {
         px,
         d_px_d_xy: Matrix2::new(k.fx, k.skew, 0.0, k.fy),
-    })
+    }
 }
 
 fn write_param_jacobian(k: &Intrinsics, xy: &Vector2<f64>, j: &mut DMatrix<f64>) {
@@ -100,13 +100,8 @@ fn write_param_jacobian(k: &Intrinsics, xy: &Vector2<f64>, j: &mut DMatrix<f64>)
 }
 
 /// Exact inverse of the affine pinhole map.
-pub(crate) fn normalized_from_image(
-    model: &LensModel,
-    params: &[f64],
-    px: &Vector2<f64>,
-) -> Result<Vector2<f64>> {
-    let k = intrinsics(model, params)?;
+pub(crate) fn normalized_from_image(k: &Intrinsics, px: &Vector2<f64>) -> Vector2<f64> {
     let y = (px.y - k.cy) / k.fy;
     let x = (px.x - k.cx - k.skew * y) / k.fx;
-    Ok(Vector2::new(x, y))
+    Vector2::new(x, y)
 }

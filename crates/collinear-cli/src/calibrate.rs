@@ -18,26 +18,37 @@ use collinear_calib::{
     AnalysisOptions, Calibration, OpenCvFlags, PscCalibration, PscOptions, RefineOptions,
 };
 use collinear_camera::{ImageSize, LensModel};
+use collinear_export::read_opencv_points;
+use collinear_io::{read_control_points, read_pm_export_sized};
 use collinear_io::{
-    parse_target_spec, read_corners_vnl, read_json, CalibrationResult, ObservationSet, TargetField,
-    VnlOptions,
+    read_corners_vnl, read_json, read_observation_csv, CalibrationResult, ObservationSet,
+    TargetField, VnlOptions,
 };
-use collinear_sim::board_target;
+use collinear_network::{network_from_pm, to_brown, CorrectionCamera};
 
-use crate::detect::{detect_images, grid_of, DetectOptions};
+use crate::detect::{detect_images, grid_of, load_target, DetectOptions};
+use crate::field::{calibrate_field, is_field, FieldSettings, PM_CAMERA_MODEL};
 use crate::outputs::{
     build_outputs, check_output_dir, print_written, write_outputs, OutputOptions,
 };
 
 #[derive(Args)]
 pub struct CalibrateArgs {
-    /// Images of the target (PNG, JPEG, TIFF), all from one camera; or give --observations.
+    /// Images of the target (PNG, JPEG, TIFF), all from one camera (with --rig: of every camera,
+    /// in one list); or give --observations.
     images: Vec<PathBuf>,
-    /// Observations instead of images: JSON (from `collinear detect` or `collinear simulate`) or
-    /// mrcal's corners.vnl (needs --image-size).
+    /// Observations instead of images, by extension or content: collinear JSON (from `collinear
+    /// detect` or `collinear simulate`), mrcal's corners.vnl (needs --image-size), CSV
+    /// (`image,id,u,v[,sigma]` with a header, or `image,u,v[,sigma]` in board order), or OpenCV
+    /// FileStorage YAML/XML (the calibration sample's image_points, OpenCV's corner files and
+    /// lists, one 2-channel matrix per image). The image size is the file's, else --image-size,
+    /// else that of the images the file names beside it.
     #[arg(long)]
     observations: Option<PathBuf>,
-    /// The target: a target JSON file, or a spec such as chessboard:9x6:25mm.
+    /// The target: a spec such as chessboard:9x6:25mm, or a target JSON file. A JSON target with
+    /// `field3d` or `dot_field` geometry (points with roles control, check, free) is calibrated by
+    /// the photogrammetric network adjustment (self-calibration, control as surveyed, check
+    /// points withheld and compared).
     #[arg(long)]
     target: String,
     /// psc: robust photogrammetric self-calibration with data snooping and model selection;
@@ -45,9 +56,11 @@ pub struct CalibrateArgs {
     /// opencv: cv::calibrateCamera's model, flags, cost and figures (--flags).
     #[arg(long, value_enum, default_value_t = Mode::Psc)]
     mode: Mode,
-    /// Lens model for --mode joint (see `collinear models`).
-    #[arg(long, default_value = "opencv5")]
-    model: String,
+    /// Lens model (see `collinear models`): for --mode joint [default: opencv5 for a board,
+    /// brown-k3-p for a 3D field]; for a 3D field in --mode psc it replaces the candidates
+    /// (brown-k1, -k2, -k3, -k2-p, -k3-p, -k3-p-b) with this one model.
+    #[arg(long)]
+    model: Option<String>,
     /// cv::calibrateCamera flags for --mode opencv, e.g. "FIX_ASPECT_RATIO|ZERO_TANGENT_DIST"
     /// (names with or without CALIB_, or OpenCV's numeric mask).
     #[arg(long, default_value = "0")]
@@ -59,7 +72,8 @@ pub struct CalibrateArgs {
     /// makes snooping use Baarda's test with it; otherwise psc estimates it (tau test).
     #[arg(long)]
     sigma_px: Option<f64>,
-    /// Image size WxH, for observations that do not record it (mrcal's corners.vnl).
+    /// Image size WxH, for observations that do not record it (corners.vnl, CSV, OpenCV corner
+    /// files); it overrides the file's.
     #[arg(long, value_parser = parse_size)]
     image_size: Option<ImageSize>,
     /// Pixel pitch of the sensor in mm, for the photogrammetric summary and the report in
@@ -78,6 +92,35 @@ pub struct CalibrateArgs {
     /// simulated noise (0: off). Costs N calibrations.
     #[arg(long, default_value_t = 0)]
     monte_carlo: usize,
+    /// psc: do not test for (and estimate) a sagging board (mrcal's two-parameter parabolic
+    /// warp); by default a warp is estimated when it is significant, moves the points by at
+    /// least the noise and both halves of the images agree on it.
+    #[arg(long)]
+    no_board_warp: bool,
+    /// Give the projection uncertainty for points at this distance from the camera (target
+    /// units, e.g. 1000 for 1 m with a target in mm) instead of at infinity.
+    #[arg(long, value_name = "D")]
+    uncertainty_distance: Option<f64>,
+    /// Calibrate cameras rigidly mounted together (a stereo pair, a multi-camera head) from
+    /// synchronised views: the camera names, e.g. left,right. An image belongs to the camera
+    /// whose name its file name starts with, and the rest of the name is its frame
+    /// (left01.jpg, right01.jpg: frame 01 of cameras left and right). Writes rig.json,
+    /// stereo.yml (OpenCV, two cameras), camchain.yaml (Kalibr), summary.txt and report.html.
+    #[arg(long, value_name = "NAMES")]
+    rig: Option<String>,
+    /// With --rig: hold each camera's intrinsics at these calibrations (one file per camera, in
+    /// --rig order: calibration.json, OpenCV YAML or mrcal .cameramodel) and adjust only the
+    /// rig (OpenCV's CALIB_FIX_INTRINSIC).
+    #[arg(long, value_name = "FILES", requires = "rig")]
+    fix_intrinsics: Option<String>,
+    /// 3D field: hold the camera at the values of the PhotoModeler export given as
+    /// --observations (PhotoModeler's and DBAT's "Calibration: off") and adjust only the
+    /// orientations and points.
+    #[arg(long)]
+    hold_camera: bool,
+    /// 3D field: no data snooping; every observation is adjusted (as PhotoModeler and DBAT do).
+    #[arg(long)]
+    no_snooping: bool,
     /// Output folder (created if missing; its parent must exist): calibration.json, camera.yml
     /// (OpenCV), cameras.txt (COLMAP), camera.cameramodel (mrcal), camchain.yaml (Kalibr),
     /// summary.txt and report.html.
@@ -114,13 +157,18 @@ pub fn parse_size(text: &str) -> Result<ImageSize, String> {
 #[derive(Clone, Debug)]
 pub struct Settings {
     pub mode: Mode,
-    pub model: String,
+    /// `--model`, when given.
+    pub model: Option<String>,
     pub flags: String,
     pub fix: String,
     pub sigma_px: Option<f64>,
     pub cross_validation: bool,
     pub estimate_target: bool,
     pub monte_carlo_runs: usize,
+    /// psc: test for a sagging board and estimate it when it is found.
+    pub board_warp: bool,
+    /// Distance of the projection uncertainty (target units); `None`: infinity.
+    pub uncertainty_distance: Option<f64>,
 }
 
 /// Observations with the target they measure, and the images they came from (if any).
@@ -130,9 +178,42 @@ pub struct Inputs {
     /// The target as the user gave it (a spec or a file name), recorded in the result.
     pub target_spec: String,
     pub images: Vec<PathBuf>,
+    /// A camera to start a field network from when the control alone gives no start (the
+    /// camera of a PhotoModeler export), with where it came from.
+    pub start_camera: Option<(collinear_camera::Camera, String)>,
+    /// Start poses by image name (`cam_from_world`: a PhotoModeler export's exterior
+    /// orientations), used with `start_camera` when the control alone gives no start.
+    pub start_poses: Vec<(String, collinear_geom::Rigid3)>,
 }
 
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
+    if let Some(names) = &args.rig {
+        for (given, flag) in [
+            (args.estimate_target, "--estimate-target"),
+            (args.monte_carlo > 0, "--monte-carlo"),
+            (!args.fix.is_empty(), "--fix"),
+            (args.flags != "0", "--flags"),
+            (args.pixel_pitch_mm.is_some(), "--pixel-pitch-mm"),
+            (args.hold_camera, "--hold-camera"),
+            (args.no_snooping, "--no-snooping"),
+        ] {
+            if given {
+                bail!("{flag} is not available with --rig");
+            }
+        }
+        return crate::rig::run(&crate::rig::RigRequest {
+            names,
+            images: &args.images,
+            observations: args.observations.as_deref(),
+            target_spec: &args.target,
+            image_size: args.image_size,
+            mode: args.mode,
+            model: args.model.as_deref(),
+            fix_intrinsics: args.fix_intrinsics.as_deref(),
+            sigma_px: args.sigma_px,
+            output: &args.output,
+        });
+    }
     let start = Instant::now();
     check_output_dir(&args.output)?;
     let inputs = match (&args.observations, args.images.is_empty()) {
@@ -154,11 +235,20 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
         cross_validation: !args.no_cross_validation,
         estimate_target: args.estimate_target,
         monte_carlo_runs: args.monte_carlo,
+        board_warp: !args.no_board_warp,
+        uncertainty_distance: args.uncertainty_distance,
     };
     if args.estimate_target && args.mode != Mode::Psc {
         bail!("--estimate-target needs --mode psc");
     }
-    let result = calibrate(&inputs, &settings)?;
+    let field = FieldSettings {
+        hold_camera: args.hold_camera,
+        snooping: !args.no_snooping,
+    };
+    if (args.hold_camera || args.no_snooping) && !is_field(&inputs.target) {
+        bail!("--hold-camera and --no-snooping are for 3D fields (a field3d or dot_field target, or a PhotoModeler export with a DBAT control file)");
+    }
+    let result = calibrate_with(&inputs, &settings, &field)?;
     let options = OutputOptions {
         pixel_pitch_mm: args.pixel_pitch_mm,
         images: inputs.images.clone(),
@@ -170,42 +260,314 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Reads an observations file (JSON, or corners.vnl with the image size) and the target.
+/// The observation formats `--observations` accepts, for the error that lists them.
+const OBSERVATION_FORMATS: &str = "collinear observations JSON (.json, from `collinear detect` or `collinear simulate`), mrcal corners.vnl (.vnl, needs --image-size), a CSV table (.csv: header image,id,u,v[,sigma] or image,u,v[,sigma] with each image's rows in board order), or OpenCV FileStorage YAML/XML (.yml, .yaml, .xml, .dat: the calibration sample's image_points, OpenCV's test corner files and their lists, or one 2-channel matrix per image), or a PhotoModeler export for DBAT (*-pmexport.txt, with --target a DBAT control-point file)";
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum ObservationFormat {
+    Json,
+    Vnl,
+    Csv,
+    OpenCv,
+    PhotoModeler,
+}
+
+/// The format of an observations file: by its extension, else by its first characters.
+fn observation_format(path: &Path) -> anyhow::Result<ObservationFormat> {
+    let extension = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    match extension.as_str() {
+        "json" => return Ok(ObservationFormat::Json),
+        "vnl" => return Ok(ObservationFormat::Vnl),
+        "csv" => return Ok(ObservationFormat::Csv),
+        "yml" | "yaml" | "xml" | "dat" => return Ok(ObservationFormat::OpenCv),
+        "txt"
+            if path
+                .file_name()
+                .is_some_and(|n| n.to_string_lossy().ends_with("pmexport.txt")) =>
+        {
+            return Ok(ObservationFormat::PhotoModeler)
+        }
+        _ => {}
+    }
+    // Bytes, not UTF-8 text: PhotoModeler exports may hold Latin-1 file names.
+    let bytes = std::fs::read(path)
+        .with_context(|| format!("reading the observations {}", path.display()))?;
+    let text = String::from_utf8_lossy(&bytes[..bytes.len().min(4096)]);
+    let start = text.trim_start();
+    if start.starts_with('{') {
+        Ok(ObservationFormat::Json)
+    } else if start.starts_with("%YAML") || start.starts_with('<') {
+        Ok(ObservationFormat::OpenCv)
+    } else if start.starts_with("# filename") {
+        Ok(ObservationFormat::Vnl)
+    } else if start.starts_with("Bundle Soln") {
+        // PhotoModeler names the project of every DBAT export so (riva2014's net*.txt are
+        // exports without the -pmexport suffix).
+        Ok(ObservationFormat::PhotoModeler)
+    } else {
+        bail!(
+            "{}: not a known observations format; give one of: {OBSERVATION_FORMATS}",
+            path.display()
+        )
+    }
+}
+
+/// The common size of the images the observations name, where those images lie beside the
+/// observations file (OpenCV's corner lists and CSV tables name their images). Errors when
+/// they differ: a calibration is of one camera.
+fn size_of_named_images(
+    folder: &Path,
+    observations: &ObservationSet,
+) -> anyhow::Result<Option<ImageSize>> {
+    let mut found: Option<(String, ImageSize)> = None;
+    for image in &observations.images {
+        let path = folder.join(&image.name);
+        if !path.is_file() {
+            continue;
+        }
+        let Ok((width, height)) = image::image_dimensions(&path) else {
+            continue;
+        };
+        let size = ImageSize { width, height };
+        match &found {
+            None => found = Some((image.name.clone(), size)),
+            Some((first, s)) if *s != size => bail!(
+                "the images have different sizes ({first} is {}x{}, {} is {width}x{height}); calibrate the images of one camera at a time",
+                s.width,
+                s.height,
+                image.name
+            ),
+            Some(_) => {}
+        }
+    }
+    Ok(found.map(|(_, s)| s))
+}
+
+/// A PhotoModeler export for DBAT (`*-pmexport.txt`: camera, photos, marks with sigmas) with
+/// a DBAT control-point file as the target (`id, name, X, Y, Z[, sX, sY, sZ]`, units m as in
+/// DBAT's projects): every control point is control, every other marked point free; the field
+/// route calibrates it. Mark pixels keep their values: PhotoModeler's origin is collinear's
+/// (see `collinear_io::PM_PIXEL_OFFSET`). `image_size` stands in for a size the export does
+/// not state, and overrides the export's otherwise.
+fn photomodeler_inputs(
+    path: &Path,
+    target_spec: &str,
+    image_size: Option<ImageSize>,
+) -> anyhow::Result<Inputs> {
+    if !Path::new(target_spec)
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("txt"))
+    {
+        bail!(
+            "{}: a PhotoModeler export needs --target a DBAT control-point file (.txt: id, name, X, Y, Z[, sX, sY, sZ]), not {target_spec}",
+            path.display()
+        );
+    }
+    let export = read_pm_export_sized(path, image_size)?;
+    let control = read_control_points(target_spec)?;
+    let names: Vec<String> = export
+        .photos
+        .iter()
+        .map(|p| p.file_name().to_string())
+        .collect();
+    let size = image_size.unwrap_or(export.camera.image_size);
+    // A point marked twice in one photo at different places (riva2014's net5: point 6 in
+    // three photos, 470 px apart) cannot be told apart: both marks are left out, said so.
+    let mut count = std::collections::HashMap::new();
+    for m in &export.marks {
+        *count.entry((m.photo, m.id)).or_insert(0usize) += 1;
+    }
+    let mut ambiguous: Vec<(usize, u32)> = count
+        .into_iter()
+        .filter(|(_, n)| *n > 1)
+        .map(|(k, _)| k)
+        .collect();
+    ambiguous.sort_unstable();
+    for (photo, id) in &ambiguous {
+        eprintln!(
+            "warning: {}: point {id} is marked more than once in photo {photo} ({}); those marks are left out",
+            path.display(),
+            names[*photo]
+        );
+    }
+    let marks: Vec<_> = export
+        .marks
+        .iter()
+        .filter(|m| ambiguous.binary_search(&(m.photo, m.id)).is_err())
+        .copied()
+        .collect();
+    let mut input = network_from_pm(&marks, &control, &[], &names, size, "m", 1.0)
+        .with_context(|| format!("reading {} with {target_spec}", path.display()))?;
+    // Points PhotoModeler marked but the control file does not list are free points.
+    let mut free: Vec<u32> = input
+        .observations
+        .images
+        .iter()
+        .flat_map(|i| i.points.iter().map(|p| p.id))
+        .filter(|id| input.target.point(*id).is_none())
+        .collect();
+    free.sort_unstable();
+    free.dedup();
+    input
+        .target
+        .points
+        .extend(free.into_iter().map(|id| collinear_io::TargetPoint {
+            id,
+            xyz: [0.0; 3],
+            sigma: None,
+            role: collinear_io::PointRole::Free,
+        }));
+    input
+        .observations
+        .validate()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    // collinear's correction camera has square pixels; PhotoModeler's field calibration may
+    // have adjusted the format width (hamburg2017's C5: 9.9658 mm for 7152 px of 1.4 um, an
+    // aspect of 0.995). As a start the square-pixel camera of the format height will do.
+    let [pixel_w, pixel_h] = export.camera.pixel_size_mm();
+    let square = (pixel_w / pixel_h - 1.0).abs() < 1e-6;
+    let mut start = export.camera.clone();
+    start.format_mm[0] = pixel_h * f64::from(start.image_size.width);
+    let start_camera = CorrectionCamera::from_pm(&start)
+        .and_then(|cc| {
+            to_brown(
+                &cc,
+                LensModel::from_name(PM_CAMERA_MODEL)
+                    .map_err(|e| collinear_network::NetworkError::InvalidInput(e.to_string()))?,
+            )
+        })
+        .ok()
+        .map(|(camera, fit)| {
+            (
+                camera,
+                format!(
+                    "the camera of {}{} (as {PM_CAMERA_MODEL}: rms {:.3} px, max {:.3} px from PhotoModeler's model over the image)",
+                    path.display(),
+                    if square {
+                        String::new()
+                    } else {
+                        format!(
+                            " with square pixels of {pixel_h} mm (the export's are {pixel_w} x {pixel_h} mm)"
+                        )
+                    },
+                    fit.rms_px,
+                    fit.max_px
+                ),
+            )
+        });
+    let start_poses = export
+        .photos
+        .iter()
+        .zip(&names)
+        .map(|(photo, name)| (name.clone(), pm_cam_from_world(&photo.exterior)))
+        .collect();
+    Ok(Inputs {
+        observations: input.observations,
+        target: input.target,
+        target_spec: target_spec.to_string(),
+        images: Vec::new(),
+        start_camera,
+        start_poses,
+    })
+}
+
+/// `cam_from_world` of a PhotoModeler export's exterior orientation `[X, Y, Z, a1, a2, a3]`
+/// (camera centre in project units, angles in degrees as the file lists them): the
+/// photogrammetric rotation `Rx(a3) Ry(a2) Rz(a1)` transposed, into a camera that looks
+/// along -z with y up, turned into collinear's (+z forward, y down). The convention was
+/// found by projecting hamburg2017's C5_reduced control with its export's orientations (the
+/// one of the 2304 axis orders and signs that fits; median 47 px with the 40 px of its
+/// distortion ignored); it serves only as a start.
+fn pm_cam_from_world(exterior: &[f64; 6]) -> collinear_geom::Rigid3 {
+    use nalgebra::{Matrix3, Rotation3, Vector3};
+    let axis_angle = |axis: Vector3<f64>, degrees: f64| {
+        Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), -degrees.to_radians())
+            .into_inner()
+    };
+    let photogrammetric = axis_angle(Vector3::z(), exterior[3])
+        * axis_angle(Vector3::y(), exterior[4])
+        * axis_angle(Vector3::x(), exterior[5]);
+    let rotation = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0)) * photogrammetric;
+    let centre = Vector3::new(exterior[0], exterior[1], exterior[2]);
+    collinear_geom::Rigid3::new(rotation, -rotation * centre)
+}
+
+/// Reads an observations file (any of [`OBSERVATION_FORMATS`]) and the target. The image size
+/// is the file's, else `image_size`, else that of the images the file names beside it.
 pub fn observation_inputs(
     path: &Path,
     target_spec: &str,
     image_size: Option<ImageSize>,
 ) -> anyhow::Result<Inputs> {
+    let format = observation_format(path)?;
+    if format == ObservationFormat::PhotoModeler {
+        return photomodeler_inputs(path, target_spec, image_size);
+    }
     let target = load_target(target_spec)?;
-    let is_vnl = path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("vnl"));
-    let mut observations: ObservationSet = if is_vnl {
-        let Some(image_size) = image_size else {
-            bail!(
-                "{}: corners.vnl files do not record the image size; give it with --image-size WxH",
-                path.display()
-            );
-        };
-        let (cols, rows) = grid_of(&target.geometry);
-        if cols == 0 || rows == 0 {
-            bail!(
-                "{}: a corners.vnl needs a board target (chessboard, circles, acircles, charuco, aprilgrid), not a 3D field",
-                path.display()
-            );
+    let (cols, rows) = grid_of(&target.geometry);
+    let mut observations: ObservationSet = match format {
+        ObservationFormat::PhotoModeler => {
+            return photomodeler_inputs(path, target_spec, image_size)
         }
-        read_corners_vnl(
-            path,
-            &VnlOptions {
-                cols,
-                rows,
-                base_sigma_px: 1.0,
-                image_size,
-            },
-        )?
-    } else {
-        read_json(path)?
+        ObservationFormat::Vnl => {
+            let Some(image_size) = image_size else {
+                bail!(
+                    "{}: corners.vnl files do not record the image size; give it with --image-size WxH",
+                    path.display()
+                );
+            };
+            if cols == 0 || rows == 0 {
+                bail!(
+                    "{}: a corners.vnl needs a board target (chessboard, circles, acircles, charuco, aprilgrid), not a 3D field",
+                    path.display()
+                );
+            }
+            read_corners_vnl(
+                path,
+                &VnlOptions {
+                    cols,
+                    rows,
+                    base_sigma_px: 1.0,
+                    image_size,
+                },
+            )?
+        }
+        ObservationFormat::Json => read_json(path)?,
+        ObservationFormat::Csv => read_observation_csv(path, image_size)?,
+        ObservationFormat::OpenCv => {
+            let points = read_opencv_points(path)?;
+            if let Some((w, h)) = points.board_size {
+                if cols > 0 && (w, h) != (cols, rows) {
+                    bail!(
+                        "{}: the file's board is {w} x {h} points but the target {target_spec} is {cols} x {rows}; give the target the file was made with",
+                        path.display()
+                    );
+                }
+            }
+            if points.observations.images.is_empty() {
+                bail!(
+                    "{}: the file holds no image points (OpenCV found no board: isFound 0)",
+                    path.display()
+                );
+            }
+            points.observations
+        }
     };
+    let unsized_camera = observations
+        .cameras
+        .iter()
+        .any(|c| c.image_size.width == 0 || c.image_size.height == 0);
+    if image_size.is_none() && unsized_camera {
+        let folder = path.parent().unwrap_or(Path::new("."));
+        if let Some(size) = size_of_named_images(folder, &observations)? {
+            for camera in &mut observations.cameras {
+                camera.image_size = size;
+            }
+        }
+    }
     if let Some(size) = image_size {
         for camera in &mut observations.cameras {
             camera.image_size = size;
@@ -230,6 +592,8 @@ pub fn observation_inputs(
         target,
         target_spec: target_spec.to_string(),
         images: Vec::new(),
+        start_camera: None,
+        start_poses: Vec::new(),
     })
 }
 
@@ -284,17 +648,40 @@ pub fn image_inputs(
         target,
         target_spec: target_spec.to_string(),
         images: used,
+        start_camera: None,
+        start_poses: Vec::new(),
     })
 }
 
 /// Calibrates and analyses (progress on stderr, the tables on stdout).
 pub fn calibrate(inputs: &Inputs, settings: &Settings) -> anyhow::Result<CalibrationResult> {
+    calibrate_with(inputs, settings, &FieldSettings::default())
+}
+
+/// [`calibrate`] with the field route's own choices (`field` is ignored for planar targets,
+/// which [`run`] rejects beforehand).
+pub fn calibrate_with(
+    inputs: &Inputs,
+    settings: &Settings,
+    field: &FieldSettings,
+) -> anyhow::Result<CalibrationResult> {
+    if is_field(&inputs.target) {
+        let stage = Instant::now();
+        let result = calibrate_field(inputs, settings, field)?;
+        print_analysis(&result);
+        eprintln!(
+            "calibrated and analysed in {:.2} s",
+            stage.elapsed().as_secs_f64()
+        );
+        return Ok(result);
+    }
     let (observations, target) = (&inputs.observations, &inputs.target);
     let context = || format!("calibrating {} images", observations.images.len());
     let analysis = AnalysisOptions {
         sigma_px: settings.sigma_px,
         cross_validation: settings.cross_validation,
         monte_carlo_runs: settings.monte_carlo_runs,
+        uncertainty_distance: settings.uncertainty_distance,
         ..AnalysisOptions::default()
     };
     let stage = Instant::now();
@@ -307,6 +694,7 @@ pub fn calibrate(inputs: &Inputs, settings: &Settings) -> anyhow::Result<Calibra
             let options = PscOptions {
                 sigma_px: settings.sigma_px,
                 estimate_target: settings.estimate_target,
+                board_warp: settings.board_warp,
                 ..PscOptions::default()
             };
             let psc = calibrate_psc(observations, target, &options).with_context(context)?;
@@ -324,7 +712,7 @@ pub fn calibrate(inputs: &Inputs, settings: &Settings) -> anyhow::Result<Calibra
                 .context("analysing the calibration")?
         }
         Mode::Joint => {
-            let model = LensModel::from_name(&settings.model)?;
+            let model = LensModel::from_name(settings.model.as_deref().unwrap_or("opencv5"))?;
             let sigma_px = settings.sigma_px.unwrap_or(1.0);
             let options = RefineOptions {
                 fixed: settings
@@ -438,31 +826,70 @@ fn print_psc(result: &PscCalibration) {
         );
     }
     println!("models tried (on the cleaned data):");
+    let rows = result
+        .model_table
+        .iter()
+        .enumerate()
+        .map(|(i, t)| ModelRow {
+            name: t.model.name(),
+            num_intrinsics: t.num_intrinsics,
+            sigma0: t.sigma0,
+            bic: t.bic,
+            radial_test_passed: Some(t.radial_test_passed),
+            terms_significant: t.terms_significant,
+            max_correlation: t.max_correlation.as_ref(),
+            chosen: i == result.chosen,
+        });
+    print_model_table(rows);
+    println!("chosen: {}", result.chosen_reason);
+}
+
+/// One row of the table of lens models tried, as psc and the field route print it.
+pub(crate) struct ModelRow<'a> {
+    pub name: String,
+    pub num_intrinsics: usize,
+    pub sigma0: Option<f64>,
+    pub bic: f64,
+    /// The binned radial test (psc only; the field route does not run it).
+    pub radial_test_passed: Option<bool>,
+    pub terms_significant: bool,
+    pub max_correlation: Option<&'a (String, String, f64)>,
+    pub chosen: bool,
+}
+
+/// Prints the table of lens models tried; the radial column only when some row has the test.
+pub(crate) fn print_model_table<'a>(rows: impl Iterator<Item = ModelRow<'a>>) {
+    let rows: Vec<ModelRow> = rows.collect();
+    let radial = rows.iter().any(|r| r.radial_test_passed.is_some());
+    let radial_heading = if radial {
+        format!(" {:>7}", "radial")
+    } else {
+        String::new()
+    };
     println!(
-        "  {:<14} {:>3} {:>8} {:>10} {:>7} {:>7}  strongest correlation",
-        "model", "n", "sigma0", "BIC", "radial", "signif"
+        "  {:<14} {:>3} {:>8} {:>10}{radial_heading} {:>7}  strongest correlation",
+        "model", "n", "sigma0", "BIC", "signif"
     );
-    for (i, t) in result.model_table.iter().enumerate() {
-        let correlation = t
+    for row in &rows {
+        let correlation = row
             .max_correlation
-            .as_ref()
             .map_or(String::new(), |(a, b, rho)| format!("{a}-{b} {rho:+.3}"));
+        let radial_cell = match (radial, row.radial_test_passed) {
+            (false, _) => String::new(),
+            (true, Some(true)) => format!(" {:>7}", "pass"),
+            (true, Some(false)) => format!(" {:>7}", "FAIL"),
+            (true, None) => format!(" {:>7}", "-"),
+        };
         println!(
-            "  {:<14} {:>3} {:>8} {:>10.1} {:>7} {:>7}  {correlation}{}",
-            t.model.name(),
-            t.num_intrinsics,
-            t.sigma0.map_or("-".into(), |s| format!("{s:.4}")),
-            t.bic,
-            if t.radial_test_passed { "pass" } else { "FAIL" },
-            if t.terms_significant { "yes" } else { "no" },
-            if i == result.chosen {
-                "  <- chosen"
-            } else {
-                ""
-            }
+            "  {:<14} {:>3} {:>8} {:>10.1}{radial_cell} {:>7}  {correlation}{}",
+            row.name,
+            row.num_intrinsics,
+            row.sigma0.map_or("-".into(), |s| format!("{s:.4}")),
+            row.bic,
+            if row.terms_significant { "yes" } else { "no" },
+            if row.chosen { "  <- chosen" } else { "" }
         );
     }
-    println!("chosen: {}", result.chosen_reason);
 }
 
 fn print_summary(observations: &ObservationSet, calibration: &Calibration, mode: &str) {
@@ -498,16 +925,4 @@ fn print_summary(observations: &ObservationSet, calibration: &Calibration, mode:
             image.name, image.num_points, image.rms_px
         );
     }
-}
-
-fn load_target(spec: &str) -> anyhow::Result<TargetField> {
-    if spec.ends_with(".json") {
-        let target: TargetField = read_json(std::path::Path::new(spec))?;
-        target
-            .validate()
-            .map_err(|e| anyhow::anyhow!("{spec}: {e}"))?;
-        return Ok(target);
-    }
-    let (geometry, units) = parse_target_spec(spec).map_err(anyhow::Error::msg)?;
-    Ok(board_target(&geometry, &units)?)
 }

@@ -106,13 +106,15 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
     );
     let settings = Settings {
         mode: args.mode,
-        model: args.model.clone(),
+        model: Some(args.model.clone()),
         flags: "0".into(),
         fix: String::new(),
         sigma_px: None,
         cross_validation: true,
         estimate_target: false,
         monte_carlo_runs: 0,
+        board_warp: true,
+        uncertainty_distance: None,
     };
     let stage = Instant::now();
     let result = calibrate(&inputs, &settings)?;

@@ -13,8 +13,8 @@ use clap::{Args, ValueEnum};
 use collinear_camera::ImageSize;
 use collinear_detect::detect_files;
 use collinear_io::{
-    corners_vnl_text, parse_target_spec, write_atomic, write_json, CameraInfo, ImageObservations,
-    ObservationSet, TargetField, TargetGeometry,
+    corners_vnl_text, parse_target_spec, read_json, write_atomic, write_json, CameraInfo,
+    ImageObservations, ObservationSet, TargetField, TargetGeometry,
 };
 use collinear_sim::board_target;
 
@@ -24,7 +24,8 @@ pub struct DetectArgs {
     /// circles:COLSxROWS:SPACING[:RADIUS] (symmetric grid of dark circles),
     /// acircles:COLSxROWS:SPACING[:RADIUS] (OpenCV's asymmetric grid, e.g. acircles:4x11:20mm),
     /// charuco:SQUARESxSQUARES:SQUARE:MARKER:DICT (e.g. charuco:5x7:40mm:20mm:DICT_6X6_250) or
-    /// aprilgrid:COLSxROWS:TAG_SIZE:SPACING_RATIO (Kalibr's, e.g. aprilgrid:6x6:88mm:0.3).
+    /// aprilgrid:COLSxROWS:TAG_SIZE:SPACING_RATIO (Kalibr's, e.g. aprilgrid:6x6:88mm:0.3), or
+    /// a target JSON file (FILE.json: a board, a 3D field or a dot field).
     #[arg(long)]
     target: String,
     /// The images (PNG, JPEG, TIFF; 8/16-bit, grey or colour). All must have the same size.
@@ -99,7 +100,11 @@ pub fn detect_images(
             .with_context(|| format!("creating the overlay folder {}", dir.display()))?;
     }
     let progress = Progress::new(paths.len(), options.progress);
-    let results = detect_files(paths, geometry, options.overlay_dir.as_deref(), &|| {
+    let field = TargetField {
+        geometry: geometry.clone(),
+        ..target.clone()
+    };
+    let results = detect_files(paths, &field, options.overlay_dir.as_deref(), &|| {
         progress.tick()
     });
     progress.finish();
@@ -207,9 +212,30 @@ impl Progress {
     }
 }
 
+/// The target of `--target`, for `detect` and `calibrate` alike: a `collinear-target` JSON file
+/// (any geometry, a 3D field or dot field included; its points validated) when the argument
+/// ends in `.json`, otherwise a board spec such as `chessboard:9x6:25mm`.
+pub fn load_target(spec: &str) -> anyhow::Result<TargetField> {
+    if spec.ends_with(".json") {
+        let target: TargetField = read_json(std::path::Path::new(spec))?;
+        target
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{spec}: {e}"))?;
+        return Ok(target);
+    }
+    let (geometry, units) = parse_target_spec(spec).map_err(anyhow::Error::msg)?;
+    Ok(board_target(&geometry, &units)?)
+}
+
 pub fn run(args: &DetectArgs) -> anyhow::Result<ExitCode> {
-    let (geometry, units) = parse_target_spec(&args.target).map_err(anyhow::Error::msg)?;
-    let target = board_target(&geometry, &units)?;
+    let target = load_target(&args.target)?;
+    let geometry = target.geometry.clone();
+    if matches!(args.format, Format::Vnl) && grid_of(&geometry).0 == 0 {
+        bail!(
+            "--format vnl writes board corners in grid order; {} is a 3D field, so write JSON (--format json)",
+            args.target
+        );
+    }
     let options = DetectOptions {
         sigma_px: args.sigma_px,
         progress: true,
@@ -303,7 +329,7 @@ pub fn grid_of(geometry: &TargetGeometry) -> (u32, u32) {
             ..
         } => (squares_x - 1, squares_y - 1),
         TargetGeometry::AprilGrid { cols, rows, .. } => (4, cols * rows),
-        TargetGeometry::Field3d => (0, 0),
+        TargetGeometry::Field3d | TargetGeometry::DotField { .. } => (0, 0),
     }
 }
 

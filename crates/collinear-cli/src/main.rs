@@ -8,9 +8,12 @@ mod calibrate;
 mod compare;
 mod demo;
 mod detect;
+mod field;
 mod models;
 mod outputs;
+mod rectify;
 mod report;
+mod rig;
 mod scenes;
 mod simulate;
 mod undistort;
@@ -40,7 +43,8 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Find a target (chessboard, circle grid) in images and write its observations.
     Detect(detect::DetectArgs),
-    /// Calibrate a camera from images (or observations) of a target: result, exports, report.
+    /// Calibrate a camera (or, with --rig, cameras mounted together) from images or observations
+    /// of a target: result, exports, report.
     Calibrate(calibrate::CalibrateArgs),
     /// (Re)make the HTML report of a calibration result.
     Report(report::ReportArgs),
@@ -48,6 +52,8 @@ enum Command {
     Compare(compare::CompareArgs),
     /// Write undistorted images.
     Undistort(undistort::UndistortArgs),
+    /// Write rectified stereo pairs (rows aligned) with a rig calibration (rig.json).
+    Rectify(rectify::RectifyArgs),
     /// Make calibration problems with known truth: observations, target and truth as JSON.
     Simulate(simulate::SimulateArgs),
     /// List the lens models and their parameters.
@@ -80,6 +86,7 @@ fn main() -> ExitCode {
         Command::Report(args) => report::run(&args),
         Command::Compare(args) => compare::run(&args),
         Command::Undistort(args) => undistort::run(&args),
+        Command::Rectify(args) => rectify::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Models(args) => models::run(&args),
         Command::Bal(args) => bal::run(&args),

@@ -48,7 +48,7 @@ const FIT_TOLERANCE_PX: f64 = 0.01;
 /// The camera the exports hold: `camera` itself when OpenCV's family represents it exactly,
 /// otherwise the closest of opencv5 and opencv8 fitted over the image, with the warning that
 /// says so.
-fn export_camera(camera: &Camera) -> anyhow::Result<(Camera, Option<Warning>)> {
+pub(crate) fn export_camera(camera: &Camera) -> anyhow::Result<(Camera, Option<Warning>)> {
     let reason = match opencv_form(camera) {
         Ok(_) => return Ok((camera.clone(), None)),
         Err(ExportError::NotRepresentable { reason, .. }) => reason,
@@ -225,7 +225,9 @@ pub fn print_written(dir: &Path, outputs: &Outputs) {
     for (name, why) in &outputs.skipped {
         println!("not written: {name}: {why}");
     }
-    println!("report: {}", dir.join("report.html").display());
+    if names.contains(&"report.html") {
+        println!("report: {}", dir.join("report.html").display());
+    }
 }
 
 #[cfg(test)]

@@ -88,11 +88,24 @@ fn undistort_one(
 ) -> anyhow::Result<PathBuf> {
     let name = path.file_name().context("the path names no file")?;
     let out = dir.join(name);
-    if std::fs::canonicalize(&out).ok() == std::fs::canonicalize(path).ok() && out.exists() {
-        bail!("the output would overwrite the original; choose another -o");
-    }
     let format = image::ImageFormat::from_path(path)
         .context("unknown image type (give .png, .jpg or .tif files)")?;
+    remap_file(path, &out, map, size, format)?;
+    Ok(out)
+}
+
+/// Resamples the image at `path` (of `size`, the map's source size) through `map` and writes
+/// it to `out` in `format`. Refuses to overwrite the original.
+pub fn remap_file(
+    path: &Path,
+    out: &Path,
+    map: &UndistortMap,
+    size: ImageSize,
+    format: image::ImageFormat,
+) -> anyhow::Result<()> {
+    if std::fs::canonicalize(out).ok() == std::fs::canonicalize(path).ok() && out.exists() {
+        bail!("the output would overwrite the original; choose another -o");
+    }
     let image = image::open(path).context("cannot read the image")?;
     if (image.width(), image.height()) != (size.width, size.height) {
         bail!(
@@ -103,11 +116,11 @@ fn undistort_one(
             size.height
         );
     }
-    let undistorted = remap(&image, map).context("resampling")?;
+    let resampled = remap(&image, map).context("resampling")?;
     let mut bytes = Vec::new();
-    undistorted
+    resampled
         .write_to(&mut std::io::Cursor::new(&mut bytes), format)
-        .context("encoding the undistorted image")?;
-    write_atomic(&out, &bytes)?;
-    Ok(out)
+        .context("encoding the resampled image")?;
+    write_atomic(out, &bytes)?;
+    Ok(())
 }

@@ -1,42 +1,12 @@
 //! The `collinear` binary as a user runs it: output, files, exit codes, and bad input.
 
+mod common;
+
+use common::{collinear, files_in, opencv_stereo, scratch, stderr, stdout};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use collinear_io::{read_json, CalibrationResult, ObservationSet, SimulationTruth, TargetField};
-
-fn collinear(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_collinear"))
-        .args(args)
-        .output()
-        .expect("the collinear binary runs")
-}
-
-fn stdout(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("collinear-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
-fn files_in(dir: &Path) -> Vec<String> {
-    let mut names: Vec<String> = std::fs::read_dir(dir)
-        .map(|rd| {
-            rd.filter_map(|e| e.ok())
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .collect()
-        })
-        .unwrap_or_default();
-    names.sort();
-    names
-}
 
 #[test]
 fn demo_calibrates_and_compares_with_the_truth() {
@@ -265,17 +235,6 @@ fn bad_input_fails_clearly_without_partial_output() {
         assert!(!dir.exists(), "{args:?} left an output folder");
     }
     std::fs::remove_file(bad_spec).unwrap();
-}
-
-fn opencv_stereo() -> Option<PathBuf> {
-    let dir =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/opencv_chessboard_stereo");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!("skipping: {} is absent", dir.display());
-        None
-    }
 }
 
 /// The README's real-data workflow on OpenCV's 13 left images: every board found, and a

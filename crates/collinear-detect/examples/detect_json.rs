@@ -5,11 +5,13 @@
 //! top-left pixel. Used by bench/detect_vs_opencv.py.
 //!
 //! `cargo run --release -p collinear-detect --example detect_json -- SPEC IMAGE...`
+//! (SPEC: a target spec such as `chessboard:9x6:25mm`, or a `.json` collinear-target file, e.g.
+//! a dot field).
 
 use std::time::Instant;
 
 use collinear_detect::{detect_target, load_gray};
-use collinear_io::parse_target_spec;
+use collinear_io::{parse_target_spec, read_json, TargetField};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -17,8 +19,17 @@ fn main() {
         eprintln!("usage: detect_json SPEC IMAGE...");
         std::process::exit(2);
     };
-    let geometry = match parse_target_spec(spec) {
-        Ok((g, _)) => g,
+    let target = if spec.ends_with(".json") {
+        read_json::<TargetField>(std::path::Path::new(spec)).map_err(|e| e.to_string())
+    } else {
+        parse_target_spec(spec).map(|(geometry, units)| TargetField {
+            units,
+            geometry,
+            points: Vec::new(),
+        })
+    };
+    let target = match target {
+        Ok(t) => t,
         Err(e) => {
             eprintln!("{e}");
             std::process::exit(2);
@@ -32,7 +43,7 @@ fn main() {
             Err(e) => serde_json::json!({"image": path, "error": e.to_string()}),
             Ok(image) => {
                 let start = Instant::now();
-                let result = detect_target(&image, &geometry);
+                let result = detect_target(&image, &target);
                 let ms = start.elapsed().as_secs_f64() * 1e3;
                 match result {
                     Err(e) => serde_json::json!({"image": path, "error": e.to_string()}),

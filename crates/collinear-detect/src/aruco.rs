@@ -36,7 +36,7 @@ use collinear_geom::homography::{apply_homography, estimate_homography};
 use image::GrayImage;
 use nalgebra::Vector2;
 
-use crate::circles::box_mean;
+use crate::blobs::box_mean;
 use crate::raster::Raster;
 use crate::{DetectError, Result};
 

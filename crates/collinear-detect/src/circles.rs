@@ -31,8 +31,11 @@
 //! Pixel coordinates follow collinear's convention: (0, 0) is the centre of the top-left pixel.
 
 use image::GrayImage;
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::Vector2;
 
+use crate::blobs::{
+    box_mean, grey_histogram, histogram_percentile, label_regions, weighted_centroid, Blob,
+};
 use crate::chessboard::check_pattern;
 use crate::grid::{
     front_facing_labellings, search_seeded_grids, Grid, PointIndex, Prediction, SeedSearch,
@@ -85,15 +88,6 @@ impl CircleGridDetection {
     ) -> collinear_io::ImageObservations {
         crate::observations::image_observations(name, camera, &self.centres, sigma_px)
     }
-}
-
-#[derive(Clone, Copy, Debug)]
-struct Blob {
-    centre: Vector2<f64>,
-    area: f64,
-    /// Second moments (covariance) of the blob's pixels.
-    cov: Matrix2<f64>,
-    fill: f64,
 }
 
 /// Finds a symmetric `cols x rows` grid of dark circles on a light background (see the module
@@ -298,26 +292,11 @@ fn refine_all(
     Some((centres, radii))
 }
 
-fn percentile(raster: &Raster, q: f64) -> f64 {
-    let mut hist = [0usize; 256];
-    for &v in &raster.data {
-        hist[v.clamp(0.0, 255.0) as usize] += 1;
-    }
-    let target = (q * raster.data.len() as f64) as usize;
-    let mut acc = 0;
-    for (g, &n) in hist.iter().enumerate() {
-        acc += n;
-        if acc > target {
-            return g as f64;
-        }
-    }
-    255.0
-}
-
 fn find_blobs(raster: &Raster, options: &CircleGridOptions) -> Vec<Blob> {
     let (w, h) = (raster.width, raster.height);
-    let lo = percentile(raster, 0.02);
-    let hi = percentile(raster, 0.98);
+    let hist = grey_histogram(raster);
+    let lo = histogram_percentile(&hist, 0.02);
+    let hi = histogram_percentile(&hist, 0.98);
     let mut all: Vec<Blob> = Vec::new();
     if hi - lo >= options.min_contrast {
         for f in [0.3, 0.5, 0.7] {
@@ -358,105 +337,16 @@ fn find_blobs(raster: &Raster, options: &CircleGridOptions) -> Vec<Blob> {
     kept
 }
 
-pub(crate) fn box_mean(raster: &Raster, k: usize) -> Vec<f32> {
-    let (w, h) = (raster.width, raster.height);
-    let mut integral = vec![0.0f64; (w + 1) * (h + 1)];
-    for y in 0..h {
-        let mut row = 0.0;
-        for x in 0..w {
-            row += f64::from(raster.data[y * w + x]);
-            integral[(y + 1) * (w + 1) + x + 1] = integral[y * (w + 1) + x + 1] + row;
-        }
-    }
-    let mut out = vec![0.0f32; w * h];
-    for y in 0..h {
-        let (y0, y1) = (y.saturating_sub(k), (y + k + 1).min(h));
-        for x in 0..w {
-            let (x0, x1) = (x.saturating_sub(k), (x + k + 1).min(w));
-            let s = integral[y1 * (w + 1) + x1]
-                - integral[y0 * (w + 1) + x1]
-                - integral[y1 * (w + 1) + x0]
-                + integral[y0 * (w + 1) + x0];
-            out[y * w + x] = (s / ((x1 - x0) * (y1 - y0)) as f64) as f32;
-        }
-    }
-    out
-}
-
 /// Elliptical 4-connected components of `mask` that do not touch the image border.
 fn components(mask: &[bool], w: usize, h: usize, options: &CircleGridOptions) -> Vec<Blob> {
-    let mut seen = vec![false; mask.len()];
-    let mut out = Vec::new();
-    let mut stack = Vec::new();
-    for start in 0..mask.len() {
-        if !mask[start] || seen[start] {
-            continue;
-        }
-        seen[start] = true;
-        stack.push(start);
-        let (mut n, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
-        let mut touches = false;
-        while let Some(i) = stack.pop() {
-            let (x, y) = (i % w, i / w);
-            let (xf, yf) = (x as f64, y as f64);
-            n += 1.0;
-            sx += xf;
-            sy += yf;
-            sxx += xf * xf;
-            sxy += xf * yf;
-            syy += yf * yf;
-            if x == 0 || y == 0 || x + 1 == w || y + 1 == h {
-                touches = true;
-            }
-            let mut visit = |j: usize| {
-                if mask[j] && !seen[j] {
-                    seen[j] = true;
-                    stack.push(j);
-                }
-            };
-            if x > 0 {
-                visit(i - 1);
-            }
-            if x + 1 < w {
-                visit(i + 1);
-            }
-            if y > 0 {
-                visit(i - w);
-            }
-            if y + 1 < h {
-                visit(i + w);
-            }
-        }
-        if touches || n < options.min_area_px || n > options.max_area_px {
-            continue;
-        }
-        let (mx, my) = (sx / n, sy / n);
-        // Pixel variance 1/12 per axis: the moments of the pixels' squares, not their centres.
-        let cov = Matrix2::new(
-            sxx / n - mx * mx + 1.0 / 12.0,
-            sxy / n - mx * my,
-            sxy / n - mx * my,
-            syy / n - my * my + 1.0 / 12.0,
-        );
-        let eig = cov.symmetric_eigenvalues();
-        let (l1, l2) = (eig.max(), eig.min());
-        if l2 <= 0.0 {
-            continue;
-        }
-        // A filled ellipse with semi-axes a, b has variances a^2/4 and b^2/4.
-        let (a, b) = (2.0 * l1.sqrt(), 2.0 * l2.sqrt());
-        let fill = n / (std::f64::consts::PI * a * b);
-        if !(0.8..=1.25).contains(&fill) || a / b > 5.0 {
-            continue;
-        }
-        out.push(Blob {
-            centre: Vector2::new(mx, my),
-            area: n,
-            cov,
-            fill,
-        });
-    }
-    out
+    label_regions(mask, w, h, false, options.min_area_px, options.max_area_px)
+        .iter()
+        .filter(|r| !r.touches)
+        .filter_map(|r| {
+            let blob = Blob::from_region(r)?;
+            ((0.8..=1.25).contains(&blob.fill) && blob.axis_ratio() <= 5.0).then_some(blob)
+        })
+        .collect()
 }
 
 /// Decides whether a grown grid (cells -> indices into the blob centres) is the pattern.
@@ -520,53 +410,7 @@ fn search_grids<T>(
     )
 }
 
-/// Centroid of darkness over the blob's ellipse scaled by up to 1.5 (kept clear of neighbours
-/// `step` away), light level the 90th percentile there; two iterations. None if the region
-/// leaves the image.
+/// Centroid of darkness over the blob's ellipse (see [`weighted_centroid`]).
 fn refine_centre(raster: &Raster, blob: &Blob, step: f64) -> Option<Vector2<f64>> {
-    let inv = blob.cov.try_inverse()?;
-    let major = 2.0 * blob.cov.symmetric_eigenvalues().max().max(0.0).sqrt();
-    // Mahalanobis radius 2 is the blob's edge (variance a^2/4 along each axis).
-    let scale = if step.is_finite() && major > 0.0 {
-        (0.9 * (step - major) / major).clamp(1.05, 1.5)
-    } else {
-        1.5
-    };
-    let reach = 2.0 * scale;
-    let mut c = blob.centre;
-    for _ in 0..2 {
-        let half = (reach * major / 2.0 + 1.0).ceil() as isize;
-        let (cx, cy) = (c.x.round() as isize, c.y.round() as isize);
-        if cx - half < 0
-            || cy - half < 0
-            || cx + half >= raster.width as isize
-            || cy + half >= raster.height as isize
-        {
-            return None;
-        }
-        let mut samples: Vec<(f64, f64, f64)> = Vec::new();
-        for y in cy - half..=cy + half {
-            for x in cx - half..=cx + half {
-                let d = Vector2::new(x as f64 - c.x, y as f64 - c.y);
-                if (d.transpose() * inv * d)[0] <= reach * reach {
-                    samples.push((x as f64, y as f64, f64::from(raster.at(x, y))));
-                }
-            }
-        }
-        let mut greys: Vec<f64> = samples.iter().map(|s| s.2).collect();
-        greys.sort_by(f64::total_cmp);
-        let light = *greys.get(greys.len() * 9 / 10)?;
-        let (mut sw, mut swx, mut swy) = (0.0, 0.0, 0.0);
-        for (x, y, g) in samples {
-            let w = (light - g).max(0.0);
-            sw += w;
-            swx += w * x;
-            swy += w * y;
-        }
-        if sw <= 0.0 {
-            return None;
-        }
-        c = Vector2::new(swx / sw, swy / sw);
-    }
-    Some(c)
+    weighted_centroid(raster, blob.centre, &blob.cov, step, false)
 }

@@ -11,12 +11,15 @@
 //! - [`detect_charuco`] finds OpenCV ChArUco boards from their ArUco markers
 //!   ([`detect_aruco_markers`], OpenCV's predefined dictionaries embedded: [`aruco_dictionary`])
 //!   and measures the chessboard corners in the image with the saddle fit.
-//! - [`detect_target`] dispatches on a [`collinear_io::TargetGeometry`]; [`detect_files`] runs it
+//! - [`detect_dot_field`] finds dot fields (paper 003's stepped 3D field: light dots, square,
+//!   triangle and cross markers) with shading correction, multi-scale search and artefact
+//!   filters, and assigns the dots their field ids.
+//! - [`detect_target`] dispatches on a [`collinear_io::TargetField`]'s geometry; [`detect_files`] runs it
 //!   over image files in parallel; [`draw_overlay`] draws a detection for checking by eye.
 //! - [`image_observations`] (and the detections' `to_observations`) turn a detection into
 //!   [`collinear_io::ImageObservations`].
 //!
-//! Not here (yet): partial chessboards and coded/uncoded dot fields.
+//! Not here (yet): partial chessboards and coded dot fields.
 //!
 //! All pixel coordinates follow collinear's convention: (0, 0) is the centre of the top-left
 //! pixel, u right, v down (as OpenCV's `cornerSubPix` output and mrcal). Points come in board-id
@@ -30,9 +33,11 @@
 
 mod aprilgrid;
 mod aruco;
+mod blobs;
 mod charuco;
 mod chessboard;
 mod circles;
+mod dots;
 mod error;
 mod grid;
 mod load;
@@ -52,6 +57,7 @@ pub use chessboard::{detect_chessboard, ChessboardDetection, ChessboardOptions};
 pub use circles::{
     detect_asymmetric_circle_grid, detect_circle_grid, CircleGridDetection, CircleGridOptions,
 };
+pub use dots::{detect_dot_field, CentreMethod, DotFieldDetection, DotFieldOptions};
 pub use error::{DetectError, Result};
 pub use load::{load_gray, MAX_IMAGE_PIXELS};
 pub use observations::image_observations;

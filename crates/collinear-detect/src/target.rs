@@ -1,22 +1,25 @@
 //! One entry point for every target kind, a parallel driver over image files and overlays.
 //!
-//! [`detect_target`] dispatches on [`TargetGeometry`] to the detector of that kind and returns its
-//! points with their board ids ([`TargetGeometry::point_in_board`]'s numbering).
+//! [`detect_target`] dispatches on the [`TargetGeometry`] of a [`TargetField`] to the detector of
+//! that kind and returns its points with their ids: board ids
+//! ([`TargetGeometry::point_in_board`]'s numbering) for planar boards, the listed points' ids for
+//! dot fields.
 //! [`detect_files`] loads and detects a list of files on all cores (rayon), one result per file
 //! in input order, so one bad file never stops the others. [`draw_overlay`] draws what was found
 //! for checking by eye.
 
 use std::path::{Path, PathBuf};
 
-use collinear_io::{ImageObservations, PointObservation, TargetGeometry};
+use collinear_io::{ImageObservations, PointObservation, TargetField, TargetGeometry};
 use image::{GrayImage, Rgb, RgbImage};
 use nalgebra::Vector2;
 use rayon::prelude::*;
 
 use crate::{
     detect_aprilgrid, detect_asymmetric_circle_grid, detect_charuco, detect_chessboard,
-    detect_circle_grid, load_gray, AprilGridOptions, AprilGridSpec, CharucoOptions, CharucoSpec,
-    ChessboardOptions, CircleGridOptions, DetectError, Result,
+    detect_circle_grid, detect_dot_field, load_gray, AprilGridOptions, AprilGridSpec,
+    CharucoOptions, CharucoSpec, ChessboardOptions, CircleGridOptions, DetectError,
+    DotFieldOptions, Result,
 };
 
 /// The points of a target found in one image: board point ids (increasing) and their pixels
@@ -61,13 +64,13 @@ impl TargetDetection {
     }
 }
 
-/// Finds the target `geometry` in `image` with each detector's default options. `Ok(None)`: no
-/// target (or, for coded targets, too little of it) was found. Errors only for bad input: an
-/// empty image, an impossible board, or a 3D field (which is not detected from images).
-pub fn detect_target(
-    image: &GrayImage,
-    geometry: &TargetGeometry,
-) -> Result<Option<TargetDetection>> {
+/// Finds `target` in `image` with each detector's default options: planar boards by their
+/// geometry, dot fields by their listed points and markers ([`detect_dot_field`]). `Ok(None)`:
+/// no target (or, for coded targets and dot fields, too little of it) was found. Errors only for
+/// bad input: an empty image, an impossible board or field, or a plain 3D field (no image
+/// detector knows its look).
+pub fn detect_target(image: &GrayImage, target: &TargetField) -> Result<Option<TargetDetection>> {
+    let geometry = &target.geometry;
     match geometry {
         TargetGeometry::Chessboard { cols, rows, .. } => Ok(detect_chessboard(
             image,
@@ -126,8 +129,17 @@ pub fn detect_target(
                 }),
             )
         }
+        TargetGeometry::DotField { .. } => Ok(detect_dot_field(
+            image,
+            target,
+            &DotFieldOptions::default(),
+        )?
+        .map(|d| TargetDetection {
+            ids: d.ids,
+            pixels: d.pixels,
+        })),
         TargetGeometry::Field3d => Err(DetectError::InvalidInput(
-            "a 3D field is not detected from images; give a planar target (chessboard, circles, acircles, charuco, aprilgrid)".into(),
+            "a 3D field without a described look is not detected from images; give a planar target (chessboard, circles, acircles, charuco, aprilgrid) or a dot field".into(),
         )),
     }
 }
@@ -153,7 +165,7 @@ pub fn overlay_path(dir: &Path, image: &Path) -> PathBuf {
     dir.join(format!("{stem}.overlay.png"))
 }
 
-/// Loads and searches every file of `paths` for `geometry`, in parallel (rayon's pool), and
+/// Loads and searches every file of `paths` for `target` ([`detect_target`]), in parallel (rayon's pool), and
 /// returns one result per path in the same order: the error names the file (unreadable,
 /// corrupt, zero-size, too large: see [`load_gray`]). With `overlay_dir`, an overlay
 /// ([`draw_overlay`]) of every readable image is written there ([`overlay_path`]); the folder
@@ -161,14 +173,14 @@ pub fn overlay_path(dir: &Path, image: &Path) -> PathBuf {
 /// advance a progress bar.
 pub fn detect_files(
     paths: &[PathBuf],
-    geometry: &TargetGeometry,
+    target: &TargetField,
     overlay_dir: Option<&Path>,
     on_done: &(dyn Fn() + Sync),
 ) -> Vec<Result<FileDetection>> {
     paths
         .par_iter()
         .map(|path| {
-            let result = detect_file(path, geometry, overlay_dir);
+            let result = detect_file(path, target, overlay_dir);
             on_done();
             result
         })
@@ -177,11 +189,11 @@ pub fn detect_files(
 
 fn detect_file(
     path: &Path,
-    geometry: &TargetGeometry,
+    target: &TargetField,
     overlay_dir: Option<&Path>,
 ) -> Result<FileDetection> {
     let image = load_gray(path)?;
-    let detection = detect_target(&image, geometry)?;
+    let detection = detect_target(&image, target)?;
     let overlay = match overlay_dir {
         Some(dir) => {
             let out = overlay_path(dir, path);
@@ -329,8 +341,13 @@ mod tests {
     #[test]
     fn a_3d_field_is_an_input_error_not_a_panic() {
         let image = GrayImage::from_pixel(8, 8, image::Luma([0]));
+        let field = TargetField {
+            units: "mm".into(),
+            geometry: TargetGeometry::Field3d,
+            points: Vec::new(),
+        };
         assert!(matches!(
-            detect_target(&image, &TargetGeometry::Field3d),
+            detect_target(&image, &field),
             Err(DetectError::InvalidInput(_))
         ));
     }

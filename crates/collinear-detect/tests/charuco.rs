@@ -10,6 +10,15 @@ use collinear_geom::homography::{apply_homography, estimate_homography};
 use collinear_io::parse_target_spec;
 use collinear_sim::{render_coded_board, BoardWarp, MarkerCodes, RayMap, RenderOptions};
 use common::{distorted, errors, pinhole, views};
+
+/// The target of a planar board: `detect_target` reads only its geometry.
+fn field_of(geometry: &collinear_io::TargetGeometry) -> collinear_io::TargetField {
+    collinear_io::TargetField {
+        units: "mm".into(),
+        geometry: geometry.clone(),
+        points: Vec::new(),
+    }
+}
 use nalgebra::Vector2;
 
 const SPEC: &str = "charuco:5x7:40mm:20mm:DICT_6X6_250";
@@ -59,7 +68,7 @@ fn rendered_charuco_corners_are_found_with_their_ids_to_hundredths_of_a_pixel() 
                 &options,
             )
             .unwrap();
-            let found = detect_target(&image, &geometry)
+            let found = detect_target(&image, &field_of(&geometry))
                 .unwrap()
                 .expect("board found");
             // Markers of under ~2.5 px per bit (the far side of a tilted view) may not decode;
@@ -99,7 +108,7 @@ fn a_partly_covered_charuco_board_gives_the_visible_corners() {
             p[0] = 110;
         }
     }
-    let found = detect_target(&image, &geometry)
+    let found = detect_target(&image, &field_of(&geometry))
         .unwrap()
         .expect("part of the board");
     assert!(found.ids.len() >= 8, "{:?}", found.ids);
@@ -169,7 +178,9 @@ fn opencv_tutorial_charuco_images_give_all_markers_and_corners() {
         let mut ids: Vec<u32> = markers.iter().map(|m| m.id).collect();
         ids.sort_unstable();
         assert_eq!(ids, (0..17).collect::<Vec<u32>>(), "{}", path.display());
-        let found = detect_target(&image, &geometry).unwrap().expect("board");
+        let found = detect_target(&image, &field_of(&geometry))
+            .unwrap()
+            .expect("board");
         assert_eq!(
             found.ids,
             (0..24).collect::<Vec<u32>>(),
@@ -227,7 +238,9 @@ fn one_readable_marker_gives_the_whole_board_by_growth() {
     let dictionary = aruco_dictionary("DICT_6X6_250").unwrap();
     let markers = detect_aruco_markers(&image, &dictionary, &ArucoOptions::default()).unwrap();
     assert_eq!(markers.iter().map(|m| m.id).collect::<Vec<_>>(), vec![0]);
-    let found = detect_target(&image, &geometry).unwrap().expect("board");
+    let found = detect_target(&image, &field_of(&geometry))
+        .unwrap()
+        .expect("board");
     assert_eq!(found.ids, (0..24).collect::<Vec<u32>>());
     let (rms, max) = errors(&found.pixels, &view.truth);
     assert!(rms < 0.05 && max < 0.15, "rms {rms} max {max}");

@@ -6,7 +6,10 @@
 //! | OpenCV YAML (`cv::FileStorage`, as OpenCV's calibration sample saves it) | [`opencv_yaml`] | [`parse_opencv_yaml`] |
 //! | COLMAP `cameras.txt` line | [`colmap_cameras_txt`], [`colmap_camera_line`] | [`parse_colmap_camera_line`] |
 //! | mrcal `.cameramodel` | [`mrcal_cameramodel`] | [`parse_mrcal_cameramodel`] |
-//! | Kalibr camchain YAML | [`kalibr_camchain`] | - |
+//! | OpenCV image points (FileStorage YAML or XML: the calibration sample's `image_points`, OpenCV's test corner files and lists, one matrix per image) | [`opencv_points_yaml`] | [`read_opencv_points`], [`parse_opencv_points`] |
+//! | Kalibr camchain YAML | [`kalibr_camchain`], [`kalibr_rig_camchain`] (rigs) | - |
+//! | OpenCV stereo YAML (stereo_calib.cpp's M1 D1 M2 D2 R T E F R1 R2 P1 P2 Q) | [`opencv_stereo_yaml`] | [`parse_opencv_yaml`] (the left camera) |
+//! | rig summary | [`rig_summary`] | - |
 //! | photogrammetric summary (mm, with sigmas) | [`photogrammetric_summary`] | - |
 //!
 //! Every writer is exact or refuses: a camera another tool cannot represent (a Brown shear B2,
@@ -31,8 +34,11 @@ mod kalibr;
 mod mrcal;
 mod numbers;
 mod opencv_form;
+mod opencv_points;
 mod opencv_yaml;
+mod rig;
 mod summary;
+mod xml_subset;
 mod yaml_subset;
 
 pub use colmap::{colmap_camera_line, colmap_cameras_txt, parse_colmap_camera_line};
@@ -40,7 +46,11 @@ pub use error::{ExportError, Result};
 pub use kalibr::kalibr_camchain;
 pub use mrcal::{mrcal_cameramodel, parse_mrcal_cameramodel};
 pub use opencv_form::{from_opencv_form, opencv_form, OpenCvForm};
+pub use opencv_points::{
+    opencv_points_yaml, parse_opencv_points, read_opencv_points, OpenCvPoints,
+};
 pub use opencv_yaml::{opencv_yaml, parse_opencv_yaml, OpenCvYaml};
+pub use rig::{kalibr_rig_camchain, opencv_stereo_yaml, rig_summary, StereoMatrices};
 pub use summary::photogrammetric_summary;
 
 use collinear_camera::Camera;

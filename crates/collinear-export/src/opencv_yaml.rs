@@ -81,7 +81,7 @@ fn quoted(s: &str) -> String {
 }
 
 /// A `!!opencv-matrix` of doubles, data wrapped as FileStorage wraps it.
-fn push_matrix(out: &mut String, key: &str, rows: usize, cols: usize, data: &[f64]) {
+pub(crate) fn push_matrix(out: &mut String, key: &str, rows: usize, cols: usize, data: &[f64]) {
     out.push_str(&format!(
         "{key}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: ["
     ));
@@ -144,8 +144,17 @@ fn first<'a>(doc: &'a Node, keys: &[&str]) -> Option<&'a Node> {
     keys.iter().find_map(|k| doc.get(k))
 }
 
-/// A `!!opencv-matrix` as (rows, cols, row-major data); the data length must be rows x cols.
+/// A `!!opencv-matrix` as (rows, cols, row-major data); the data length must be rows x cols
+/// (x the channels of a multi-channel `dt`).
 fn matrix(node: &Node) -> Result<(usize, usize, Vec<f64>)> {
+    let (rows, cols, _, data) = matrix_with_channels(node)?;
+    Ok((rows, cols, data))
+}
+
+/// A `!!opencv-matrix` as (rows, cols, channels, row-major data with the channels of an
+/// element together); `dt` "2f" has 2 channels, "d" or no `dt` one. The data length must be
+/// rows x cols x channels. Used by the readers of OpenCV's YAML and XML FileStorage.
+pub(crate) fn matrix_with_channels(node: &Node) -> Result<(usize, usize, usize, Vec<f64>)> {
     let dimension = |key: &str| -> Result<usize> {
         let value = node
             .get(key)
@@ -159,17 +168,36 @@ fn matrix(node: &Node) -> Result<(usize, usize, Vec<f64>)> {
         }
         Ok(value as usize)
     };
+    let channels = match node.get("dt").map(|n| &n.value) {
+        Some(Value::Scalar(dt)) => {
+            let digits: String = dt.chars().take_while(char::is_ascii_digit).collect();
+            match digits.parse::<usize>() {
+                Ok(c) if c >= 1 => c,
+                _ => 1,
+            }
+        }
+        _ => 1,
+    };
     let data = node
         .get("data")
         .ok_or_else(|| parse_error(node.line, "the matrix has no `data`".into()))?;
     let (rows, cols, values) = (dimension("rows")?, dimension("cols")?, data.as_f64_list()?);
-    if values.len() != rows * cols {
+    if values.len() != rows * cols * channels {
+        let shape = if channels == 1 {
+            String::new()
+        } else {
+            format!(" of {channels} channels")
+        };
         return Err(parse_error(
             data.line,
-            format!("{rows} x {cols} matrix with {} values", values.len()),
+            format!(
+                "{rows} x {cols} matrix{shape} with {} values (expected {})",
+                values.len(),
+                rows * cols * channels
+            ),
         ));
     }
-    Ok((rows, cols, values))
+    Ok((rows, cols, channels, values))
 }
 
 /// Reads an OpenCV calibration YAML (see [`OpenCvYaml`]). Errors name the line and the key:
@@ -271,7 +299,8 @@ pub fn parse_opencv_yaml(text: &str) -> Result<OpenCvYaml> {
     })
 }
 
-fn image_size(doc: &Node) -> Result<Option<ImageSize>> {
+/// `image_width`/`image_height` (or an `image_size` pair) of a FileStorage document.
+pub(crate) fn image_size(doc: &Node) -> Result<Option<ImageSize>> {
     let pixels = |node: &Node| -> Result<u32> {
         let v = node.as_f64()?;
         if v < 1.0 || v.fract() != 0.0 || v > f64::from(u32::MAX) {

@@ -134,7 +134,9 @@ pub struct ModelTrialRecord {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sigma0: Option<f64>,
     pub rms_px: f64,
-    /// Bayesian information criterion; smaller is better.
+    /// Bayesian information criterion; smaller is better. Infinite for a candidate whose
+    /// adjustment failed, stored as `null` (JSON has no infinity) and read back as infinity.
+    #[serde(with = "infinite_as_null")]
     pub bic: f64,
     pub radial_test_passed: bool,
     pub terms_significant: bool,
@@ -269,6 +271,12 @@ pub struct CheckPointReport {
     /// RMSE over check points in X, Y, Z and in 3D, target units.
     pub rmse_xyz: [f64; 3],
     pub rmse_3d: f64,
+    /// The RMSE in X, Y, Z that the adjustment's precision predicts: the root mean square over
+    /// the check points of the a posteriori sigma of each adjusted coordinate combined with the
+    /// surveyed sigma of that coordinate (absent when a check point lacks either). The 3D value
+    /// is the root sum of squares of the three.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub predicted_rmse_xyz: Option<[f64; 3]>,
     /// Distances between point pairs vs their surveyed values.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub distances: Vec<DistanceCheck>,
@@ -288,4 +296,50 @@ pub struct DistanceCheck {
     pub to: u32,
     pub surveyed: f64,
     pub estimated: f64,
+}
+
+/// An `f64` that may be +infinity, stored as `null` (JSON has no infinity).
+mod infinite_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(value: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if value.is_finite() {
+            s.serialize_f64(*value)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A failed candidate's infinite BIC survives a write and a read (as `null` in between).
+    #[test]
+    fn an_infinite_bic_reads_back() {
+        let result = CalibrationResult {
+            models_tried: vec![
+                ModelTrialRecord {
+                    bic: f64::INFINITY,
+                    ..ModelTrialRecord::default()
+                },
+                ModelTrialRecord {
+                    bic: -12.5,
+                    ..ModelTrialRecord::default()
+                },
+            ],
+            ..CalibrationResult::default()
+        };
+        let text = crate::to_json_string(&result);
+        assert!(text.contains("\"bic\": null"), "{text}");
+        let back: CalibrationResult =
+            crate::from_json_str(&text, std::path::Path::new("r.json")).unwrap();
+        assert_eq!(back.models_tried[0].bic, f64::INFINITY);
+        assert_eq!(back.models_tried[1].bic, -12.5);
+    }
 }

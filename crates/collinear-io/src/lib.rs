@@ -15,11 +15,13 @@
 mod atomic;
 mod calibration;
 mod camera_record;
+mod csv;
 mod error;
 mod json;
 mod observations;
 mod photomodeler;
 mod pose_record;
+mod rig;
 mod target;
 mod truth;
 mod vnl;
@@ -31,6 +33,7 @@ pub use calibration::{
     ProjectionUncertainty, RadialBinRecord, RejectedRecord, Sigma0Test, Warning,
 };
 pub use camera_record::{camera_as_record, CameraRecord};
+pub use csv::{observation_csv_text, parse_observation_csv, read_observation_csv};
 pub use error::{IoError, Result};
 pub use json::{
     from_json_str, read_json, read_json_value, to_json_string, write_json, JsonDocument,
@@ -39,10 +42,16 @@ pub use observations::{CameraInfo, ImageObservations, ObservationSet, PointObser
 pub use photomodeler::{
     parse_control_points, parse_pm_2d_points, parse_pm_3d_points, parse_pm_export,
     parse_report_summary, read_control_points, read_pm_2d_points, read_pm_3d_points,
-    read_pm_export, read_report_summary, PmCamera, PmExport, PmMark, PmPhoto, PmPoint,
-    ReportSummary, ReportValue, PM_PIXEL_OFFSET,
+    read_pm_export, read_pm_export_sized, read_report_summary, PmCamera, PmExport, PmMark, PmPhoto,
+    PmPoint, ReportSummary, ReportValue, PM_PIXEL_OFFSET,
 };
 pub use pose_record::PoseRecord;
-pub use target::{parse_target_spec, PointRole, TargetField, TargetGeometry, TargetPoint};
+pub use rig::{
+    RigCameraRecord, RigFrameRecord, RigImageRecord, RigPairRecord, RigRejectedRecord, RigResult,
+};
+pub use target::{
+    parse_target_spec, FieldMarker, MarkerShape, PointRole, TargetField, TargetGeometry,
+    TargetPoint,
+};
 pub use truth::{Outlier, SimulationTruth, TrueImage, TruePoint};
 pub use vnl::{corners_vnl_text, parse_corners_vnl, read_corners_vnl, VnlOptions};

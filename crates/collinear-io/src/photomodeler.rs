@@ -43,7 +43,8 @@ pub struct PmMark {
     /// PhotoModeler pixel coordinates (origin at the centre of the top-left pixel, y down).
     pub x_px: f64,
     pub y_px: f64,
-    /// A priori standard deviation of x and y, pixels (the export states it; the 2D table not).
+    /// A priori standard deviation of x and y, pixels (the export states it, or writes 0 for
+    /// "not stated", read as `None`; the 2D table never states it).
     pub sigma_px: Option<f64>,
 }
 
@@ -109,6 +110,13 @@ pub struct PmPhoto {
     pub exterior_sigma: [f64; 6],
 }
 
+impl PmPhoto {
+    /// The image's file name: its path without folders (`/` or `\\` separated).
+    pub fn file_name(&self) -> &str {
+        self.path.rsplit(['/', '\\']).next().unwrap_or(&self.path)
+    }
+}
+
 /// A PhotoModeler export (`*-pmexport.txt`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct PmExport {
@@ -158,11 +166,24 @@ fn invalid(path: &Path, line: usize, what: impl Into<String>) -> IoError {
     }
 }
 
+/// The file's text: UTF-8 when it is valid UTF-8, else Latin-1 (ISO 8859-1), which maps every
+/// byte to one character and so loses nothing. PhotoModeler on Windows writes file names in
+/// the ANSI code page (hamburg2017's `camcal_exom` export has an `é` as the byte 0xE9); the
+/// numbers are ASCII either way.
 fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|source| IoError::Read {
+    let bytes = std::fs::read(path).map_err(|source| IoError::Read {
         path: PathBuf::from(path),
         source,
-    })
+    })?;
+    Ok(decode_text(bytes))
+}
+
+/// UTF-8, else Latin-1 (see [`read_text`]).
+fn decode_text(bytes: Vec<u8>) -> String {
+    match String::from_utf8(bytes) {
+        Ok(text) => text,
+        Err(e) => e.into_bytes().iter().map(|&b| char::from(b)).collect(),
+    }
 }
 
 /// Splits one CSV line on commas outside double quotes; fields are trimmed, quotes removed.
@@ -208,8 +229,19 @@ fn integer(path: &Path, line: usize, what: &str, text: &str) -> Result<u32> {
 /// The data rows of a PhotoModeler CSV table: the rows after the header row that starts with
 /// `first_column`, with their 1-based line numbers. Blank lines are skipped.
 fn table_rows<'a>(path: &Path, text: &'a str, first_column: &str) -> Result<Vec<(usize, &'a str)>> {
+    Ok(table(path, text, first_column)?.1)
+}
+
+/// The header row (split into its column names, with its line number) and the data rows of a
+/// PhotoModeler CSV table (see [`table_rows`]).
+#[allow(clippy::type_complexity)]
+fn table<'a>(
+    path: &Path,
+    text: &'a str,
+    first_column: &str,
+) -> Result<((usize, Vec<String>), Vec<(usize, &'a str)>)> {
     let mut lines = text.lines().enumerate();
-    lines
+    let (header_index, header) = lines
         .by_ref()
         .find(|(_, l)| l.trim_start().starts_with(first_column))
         .ok_or_else(|| {
@@ -222,10 +254,11 @@ fn table_rows<'a>(path: &Path, text: &'a str, first_column: &str) -> Result<Vec<
                 ),
             )
         })?;
-    Ok(lines
+    let rows = lines
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| (i + 1, l))
-        .collect())
+        .collect();
+    Ok(((header_index + 1, split_csv(header)), rows))
 }
 
 /// Parses a PhotoModeler 2D-point table; `origin` names the file in errors.
@@ -282,17 +315,46 @@ fn precision(path: &Path, line: usize, fields: &[String]) -> Result<Option<[f64;
     Ok(Some(s))
 }
 
-/// Parses a PhotoModeler 3D-point table; `origin` names the file in errors.
+/// Parses a PhotoModeler 3D-point table; `origin` names the file in errors. The columns are
+/// found by their header names (`Id`, `Name`, `X (project units)` or `X`, ..., `X Precision`,
+/// ...), because PhotoModeler orders them differently in its point and smart-point tables.
 pub fn parse_pm_3d_points(text: &str, origin: &Path) -> Result<Vec<PmPoint>> {
+    let ((header_line, header), rows) = table(origin, text, "Id,")?;
+    let column = |names: &[&str]| {
+        header
+            .iter()
+            .position(|h| names.iter().any(|n| h.eq_ignore_ascii_case(n)))
+            .ok_or_else(|| {
+                invalid(
+                    origin,
+                    header_line,
+                    format!("the header has no column {:?}", names[0]),
+                )
+            })
+    };
+    let id_col = column(&["Id"])?;
+    let name_col = column(&["Name"]).ok();
+    let mut xyz_cols = [0; 3];
+    let mut sigma_cols = [0; 3];
+    for (k, axis) in ["X", "Y", "Z"].iter().enumerate() {
+        xyz_cols[k] = column(&[&format!("{axis} (project units)"), axis])?;
+        sigma_cols[k] = column(&[&format!("{axis} Precision")])?;
+    }
+    let needed = 1 + xyz_cols
+        .iter()
+        .chain(&sigma_cols)
+        .chain([&id_col])
+        .max()
+        .unwrap_or(&0);
     let mut points = Vec::new();
-    for (line, row) in table_rows(origin, text, "Id,")? {
+    for (line, row) in rows {
         let f = split_csv(row);
-        if f.len() < 9 {
+        if f.len() < needed {
             return Err(invalid(
                 origin,
                 line,
                 format!(
-                    "expected at least 9 fields (id, name, photos, X, Y, Z and their \
+                    "expected at least {needed} fields (up to the coordinates and their \
                      precisions), found {}",
                     f.len()
                 ),
@@ -300,13 +362,14 @@ pub fn parse_pm_3d_points(text: &str, origin: &Path) -> Result<Vec<PmPoint>> {
         }
         let mut xyz = [0.0; 3];
         for k in 0..3 {
-            xyz[k] = number(origin, line, "coordinate", &f[3 + k])?;
+            xyz[k] = number(origin, line, "coordinate", &f[xyz_cols[k]])?;
         }
+        let sigma_fields: Vec<String> = sigma_cols.iter().map(|&c| f[c].clone()).collect();
         points.push(PmPoint {
-            id: integer(origin, line, "Id", &f[0])?,
-            name: f[1].clone(),
+            id: integer(origin, line, "Id", &f[id_col])?,
+            name: name_col.map(|c| f[c].clone()).unwrap_or_default(),
             xyz,
-            sigma: precision(origin, line, &f[6..9])?,
+            sigma: precision(origin, line, &sigma_fields)?,
         });
     }
     Ok(points)
@@ -434,15 +497,20 @@ fn image_size_from(path: &Path, line: usize, w: f64, h: f64) -> Result<(f64, f64
     }
 }
 
-/// Parses a PhotoModeler DBAT export; `origin` names the file in errors.
+/// Parses a PhotoModeler DBAT export; `origin` names the file in errors. `image_size` is used
+/// only when the file's image-size line lacks the width and height (else it is an error).
 ///
-/// Layout (line by line): project name; `? ? width height`; a line of 9 numbers (PhotoModeler's
+/// Layout (line by line): project name; `? ? width height` (or only `? ?`); a line of 9 numbers (PhotoModeler's
 /// processing settings, not used); the camera (10 numbers, see [`PmCamera`]) and its sigmas;
 /// then per photo `index path`, `index X Y Z a1 a2 a3`, `index` and six sigmas, `index` and
 /// the photo's camera and its sigmas; then object points `id X Y Z sX sY sZ`, marks
 /// `photo id x y sx sy`, and trailing integer lists (`feature photo id` and `photo id`: which
 /// points and marks PhotoModeler used), which are checked for form only.
-pub fn parse_pm_export(text: &str, origin: &Path) -> Result<PmExport> {
+pub fn parse_pm_export(
+    text: &str,
+    origin: &Path,
+    image_size: Option<ImageSize>,
+) -> Result<PmExport> {
     let mut lines = Lines {
         items: text
             .lines()
@@ -453,9 +521,35 @@ pub fn parse_pm_export(text: &str, origin: &Path) -> Result<PmExport> {
         next: 0,
     };
     let project_name = lines.take(origin, "the project name")?.1.to_string();
-    let size_line = lines.peek().map_or(0, |l| l.0);
-    let header = lines.numbers(origin, "the image-size line", 4)?;
-    let (width, height) = image_size_from(origin, size_line, header[2], header[3])?;
+    let (size_line, size_text) = lines.take(origin, "the image-size line")?;
+    let (width, height) = match numbers(size_text).as_deref() {
+        Some([_, _, w, h]) => image_size_from(origin, size_line, *w, *h)?,
+        // Some PhotoModeler versions write only the first two numbers (hamburg2017's
+        // C5_reduced: "0.000500 20"); the size must then come from the caller.
+        Some([_, _]) => match image_size {
+            Some(size) => (f64::from(size.width), f64::from(size.height)),
+            None => {
+                return Err(invalid(
+                    origin,
+                    size_line,
+                    format!(
+                        "the image-size line {size_text:?} gives no width and height; give the \
+                         image size (collinear calibrate --image-size WxH)"
+                    ),
+                ))
+            }
+        },
+        _ => {
+            return Err(invalid(
+                origin,
+                size_line,
+                format!(
+                    "the image-size line: expected 4 numbers (`? ? width height`) or 2, found \
+                     {size_text:?}"
+                ),
+            ))
+        }
+    };
     lines.numbers(origin, "the settings line", 9)?;
     let camera = camera_from(
         &lines.numbers(origin, "the camera line", 10)?,
@@ -468,13 +562,15 @@ pub fn parse_pm_export(text: &str, origin: &Path) -> Result<PmExport> {
 
     let mut photos = Vec::new();
     while let Some((line, text)) = lines.peek() {
-        let tokens: Vec<&str> = text.split_whitespace().collect();
-        let is_photo = tokens.len() == 2 && tokens[1].parse::<f64>().is_err();
+        // `index path`; the path may hold spaces (hamburg2017's `jpeg denoisées` folder).
+        let (first, path) = text.split_once(char::is_whitespace).unwrap_or((text, ""));
+        let path = path.trim();
+        let is_photo = !path.is_empty() && numbers(path).is_none();
         if !is_photo {
             break;
         }
         lines.next += 1;
-        let index = integer(origin, line, "photo index", tokens[0])? as usize;
+        let index = integer(origin, line, "photo index", first)? as usize;
         if index != photos.len() {
             return Err(invalid(
                 origin,
@@ -495,7 +591,7 @@ pub fn parse_pm_export(text: &str, origin: &Path) -> Result<PmExport> {
         exterior_sigma.copy_from_slice(&eo_sigma[1..]);
         photos.push(PmPhoto {
             index,
-            path: tokens[1].to_string(),
+            path: path.to_string(),
             exterior,
             exterior_sigma,
         });
@@ -538,8 +634,12 @@ pub fn parse_pm_export(text: &str, origin: &Path) -> Result<PmExport> {
                         format!("mark names photo {photo} but only {} photos", photos.len()),
                     ));
                 }
-                if v[4] <= 0.0 || v[5] <= 0.0 {
-                    return Err(invalid(origin, line, "mark sigmas must be > 0"));
+                if v[4] < 0.0 || v[5] < 0.0 || (v[4] == 0.0) != (v[5] == 0.0) {
+                    return Err(invalid(
+                        origin,
+                        line,
+                        "mark sigmas must both be > 0, or both 0 (not stated)",
+                    ));
                 }
                 marks.push(PmMark {
                     id: as_index(v[1], "point id")?,
@@ -547,7 +647,9 @@ pub fn parse_pm_export(text: &str, origin: &Path) -> Result<PmExport> {
                     x_px: v[2],
                     y_px: v[3],
                     // Isotropic in every export seen; the larger keeps the weight conservative.
-                    sigma_px: Some(v[4].max(v[5])),
+                    // PhotoModeler writes 0 0 for marks it states no precision for (most of
+                    // hamburg2017's C5_reduced): the caller's default applies to those.
+                    sigma_px: (v[4] > 0.0).then(|| v[4].max(v[5])),
                 });
             }
             2 | 3 if !marks.is_empty() => {
@@ -577,10 +679,20 @@ pub fn parse_pm_export(text: &str, origin: &Path) -> Result<PmExport> {
     })
 }
 
-/// Reads a PhotoModeler DBAT export (`*-pmexport.txt`).
+/// Reads a PhotoModeler DBAT export (`*-pmexport.txt`) that states its image size.
 pub fn read_pm_export(path: impl AsRef<Path>) -> Result<PmExport> {
     let path = path.as_ref();
-    parse_pm_export(&read_text(path)?, path)
+    parse_pm_export(&read_text(path)?, path, None)
+}
+
+/// Reads a PhotoModeler DBAT export; `image_size` stands in for a size the file does not
+/// state (a file that states one keeps its own).
+pub fn read_pm_export_sized(
+    path: impl AsRef<Path>,
+    image_size: Option<ImageSize>,
+) -> Result<PmExport> {
+    let path = path.as_ref();
+    parse_pm_export(&read_text(path)?, path, image_size)
 }
 
 /// The number after the last `:` of a line (units after it ignored).
@@ -678,6 +790,18 @@ mod tests {
         assert_eq!(p[1].sigma, Some([0.001, 0.001, 0.0013]));
         let err = parse_pm_3d_points(&text.replace("0.0013", "-1"), Path::new("t")).unwrap_err();
         assert!(err.to_string().contains("line 3"), "{err}");
+        // The smart-point table's order: coordinates before the photo list.
+        let smart = "Id,Name,X (project units),Y (project units),Z (project units),X Precision,\
+                     Y Precision,Z Precision,Photos (used)\n\
+                     65234,\" \",1000458.43,112391.07,135.56,0.078,0.050,0.380,\"2,3,4,5\"\n";
+        let p = parse_pm_3d_points(smart, Path::new("t")).unwrap();
+        assert_eq!(p[0].xyz, [1000458.43, 112391.07, 135.56]);
+        assert_eq!(p[0].sigma, Some([0.078, 0.050, 0.380]));
+        let err = parse_pm_3d_points("Id,Name,X,Y,Z\n", Path::new("t")).unwrap_err();
+        assert!(
+            err.to_string().contains("line 1") && err.to_string().contains("X Precision"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -700,17 +824,133 @@ mod tests {
                     0 1 2 3 4 5 6\n0 .1 .1 .1 .1 .1 .1\n0 7 3 2 7.2 5.4 0.005 0 0 0 0\n\
                     0 0 0 0 0 0 0 0 0 0 0\n5 0.1 0.2 0.3 0.001 0.001 0.001\n\
                     0 5 10.5 20.5 0.1 0.1\n0 5\n";
-        let e = parse_pm_export(good, Path::new("e")).unwrap();
+        let e = parse_pm_export(good, Path::new("e"), None).unwrap();
         assert_eq!(e.photos.len(), 1);
         assert_eq!(e.camera.image_size.width, 100);
         assert_eq!(e.points[0].id, 5);
         assert_eq!(e.marks[0].sigma_px, Some(0.1));
         let bad = good.replace("0 5 10.5 20.5 0.1 0.1", "3 5 10.5 20.5 0.1 0.1");
-        let err = parse_pm_export(&bad, Path::new("e")).unwrap_err();
+        let err = parse_pm_export(&bad, Path::new("e"), None).unwrap_err();
         assert!(err.to_string().contains("line 12"), "{err}");
         let bad = good.replace("0 1 2 3 4 5 6\n", "0 1 2 3\n");
-        let err = parse_pm_export(&bad, Path::new("e")).unwrap_err();
+        let err = parse_pm_export(&bad, Path::new("e"), None).unwrap_err();
         assert!(err.to_string().contains("line 7"), "{err}");
+    }
+
+    /// The layout of hamburg2017's exports: CRLF lines, a photo path with a space and a
+    /// Latin-1 byte (0xE9), and (C5_reduced) an image-size line of two numbers.
+    #[test]
+    fn export_variants_of_hamburg2017() {
+        let good = "Proj \r\n 0.0005 20 100 80\r\n1 2 3 4 5 6 7 8 9\r\n\
+                    7 3 2 7.2 5.4 0.005 0 0 0 0\r\n0 0 0 0 0 0 0 0 0 0\r\n\
+                    0 g:\\cal\\jpeg denois\u{e9}es\\ex 01.jpg\r\n\
+                    0 1 2 3 4 5 6\r\n0 .1 .1 .1 .1 .1 .1\r\n\r\n0 7 3 2 7.2 5.4 0.005 0 0 0 0\r\n\
+                    0 0 0 0 0 0 0 0 0 0 0\r\n5 0.1 0.2 0.3 0.001 0.001 0.001\r\n\
+                    0 5 10.5 20.5 0.1 0.1\r\n0 5 11 21 0 0\r\n0 5\r\n3 0 5\r\n";
+        // Latin-1 bytes, as PhotoModeler writes them on Windows: not valid UTF-8.
+        let bytes: Vec<u8> = good.chars().map(|c| c as u8).collect();
+        assert!(String::from_utf8(bytes.clone()).is_err());
+        let text = decode_text(bytes);
+        assert_eq!(text, good, "Latin-1 decoding is lossless");
+        let e = parse_pm_export(&text, Path::new("e"), None).unwrap();
+        assert_eq!(e.photos[0].path, "g:\\cal\\jpeg denois\u{e9}es\\ex 01.jpg");
+        assert_eq!(e.photos[0].file_name(), "ex 01.jpg");
+        assert_eq!(e.project_name, "Proj");
+        assert_eq!(e.marks.len(), 2);
+        assert_eq!(e.marks[1].sigma_px, None, "0 0 is no stated sigma");
+        let bad = good.replace("11 21 0 0", "11 21 0 0.1");
+        let err = parse_pm_export(&bad, Path::new("e"), None).unwrap_err();
+        assert!(err.to_string().contains("line 14"), "{err}");
+        // UTF-8 stays UTF-8.
+        assert_eq!(
+            decode_text("denois\u{e9}es".as_bytes().to_vec()),
+            "denois\u{e9}es"
+        );
+
+        let short = good.replace(" 0.0005 20 100 80", " 0.000500 20");
+        let err = parse_pm_export(&short, Path::new("e"), None).unwrap_err();
+        assert!(
+            err.to_string().contains("line 2") && err.to_string().contains("--image-size"),
+            "{err}"
+        );
+        let size = ImageSize {
+            width: 7152,
+            height: 5368,
+        };
+        let e = parse_pm_export(&short, Path::new("e"), Some(size)).unwrap();
+        assert_eq!(e.camera.image_size, size);
+        // A stated size wins over the caller's.
+        let e = parse_pm_export(&text, Path::new("e"), Some(size)).unwrap();
+        assert_eq!(e.camera.image_size.width, 100);
+        let bad = good.replace(" 0.0005 20 100 80", " 0.0005 20 100");
+        let err = parse_pm_export(&bad, Path::new("e"), None).unwrap_err();
+        assert!(err.to_string().contains("line 2"), "{err}");
+    }
+
+    /// Every export, control file and report of ../shared/data/dbat reads (skips when absent);
+    /// C5_reduced, which states no image size, with its camera's 7152 x 5368 (the eXom's size
+    /// in hamburg2017's DBAT report of the same camera).
+    #[test]
+    fn reads_every_dbat_file() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/dbat/data");
+        if !root.exists() {
+            eprintln!("note: {} is absent; skipping", root.display());
+            return;
+        }
+        let mut files = Vec::new();
+        let mut stack = vec![root.clone()];
+        while let Some(dir) = stack.pop() {
+            for entry in std::fs::read_dir(&dir).unwrap() {
+                let path = entry.unwrap().path();
+                if path.is_dir() {
+                    stack.push(path);
+                } else {
+                    files.push(path);
+                }
+            }
+        }
+        files.sort();
+        let exom = ImageSize {
+            width: 7152,
+            height: 5368,
+        };
+        let mut counts = [0usize; 5];
+        for path in &files {
+            let name = path.file_name().unwrap().to_string_lossy().to_string();
+            let folder = path
+                .parent()
+                .unwrap()
+                .file_name()
+                .unwrap()
+                .to_string_lossy();
+            if name.ends_with("pmexport.txt")
+                || folder == "pmexports" && !name.contains("pts") && !name.contains("report")
+            {
+                let size = name.starts_with("C5_reduced").then_some(exom);
+                let e = read_pm_export_sized(path, size).unwrap();
+                assert!(!e.photos.is_empty() && !e.marks.is_empty(), "{name}");
+                assert!(e.marks.iter().all(|m| m.photo < e.photos.len()), "{name}");
+                counts[0] += 1;
+            } else if name.ends_with("-2dpts.txt") || name.ends_with("-2dsmartpts.txt") {
+                assert!(!read_pm_2d_points(path).unwrap().is_empty(), "{name}");
+                counts[1] += 1;
+            } else if name.ends_with("-3dpts.txt") || name.ends_with("-3dsmartpts.txt") {
+                assert!(!read_pm_3d_points(path).unwrap().is_empty(), "{name}");
+                counts[2] += 1;
+            } else if name.starts_with("ctrl") || name.ends_with("-control.txt") {
+                read_control_points(path).unwrap();
+                counts[3] += 1;
+            } else if name.ends_with("report.txt") || folder == "pmreports" {
+                let r = read_report_summary(path).unwrap();
+                assert!(r.sigma0.unwrap() > 0.0, "{name}");
+                counts[4] += 1;
+            }
+        }
+        eprintln!("exports, 2D tables, 3D tables, control files, reports: {counts:?}");
+        // 8 prague2016/sxb + 4 cam + 2 hamburg2017 + 5 riva2014 exports, 14 2D and 14 3D
+        // tables, 11 control files (riva2014 3, hamburg2017 2, prague2016 2 + 3, script 1),
+        // 38 DBAT and PhotoModeler reports.
+        assert_eq!(counts, [19, 14, 14, 11, 38]);
     }
 
     #[test]

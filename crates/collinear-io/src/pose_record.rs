@@ -5,7 +5,8 @@ use serde::{Deserialize, Serialize};
 
 /// A `cam_from_world` pose as stored in files: `p_in_cam = R(angle_axis) * p_in_world + translation`,
 /// angle-axis in radians, translation in object-space units.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// The default is the identity.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PoseRecord {
     pub angle_axis: [f64; 3],
     pub translation: [f64; 3],

@@ -66,10 +66,40 @@ pub enum TargetGeometry {
     },
     /// Points in 3D, e.g. a photogrammetric test field.
     Field3d,
+    /// A field of circular dots with surveyed 3D centres (the listed points), such as paper
+    /// 003's stepped calibration field: dots of diameter `dot_diameter`, light on a dark ground
+    /// when `light_dots`, and special `markers` that fix the field's origin and orientation in
+    /// an image. Field coordinates: z towards the camera of a normal-case view.
+    DotField {
+        dot_diameter: f64,
+        light_dots: bool,
+        markers: Vec<FieldMarker>,
+    },
+}
+
+/// A special marker of a [`TargetGeometry::DotField`]: not a measured point, but what lets a
+/// detector find the origin and the orientation of the field in an image.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FieldMarker {
+    pub shape: MarkerShape,
+    /// Centre (centroid of the shape) in field coordinates, the target's units.
+    pub centre: [f64; 3],
+    /// Side of the square or triangle, arm length of the cross, in the target's units.
+    pub size: f64,
+}
+
+/// Shape of a [`FieldMarker`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MarkerShape {
+    Square,
+    Triangle,
+    Cross,
 }
 
 impl TargetGeometry {
-    /// Number of points of a planar board (0 for a 3D field, whose points are listed).
+    /// Number of points of a planar board (0 for a 3D field or dot field, whose points are
+    /// listed).
     pub fn num_points(&self) -> u32 {
         match *self {
             TargetGeometry::Chessboard { cols, rows, .. }
@@ -85,7 +115,7 @@ impl TargetGeometry {
             TargetGeometry::AprilGrid { cols, rows, .. } => {
                 cols.saturating_mul(rows).saturating_mul(4)
             }
-            TargetGeometry::Field3d => 0,
+            TargetGeometry::Field3d | TargetGeometry::DotField { .. } => 0,
         }
     }
 
@@ -148,7 +178,7 @@ impl TargetGeometry {
                 };
                 Some([x0 + dx, y0 + dy, 0.0])
             }
-            TargetGeometry::Field3d => None,
+            TargetGeometry::Field3d | TargetGeometry::DotField { .. } => None,
         }
     }
 }

@@ -46,6 +46,8 @@ fn fixed_camera_table(dir: &std::path::Path) -> Result<(), Error> {
             model,
             initial_camera: Some(camera),
             hold_camera: true,
+            // PhotoModeler and DBAT adjust every observation.
+            snooping: false,
             ..NetworkOptions::default()
         };
         let r = adjust_network(&input, &options)?;
@@ -100,6 +102,8 @@ fn self_calibration_table(dir: &std::path::Path) -> Result<(), Error> {
         fixed_parameters: vec!["B2".into()],
         control: ControlUse::Fixed,
         pixel_mm: Some(d4.pixel_mm),
+        // DBAT adjusts every observation; `snooping_table` shows what snooping changes.
+        snooping: false,
         ..NetworkOptions::default()
     };
     let t0 = std::time::Instant::now();
@@ -176,6 +180,112 @@ fn self_calibration_table(dir: &std::path::Path) -> Result<(), Error> {
     Ok(())
 }
 
+/// The D.4 self-calibration with data snooping (tau test, familywise alpha = 0.001): what it
+/// rejects, and sigma0 and the camera in DBAT's formulation on the cleaned observations.
+fn snooping_table(dir: &std::path::Path, config: &str) -> Result<(), Error> {
+    let project = load(dir, config)?;
+    let input = project.network(&[])?;
+    let d4 = &DBAT_D4;
+    let options = NetworkOptions {
+        model: LensModel::Brown {
+            radial: 3,
+            decentering: true,
+            affinity: true,
+        },
+        fixed_parameters: vec!["B2".into()],
+        control: if config == "fixed" {
+            ControlUse::Fixed
+        } else {
+            ControlUse::AsSurveyed
+        },
+        pixel_mm: Some(d4.pixel_mm),
+        ..NetworkOptions::default()
+    };
+    let snooped = adjust_network(&input, &options)?;
+    let Some(report) = snooped.snooping.as_ref() else {
+        return Ok(());
+    };
+    let cleaned = snooped.cleaned_input(&input);
+    let (start, _) = from_brown(&snooped.camera, d4.pixel_mm, 3, true)?;
+    let cb = correction_bundle(
+        &cleaned,
+        &snooped,
+        &start,
+        &CorrectionBundleOptions {
+            free: vec![true; 9],
+            control: options.control,
+            max_iterations: 50,
+        },
+    )?;
+    println!("## Self-calibration, {config} control, with data snooping\n");
+    println!(
+        "{:?} test, alpha = {} familywise over {} observations: critical T = {:.2}, s0 = {:.4} \
+         (robust scale), {} rounds; {} observations rejected, {} points left out{}.\n",
+        report.test,
+        report.alpha,
+        report.num_tested,
+        report.critical_value,
+        report.s0,
+        report.rounds,
+        snooped.rejected.len(),
+        report.dropped_points.len(),
+        if report.dropped_points.is_empty() {
+            String::new()
+        } else {
+            format!(" ({:?})", report.dropped_points)
+        }
+    );
+    println!("| | observations | redundancy | sigma0 native | sigma0 DBAT's formulation |");
+    println!("|---|---|---|---|---|");
+    println!(
+        "| DBAT D.4 (fixed control, no snooping) | {} | {} | | {} |",
+        2074, d4.redundancy, d4.sigma0
+    );
+    println!(
+        "| collinear, snooped | {} | {} | {:.4} (before: {:.4}) | {:.4} |\n",
+        snooped.num_image_points, cb.redundancy, snooped.sigma0, report.sigma0_before, cb.sigma0
+    );
+    println!("| param | DBAT D.4 | collinear snooped, DBAT's model | sigma | diff / DBAT sigma |");
+    println!("|---|---|---|---|---|");
+    for (i, (v, name)) in cb
+        .camera
+        .params()
+        .iter()
+        .zip(correction_param_names(3))
+        .enumerate()
+    {
+        let v = v * dbat_sign(i);
+        println!(
+            "| {name} | {:.6e} | {v:.6e} | {:.2e} | {:+.2} |",
+            d4.values[i],
+            cb.sigma[i],
+            (v - d4.values[i]) / d4.sigmas[i]
+        );
+    }
+    println!("\n| round | image | point | observed px | residual px | redundancy u, v | T |");
+    println!("|---|---|---|---|---|---|---|");
+    for r in &snooped.rejected {
+        println!(
+            "| {} | {} | {} | {:.2}, {:.2} | {:+.2}, {:+.2} | {:.2}, {:.2} | {:.1} |",
+            r.round,
+            r.image,
+            r.id,
+            r.observed_px[0],
+            r.observed_px[1],
+            r.residual_px[0],
+            r.residual_px[1],
+            r.redundancy[0],
+            r.redundancy[1],
+            r.test_value
+        );
+    }
+    for w in snooped.warnings.iter().filter(|w| w.contains("snooping")) {
+        println!("\nWarning: {w}");
+    }
+    println!();
+    Ok(())
+}
+
 /// The fixed-camera bundle with weighted control, its other 96 points compared with
 /// PhotoModeler's adjusted coordinates (`*-3dpts.txt`) as check points, and the distances
 /// between them.
@@ -215,6 +325,7 @@ fn check_point_table(dir: &std::path::Path) -> Result<(), Error> {
         model,
         initial_camera: Some(camera),
         hold_camera: true,
+        snooping: false,
         ..NetworkOptions::default()
     };
     let r = adjust_network(&input, &options)?;
@@ -267,6 +378,8 @@ fn main() -> Result<(), Error> {
     };
     fixed_camera_table(&dir)?;
     self_calibration_table(&dir)?;
+    snooping_table(&dir, "fixed")?;
+    snooping_table(&dir, "weighted")?;
     check_point_table(&dir)?;
     Ok(())
 }

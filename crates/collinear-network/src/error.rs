@@ -24,6 +24,14 @@ pub enum NetworkError {
         #[source]
         source: collinear_camera::CameraError,
     },
+    /// Data snooping would reject more than `NetworkOptions::max_rejected_fraction` of the
+    /// observations: the model, the point ids or the sigmas are wrong, not a few marks.
+    #[error("data snooping would reject {rejected} of {total} observations: {hint}")]
+    TooManyOutliers {
+        rejected: usize,
+        total: usize,
+        hint: String,
+    },
     /// The bundle adjustment failed.
     #[error("bundle adjustment: {0}")]
     Solve(#[from] collinear_solve::SolveError),

@@ -210,13 +210,15 @@ fn triangulate_new(
 }
 
 /// Start values for the adjustment (see the module documentation). `initial`, when given,
-/// replaces the focal-length step.
+/// replaces the focal-length step; `initial_poses` give the start of the images they name
+/// (the others are resected).
 pub(crate) fn initialise(
     images: &[ImageMarks],
     control: &HashMap<u32, Vector3<f64>>,
     model: LensModel,
     size: collinear_camera::ImageSize,
     initial: Option<&Camera>,
+    initial_poses: Option<&[Option<Rigid3>]>,
 ) -> Result<Start> {
     let camera = match initial {
         Some(c) => c.clone(),
@@ -228,12 +230,16 @@ pub(crate) fn initialise(
     let threshold = (0.03 * diagonal).max(10.0) / camera.params[0];
 
     let mut points: BTreeMap<u32, Vector3<f64>> = control.iter().map(|(id, x)| (*id, *x)).collect();
+    let given = |i: usize| initial_poses.and_then(|p| p.get(i).copied().flatten());
     let mut poses: Vec<Option<Rigid3>> = images
         .iter()
-        .map(|m| resect(&camera, m, &points, threshold))
+        .enumerate()
+        .map(|(i, m)| given(i).or_else(|| resect(&camera, m, &points, threshold)))
         .collect();
-    let from_control = poses.iter().filter(|p| p.is_some()).count();
-    if from_control == 0 {
+    let from_control = (0..poses.len())
+        .filter(|&i| poses[i].is_some() && given(i).is_none())
+        .count();
+    if poses.iter().all(Option::is_none) {
         return Err(NetworkError::Initialisation(
             "no image sees 4 or more control points, so none can be resected; add control \
              points or measure them in more images"

@@ -9,6 +9,12 @@
 //!   photogrammetric millimetre view, point sigmas, and the check-point analysis
 //!   ([`CheckAnalysis`]: similarity onto control, check residuals and RMSE, distances);
 //!   [`NetworkResult::to_check_point_report`] gives collinear-io's record.
+//! - [`snooping`]: data snooping after the robust stage (on by default): gross errors
+//!   removed and listed in [`NetworkResult::rejected`] ([`NetworkRejection`]), with how they
+//!   were tested in [`NetworkResult::snooping`].
+//! - [`select_network_model`]: the lens model chosen among Brown candidates by BIC and the
+//!   significance of their terms, with the table of what was tried;
+//!   [`NetworkResult::image_residuals`] gives every observation's residual.
 //! - [`correction`]: cameras in PhotoModeler's and DBAT's correction convention and their
 //!   conversion to and from collinear's distorting Brown model.
 //! - [`dbat`]: the bundle in DBAT's own formulation (correction camera, corrected-mm residual,
@@ -36,6 +42,8 @@ pub mod error;
 pub mod init;
 mod network;
 mod photomodeler;
+mod selection;
+pub mod snooping;
 mod stats;
 
 pub use correction::{
@@ -48,4 +56,8 @@ pub use network::{
     NetworkResult,
 };
 pub use photomodeler::{network_from_pm, PmProject};
+pub use selection::{select_network_model, NetworkResidual, NetworkSelection, NetworkTrial};
+pub use snooping::{familywise_critical_value, NetworkRejection, SnoopingReport};
+// The test kind is psc's, so that both routes report it alike.
+pub use collinear_calib::SnoopingTest;
 pub use stats::{distance_stats, CheckAnalysis, DistanceStats};

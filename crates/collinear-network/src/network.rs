@@ -2,10 +2,12 @@
 
 use std::collections::HashMap;
 
+use collinear_calib::SnoopingTest;
 use collinear_camera::photogrammetric::{to_photogrammetric, PhotogrammetricParams};
 use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_geom::Rigid3;
 use collinear_io::{ObservationSet, PointRole, TargetField};
+use collinear_solve::statistics::MAX_SNOOPING_CAMERA_PARAMS;
 use collinear_solve::{
     solve, CovarianceRequest, Datum, IntrinsicsBlock, Loss, Observation, PointBlock, PointPrior,
     PoseBlock, Problem, SolverOptions, Summary,
@@ -15,6 +17,7 @@ use nalgebra::{DMatrix, Vector2, Vector3};
 use crate::correction::CorrectionCamera;
 use crate::error::{camera as camera_err, NetworkError, Result};
 use crate::init::{initialise, ImageMarks, Start};
+use crate::snooping::{snoop, NetworkRejection, SnoopingReport};
 use crate::stats::{check_analysis, CheckAnalysis};
 
 /// What is measured: the images of one camera and the target field with point roles.
@@ -54,10 +57,18 @@ pub struct NetworkOptions {
     pub initial_camera: Option<Camera>,
     /// Hold every intrinsic parameter at `initial_camera` (no self-calibration).
     pub hold_camera: bool,
+    /// Start poses (`cam_from_world`, world = the target's frame), one per image of the input
+    /// in its order; images with `None` (or beyond the list) are resected as usual. For
+    /// networks where no image sees enough control to be resected (a PhotoModeler export's
+    /// exterior orientations, for example).
+    pub initial_poses: Option<Vec<Option<Rigid3>>>,
     pub control: ControlUse,
     /// Pixel pitch for the millimetre view of the result (square pixels), mm.
     pub pixel_mm: Option<f64>,
-    /// Robust loss of the final stage (the first stage always uses Cauchy at 3 sigma-scaled px).
+    /// Loss of the full-model stage (the first stage always uses Cauchy at 3 sigma-scaled px).
+    /// Without snooping that stage is the final one; with snooping it is the robust start of
+    /// the snooping (`Trivial` then means the first stage's Cauchy) and the final adjustment
+    /// is least squares.
     pub loss: Loss,
     /// Iteration limit of each stage.
     pub max_iterations: usize,
@@ -66,6 +77,19 @@ pub struct NetworkOptions {
     /// Weight each observation as DBAT's corrected-space residual does: its sigma is divided
     /// by this camera's [`CorrectionCamera::residual_scale`] at the measured pixel.
     pub correction_weights: Option<CorrectionCamera>,
+    /// Run data snooping after the robust stage (see [`crate::snooping`]); off, no
+    /// observation is rejected and the final stage uses [`NetworkOptions::loss`].
+    pub snooping: bool,
+    /// Familywise significance level of snooping: the probability that a network without
+    /// gross errors loses any observation (each is tested at `alpha / n`, n observations).
+    pub snooping_alpha: f64,
+    /// The reference standard deviation of the test: `Baarda` when the pixel sigmas are
+    /// asserted (s0 = 1), `Tau` when they are only relative weights (s0 = the robust stage's
+    /// scale estimate).
+    pub snooping_test: SnoopingTest,
+    /// Snooping gives up with [`NetworkError::TooManyOutliers`] beyond this fraction of
+    /// rejected observations (a wrong model, ids or sigmas rather than gross errors).
+    pub max_rejected_fraction: f64,
 }
 
 impl Default for NetworkOptions {
@@ -79,12 +103,17 @@ impl Default for NetworkOptions {
             fixed_parameters: Vec::new(),
             initial_camera: None,
             hold_camera: false,
+            initial_poses: None,
             control: ControlUse::AsSurveyed,
             pixel_mm: None,
             loss: Loss::Trivial,
             max_iterations: 100,
             distance_pairs: None,
             correction_weights: None,
+            snooping: true,
+            snooping_alpha: 1e-3,
+            snooping_test: SnoopingTest::Tau,
+            max_rejected_fraction: 0.2,
         }
     }
 }
@@ -131,6 +160,10 @@ pub struct NetworkResult {
     pub images_from_control: usize,
     pub init_rounds: usize,
     pub warnings: Vec<String>,
+    /// Observations removed by data snooping, in rejection order (empty with snooping off).
+    pub rejected: Vec<NetworkRejection>,
+    /// How snooping tested (`None` when it was off, or skipped: `warnings` then says why).
+    pub snooping: Option<SnoopingReport>,
 }
 
 fn validate(input: &NetworkInput, options: &NetworkOptions) -> Result<ImageSize> {
@@ -185,6 +218,18 @@ fn validate(input: &NetworkInput, options: &NetworkOptions) -> Result<ImageSize>
             "hold_camera needs an initial_camera to hold".into(),
         ));
     }
+    if !(options.snooping_alpha > 0.0 && options.snooping_alpha < 1.0) {
+        return Err(NetworkError::InvalidInput(format!(
+            "snooping_alpha = {} must be in (0, 1) (e.g. 0.001)",
+            options.snooping_alpha
+        )));
+    }
+    if !(options.max_rejected_fraction >= 0.0 && options.max_rejected_fraction < 1.0) {
+        return Err(NetworkError::InvalidInput(format!(
+            "max_rejected_fraction = {} must be in [0, 1) (e.g. 0.2)",
+            options.max_rejected_fraction
+        )));
+    }
     let size = input.observations.cameras[0].image_size;
     if let Some(c) = &options.initial_camera {
         if c.image_size != size {
@@ -217,11 +262,11 @@ fn image_marks(input: &NetworkInput) -> (Vec<ImageMarks>, Vec<Vec<f64>>) {
         .unzip()
 }
 
-struct Layout {
+pub(crate) struct Layout {
     /// Problem pose index -> input image index.
-    images: Vec<usize>,
+    pub images: Vec<usize>,
     /// Problem point index -> id.
-    ids: Vec<u32>,
+    pub ids: Vec<u32>,
 }
 
 fn build_problem(
@@ -311,7 +356,7 @@ fn free_mask(options: &NetworkOptions, stage_one: bool) -> Vec<bool> {
         .collect()
 }
 
-fn solver_options(
+pub(crate) fn solver_options(
     options: &NetworkOptions,
     loss: Loss,
     covariance: CovarianceRequest,
@@ -331,12 +376,17 @@ fn solver_options(
 
 /// Adjusts the network: initialisation from the image size and the control points (see
 /// [`crate::init`]), a first bundle with only c, cx, cy free under a Cauchy loss (the start has
-/// no distortion), then the bundle with every free parameter of `options.model`, the requested
-/// loss and covariance, then the statistics and the check-point analysis.
+/// no distortion), then the bundle with every free parameter of `options.model`, then the
+/// statistics and the check-point analysis. With [`NetworkOptions::snooping`] (the default)
+/// that bundle runs under a robust loss (`options.loss`, or Cauchy as the first when it is
+/// `Trivial`), data snooping ([`crate::snooping`]) removes the gross errors, and the final
+/// adjustment is least squares on the remaining observations (`rejected` lists the removed
+/// ones); without snooping it runs once under `options.loss`.
 ///
 /// Errors: invalid input (the message names the option, image or point), no start (too little
-/// control), or a failed bundle. Images that cannot be oriented and points seen in fewer than
-/// two oriented images are dropped and listed in `warnings`.
+/// control), a failed bundle, or more rejections than `max_rejected_fraction` allows. Images
+/// that cannot be oriented and points seen in fewer than two oriented images are dropped and
+/// listed in `warnings`.
 pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<NetworkResult> {
     let size = validate(input, options)?;
     let (marks, sigmas) = image_marks(input);
@@ -353,6 +403,7 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
         options.model,
         size,
         options.initial_camera.as_ref(),
+        options.initial_poses.as_deref(),
     )?;
     let mut warnings = Vec::new();
     for (i, pose) in start.poses.iter().enumerate() {
@@ -366,7 +417,7 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
 
     // Stage 1: no distortion yet, so a robust loss keeps the corners from dragging the start.
     let stage_one_free = free_mask(options, true);
-    let (mut problem, layout) =
+    let (mut problem, mut layout) =
         build_problem(input, options, &start, &marks, &sigmas, &stage_one_free);
     let scale = 3.0 * input.default_sigma_px.max(1.0);
     solve(
@@ -382,6 +433,42 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
     {
         *block = !free;
     }
+    // With snooping: the full model under a robust loss first, so that gross errors do not
+    // drag the solution the tests start from, then least squares while snooping removes them.
+    let (final_loss, snooping) = if options.snooping {
+        let robust = match options.loss {
+            Loss::Trivial => Loss::Cauchy(scale),
+            other => other,
+        };
+        let robust_summary = solve(
+            &mut problem,
+            &solver_options(options, robust, CovarianceRequest::default()),
+        )?;
+        // The tests need all of S^-1 (camera-side parameters: 6 per image + intrinsics).
+        let camera_params = 6 * problem.poses.len() + problem.intrinsics[0].camera.params.len();
+        if camera_params > MAX_SNOOPING_CAMERA_PARAMS {
+            warnings.push(format!(
+                "data snooping skipped: {} images are more than it can test at once ({} \
+                 camera-side parameters, at most {MAX_SNOOPING_CAMERA_PARAMS}); the result is \
+                 the robust adjustment and no observation is rejected",
+                problem.poses.len(),
+                camera_params
+            ));
+            (robust, None)
+        } else {
+            let report = snoop(
+                input,
+                options,
+                &mut problem,
+                &mut layout,
+                &robust_summary,
+                &mut warnings,
+            )?;
+            (Loss::Trivial, Some(report))
+        }
+    } else {
+        (options.loss, None)
+    };
     let covariance = CovarianceRequest {
         intrinsics: true,
         poses: Vec::new(),
@@ -393,7 +480,7 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
     };
     let summary = solve(
         &mut problem,
-        &solver_options(options, options.loss, covariance),
+        &solver_options(options, final_loss, covariance),
     )?;
     if !summary.termination.converged() {
         warnings.push(format!(
@@ -406,23 +493,25 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
     finish(
         input,
         options,
-        problem,
-        layout,
-        summary,
+        (problem, layout, summary),
         (start.from_control, start.rounds),
         warnings,
+        snooping,
     )
 }
 
 fn finish(
     input: &NetworkInput,
     options: &NetworkOptions,
-    problem: Problem,
-    layout: Layout,
-    summary: Summary,
+    (problem, layout, summary): (Problem, Layout, Summary),
     (from_control, init_rounds): (usize, usize),
     warnings: Vec<String>,
+    snooping: Option<(SnoopingReport, Vec<NetworkRejection>)>,
 ) -> Result<NetworkResult> {
+    let (snooping, rejected) = match snooping {
+        Some((report, rejected)) => (Some(report), rejected),
+        None => (None, Vec::new()),
+    };
     let camera = problem.intrinsics[0].camera.clone();
     let cov = summary.covariance.as_ref();
     let intrinsics_covariance = cov
@@ -484,6 +573,8 @@ fn finish(
         images_from_control: from_control,
         init_rounds,
         warnings,
+        rejected,
+        snooping,
     })
 }
 

@@ -123,13 +123,7 @@ impl PmProject {
             .export
             .photos
             .iter()
-            .map(|p| {
-                p.path
-                    .rsplit(['/', '\\'])
-                    .next()
-                    .unwrap_or(&p.path)
-                    .to_string()
-            })
+            .map(|p| p.file_name().to_string())
             .collect();
         network_from_pm(
             &self.export.marks,

@@ -36,6 +36,12 @@ pub struct CheckAnalysis {
     /// RMSE over check points in X, Y, Z and in 3D (zero when there are none).
     pub rmse_xyz: [f64; 3],
     pub rmse_3d: f64,
+    /// RMSE in X, Y, Z predicted from the a posteriori sigmas of the adjusted check points and
+    /// their surveyed sigmas, sqrt(mean(sigma_adjusted^2 + sigma_surveyed^2)) per axis; `None`
+    /// when there are no check points or one lacks a sigma. It leaves out the similarity onto
+    /// control, which absorbs a little of the error, so the measured RMSE tends to lie slightly
+    /// below it.
+    pub predicted_rmse_xyz: Option<[f64; 3]>,
     pub distances: Vec<DistanceCheck>,
     pub distance_stats: Option<DistanceStats>,
 }
@@ -110,6 +116,18 @@ pub(crate) fn check_analysis(
         });
         (r, (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt())
     };
+    let variances: Option<Vec<[f64; 3]>> = checks
+        .iter()
+        .map(|p| {
+            let adjusted = p.sigma?;
+            let surveyed = target.point(p.id)?.sigma?;
+            Some([0, 1, 2].map(|k| adjusted[k].powi(2) + surveyed[k].powi(2)))
+        })
+        .collect();
+    let predicted_rmse_xyz = variances.filter(|v| !v.is_empty()).map(|v| {
+        let n = v.len() as f64;
+        [0, 1, 2].map(|k| (v.iter().map(|s| s[k]).sum::<f64>() / n).sqrt())
+    });
     let all_pairs: Vec<(u32, u32)>;
     let pairs = match pairs {
         Some(p) => p,
@@ -148,6 +166,7 @@ pub(crate) fn check_analysis(
         check_residuals,
         rmse_xyz,
         rmse_3d,
+        predicted_rmse_xyz,
         distances,
         distance_stats: distance_stats(&errors),
     }))
@@ -169,6 +188,7 @@ impl NetworkResult {
                 .collect(),
             rmse_xyz: c.rmse_xyz,
             rmse_3d: c.rmse_3d,
+            predicted_rmse_xyz: c.predicted_rmse_xyz,
             distances: c.distances.clone(),
         })
     }

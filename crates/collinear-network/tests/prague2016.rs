@@ -6,6 +6,8 @@
 //!   redundancy and all nine camera parameters with their deviations.
 //! - collinear's native (distorting Brown) self-calibration agrees with DBAT's c, x0, y0.
 //! - PhotoModeler's and DBAT's fixed-camera bundles: sigma0 within its standard error.
+//! - Data snooping (off in the reproductions above, which adjust every observation as DBAT
+//!   and PhotoModeler do) finds the control point that disagrees with the images.
 
 mod common;
 
@@ -38,6 +40,9 @@ fn dbat_like_options(pixel_mm: f64) -> NetworkOptions {
         fixed_parameters: vec!["B2".into()],
         control: ControlUse::Fixed,
         pixel_mm: Some(pixel_mm),
+        // DBAT adjusts every observation: its D.4 result is reproduced without snooping
+        // (`snooping_finds_the_inconsistent_control_point` covers the snooped adjustment).
+        snooping: false,
         ..NetworkOptions::default()
     }
 }
@@ -145,6 +150,8 @@ fn photomodeler_fixed_camera_sigma0_is_reproduced() {
             model,
             initial_camera: Some(camera),
             hold_camera: true,
+            // PhotoModeler and DBAT adjust every observation.
+            snooping: false,
             ..NetworkOptions::default()
         };
         let r = adjust_network(&input, &options).unwrap();
@@ -241,4 +248,67 @@ fn photomodeler_fixed_camera_sigma0_is_reproduced() {
             }
         }
     }
+}
+
+/// Data snooping (tau test, familywise alpha = 0.001) on the D.4 self-calibration. With the
+/// 4 control points held fixed, control point 1004 disagrees with the images: every one of
+/// its 21 observations fails (|v| ~ 0.7 px against s0 ~ 1.26 of DBAT's sigma) and a warning
+/// names it; the other rejections are single marks, and sigma0 falls from 1.55 to 1.34.
+/// With the control weighted by its survey sigmas the point can move and only a handful of
+/// single marks (points 8, 75, 90) fail.
+#[test]
+fn snooping_finds_the_inconsistent_control_point() {
+    let d4 = &DBAT_D4;
+    let Some(fixed) = load("fixed") else {
+        return;
+    };
+    let input = fixed.network(&[]).unwrap();
+    let options = NetworkOptions {
+        snooping: true,
+        ..dbat_like_options(d4.pixel_mm)
+    };
+    let r = adjust_network(&input, &options).unwrap();
+    let report = r.snooping.as_ref().unwrap();
+    let of_1004 = r.rejected.iter().filter(|x| x.id == 1004).count();
+    eprintln!(
+        "fixed control: {} rejected ({of_1004} of point 1004) in {} rounds, sigma0 {:.4} -> {:.4}",
+        r.rejected.len(),
+        report.rounds,
+        report.sigma0_before,
+        r.sigma0
+    );
+    assert_eq!(of_1004, 21);
+    assert!(
+        r.warnings
+            .iter()
+            .any(|w| w.contains("point 1004") && w.contains("surveyed coordinates")),
+        "{:?}",
+        r.warnings
+    );
+    // Beyond point 1004, at most 1% of the 2074 observations.
+    assert!(r.rejected.len() - of_1004 <= 21, "{}", r.rejected.len());
+    assert!(r.rejected.iter().all(|x| x.test_value > x.critical_value));
+    assert!(r.sigma0 < 0.9 * report.sigma0_before);
+    assert_eq!(r.num_image_points, 2074 - r.rejected.len());
+
+    let Some(weighted) = load("weighted") else {
+        return;
+    };
+    let input = weighted.network(&[]).unwrap();
+    let options = NetworkOptions {
+        control: ControlUse::AsSurveyed,
+        ..options
+    };
+    let w = adjust_network(&input, &options).unwrap();
+    let report = w.snooping.as_ref().unwrap();
+    eprintln!(
+        "weighted control: {} rejected {:?}, sigma0 {:.4} -> {:.4}",
+        w.rejected.len(),
+        w.rejected.iter().map(|x| x.id).collect::<Vec<_>>(),
+        report.sigma0_before,
+        w.sigma0
+    );
+    assert!(w.rejected.len() <= 10);
+    assert!(w.rejected.iter().all(|x| x.id < 1000), "{:?}", w.rejected);
+    assert!(!w.warnings.iter().any(|m| m.contains("snooping")));
 }

@@ -3,7 +3,10 @@
 
 use collinear_calib::chi_square_quantile;
 use collinear_camera::{Camera, ImageSize, LensModel};
-use collinear_network::{adjust_network, ControlUse, NetworkInput, NetworkOptions};
+use collinear_network::{
+    adjust_network, familywise_critical_value, select_network_model, ControlUse, NetworkError,
+    NetworkInput, NetworkOptions, NetworkResult, SnoopingTest,
+};
 use collinear_sim::{simulate_network, NetworkSpec, NoiseSpec, Simulation};
 use nalgebra::{DMatrix, DVector, Vector3};
 
@@ -28,7 +31,21 @@ fn true_camera() -> Camera {
 }
 
 fn simulate(seed: u64) -> Simulation {
-    simulate_network(&NetworkSpec {
+    simulate_with(
+        seed,
+        NoiseSpec {
+            sigma_px: 0.3,
+            ..NoiseSpec::default()
+        },
+    )
+}
+
+fn simulate_with(seed: u64, noise: NoiseSpec) -> Simulation {
+    simulate_network(&spec(seed, noise)).unwrap()
+}
+
+fn spec(seed: u64, noise: NoiseSpec) -> NetworkSpec {
+    NetworkSpec {
         camera: true_camera(),
         units: "mm".into(),
         num_points: 120,
@@ -42,13 +59,9 @@ fn simulate(seed: u64) -> Simulation {
         num_check: 8,
         survey_sigma: 0.3,
         free_approx_sigma: 50.0,
-        noise: NoiseSpec {
-            sigma_px: 0.3,
-            ..NoiseSpec::default()
-        },
+        noise,
         seed,
-    })
-    .unwrap()
+    }
 }
 
 fn input(sim: &Simulation) -> NetworkInput {
@@ -264,8 +277,9 @@ fn predicted_intrinsics_covariance_matches_monte_carlo() {
     assert!((mean - n).abs() < 3.5 * se, "mean chi2 {mean}");
 }
 
-/// 2% gross errors (5-30 px): initialisation (RANSAC resection, robust first stage) still
-/// converges and a robust final stage keeps the intrinsics within their predicted sigmas.
+/// 2% gross errors (5-30 px), snooping off: initialisation (RANSAC resection, robust first
+/// stage) still converges and a robust final stage keeps the intrinsics within their
+/// predicted sigmas.
 #[test]
 fn gross_errors_do_not_break_initialisation() {
     let mut spec_sim = simulate(21);
@@ -283,6 +297,7 @@ fn gross_errors_do_not_break_initialisation() {
     let options = NetworkOptions {
         model: model(),
         loss: collinear_solve::Loss::Cauchy(1.0),
+        snooping: false,
         ..NetworkOptions::default()
     };
     let r = adjust_network(&input(&spec_sim), &options).unwrap();
@@ -298,7 +313,11 @@ fn gross_errors_do_not_break_initialisation() {
     eprintln!("with 2% gross errors: intrinsics chi2 {chi2:.2}");
     assert!(chi2 < hi, "intrinsics chi2 {chi2} > {hi}");
     // Without a robust loss the same data bias the camera far more.
-    let plain = adjust_network(&input(&spec_sim), &NetworkOptions::default()).unwrap();
+    let no_snooping = NetworkOptions {
+        snooping: false,
+        ..NetworkOptions::default()
+    };
+    let plain = adjust_network(&input(&spec_sim), &no_snooping).unwrap();
     let chi2_plain = intrinsics_chi2(
         &plain.camera,
         r.intrinsics_covariance.as_ref().unwrap(),
@@ -310,5 +329,244 @@ fn gross_errors_do_not_break_initialisation() {
         plain.sigma0 > 3.0,
         "gross errors must show in sigma0: {}",
         plain.sigma0
+    );
+}
+
+/// 0.3 px noise and `fraction` of the observations displaced by 5-30 px (17-100 sigma).
+fn gross(fraction: f64) -> NoiseSpec {
+    NoiseSpec {
+        sigma_px: 0.3,
+        outlier_fraction: fraction,
+        outlier_min_px: 5.0,
+        outlier_max_px: 30.0,
+    }
+}
+
+/// (planted errors >= 8 sigma that were not rejected, rejections of good observations).
+fn misses_and_false_alarms(sim: &Simulation, r: &NetworkResult) -> (usize, usize) {
+    let planted = &sim.truth.outliers;
+    let missed = planted
+        .iter()
+        .filter(|o| o.error_px >= 8.0 * sim.truth.noise_sigma_px)
+        .filter(|o| {
+            !r.rejected
+                .iter()
+                .any(|x| x.image == o.image && x.id == o.id)
+        })
+        .count();
+    let false_alarms = r
+        .rejected
+        .iter()
+        .filter(|x| !planted.iter().any(|o| o.image == x.image && o.id == x.id))
+        .count();
+    (missed, false_alarms)
+}
+
+/// 2% planted gross errors of 5-30 px: snooping rejects every one and no good observation,
+/// and afterwards sigma0 and the intrinsics agree with the truth as the covariance predicts,
+/// while the same least-squares adjustment without snooping is biased far beyond it.
+#[test]
+fn snooping_rejects_planted_gross_errors() {
+    let sim = simulate_with(31, gross(0.02));
+    let planted = &sim.truth.outliers;
+    assert!(planted.len() >= 15, "{} planted", planted.len());
+    let options = NetworkOptions {
+        model: model(),
+        ..NetworkOptions::default()
+    };
+    let r = adjust_network(&input(&sim), &options).unwrap();
+    let report = r.snooping.as_ref().unwrap();
+    let (missed, false_alarms) = misses_and_false_alarms(&sim, &r);
+    eprintln!(
+        "{} planted, {} rejected in {} rounds, {missed} missed, {false_alarms} false; \
+         critical value {:.2} (n = {}), tau s0 {:.3}, sigma0 {:.3} before, {:.4} after",
+        planted.len(),
+        r.rejected.len(),
+        report.rounds,
+        report.critical_value,
+        report.num_tested,
+        report.s0,
+        report.sigma0_before,
+        r.sigma0
+    );
+    // Every planted error is >= 17 sigma, far above the minimal detectable error (about
+    // 7 sigma at the critical value ~28 and redundancy numbers ~0.8), so none may be missed.
+    assert_eq!(missed, 0);
+    // A false alarm has familywise probability 0.001 on clean data; a gross error can push a
+    // neighbour over the threshold in an early round, so at most one is allowed.
+    assert!(
+        false_alarms <= 1,
+        "{false_alarms} good observations rejected"
+    );
+    assert_eq!(report.test, SnoopingTest::Tau);
+    assert_eq!(
+        report.critical_value,
+        familywise_critical_value(1e-3, report.num_tested)
+    );
+    for x in &r.rejected {
+        assert!(x.test_value > x.critical_value, "{x:?}");
+        let obs = &sim.observations.images[x.image_index];
+        assert_eq!(obs.name, x.image);
+        let p = obs.points.iter().find(|p| p.id == x.id).unwrap();
+        assert_eq!(x.observed_px, [p.u, p.v]);
+    }
+    // The robust scale estimates the true noise (sigma0 = 1) to a few per cent (the median
+    // of ~1400 Rayleigh lengths has a standard error of ~2%).
+    assert!((report.s0 - 1.0).abs() < 0.1, "tau s0 {}", report.s0);
+    assert!(report.sigma0_before > 5.0, "{}", report.sigma0_before);
+    assert!(
+        (r.sigma0 - 1.0).abs() < 4.0 * (0.5 / r.redundancy as f64).sqrt(),
+        "sigma0 after snooping {}",
+        r.sigma0
+    );
+    // The residuals listed are those the adjustment used: the rejected ones are left out.
+    let used: usize = r.image_residuals(&input(&sim)).iter().map(Vec::len).sum();
+    assert_eq!(used, r.num_image_points);
+
+    let truth = true_camera();
+    let free: Vec<usize> = (0..truth.params.len()).collect();
+    let cov = r.intrinsics_covariance.as_ref().unwrap();
+    let chi2 = intrinsics_chi2(&r.camera, cov, &truth, &free);
+    let hi = chi_square_quantile(0.9995, free.len() as f64).unwrap();
+    let no_snooping = NetworkOptions {
+        snooping: false,
+        ..options.clone()
+    };
+    let plain = adjust_network(&input(&sim), &no_snooping).unwrap();
+    // The bias without snooping in units of the clean adjustment's precision.
+    let chi2_plain = intrinsics_chi2(&plain.camera, cov, &truth, &free);
+    eprintln!(
+        "intrinsics chi2 vs truth (dof 8, 99.95% {hi:.1}): {chi2:.2} with snooping, \
+         {chi2_plain:.1} without (sigma0 {:.2}); c error {:.3} / {:.3} px (sigma {:.3})",
+        plain.sigma0,
+        r.camera.params[0] - truth.params[0],
+        plain.camera.params[0] - truth.params[0],
+        r.intrinsics_sigma[0]
+    );
+    assert!(chi2 < hi, "intrinsics chi2 after snooping {chi2} > {hi}");
+    assert!(chi2_plain > 10.0 * hi, "without snooping {chi2_plain}");
+    assert!(plain.rejected.is_empty() && plain.snooping.is_none());
+}
+
+/// Clean networks: snooping rejects nothing. With the familywise alpha = 0.001 the expected
+/// number of false rejections over these 4 captures is at most 4 * 0.001 = 0.004; two use the
+/// tau test, two Baarda's with the true sigma asserted.
+#[test]
+fn snooping_keeps_every_observation_of_clean_networks() {
+    for seed in 41..45 {
+        let sim = simulate_with(seed, gross(0.0));
+        let options = NetworkOptions {
+            model: model(),
+            snooping_test: if seed % 2 == 0 {
+                SnoopingTest::Tau
+            } else {
+                SnoopingTest::Baarda
+            },
+            ..NetworkOptions::default()
+        };
+        let r = adjust_network(&input(&sim), &options).unwrap();
+        let report = r.snooping.as_ref().unwrap();
+        eprintln!(
+            "seed {seed} {:?}: {} rejected, rounds {}, s0 {:.3}, sigma0 {:.4}",
+            report.test,
+            r.rejected.len(),
+            report.rounds,
+            report.s0,
+            r.sigma0
+        );
+        assert!(r.rejected.is_empty(), "seed {seed}: {:?}", r.rejected);
+        assert_eq!(report.rounds, 1);
+        // Nothing rejected: the final adjustment is the first round's (re-solved with the
+        // covariance from the converged point, so equal to the solver's tolerance).
+        assert!((r.sigma0 / report.sigma0_before - 1.0).abs() < 1e-6);
+        assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+    }
+}
+
+/// Model selection snoops once with the largest candidate and compares every candidate on
+/// the cleaned observations; the chosen result lists the rejections.
+#[test]
+fn model_selection_snoops_before_the_model_table() {
+    let sim = simulate_with(32, gross(0.02));
+    let candidates: Vec<LensModel> = ["brown-k1", "brown-k2-p", "brown-k3-p"]
+        .iter()
+        .map(|n| LensModel::from_name(n).unwrap())
+        .collect();
+    assert_eq!(candidates[2], model());
+    let s =
+        select_network_model(&input(&sim), &NetworkOptions::default(), &candidates, 3.0).unwrap();
+    let (missed, false_alarms) = misses_and_false_alarms(&sim, &s.result);
+    eprintln!(
+        "selection: {} planted, {} rejected, {missed} missed, {false_alarms} false; sigma0 {:?}",
+        sim.truth.outliers.len(),
+        s.result.rejected.len(),
+        s.trials.iter().map(|t| t.sigma0).collect::<Vec<_>>()
+    );
+    assert_eq!(missed, 0);
+    assert!(false_alarms <= 1);
+    assert!(s.result.snooping.is_some());
+    // Every candidate saw the same cleaned observations: the redundancies differ by exactly
+    // the parameter counts, and the full model's sigma0 is that of clean data (1 within 4 of
+    // its standard errors sqrt(1 / 2r) ~ 0.02).
+    for t in &s.trials {
+        assert_eq!(
+            t.redundancy + t.num_intrinsics,
+            s.trials[2].redundancy + s.trials[2].num_intrinsics,
+            "{}",
+            t.model.name()
+        );
+    }
+    let full = s.trials[2].sigma0.unwrap();
+    assert!((full - 1.0).abs() < 4.0 * (0.5 / s.trials[2].redundancy as f64).sqrt());
+    // The cleaning is the full model's own snooping.
+    let alone = adjust_network(&input(&sim), &NetworkOptions::default()).unwrap();
+    assert_eq!(alone.rejected, s.result.rejected);
+    assert_eq!(
+        s.result.num_image_points,
+        sim.observations.num_observations() - s.result.rejected.len()
+    );
+}
+
+/// Bad snooping settings and hopeless data are errors that say what to change.
+#[test]
+fn snooping_settings_and_too_many_outliers_are_clear_errors() {
+    let sim = simulate(15);
+    let bad = NetworkOptions {
+        snooping_alpha: 0.0,
+        ..NetworkOptions::default()
+    };
+    let msg = adjust_network(&input(&sim), &bad).unwrap_err().to_string();
+    assert!(msg.contains("snooping_alpha"), "{msg}");
+    // Asserting a pixel sigma 10 times too small fails nearly every observation.
+    let mut tight = input(&sim);
+    tight.default_sigma_px = 0.03;
+    let baarda = NetworkOptions {
+        model: model(),
+        snooping_test: SnoopingTest::Baarda,
+        ..NetworkOptions::default()
+    };
+    match adjust_network(&tight, &baarda) {
+        Err(e @ NetworkError::TooManyOutliers { .. }) => {
+            let msg = e.to_string();
+            assert!(msg.contains("pixel sigma"), "{msg}");
+        }
+        other => panic!("expected TooManyOutliers, got {other:?}"),
+    }
+}
+
+/// All control in one plane and a single image seeing it: no focal length can be started
+/// (Zhang's constraints need two tilted views), and the error says so and what to give.
+#[test]
+fn coplanar_control_in_one_image_is_a_clear_error() {
+    let mut flat = spec(16, gross(0.0));
+    flat.relief = 0.0;
+    let mut sim = simulate_network(&flat).unwrap();
+    sim.observations.images.truncate(1);
+    let msg = adjust_network(&input(&sim), &NetworkOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains("coplanar") && msg.contains("1 image") && msg.contains("initial camera"),
+        "{msg}"
     );
 }

@@ -1,6 +1,6 @@
 //! Driver for bench/rectify_vs_opencv.py: builds a new camera, an undistortion map and a
-//! resampled image for an OpenCV 5-coefficient camera, and prints a JSON line with the new
-//! camera and the fastest times.
+//! resampled image for an OpenCV camera (4/5/8/12/14 coefficients), and prints a JSON line
+//! with the new camera and the fastest (and, for the map, median) times.
 //!
 //! ```text
 //! cargo run --release -p collinear-rectify --example rectify_bench -- \
@@ -97,12 +97,17 @@ fn cpu_seconds() -> f64 {
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
-/// Runs `f` `repeat` times; returns the last result, the fastest wall time and the fastest
-/// CPU time, both in ms.
-fn timed<T>(
-    repeat: usize,
-    mut f: impl FnMut() -> Result<T, Error>,
-) -> Result<(T, f64, f64), Error> {
+/// Fastest and median of a set of timings, in ms.
+struct Times {
+    wall: f64,
+    cpu: f64,
+    wall_median: f64,
+    cpu_median: f64,
+}
+
+/// Runs `f` `repeat` times; returns the last result and the fastest and median wall and CPU
+/// times.
+fn timed<T>(repeat: usize, mut f: impl FnMut() -> Result<T, Error>) -> Result<(T, Times), Error> {
     let (mut wall, mut cpu) = (Vec::new(), Vec::new());
     let mut last = None;
     for _ in 0..repeat {
@@ -112,7 +117,23 @@ fn timed<T>(
         cpu.push(cpu_seconds() - c);
     }
     let out = last.ok_or("--repeat must be at least 1")?;
-    Ok((out, best_ms(wall), best_ms(cpu)))
+    let times = Times {
+        wall_median: median_ms(&mut wall),
+        cpu_median: median_ms(&mut cpu),
+        wall: best_ms(wall),
+        cpu: best_ms(cpu),
+    };
+    Ok((out, times))
+}
+
+/// Median in ms (the mean of the middle two for an even count).
+fn median_ms(times: &mut [f64]) -> f64 {
+    times.sort_by(f64::total_cmp);
+    let n = times.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    0.5 * (times[(n - 1) / 2] + times[n / 2]) * 1e3
 }
 
 /// Fastest run in ms: on a shared machine the minimum is least disturbed by other processes.
@@ -171,8 +192,7 @@ fn main() -> Result<(), Error> {
     let t = Instant::now();
     let new = optimal_new_camera_with(&cam, args.alpha, args.size, &options)?;
     let new_camera_ms = t.elapsed().as_secs_f64() * 1e3;
-    let (map, map_ms, map_cpu_ms) =
-        timed(args.repeat, || Ok(UndistortMap::new(&cam, &new, None)?))?;
+    let (map, map_t) = timed(args.repeat, || Ok(UndistortMap::new(&cam, &new, None)?))?;
     if let Some(path) = &args.map_out {
         let bytes: Vec<u8> = map
             .as_slice()
@@ -184,17 +204,22 @@ fn main() -> Result<(), Error> {
     let (mut remap_ms, mut remap_cpu_ms) = (f64::NAN, f64::NAN);
     if let Some(path) = &args.image {
         let img = image::open(path)?;
-        let out;
-        (out, remap_ms, remap_cpu_ms) = timed(args.repeat, || Ok(remap(&img, &map)?))?;
+        let (out, t) = timed(args.repeat, || Ok(remap(&img, &map)?))?;
+        (remap_ms, remap_cpu_ms) = (t.wall, t.cpu);
         if let Some(out_path) = &args.image_out {
             out.save(out_path)?;
         }
     }
     println!(
-        "{{\"new_camera\": {:?}, \"new_camera_ms\": {new_camera_ms}, \"map_ms\": {map_ms}, \
-         \"map_cpu_ms\": {map_cpu_ms}, \"remap_ms\": {remap_ms}, \"remap_cpu_ms\": \
-         {remap_cpu_ms}, \"invalid\": {}, \"threads\": {}}}",
+        "{{\"new_camera\": {:?}, \"new_camera_ms\": {new_camera_ms}, \"map_ms\": {}, \
+         \"map_cpu_ms\": {}, \"map_median_ms\": {}, \"map_cpu_median_ms\": {}, \
+         \"remap_ms\": {remap_ms}, \"remap_cpu_ms\": {remap_cpu_ms}, \"invalid\": {}, \
+         \"threads\": {}}}",
         new.params,
+        map_t.wall,
+        map_t.cpu,
+        map_t.wall_median,
+        map_t.cpu_median,
         map.num_invalid(),
         rayon::current_num_threads()
     );

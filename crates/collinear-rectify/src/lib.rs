@@ -6,7 +6,8 @@
 //!   `initUndistortRectifyMap`).
 //! - [`remap`]: bilinear resampling of 8/16-bit grey or colour images through a map.
 //! - [`stereo_rectify`]: Bouguet's rectification of a calibrated stereo pair (OpenCV's
-//!   `stereoRectify`).
+//!   `stereoRectify`); [`StereoRectification::maps`] gives both rectification maps
+//!   (`initUndistortRectifyMap` with `R1, P1` and `R2, P2`) for [`remap`].
 //!
 //! Conventions (`docs/conventions.md`): camera frame x right, y down, z forward; pixel (0, 0)
 //! is the centre of the top-left pixel (as in OpenCV's maps); a rotation named

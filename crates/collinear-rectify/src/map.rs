@@ -1,6 +1,6 @@
 //! Per-pixel undistortion/rectification maps (OpenCV's `initUndistortRectifyMap`).
 
-use collinear_camera::{Camera, ImageSize, LensModel};
+use collinear_camera::{Camera, ImageSize, LensModel, Projector};
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rayon::prelude::*;
 
@@ -48,17 +48,49 @@ impl UndistortMap {
             None => None,
         };
         let rays = RectifiedRays::new(rectified, distorted_from_rectified)?;
+        // Validated once here: per-pixel `Camera::project` re-validates and re-unpacks the
+        // parameters, which was most of the cost of a map. Same pixels bit for bit.
+        let source = distorted
+            .projector()
+            .map_err(|source| RectifyError::InvalidCamera {
+                which: "distorted",
+                source,
+            })?;
         let size = rectified.image_size;
+        let source_size = distorted.image_size;
         let width = size.width as usize;
         let mut data = vec![[f32::NAN; 2]; width * size.height as usize];
+        // The rays are generated and the pixels stored inside the projection kernel: no
+        // per-row buffer of rays or of `Option` pixels (about an eighth of the time of a map).
         data.par_chunks_mut(width)
             .enumerate()
             .for_each(|(row, out)| {
-                for (col, entry) in out.iter_mut().enumerate() {
-                    let px = Vector2::new(col as f64, row as f64);
-                    if let Some(src) = rays.ray(&px).and_then(|ray| source_pixel(distorted, &ray)) {
-                        *entry = [src.x as f32, src.y as f32];
-                    }
+                let v = row as f64;
+                // An unconditional store (NaN for an invalid pixel) keeps the sink free of
+                // branches.
+                let store = |col: usize, px: Option<Vector2<f64>>| {
+                    out[col] = match px.filter(|px| inside(px, source_size)) {
+                        Some(src) => [src.x as f32, src.y as f32],
+                        None => [f32::NAN; 2],
+                    };
+                };
+                match &rays {
+                    // The pinhole case as its own closure, free of the per-pixel match,
+                    // vectorises.
+                    RectifiedRays::Pinhole(m) => source.project_each(
+                        width,
+                        |col| m * Vector3::new(col as f64, v, 1.0),
+                        store,
+                    ),
+                    // A pixel without a ray gets a NaN point, which projects to `None`.
+                    RectifiedRays::General { .. } => source.project_each(
+                        width,
+                        |col| {
+                            rays.ray(&Vector2::new(col as f64, v))
+                                .unwrap_or(Vector3::repeat(f64::NAN))
+                        },
+                        store,
+                    ),
                 }
             });
         Ok(UndistortMap {
@@ -113,13 +145,15 @@ impl UndistortMap {
 }
 
 /// Rays of the rectified pixels, in the distorted camera's frame.
+// Built once per map, so the size of the projector in `General` does not matter.
+#[allow(clippy::large_enum_variant)]
 enum RectifiedRays<'a> {
     /// A pinhole is affine in the pixel: the ray of (u, v) is `m (u, v, 1)`, which skips the
     /// per-pixel unprojection (it is most of the cost of a map otherwise).
     Pinhole(Matrix3<f64>),
     /// Any other model unprojects every pixel.
     General {
-        camera: &'a Camera,
+        camera: Projector<'a>,
         rotation: Option<Matrix3<f64>>,
     },
 }
@@ -130,6 +164,12 @@ impl<'a> RectifiedRays<'a> {
             camera.model,
             LensModel::Pinhole { .. } | LensModel::PinholeSquare
         ) {
+            let camera = camera
+                .projector()
+                .map_err(|source| RectifyError::InvalidCamera {
+                    which: "rectified",
+                    source,
+                })?;
             return Ok(RectifiedRays::General { camera, rotation });
         }
         // Columns: d xy / du, d xy / dv and the normalised coordinates of pixel (0, 0).
@@ -163,12 +203,10 @@ impl<'a> RectifiedRays<'a> {
     }
 }
 
-/// The distorted pixel that sees `ray` (distorted camera frame), if it lies in the image.
-fn source_pixel(distorted: &Camera, ray: &Vector3<f64>) -> Option<Vector2<f64>> {
-    let src = distorted.project(ray).ok()?;
-    let ImageSize { width, height } = distorted.image_size;
-    let inside = |x: f64, n: u32| (-0.5..=f64::from(n) - 0.5).contains(&x);
-    (inside(src.x, width) && inside(src.y, height)).then_some(src)
+/// Whether a distorted pixel lies in the image area [-0.5, W-0.5] x [-0.5, H-0.5].
+fn inside(px: &Vector2<f64>, size: ImageSize) -> bool {
+    let within = |x: f64, n: u32| (-0.5..=f64::from(n) - 0.5).contains(&x);
+    within(px.x, size.width) && within(px.y, size.height)
 }
 
 /// `r` if it is a proper rotation within [`ROTATION_TOLERANCE`].

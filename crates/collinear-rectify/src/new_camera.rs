@@ -15,7 +15,7 @@
 //! edge; the default here samples every pixel so that alpha = 0 gives no invalid pixel even
 //! when the undistorted edge bulges between OpenCV's samples.
 
-use collinear_camera::{Camera, ImageSize, LensModel};
+use collinear_camera::{Camera, ImageSize, LensModel, Projector};
 use nalgebra::{Matrix3, Vector2};
 
 use crate::error::{RectifyError, Result};
@@ -140,14 +140,14 @@ pub(crate) fn check_size(size: ImageSize) -> Result<()> {
 
 /// Normalised coordinates of pixel `px` in the frame rotated by `rotation`.
 pub(crate) fn rotated_normalized(
-    camera: &Camera,
+    camera: &Projector<'_>,
     rotation: Option<&Matrix3<f64>>,
     px: &Vector2<f64>,
 ) -> Result<Vector2<f64>> {
     let not_invertible = |source| RectifyError::NotInvertible {
         u: px.x,
         v: px.y,
-        model: camera.model.name(),
+        model: camera.camera().model.name(),
         source,
     };
     let ray = camera.unproject(px).map_err(not_invertible)?;
@@ -175,6 +175,14 @@ pub(crate) fn undistorted_bounds(
 ) -> Result<UndistortedBounds> {
     camera
         .validate()
+        .map_err(|source| RectifyError::InvalidCamera {
+            which: "distorted",
+            source,
+        })?;
+    // Validated and unpacked once (per-pixel `Camera::unproject` repeats both, most of the
+    // cost of the bounds); the same rays bit for bit.
+    let projector = camera
+        .projector()
         .map_err(|source| RectifyError::InvalidCamera {
             which: "distorted",
             source,
@@ -214,8 +222,8 @@ pub(crate) fn undistorted_bounds(
     };
     for i in 0..nu {
         let u = at(i, nu, w);
-        let top = rotated_normalized(camera, rotation, &Vector2::new(u, 0.0))?;
-        let bottom = rotated_normalized(camera, rotation, &Vector2::new(u, h))?;
+        let top = rotated_normalized(&projector, rotation, &Vector2::new(u, 0.0))?;
+        let bottom = rotated_normalized(&projector, rotation, &Vector2::new(u, h))?;
         inner.y0 = inner.y0.max(top.y);
         inner.y1 = inner.y1.min(bottom.y);
         grow(top);
@@ -223,8 +231,8 @@ pub(crate) fn undistorted_bounds(
     }
     for i in 0..nv {
         let v = at(i, nv, h);
-        let left = rotated_normalized(camera, rotation, &Vector2::new(0.0, v))?;
-        let right = rotated_normalized(camera, rotation, &Vector2::new(w, v))?;
+        let left = rotated_normalized(&projector, rotation, &Vector2::new(0.0, v))?;
+        let right = rotated_normalized(&projector, rotation, &Vector2::new(w, v))?;
         inner.x0 = inner.x0.max(left.x);
         inner.x1 = inner.x1.min(right.x);
         grow(left);

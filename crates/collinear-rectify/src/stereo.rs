@@ -22,6 +22,7 @@ use nalgebra::{Matrix3, Matrix4, Vector2, Vector3};
 use crate::error::{RectifyError, Result};
 use crate::map::check_rotation;
 use crate::new_camera::{check_alpha, pinhole, undistorted_bounds, Rect, UndistortedBounds};
+use crate::UndistortMap;
 
 /// The result of [`stereo_rectify`].
 ///
@@ -49,6 +50,20 @@ pub struct StereoRectification {
     pub disparity_to_depth: Matrix4<f64>,
     /// Whether the baseline is vertical (y) rather than horizontal (x).
     pub vertical: bool,
+}
+
+impl StereoRectification {
+    /// The two undistortion-rectification maps (OpenCV's `initUndistortRectifyMap` with
+    /// `R1, P1` and `R2, P2`): for every pixel of the rectified left (right) image, the pixel
+    /// of the original `left` (`right`) image it samples. Pass the cameras given to
+    /// [`stereo_rectify`]; resample each image with [`crate::remap`]. Errors as
+    /// [`UndistortMap::new`].
+    pub fn maps(&self, left: &Camera, right: &Camera) -> Result<(UndistortMap, UndistortMap)> {
+        Ok((
+            UndistortMap::new(left, &self.left_camera, Some(&self.left_rect_from_left))?,
+            UndistortMap::new(right, &self.right_camera, Some(&self.right_rect_from_right))?,
+        ))
+    }
 }
 
 /// Rectifies the stereo pair `left`, `right` with `right_from_left`

@@ -176,3 +176,120 @@ fn zero_baseline_is_an_error() {
         Err(RectifyError::InvalidArgument { .. })
     ));
 }
+
+/// OpenCV's 5-coefficient model written out (cv::projectPoints), independent of
+/// collinear-camera: the distorted pixel of camera-frame point `p`.
+fn opencv5_by_hand(cam: &Camera, p: &Vector3<f64>) -> Vector2<f64> {
+    let [fx, fy, cx, cy, k1, k2, p1, p2, k3] = cam.params[..] else {
+        panic!("not opencv5")
+    };
+    let (x, y) = (p.x / p.z, p.y / p.z);
+    let r2 = x * x + y * y;
+    let radial = 1.0 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2;
+    let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+    let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+    Vector2::new(fx * xd + cx, fy * yd + cy)
+}
+
+/// The rectification maps are OpenCV's initUndistortRectifyMap(K, dist, R, P): the ray of
+/// rectified pixel (u, v) is R^T ((u - cx) / f, (v - cy) / f, 1), imaged by the distorted
+/// camera. Computed here by hand; the maps store f32, whose rounding at 640 px is
+/// 640 * 2^-24 = 4e-5 px, so 1e-4 px is the tolerance.
+#[test]
+fn rectification_maps_follow_the_rectified_rays() {
+    let (left, right) = pair();
+    let s = stereo_rectify(&left, &right, &rig(Vector3::new(-0.12, 0.004, 0.002)), 0.5).unwrap();
+    let (map_l, map_r) = s.maps(&left, &right).unwrap();
+    let mut worst: f64 = 0.0;
+    for (cam, rect, r, map) in [
+        (&left, &s.left_camera, &s.left_rect_from_left, &map_l),
+        (&right, &s.right_camera, &s.right_rect_from_right, &map_r),
+    ] {
+        let [f, fy, cx, cy] = rect.params[..] else {
+            panic!("rectified camera is not a 4-parameter pinhole")
+        };
+        assert_eq!(f, fy);
+        let mut checked = 0;
+        for row in (0..480).step_by(7) {
+            for col in (0..640).step_by(11) {
+                let (u, v) = (f64::from(col), f64::from(row));
+                let ray = r.transpose() * Vector3::new((u - cx) / f, (v - cy) / f, 1.0);
+                let want = opencv5_by_hand(cam, &ray);
+                let inside = (-0.5..=639.5).contains(&want.x) && (-0.5..=479.5).contains(&want.y);
+                match map.get(col, row) {
+                    Some(e) => {
+                        assert!(inside, "({col}, {row}) -> {want:?}");
+                        let got = Vector2::new(f64::from(e[0]), f64::from(e[1]));
+                        worst = worst.max((got - want).norm());
+                        checked += 1;
+                    }
+                    None => assert!(!inside, "({col}, {row}) -> {want:?} marked invalid"),
+                }
+            }
+        }
+        assert!(checked > 3000, "{checked}");
+    }
+    println!("worst |map - by hand| {worst:.1e} px");
+    assert!(worst < 1e-4, "{worst:e}");
+}
+
+/// End to end on simulated views: a point seen at an integer pixel of the rectified left
+/// image is where the left map says the left camera sees it, and its right observation,
+/// rectified, lies on the same row (noise-free: |dv| < 1e-6 px, far above the ~1e-12 px
+/// of the unprojection) and where the right map points back to it (bilinear interpolation
+/// of the map between pixel centres errs by at most |map''| / 8 ~ 3e-4 px at this
+/// distortion, plus the f32 rounding of 4e-5 px: tolerance 1e-3 px).
+#[test]
+fn rectified_simulated_views_share_rows() {
+    let (left, right) = pair();
+    let right_from_left = rig(Vector3::new(-0.12, 0.004, 0.002));
+    let s = stereo_rectify(&left, &right, &right_from_left, 0.0).unwrap();
+    let (map_l, map_r) = s.maps(&left, &right).unwrap();
+    let rect_l = s.left_camera.projector().unwrap();
+    let mut rng = StdRng::seed_from_u64(9);
+    let (mut worst_dv, mut worst_map): (f64, f64) = (0.0, 0.0);
+    let mut compared = 0;
+    for _ in 0..300 {
+        let (col, row) = (rng.random_range(40..600u32), rng.random_range(30..450u32));
+        let depth = rng.random_range(1.0..6.0);
+        let ray = rect_l
+            .unproject(&Vector2::new(f64::from(col), f64::from(row)))
+            .unwrap();
+        let p_left = s.left_rect_from_left.transpose() * (ray * (depth / ray.z));
+        // The simulated observations in the original (distorted) images.
+        let obs_l = left.project(&p_left).unwrap();
+        let obs_r = right.project(&right_from_left.apply(&p_left)).unwrap();
+        let e = map_l.get(col, row).unwrap();
+        assert!((Vector2::new(f64::from(e[0]), f64::from(e[1])) - obs_l).norm() < 1e-4);
+        // Rectify the right observation: its ray, turned into the rectified frame.
+        let q = s
+            .right_camera
+            .project(&(s.right_rect_from_right * right.unproject(&obs_r).unwrap()))
+            .unwrap();
+        worst_dv = worst_dv.max((q.y - f64::from(row)).abs());
+        if let Some(back) = bilinear(&map_r, &q) {
+            worst_map = worst_map.max((back - obs_r).norm());
+            compared += 1;
+        }
+    }
+    println!("worst |dv| {worst_dv:.1e} px, worst |map_r(q) - obs_r| {worst_map:.1e} px");
+    assert!(worst_dv < 1e-6, "{worst_dv:e}");
+    assert!(worst_map < 1e-3, "{worst_map:e}");
+    assert!(compared > 200, "{compared}"); // most points are seen by both cameras
+}
+
+/// The map interpolated at `px`; `None` outside the pixel-centre rectangle or next to an
+/// invalid entry.
+fn bilinear(map: &UndistortMap, px: &Vector2<f64>) -> Option<Vector2<f64>> {
+    if !(px.x >= 0.0 && px.y >= 0.0) {
+        return None; // `as u32` would clamp a negative coordinate to 0
+    }
+    let (c, r) = (px.x.floor() as u32, px.y.floor() as u32);
+    let (fx, fy) = (px.x - f64::from(c), px.y - f64::from(r));
+    let at = |dc: u32, dr: u32| {
+        map.get(c + dc, r + dr)
+            .map(|e| Vector2::new(f64::from(e[0]), f64::from(e[1])))
+    };
+    let (a, b, d, e) = (at(0, 0)?, at(1, 0)?, at(0, 1)?, at(1, 1)?);
+    Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (d * (1.0 - fx) + e * fx) * fy)
+}

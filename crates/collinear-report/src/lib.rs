@@ -6,7 +6,8 @@
 //! section of the result file that is absent is said so in words instead. A few lines of
 //! inline script count the plots and record script errors on `<body>` (`data-plots`,
 //! `data-errors`), so a headless browser's DOM dump shows both. Every string taken from the
-//! result is HTML-escaped. Pixel coordinates: (0, 0) is the centre of the top-left pixel,
+//! result is HTML-escaped. [`render_rig_report`] makes the same kind of page from a rig
+//! calibration's `rig.json` ([`collinear_io::RigResult`]). Pixel coordinates: (0, 0) is the centre of the top-left pixel,
 //! u right, v down.
 
 // Library code returns typed errors; a panic on user input is a bug.
@@ -20,6 +21,7 @@ pub mod html;
 mod numbers;
 mod overlay;
 mod plots;
+mod rig;
 pub mod svg;
 
 use std::path::{Path, PathBuf};
@@ -27,6 +29,8 @@ use std::path::{Path, PathBuf};
 use collinear_io::CalibrationResult;
 
 use crate::html::escape;
+
+pub use crate::rig::{render_rig_report, write_rig_report, RIG_PLOT_NAMES};
 
 /// What can go wrong making a report.
 #[derive(Debug, thiserror::Error)]
@@ -107,13 +111,7 @@ pub fn render_report(
     } else {
         options.title.clone()
     };
-    if let Some(p) = options.pixel_pitch_mm {
-        if !(p.is_finite() && p > 0.0) {
-            return Err(ReportError::Invalid(format!(
-                "pixel pitch {p} mm: it must be a positive number of mm per pixel"
-            )));
-        }
-    }
+    check_pixel_pitch(options)?;
     let camera = result.camera.to_camera().ok();
     let overlays = options.max_overlays.unwrap_or(DEFAULT_OVERLAYS);
     let camera_plots = |f: fn(&collinear_camera::Camera) -> String, what: &str| match &camera {
@@ -185,29 +183,56 @@ pub fn render_report(
             numbers::check_points(result),
         ),
     ];
+    Ok(page(
+        &title,
+        &sections,
+        "Made by collinear from the calibration result file alone. Pixel coordinates: (0, 0) \
+         is the centre of the top-left pixel, u right, v down.",
+    ))
+}
+
+/// Refuses a pixel pitch that is not a positive number.
+fn check_pixel_pitch(options: &ReportOptions) -> Result<(), ReportError> {
+    match options.pixel_pitch_mm {
+        Some(p) if !(p.is_finite() && p > 0.0) => Err(ReportError::Invalid(format!(
+            "pixel pitch {p} mm: it must be a positive number of mm per pixel"
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// The HTML page: title, a navigation bar, the sections (id, heading, content markup), a
+/// footnote, and the script that counts the plots.
+fn page<I: AsRef<str>, H: AsRef<str>>(
+    title: &str,
+    sections: &[(I, H, String)],
+    footnote: &str,
+) -> String {
     let mut page = format!(
         "<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">\
          <meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\
          <title>{t}</title><style>{STYLE}</style>{SCRIPT_HEAD}</head><body><h1>{t}</h1><nav>",
-        t = escape(&title)
+        t = escape(title)
     );
-    for (id, heading, _) in &sections {
-        page.push_str(&format!("<a href=\"#{id}\">{}</a>", escape(heading)));
-    }
-    page.push_str("</nav>");
-    for (id, heading, content) in &sections {
+    for (id, heading, _) in sections {
         page.push_str(&format!(
-            "<section id=\"{id}\"><h2>{}</h2>{content}</section>",
-            escape(heading)
+            "<a href=\"#{}\">{}</a>",
+            escape(id.as_ref()),
+            escape(heading.as_ref())
         ));
     }
-    page.push_str(
-        "<p class=\"note\">Made by collinear from the calibration result file alone. Pixel \
-         coordinates: (0, 0) is the centre of the top-left pixel, u right, v down.</p>",
-    );
+    page.push_str("</nav>");
+    for (id, heading, content) in sections {
+        page.push_str(&format!(
+            "<section id=\"{}\"><h2>{}</h2>{content}</section>",
+            escape(id.as_ref()),
+            escape(heading.as_ref())
+        ));
+    }
+    page.push_str(&format!("<p class=\"note\">{}</p>", escape(footnote)));
     page.push_str(SCRIPT_TAIL);
     page.push_str("</body></html>");
-    Ok(page)
+    page
 }
 
 /// Renders the report and writes it to `path` whole or not at all.

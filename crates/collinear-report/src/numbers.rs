@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 
 use collinear_camera::{photogrammetric, Camera, LensModel};
-use collinear_io::CalibrationResult;
+use collinear_io::{CalibrationResult, CameraRecord, Warning};
 
 use crate::distortion::PinholeCore;
 use crate::html::{absent, escape, sig, table, value_with_sigma};
@@ -81,12 +81,17 @@ pub fn summary(result: &CalibrationResult) -> String {
 
 /// The warnings, in plain words with the remedy.
 pub fn warnings(result: &CalibrationResult) -> String {
-    if result.warnings.is_empty() {
+    warning_list(&result.warnings)
+}
+
+/// A list of warnings with their remedies; a sentence saying there are none when empty.
+pub fn warning_list(warnings: &[Warning]) -> String {
+    if warnings.is_empty() {
         return "<p class=\"ok\">No warnings: the calibration found nothing to warn about.</p>"
             .to_string();
     }
     let mut out = String::from("<ul class=\"warnings\">");
-    for w in &result.warnings {
+    for w in warnings {
         let _ = write!(
             out,
             "<li data-code=\"{}\"><strong>{}</strong> <span class=\"remedy\">What to do: {}</span></li>",
@@ -177,6 +182,17 @@ pub fn parameters(
     camera: Option<&Camera>,
     pixel_pitch_mm: Option<f64>,
 ) -> String {
+    parameter_table(&result.camera, &result.sigmas, camera, pixel_pitch_mm)
+}
+
+/// The parameters of one camera record with their sigmas (by parameter name; 0: held fixed),
+/// then its photogrammetric view; `camera` is the record rebuilt, `None` when it could not be.
+pub fn parameter_table(
+    record: &CameraRecord,
+    sigmas: &serde_json::Map<String, serde_json::Value>,
+    camera: Option<&Camera>,
+    pixel_pitch_mm: Option<f64>,
+) -> String {
     let names: Vec<String> = match camera {
         Some(c) => c
             .model
@@ -184,13 +200,13 @@ pub fn parameters(
             .iter()
             .map(|s| s.to_string())
             .collect(),
-        None => result.camera.parameters.keys().cloned().collect(),
+        None => record.parameters.keys().cloned().collect(),
     };
     let mut rows = Vec::new();
     let mut fixed = Vec::new();
     for name in &names {
-        let value = result.camera.parameters.get(name).map_or(f64::NAN, number);
-        let sigma = result.sigmas.get(name).map_or(f64::NAN, number);
+        let value = record.parameters.get(name).map_or(f64::NAN, number);
+        let sigma = sigmas.get(name).map_or(f64::NAN, number);
         let (v, s) = value_with_sigma(value, sigma);
         let (unit, meaning) = parameter_unit(name);
         let t = if sigma > 0.0 {
@@ -213,7 +229,7 @@ pub fn parameters(
         out.push_str(&absent(&format!(
             "The camera in the result file could not be rebuilt (model \"{}\"), so the \
              parameters are listed as stored and the camera-model plots are left out.",
-            result.camera.model
+            record.model
         )));
     }
     out.push_str(&table(
@@ -230,7 +246,7 @@ pub fn parameters(
     ));
     out.push_str("<p class=\"note\">Sigma: a posteriori standard deviation (scaled by sigma0); \"fixed\": held at its value. Pixel origin: centre of the top-left pixel, v down.</p>");
     if let Some(cam) = camera {
-        out.push_str(&photogrammetric_view(result, cam, pixel_pitch_mm));
+        out.push_str(&photogrammetric_view(sigmas, cam, pixel_pitch_mm));
     }
     out
 }
@@ -238,7 +254,7 @@ pub fn parameters(
 /// c, x0, y0 as photogrammetry states them: principal distance, and principal point relative
 /// to the image centre with y up; in mm when the pixel pitch is known.
 fn photogrammetric_view(
-    result: &CalibrationResult,
+    sigmas: &serde_json::Map<String, serde_json::Value>,
     camera: &Camera,
     pixel_pitch_mm: Option<f64>,
 ) -> String {
@@ -246,7 +262,7 @@ fn photogrammetric_view(
         return String::new();
     };
     let centre = camera.image_size.center();
-    let sigma_of = |name: &str| result.sigmas.get(name).map_or(f64::NAN, number);
+    let sigma_of = |name: &str| sigmas.get(name).map_or(f64::NAN, number);
     let focal_sigma = match camera.model {
         LensModel::PinholeSquare | LensModel::Brown { .. } => sigma_of("c"),
         _ => 0.5 * (sigma_of("fx") + sigma_of("fy")),

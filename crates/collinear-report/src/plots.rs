@@ -778,68 +778,116 @@ pub fn shorten(text: &str, max: usize) -> String {
     format!("{head}…")
 }
 
-/// Per-image RMS as horizontal bars.
-pub fn per_image_rms(result: &CalibrationResult) -> String {
-    if result.images.is_empty() {
-        return absent("Per-image RMS: the result has no images.");
-    }
-    let n = result.images.len();
-    let longest = result
-        .images
+/// One row of an RMS bar chart.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RmsBar {
+    /// Row label (an image name; escaped when drawn).
+    pub label: String,
+    /// RMS, pixels; `None` for an image left out of the adjustment.
+    pub rms_px: Option<f64>,
+    pub colour: &'static str,
+    /// Rows of one group (a frame of a rig) share a background band; groups alternate.
+    pub group: usize,
+    /// Outlined in red (an image far above the rest).
+    pub flagged: bool,
+}
+
+/// Horizontal RMS bars, one row per [`RmsBar`], with the overall RMS as a dashed line and an
+/// optional colour legend (label, colour) above the plot.
+pub fn rms_bars(bars: &[RmsBar], overall_px: f64, legend: &[(String, &str)]) -> Plot {
+    let n = bars.len();
+    let longest = bars
         .iter()
-        .map(|i| shorten(&i.name, 28).chars().count())
+        .map(|b| shorten(&b.label, 28).chars().count())
         .max()
         .unwrap_or(4);
     let margins = Margins {
         left: (longest as f64 * 6.6 + 12.0).clamp(60.0, 210.0),
-        top: 10.0,
+        top: if legend.is_empty() { 10.0 } else { 28.0 },
         ..Margins::default()
     };
-    let x_max = result
-        .images
+    let x_max = bars
         .iter()
-        .map(|i| i.rms_px)
-        .chain([result.rms_px])
+        .filter_map(|b| b.rms_px)
+        .chain([overall_px])
         .filter(|v| v.is_finite())
         .fold(0.0, f64::max)
         .max(1e-6)
         * 1.1;
     let height = margins.top + margins.bottom + 18.0 * n as f64;
     let mut plot = Plot::new(PLOT_WIDTH, height, margins, (0.0, x_max), (n as f64, 0.0));
-    for (k, image) in result.images.iter().enumerate() {
+    // One band under each run of rows of an odd group.
+    let mut start = 0;
+    for k in 1..=n {
+        if k == n || bars[k].group != bars[start].group {
+            if bars[start].group % 2 == 1 {
+                plot.rect(0.0, start as f64, x_max, k as f64, "#f0f0f0", "none");
+            }
+            start = k;
+        }
+    }
+    for (k, bar) in bars.iter().enumerate() {
         let y = k as f64;
-        let left_out = image.cam_from_world.is_none();
-        let colour = if image.rms_px > 2.0 * result.rms_px {
-            "#d55e00"
-        } else {
-            "#0072b2"
-        };
-        if !left_out && image.rms_px.is_finite() {
-            plot.rect(0.0, y + 0.15, image.rms_px, y + 0.85, colour, "none");
+        match bar.rms_px {
+            Some(rms) if rms.is_finite() => {
+                let stroke = if bar.flagged { "#d00" } else { "none" };
+                plot.rect(0.0, y + 0.15, rms, y + 0.85, bar.colour, stroke);
+            }
+            Some(_) => plot.text(0.0, y + 0.5, " n/a", 10.0, "start", "#555"),
+            None => plot.text(0.0, y + 0.5, " left out", 10.0, "start", "#555"),
         }
         let (_, sy) = plot.at(0.0, y + 0.5);
         plot.screen_text(
             margins.left - 6.0,
             sy + 4.0,
-            &shorten(&image.name, 28),
+            &shorten(&bar.label, 28),
             11.0,
             "end",
             "#000",
         );
-        if left_out {
-            plot.text(0.0, y + 0.5, " left out", 10.0, "start", "#555");
-        }
     }
-    if result.rms_px.is_finite() {
+    if overall_px.is_finite() {
         plot.line(
-            &[(result.rms_px, 0.0), (result.rms_px, n as f64)],
+            &[(overall_px, 0.0), (overall_px, n as f64)],
             "#000",
             1.0,
             true,
         );
     }
+    let mut lx = margins.left;
+    for (label, colour) in legend {
+        plot.raw(&format!(
+            "<rect x=\"{lx}\" y=\"8\" width=\"14\" height=\"10\" fill=\"{colour}\"/>"
+        ));
+        plot.screen_text(lx + 18.0, 17.0, &shorten(label, 20), 11.0, "start", "#000");
+        lx += 30.0 + 6.6 * shorten(label, 20).chars().count() as f64;
+    }
     // Image names label the rows, so the y axis has no ticks.
     plot.x_axis_only("RMS reprojection error (px)");
+    plot
+}
+
+/// Per-image RMS as horizontal bars.
+pub fn per_image_rms(result: &CalibrationResult) -> String {
+    if result.images.is_empty() {
+        return absent("Per-image RMS: the result has no images.");
+    }
+    let bars: Vec<RmsBar> = result
+        .images
+        .iter()
+        .map(|image| RmsBar {
+            label: image.name.clone(),
+            rms_px: image.cam_from_world.is_some().then_some(image.rms_px),
+            colour: if image.rms_px > 2.0 * result.rms_px {
+                "#d55e00"
+            } else {
+                "#0072b2"
+            },
+            group: 0,
+            flagged: false,
+        })
+        .collect();
+    let plot = rms_bars(&bars, result.rms_px, &[]);
     let caption = format!(
         "RMS reprojection error of each image (bars; orange: more than twice the overall \
          {} px, the dashed line). An image far above the others has a detection problem or \

@@ -9,7 +9,9 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use collinear_report::{write_report, ReportOptions, DEFAULT_OVERLAYS, PLOT_NAMES};
+use collinear_report::{
+    write_report, write_rig_report, ReportOptions, DEFAULT_OVERLAYS, PLOT_NAMES,
+};
 
 const CHROMIUM: &str = "/usr/bin/chromium";
 
@@ -110,6 +112,62 @@ fn the_report_renders_in_headless_chromium_without_script_errors() {
             "screenshot written to {shot}, the page to {}",
             html.display()
         );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The rig report of a three-camera rig: every plot counted, captioned and drawn by the page's
+/// own script, no script error. `COLLINEAR_RIG_SCREENSHOT=path.png` also writes a screenshot.
+#[test]
+fn the_rig_report_renders_in_headless_chromium_without_script_errors() {
+    if !Path::new(CHROMIUM).exists() {
+        println!("SKIPPED: {CHROMIUM} is absent (apt-get install chromium)");
+        return;
+    }
+    let rig = common::rig::rig(3, "x\"><img src=x onerror=boom()>");
+    let dir: PathBuf =
+        std::env::temp_dir().join(format!("collinear-rig-browser-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let page = dir.join("rig.html");
+    write_rig_report(&page, &rig, &ReportOptions::default()).unwrap();
+    let out = chromium(
+        &dir.join("profile-dump"),
+        &["--dump-dom".to_string()],
+        &page,
+    );
+    assert!(
+        out.status.success(),
+        "chromium failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let dom = String::from_utf8_lossy(&out.stdout);
+    // Top view and per-image RMS, and two distortion plots per camera.
+    let expected = (2 + 2 * rig.cameras.len()).to_string();
+    for attribute in ["data-plots", "data-captioned", "data-drawn"] {
+        assert_eq!(
+            body_attribute(&dom, attribute).as_deref(),
+            Some(expected.as_str()),
+            "{attribute}"
+        );
+    }
+    assert_eq!(
+        body_attribute(&dom, "data-errors").as_deref(),
+        Some(""),
+        "script errors"
+    );
+    if let Ok(shot) = std::env::var("COLLINEAR_RIG_SCREENSHOT") {
+        let out = chromium(
+            &dir.join("profile-shot"),
+            &[
+                format!("--screenshot={shot}"),
+                "--window-size=1200,9000".to_string(),
+                "--hide-scrollbars".to_string(),
+            ],
+            &page,
+        );
+        assert!(out.status.success() && Path::new(&shot).exists());
+        std::fs::copy(&page, Path::new(&shot).with_extension("html")).unwrap();
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -107,7 +107,7 @@ pub(crate) fn board_grid(geometry: &TargetGeometry) -> Result<(u32, u32, f64)> {
                 "simulating and rendering AprilGrids is not supported yet; use a chessboard or circle grid".into(),
             ))
         }
-        TargetGeometry::Field3d => {
+        TargetGeometry::Field3d | TargetGeometry::DotField { .. } => {
             return Err(SimError::InvalidSpec(
                 "a planar board is needed here, not a 3D field".into(),
             ))

@@ -7,6 +7,9 @@
 //! - [`render_board`]: 8-bit grey images of a planar target as a camera sees it (anti-aliased by
 //!   supersampling, optional blur and noise), for sub-pixel detection tests;
 //!   [`render_coded_board`] for ChArUco boards, given their markers' [`MarkerCodes`].
+//! - [`dot_field_target`] and [`render_dot_field`]: a stepped 3D dot field like paper 003's
+//!   (light dots on three height levels, square/triangle/cross markers) and its images, with
+//!   uneven light, blur, noise and artefacts, and the true pixel of every dot.
 //!
 //! Both simulators return a [`Simulation`]: the observations and target a user would have, and,
 //! separately, the truth. Noise is Gaussian on u and v; gross outliers are listed in the truth.
@@ -19,6 +22,7 @@
 )]
 
 mod board;
+mod dots;
 mod error;
 mod network;
 mod noise;
@@ -26,6 +30,10 @@ mod planar;
 mod render;
 
 pub use board::{board_target, BoardWarp};
+pub use dots::{
+    dot_field_target, render_dot_field, DotFieldImage, DotFieldRenderOptions, DotFieldSpec,
+    DotTruth,
+};
 pub use error::{Result, SimError};
 pub use network::{simulate_network, NetworkSpec};
 pub use noise::NoiseSpec;

@@ -82,6 +82,7 @@ impl NetworkSpec {
 pub fn simulate_network(spec: &NetworkSpec) -> Result<Simulation> {
     spec.validate()?;
     let mut rng = StdRng::seed_from_u64(spec.seed);
+    let mut gross_rng = StdRng::seed_from_u64(crate::noise::gross_error_seed(spec.seed));
     let true_points: Vec<TruePoint> = (0..spec.num_points)
         .map(|i| TruePoint {
             id: i as u32,
@@ -125,7 +126,10 @@ pub fn simulate_network(spec: &NetworkSpec) -> Result<Simulation> {
         }
         let name = format!("station_{station:03}");
         let mut points = project_points(&spec.camera, &cam_from_world, &true_points)?;
-        outliers.extend(spec.noise.corrupt(&name, &mut points, &mut rng));
+        outliers.extend(
+            spec.noise
+                .corrupt(&name, &mut points, &mut rng, &mut gross_rng),
+        );
         true_images.push(TrueImage {
             name: name.clone(),
             cam_from_world: PoseRecord::from(&cam_from_world),

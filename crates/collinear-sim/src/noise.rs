@@ -30,6 +30,11 @@ impl Default for NoiseSpec {
     }
 }
 
+/// Seed of the gross-error stream of a simulation with seed `seed` (see [`NoiseSpec::corrupt`]).
+pub(crate) fn gross_error_seed(seed: u64) -> u64 {
+    seed ^ 0x6f75_746c_6965_7273
+}
+
 impl NoiseSpec {
     pub(crate) fn validate(&self) -> Result<()> {
         let ok = self.sigma_px.is_finite()
@@ -49,12 +54,15 @@ impl NoiseSpec {
     }
 
     /// Adds noise (and gross errors) to the exact observations of one image, in place; returns
-    /// the gross errors made.
+    /// the gross errors made. The gross errors are drawn from their own stream, `gross_rng`, so
+    /// that a capture with outliers has the same poses and the same Gaussian noise as the clean
+    /// capture of the same seed: comparing the two then measures the outliers alone.
     pub(crate) fn corrupt(
         &self,
         image: &str,
         points: &mut [PointObservation],
         rng: &mut StdRng,
+        gross_rng: &mut StdRng,
     ) -> Vec<Outlier> {
         let mut outliers = Vec::new();
         // sigma_px was validated finite and >= 0, so Normal::new cannot fail; zero noise is skipped.
@@ -64,9 +72,9 @@ impl NoiseSpec {
                 p.u += n.sample(rng);
                 p.v += n.sample(rng);
             }
-            if self.outlier_fraction > 0.0 && rng.random::<f64>() < self.outlier_fraction {
-                let angle = rng.random::<f64>() * std::f64::consts::TAU;
-                let length = rng.random_range(self.outlier_min_px..=self.outlier_max_px);
+            if self.outlier_fraction > 0.0 && gross_rng.random::<f64>() < self.outlier_fraction {
+                let angle = gross_rng.random::<f64>() * std::f64::consts::TAU;
+                let length = gross_rng.random_range(self.outlier_min_px..=self.outlier_max_px);
                 p.u += length * angle.cos();
                 p.v += length * angle.sin();
                 outliers.push(Outlier {

@@ -87,6 +87,7 @@ pub fn simulate_planar(spec: &PlanarSpec) -> Result<Simulation> {
         .collect();
 
     let mut rng = StdRng::seed_from_u64(spec.seed);
+    let mut gross_rng = StdRng::seed_from_u64(crate::noise::gross_error_seed(spec.seed));
     let placer = Placer::new(spec, cols, rows, pitch)?;
     let mut images = Vec::with_capacity(spec.num_images);
     let mut true_images = Vec::with_capacity(spec.num_images);
@@ -95,7 +96,10 @@ pub fn simulate_planar(spec: &PlanarSpec) -> Result<Simulation> {
         let cam_from_board = placer.place(index, &true_points, &mut rng)?;
         let name = format!("img_{index:03}.png");
         let mut points = project_points(&spec.camera, &cam_from_board, &true_points)?;
-        outliers.extend(spec.noise.corrupt(&name, &mut points, &mut rng));
+        outliers.extend(
+            spec.noise
+                .corrupt(&name, &mut points, &mut rng, &mut gross_rng),
+        );
         true_images.push(TrueImage {
             name: name.clone(),
             cam_from_world: PoseRecord::from(&cam_from_board),

@@ -48,8 +48,8 @@ impl Default for RenderOptions {
 /// background.
 #[derive(Clone, Debug)]
 pub struct RayMap {
-    width: usize,
-    height: usize,
+    pub(crate) width: usize,
+    pub(crate) height: usize,
     rays: Vec<Vector3<f64>>,
 }
 
@@ -82,7 +82,7 @@ impl RayMap {
     }
 
     /// Interpolated ray at pixel position (u, v) (not normalised).
-    fn ray_at(&self, u: f64, v: f64) -> Vector3<f64> {
+    pub(crate) fn ray_at(&self, u: f64, v: f64) -> Vector3<f64> {
         if self.width < 2 || self.height < 2 {
             return self
                 .rays
@@ -166,8 +166,19 @@ pub fn render_coded_board(
         board_from_cam: cam_from_board.inverse(),
         options: *options,
     };
+    let grey = sample_grey(rays, options.supersample, &|ray| shader.shade(ray));
+    finish_image(grey, rays, options)
+}
+
+/// The mean of `supersample^2` samples of `shade` (grey level along a camera-frame ray) spread
+/// evenly over each pixel's square, row-major, on all cores. Shared by every renderer.
+pub(crate) fn sample_grey(
+    rays: &RayMap,
+    supersample: u32,
+    shade: &(dyn Fn(&Vector3<f64>) -> f64 + Sync),
+) -> Vec<f32> {
     let mut grey = vec![0.0f32; rays.width * rays.height];
-    let n = options.supersample as usize;
+    let n = supersample.max(1) as usize;
     let threads = std::thread::available_parallelism().map_or(1, |t| t.get());
     let rows_per_chunk = rays.height.div_ceil(threads).max(1);
     std::thread::scope(|scope| {
@@ -175,7 +186,6 @@ pub fn render_coded_board(
             .chunks_mut(rows_per_chunk * rays.width.max(1))
             .enumerate()
         {
-            let shader = &shader;
             scope.spawn(move || {
                 for (i, value) in chunk.iter_mut().enumerate() {
                     let v = (chunk_index * rows_per_chunk + i / rays.width) as f64;
@@ -185,7 +195,7 @@ pub fn render_coded_board(
                         for su in 0..n {
                             let du = (su as f64 + 0.5) / n as f64 - 0.5;
                             let dv = (sv as f64 + 0.5) / n as f64 - 0.5;
-                            sum += shader.shade(&rays.ray_at(u + du, v + dv));
+                            sum += shade(&rays.ray_at(u + du, v + dv));
                         }
                     }
                     *value = (sum / (n * n) as f64) as f32;
@@ -193,6 +203,15 @@ pub fn render_coded_board(
             });
         }
     });
+    grey
+}
+
+/// Blur, noise and 8-bit quantisation of sampled grey levels (row-major, the ray map's size).
+pub(crate) fn finish_image(
+    mut grey: Vec<f32>,
+    rays: &RayMap,
+    options: &RenderOptions,
+) -> Result<image::GrayImage> {
     if options.blur_sigma_px > 0.0 {
         gaussian_blur(&mut grey, rays.width, rays.height, options.blur_sigma_px);
     }
@@ -308,7 +327,9 @@ impl Shader {
                 marker,
                 ..
             } => self.charuco_is_dark(x, y, squares_x, squares_y, square, marker),
-            TargetGeometry::AprilGrid { .. } | TargetGeometry::Field3d => false,
+            TargetGeometry::AprilGrid { .. }
+            | TargetGeometry::Field3d
+            | TargetGeometry::DotField { .. } => false,
         }
     }
 }

@@ -1,10 +1,11 @@
-//! Fixtures shared by the calibration tests: the OpenCV5 camera they simulate and fresh noise
-//! on a simulation's exact observations.
+//! Fixtures shared by the calibration tests: the OpenCV5 camera they simulate, the standard
+//! simulated capture, and fresh noise on a simulation's exact observations.
 #![allow(dead_code)]
 
 use collinear_camera::{Camera, ImageSize, LensModel, OpenCvTerms};
 use collinear_io::ObservationSet;
-use collinear_sim::Simulation;
+use collinear_io::TargetGeometry;
+use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec, Simulation};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -41,4 +42,55 @@ pub fn with_noise(sim: &Simulation, sigma: f64, seed: u64) -> ObservationSet {
         }
     }
     obs
+}
+
+/// The standard capture of the calibration tests: `num_images` views of a 9 x 6 chessboard of
+/// 30 mm squares (flat), tilted by up to 45 degrees, rolled, spanning 50-80% of the horizontal
+/// field of view, with `noise_px` Gaussian noise and a fraction `outlier_fraction` of gross
+/// errors.
+pub fn capture_spec(
+    camera: Camera,
+    noise_px: f64,
+    outlier_fraction: f64,
+    num_images: usize,
+    seed: u64,
+) -> PlanarSpec {
+    PlanarSpec {
+        camera,
+        board: TargetGeometry::Chessboard {
+            cols: 9,
+            rows: 6,
+            square: 30.0,
+        },
+        units: "mm".into(),
+        warp: BoardWarp::default(),
+        num_images,
+        max_tilt_deg: 45.0,
+        rolls: true,
+        fill: (0.5, 0.8),
+        noise: NoiseSpec {
+            sigma_px: noise_px,
+            outlier_fraction,
+            ..NoiseSpec::default()
+        },
+        seed,
+    }
+}
+
+/// [`capture_spec`] simulated.
+pub fn simulate_capture(
+    camera: Camera,
+    noise_px: f64,
+    outlier_fraction: f64,
+    num_images: usize,
+    seed: u64,
+) -> Simulation {
+    simulate_planar(&capture_spec(
+        camera,
+        noise_px,
+        outlier_fraction,
+        num_images,
+        seed,
+    ))
+    .unwrap()
 }

@@ -84,3 +84,5 @@ pub fn full_result(sim: &Simulation) -> CalibrationResult {
     });
     result
 }
+
+pub mod rig;

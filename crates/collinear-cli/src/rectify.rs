@@ -1,0 +1,264 @@
+//! `collinear rectify RIG.json IMAGES... -o DIR`: rectified stereo pairs (Bouguet's
+//! rectification, the maps of OpenCV's stereoRectify + initUndistortRectifyMap), in which a
+//! scene point has the same row in both images (the same column for a vertical rig).
+//!
+//! Pairs: when every image name starts with one of the two cameras' names, images pair up by
+//! frame key as in `collinear calibrate --rig` (left01.jpg with right01.jpg); otherwise the
+//! first half of the list is the left camera's and the second half the right one's, in order.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use clap::Args;
+use collinear_io::{read_json, RigResult};
+
+use crate::rig::{camera_and_frame, relative_pose, rig_cameras, stereo_matrices};
+use crate::simulate::prepare_output;
+use crate::undistort::remap_file;
+
+#[derive(Args)]
+pub struct RectifyArgs {
+    /// The rig calibration (rig.json of `collinear calibrate --rig`).
+    rig: PathBuf,
+    /// The images: left01.jpg right01.jpg ... (paired by name), or all left images then all
+    /// right images in the same order. Each is written as DIR/<name>.png.
+    #[arg(required = true)]
+    images: Vec<PathBuf>,
+    /// Output folder (created if missing; its parent must exist).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// 0: the rectified images show only valid pixels; 1: they keep every source pixel (black
+    /// where there is none). As OpenCV's stereoRectify.
+    #[arg(long, default_value_t = 0.0)]
+    alpha: f64,
+    /// The two cameras of the pair, by name, left first [default: the rig's first two].
+    #[arg(long, value_name = "LEFT,RIGHT")]
+    cameras: Option<String>,
+}
+
+/// The (left, right) image pairs of `images` by the rule of the module header.
+fn pairs(images: &[PathBuf], names: [&str; 2]) -> anyhow::Result<Vec<(PathBuf, PathBuf)>> {
+    let owned = [names[0].to_string(), names[1].to_string()];
+    let file_name = |p: &PathBuf| {
+        p.file_name().map_or_else(
+            || p.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        )
+    };
+    let assigned: Vec<Option<(usize, String)>> = images
+        .iter()
+        .map(|p| camera_and_frame(&file_name(p), &owned))
+        .collect();
+    if assigned.iter().all(Option::is_none) {
+        if images.len() % 2 != 0 {
+            bail!(
+                "{} images do not split into left and right halves, and their names do not start with the camera names {} and {}; give LEFT... RIGHT... in the same order, or name them {}01.png, {}01.png, ...",
+                images.len(),
+                names[0],
+                names[1],
+                names[0],
+                names[1]
+            );
+        }
+        let half = images.len() / 2;
+        return Ok(images[..half]
+            .iter()
+            .cloned()
+            .zip(images[half..].iter().cloned())
+            .collect());
+    }
+    if let Some(unmatched) = images.iter().zip(&assigned).find(|(_, a)| a.is_none()) {
+        bail!(
+            "{} belongs to neither camera {} nor {} (its name starts with neither); rename it or leave it out",
+            unmatched.0.display(),
+            names[0],
+            names[1]
+        );
+    }
+    let mut by_frame: BTreeMap<String, [Option<PathBuf>; 2]> = BTreeMap::new();
+    for (path, (camera, key)) in images.iter().zip(assigned.into_iter().flatten()) {
+        let slot = &mut by_frame.entry(key.clone()).or_default()[camera];
+        if let Some(first) = slot {
+            bail!(
+                "{} and {} are both camera {} frame {key:?}; leave one out",
+                first.display(),
+                path.display(),
+                names[camera]
+            );
+        }
+        *slot = Some(path.clone());
+    }
+    by_frame
+        .into_iter()
+        .map(|(key, [left, right])| match (left, right) {
+            (Some(l), Some(r)) => Ok((l, r)),
+            (Some(p), None) | (None, Some(p)) => bail!(
+                "{} (frame {key:?}) has no partner image of the other camera; give both images of every frame",
+                p.display()
+            ),
+            (None, None) => bail!("frame {key:?} has no images"),
+        })
+        .collect()
+}
+
+pub fn run(args: &RectifyArgs) -> anyhow::Result<ExitCode> {
+    if !(0.0..=1.0).contains(&args.alpha) {
+        bail!(
+            "--alpha {} is outside 0..1 (0: only valid pixels, 1: all source pixels)",
+            args.alpha
+        );
+    }
+    let rig: RigResult = read_json(&args.rig)?;
+    if rig.cameras.len() < 2 {
+        bail!(
+            "{} has {} camera(s); rectification needs a stereo pair: calibrate two cameras with `collinear calibrate --rig left,right ...`",
+            args.rig.display(),
+            rig.cameras.len()
+        );
+    }
+    let (a, b) = match &args.cameras {
+        None => (0, 1),
+        Some(text) => {
+            let index = |name: &str| {
+                rig.cameras
+                    .iter()
+                    .position(|c| c.name == name.trim())
+                    .with_context(|| {
+                        format!(
+                            "--cameras: {} has no camera {name:?} (its cameras: {})",
+                            args.rig.display(),
+                            rig.cameras
+                                .iter()
+                                .map(|c| c.name.as_str())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        )
+                    })
+            };
+            match text.split_once(',') {
+                Some((l, r)) if l.trim() != r.trim() => (index(l)?, index(r)?),
+                _ => bail!("--cameras {text:?} is not two different names LEFT,RIGHT"),
+            }
+        }
+    };
+    let names = [rig.cameras[a].name.as_str(), rig.cameras[b].name.as_str()];
+    let pairs = pairs(&args.images, names)?;
+    let cameras = rig_cameras(&rig).with_context(|| args.rig.display().to_string())?;
+    let (left, right) = (&cameras[a], &cameras[b]);
+    let (_, rect) = stereo_matrices(left, right, &relative_pose(&rig, a, b), args.alpha)
+        .context("rectifying the pair")?;
+    let (left_map, right_map) = rect
+        .maps(left, right)
+        .context("computing the rectification maps")?;
+    let p = &rect.left_camera.params;
+    println!(
+        "rectified cameras {} | {} (pinhole, alpha {}): f {:.3}, left principal point ({:.3}, {:.3}), right ({:.3}, {:.3}), baseline {:.5} {}{}",
+        names[0],
+        names[1],
+        args.alpha,
+        p[0],
+        p[2],
+        p[3],
+        rect.right_camera.params[2],
+        rect.right_camera.params[3],
+        rect.right_rect_from_left_rect.translation.norm(),
+        rig.units,
+        if rect.vertical { " (vertical rig: columns align)" } else { "" }
+    );
+    let dir = prepare_output(&args.output)?;
+    let mut failed = 0;
+    for (l, r) in &pairs {
+        for (path, map, size) in [
+            (l, &left_map, left.image_size),
+            (r, &right_map, right.image_size),
+        ] {
+            match rectify_one(path, &dir, map, size) {
+                Ok(out) => println!("{} -> {}", path.display(), out.display()),
+                Err(e) => {
+                    failed += 1;
+                    eprintln!("{}: {e:#}", path.display());
+                }
+            }
+        }
+    }
+    if failed == 2 * pairs.len() {
+        bail!("none of the {failed} images could be rectified (see above)");
+    }
+    Ok(if failed > 0 {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+fn rectify_one(
+    path: &Path,
+    dir: &Path,
+    map: &collinear_rectify::UndistortMap,
+    size: collinear_camera::ImageSize,
+) -> anyhow::Result<PathBuf> {
+    let stem = path.file_stem().context("the path names no file")?;
+    let out = dir.join(format!("{}.png", stem.to_string_lossy()));
+    remap_file(path, &out, map, size, image::ImageFormat::Png)?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn paths(names: &[&str]) -> Vec<PathBuf> {
+        names.iter().map(PathBuf::from).collect()
+    }
+
+    #[test]
+    fn pairs_by_name_or_by_halves() {
+        let by_name = pairs(
+            &paths(&[
+                "a/right02.jpg",
+                "a/left01.jpg",
+                "a/left02.jpg",
+                "a/right01.jpg",
+            ]),
+            ["left", "right"],
+        )
+        .unwrap();
+        assert_eq!(
+            by_name,
+            vec![
+                (
+                    PathBuf::from("a/left01.jpg"),
+                    PathBuf::from("a/right01.jpg")
+                ),
+                (
+                    PathBuf::from("a/left02.jpg"),
+                    PathBuf::from("a/right02.jpg")
+                ),
+            ]
+        );
+        let halves = pairs(
+            &paths(&["l1.png", "l2.png", "r1.png", "r2.png"]),
+            ["left", "right"],
+        )
+        .unwrap();
+        assert_eq!(
+            halves[1],
+            (PathBuf::from("l2.png"), PathBuf::from("r2.png"))
+        );
+        for (bad, expected) in [
+            (&["l1.png", "l2.png", "r1.png"][..], "halves"),
+            (&["left01.png", "right01.png", "x.png"][..], "x.png"),
+            (
+                &["left01.png", "right01.png", "left02.png"][..],
+                "left02.png",
+            ),
+        ] {
+            let err = pairs(&paths(bad), ["left", "right"])
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(expected), "{bad:?}: {err}");
+        }
+    }
+}

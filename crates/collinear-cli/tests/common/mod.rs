@@ -1,0 +1,70 @@
+//! What every CLI test file needs: running the binary, its output, scratch folders and the
+//! shared data sets (each test skips cleanly when its data folder is absent).
+
+// Each test file uses its own subset of these.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// Runs the `collinear` binary built for these tests.
+pub fn collinear(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_collinear"))
+        .args(args)
+        .output()
+        .expect("the collinear binary runs")
+}
+
+pub fn stdout(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+pub fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// A path in the temporary folder, unique to this test process, that does not exist yet.
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("collinear-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// [`scratch`], created empty.
+pub fn scratch_dir(name: &str) -> PathBuf {
+    let dir = scratch(name);
+    std::fs::create_dir_all(&dir).expect("the temporary folder is writable");
+    dir
+}
+
+/// Names of the files in `dir`, sorted.
+pub fn files_in(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    names.sort();
+    names
+}
+
+/// A folder of ../shared/data, or None (with a note) when this machine lacks it.
+pub fn shared_data(relative: &str) -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data")
+        .join(relative);
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!("skipping: {} is absent", dir.display());
+        None
+    }
+}
+
+/// OpenCV's left/right chessboard sample (13 pairs, 9 x 6 inner corners).
+pub fn opencv_stereo() -> Option<PathBuf> {
+    shared_data("opencv_chessboard_stereo")
+}

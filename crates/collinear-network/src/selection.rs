@@ -1,0 +1,443 @@
+//! Lens-model selection for a network, and the image residuals of an adjusted network.
+//!
+//! Every candidate Brown model is adjusted with [`adjust_network`] and reported
+//! ([`NetworkTrial`]): sigma0, redundancy, BIC = m ln(r^T r / m) + n ln m (m normalised
+//! residuals, including the control priors, r^T r = sigma0^2 * redundancy, n = m - redundancy
+//! unknowns), t = value / sigma of each additional parameter (beyond c, x0, y0), and the largest
+//! |correlation| of the intrinsics. The rule is the one `collinear_calib::calibrate_psc`
+//! documents for planar targets, without its binned radial test: a candidate is *acceptable*
+//! when every group of its additional parameters is significant (max |t| > `t_critical` in the
+//! group; each K_i alone, P1 P2 one group, B1 B2 one group); among the acceptable candidates the
+//! smallest BIC wins; when none is acceptable, the smallest BIC overall, and the reason says so.
+
+use collinear_camera::{Camera, LensModel};
+use nalgebra::Vector2;
+
+use crate::error::{camera as camera_err, NetworkError, Result};
+use crate::network::{adjust_network, NetworkInput, NetworkOptions, NetworkResult};
+use crate::snooping::{NetworkRejection, SnoopingReport};
+
+/// One candidate model of [`select_network_model`].
+#[derive(Clone, Debug)]
+pub struct NetworkTrial {
+    pub model: LensModel,
+    pub num_intrinsics: usize,
+    /// `None` when the adjustment failed (`note` says why).
+    pub sigma0: Option<f64>,
+    pub redundancy: usize,
+    /// Smaller is better (see the module documentation).
+    pub bic: f64,
+    /// (name, value / sigma) of every additional parameter, model order.
+    pub t_values: Vec<(String, f64)>,
+    /// Every group of additional parameters is significant.
+    pub terms_significant: bool,
+    /// Largest |correlation| between two intrinsics: (name, name, rho).
+    pub max_correlation: Option<(String, String, f64)>,
+    pub note: String,
+}
+
+/// The result of [`select_network_model`]: every trial, the chosen one and its adjustment.
+#[derive(Clone, Debug)]
+pub struct NetworkSelection {
+    pub trials: Vec<NetworkTrial>,
+    /// Index of the chosen trial.
+    pub chosen: usize,
+    /// Why it was chosen, in words.
+    pub reason: String,
+    /// The adjustment with the chosen model.
+    pub result: NetworkResult,
+}
+
+/// (group, max |t|) of the additional parameters: K_i singly, P1 P2 and B1 B2 as groups.
+fn term_groups(t_values: &[(String, f64)]) -> Vec<(String, f64)> {
+    let mut groups: Vec<(String, f64)> = Vec::new();
+    for (name, t) in t_values {
+        let group = match name.as_str() {
+            "P1" | "P2" => "P1,P2".to_string(),
+            "B1" | "B2" => "B1,B2".to_string(),
+            n => n.to_string(),
+        };
+        match groups.iter_mut().find(|(g, _)| *g == group) {
+            Some(entry) => entry.1 = entry.1.max(t.abs()),
+            None => groups.push((group, t.abs())),
+        }
+    }
+    groups
+}
+
+fn trial_of(model: LensModel, result: &NetworkResult, t_critical: f64) -> NetworkTrial {
+    let names = model.param_names();
+    let summary = &result.summary;
+    let m = summary.num_residuals as f64;
+    let rss = result.sigma0 * result.sigma0 * result.redundancy as f64;
+    let n = m - result.redundancy as f64;
+    let t_values: Vec<(String, f64)> = model
+        .distortion_indices()
+        .iter()
+        .map(|&i| {
+            let t = result.camera.params[i] / result.intrinsics_sigma[i];
+            (names[i].to_string(), if t.is_finite() { t } else { 0.0 })
+        })
+        .collect();
+    let groups = term_groups(&t_values);
+    let weak: Vec<String> = groups
+        .iter()
+        .filter(|(_, t)| *t <= t_critical)
+        .map(|(g, t)| format!("{g} insignificant (max |t| = {t:.1})"))
+        .collect();
+    let max_correlation = result.intrinsics_covariance.as_ref().and_then(|c| {
+        let mut best: Option<(usize, usize, f64)> = None;
+        for a in 0..names.len() {
+            for b in a + 1..names.len() {
+                let rho = c[(a, b)] / (c[(a, a)] * c[(b, b)]).sqrt();
+                if rho.is_finite() && best.is_none_or(|(_, _, r)| rho.abs() > r.abs()) {
+                    best = Some((a, b, rho));
+                }
+            }
+        }
+        best.map(|(a, b, r)| (names[a].to_string(), names[b].to_string(), r))
+    });
+    let note = if weak.is_empty() {
+        let min_t = groups.iter().map(|(_, t)| *t).fold(f64::INFINITY, f64::min);
+        if min_t.is_finite() {
+            format!("all term groups significant (min max|t| = {min_t:.1})")
+        } else {
+            "no additional parameters".into()
+        }
+    } else {
+        weak.join("; ")
+    };
+    NetworkTrial {
+        model,
+        num_intrinsics: names.len(),
+        sigma0: Some(result.sigma0),
+        redundancy: result.redundancy,
+        bic: if rss > 0.0 && m > 0.0 {
+            m * (rss / m).ln() + n * m.ln()
+        } else {
+            f64::INFINITY
+        },
+        t_values,
+        terms_significant: weak.is_empty(),
+        max_correlation,
+        note,
+    }
+}
+
+/// Adjusts the network with every model of `candidates` (Brown models; `options.model` is
+/// replaced by each in turn, `options.fixed_parameters` applies to the candidates that have
+/// them, an `options.initial_camera` is carried into each candidate's model by parameter
+/// name) and picks one by the rule of the module documentation.
+///
+/// With `options.snooping` the data are snooped once, before the trials, with the candidate
+/// with the most parameters (as `collinear_calib::calibrate_psc` cleans with its largest
+/// model), and every candidate is then adjusted without snooping on the cleaned observations;
+/// the chosen result carries that cleaning's `rejected` list and `snooping` report, and its
+/// warnings.
+///
+/// Errors: no candidates, `t_critical` not positive, snooping failing with every candidate,
+/// or every candidate failing (the error of the first is returned, since the input, not the
+/// model, is then at fault).
+pub fn select_network_model(
+    input: &NetworkInput,
+    options: &NetworkOptions,
+    candidates: &[LensModel],
+    t_critical: f64,
+) -> Result<NetworkSelection> {
+    if candidates.is_empty() {
+        return Err(NetworkError::InvalidInput(
+            "no candidate lens models to choose from".into(),
+        ));
+    }
+    if !(t_critical.is_finite() && t_critical > 0.0) {
+        return Err(NetworkError::InvalidInput(format!(
+            "t_critical = {t_critical} must be finite and > 0"
+        )));
+    }
+    // Snooping once, with the largest candidate (a too small model leaves systematic
+    // residuals that the tests would take for gross errors), then every candidate on the
+    // cleaned observations without it, so that all are compared on the same data.
+    let cleaning = if options.snooping {
+        Some(clean(input, options, candidates)?)
+    } else {
+        None
+    };
+    let cleaned_input = cleaning
+        .as_ref()
+        .map(|c| without(input, &c.rejected, c.snooping.as_ref()));
+    let trial_input = cleaned_input.as_ref().unwrap_or(input);
+    let mut trials = Vec::new();
+    let mut results: Vec<Option<NetworkResult>> = Vec::new();
+    let mut first_error = None;
+    for &model in candidates {
+        let names = model.param_names();
+        let candidate_options = candidate_options(options, model)?;
+        // The cleaning candidate's snooped adjustment ends in least squares on the cleaned
+        // observations: it is this trial already. Re-adjusting it would also have to start
+        // again from the control, which can fail when snooping dropped a control point (the
+        // prague2016 fixed control with the camera held).
+        let reused = cleaning.as_ref().filter(|c| c.model == model).map(|c| {
+            let mut r = c.result.clone();
+            r.warnings.retain(|w| !w.contains("data snooping"));
+            r
+        });
+        match reused.map_or_else(|| adjust_network(trial_input, &candidate_options), Ok) {
+            Ok(result) => {
+                trials.push(trial_of(model, &result, t_critical));
+                results.push(Some(result));
+            }
+            Err(e) => {
+                trials.push(NetworkTrial {
+                    model,
+                    num_intrinsics: names.len(),
+                    sigma0: None,
+                    redundancy: 0,
+                    bic: f64::INFINITY,
+                    t_values: Vec::new(),
+                    terms_significant: false,
+                    max_correlation: None,
+                    note: format!("adjustment failed: {e}"),
+                });
+                results.push(None);
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    let best = |acceptable_only: bool| {
+        trials
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.sigma0.is_some() && (!acceptable_only || t.terms_significant))
+            .min_by(|a, b| a.1.bic.total_cmp(&b.1.bic))
+            .map(|(i, _)| i)
+    };
+    let (chosen, reason) = match (best(true), best(false)) {
+        (Some(i), _) => (
+            i,
+            format!(
+                "{}: the smallest BIC ({:.1}) among the candidates whose additional terms are all significant",
+                trials[i].model.name(),
+                trials[i].bic
+            ),
+        ),
+        (None, Some(i)) => (
+            i,
+            format!(
+                "{}: the smallest BIC ({:.1}); no candidate has all its terms significant, so the network may not determine the distortion well (add convergent and rolled images)",
+                trials[i].model.name(),
+                trials[i].bic
+            ),
+        ),
+        (None, None) => {
+            return Err(first_error.unwrap_or_else(|| {
+                NetworkError::InvalidInput("every candidate model failed".into())
+            }))
+        }
+    };
+    let mut result = results[chosen].take().ok_or_else(|| {
+        NetworkError::InvalidInput("the chosen candidate has no adjustment".into())
+    })?;
+    if let Some(c) = cleaning {
+        result.rejected = c.rejected;
+        result.snooping = c.snooping;
+        let mut warnings = c.warnings;
+        warnings.append(&mut result.warnings);
+        result.warnings = warnings;
+    }
+    Ok(NetworkSelection {
+        trials,
+        chosen,
+        reason,
+        result,
+    })
+}
+
+/// `options` for the candidate `model` (see [`select_network_model`]), snooping off.
+fn candidate_options(options: &NetworkOptions, model: LensModel) -> Result<NetworkOptions> {
+    let names = model.param_names();
+    let initial_camera = match &options.initial_camera {
+        Some(c) => Some(carried_over(c, model)?),
+        None => None,
+    };
+    Ok(NetworkOptions {
+        model,
+        initial_camera,
+        fixed_parameters: options
+            .fixed_parameters
+            .iter()
+            .filter(|n| names.contains(&n.as_str()))
+            .cloned()
+            .collect(),
+        snooping: false,
+        ..options.clone()
+    })
+}
+
+/// The snooping of [`select_network_model`]: its rejections, report and warnings.
+struct Cleaning {
+    /// The candidate that cleaned, and its snooped adjustment.
+    model: LensModel,
+    result: NetworkResult,
+    rejected: Vec<NetworkRejection>,
+    snooping: Option<SnoopingReport>,
+    warnings: Vec<String>,
+}
+
+/// Snooping with the candidate with the most parameters (the next largest when its
+/// adjustment fails; the first error when every one fails).
+fn clean(
+    input: &NetworkInput,
+    options: &NetworkOptions,
+    candidates: &[LensModel],
+) -> Result<Cleaning> {
+    let mut order: Vec<LensModel> = candidates.to_vec();
+    // Stable: among equally large candidates the first listed cleans.
+    order.sort_by_key(|m| std::cmp::Reverse(m.num_params()));
+    let mut first_error = None;
+    for model in order {
+        let cleaning_options = NetworkOptions {
+            snooping: true,
+            ..candidate_options(options, model)?
+        };
+        match adjust_network(input, &cleaning_options) {
+            Ok(r) => {
+                let warnings = r
+                    .warnings
+                    .iter()
+                    .filter(|w| w.contains("data snooping"))
+                    .map(|w| format!("{w} (snooping with {})", model.name()))
+                    .collect();
+                return Ok(Cleaning {
+                    model,
+                    rejected: r.rejected.clone(),
+                    snooping: r.snooping.clone(),
+                    warnings,
+                    result: r,
+                });
+            }
+            Err(e) => {
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    Err(first_error
+        .unwrap_or_else(|| NetworkError::InvalidInput("no candidate lens models".into())))
+}
+
+/// `camera` as a camera of `model`, parameters carried over by name (c, cx, cy, K1.., P1, P2,
+/// B1, B2 mean the same in every Brown model), those `camera` lacks zero.
+fn carried_over(camera: &Camera, model: LensModel) -> Result<Camera> {
+    let from = camera.model.param_names();
+    let params = model
+        .param_names()
+        .iter()
+        .map(|name| {
+            from.iter()
+                .position(|n| n == name)
+                .map_or(0.0, |i| camera.params[i])
+        })
+        .collect();
+    Camera::new(model, params, camera.image_size).map_err(camera_err("start camera"))
+}
+
+/// One image observation of an adjusted network and its residual.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NetworkResidual {
+    pub id: u32,
+    /// Measured pixel, origin at the centre of the top-left pixel.
+    pub observed_px: Vector2<f64>,
+    /// Observed - projected, pixels.
+    pub residual_px: Vector2<f64>,
+}
+
+/// `input` without the `rejected` observations and those of the points snooping dropped.
+fn without(
+    input: &NetworkInput,
+    rejected: &[NetworkRejection],
+    snooping: Option<&SnoopingReport>,
+) -> NetworkInput {
+    let dropped: &[u32] = snooping.map_or(&[], |s| s.dropped_points.as_slice());
+    let mut out = input.clone();
+    for (i, image) in out.observations.images.iter_mut().enumerate() {
+        // Ids are unique per image, so (image, id) names exactly one observation.
+        image.points.retain(|p| {
+            !dropped.contains(&p.id) && !rejected.iter().any(|r| r.image_index == i && r.id == p.id)
+        });
+    }
+    out
+}
+
+impl NetworkResult {
+    /// `input` (the input of this adjustment) without the observations data snooping
+    /// removed: the rejected ones and those of the points it left out
+    /// ([`SnoopingReport::dropped_points`]). Adjusting it with snooping off repeats the final
+    /// least-squares adjustment; it is also the input for [`crate::correction_bundle`] with
+    /// this result as the start.
+    pub fn cleaned_input(&self, input: &NetworkInput) -> NetworkInput {
+        without(input, &self.rejected, self.snooping.as_ref())
+    }
+
+    /// Residuals of every observation of `input` that the adjustment used (its image oriented,
+    /// its point adjusted, not rejected by snooping), per adjusted image in
+    /// [`NetworkResult::images`] order.
+    pub fn image_residuals(&self, input: &NetworkInput) -> Vec<Vec<NetworkResidual>> {
+        self.images
+            .iter()
+            .map(|(name, cam_from_world)| {
+                let Some(image) = input.observations.images.iter().find(|i| &i.name == name) else {
+                    return Vec::new();
+                };
+                image
+                    .points
+                    .iter()
+                    .filter(|p| {
+                        !self
+                            .rejected
+                            .iter()
+                            .any(|r| &r.image == name && r.id == p.id)
+                    })
+                    .filter_map(|p| {
+                        let point = self.points.iter().find(|a| a.id == p.id)?;
+                        let projected = self
+                            .camera
+                            .project(&cam_from_world.apply(&point.xyz))
+                            .ok()?;
+                        let observed_px = Vector2::new(p.u, p.v);
+                        Some(NetworkResidual {
+                            id: p.id,
+                            observed_px,
+                            residual_px: observed_px - projected,
+                        })
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn term_groups_pair_decentering_and_affinity() {
+        let t = [
+            ("K1".to_string(), -40.0),
+            ("K2".to_string(), 2.0),
+            ("P1".to_string(), 1.0),
+            ("P2".to_string(), -5.0),
+            ("B1".to_string(), 0.5),
+            ("B2".to_string(), 0.2),
+        ];
+        let g = term_groups(&t);
+        assert_eq!(
+            g,
+            vec![
+                ("K1".to_string(), 40.0),
+                ("K2".to_string(), 2.0),
+                ("P1,P2".to_string(), 5.0),
+                ("B1,B2".to_string(), 0.5)
+            ]
+        );
+    }
+}

@@ -1,0 +1,115 @@
+//! Model selection for a simulated network with known truth, and the residuals of the result.
+
+use collinear_camera::{Camera, ImageSize, LensModel};
+use collinear_network::{select_network_model, NetworkInput, NetworkOptions};
+use collinear_sim::{simulate_network, NetworkSpec, NoiseSpec};
+
+/// A network whose images reach the sensor's corners (radius up to ~0.9 of the half
+/// diagonal), so K2 and the decentering of the true brown-k2-p camera are determinable.
+fn input(camera: Camera) -> NetworkInput {
+    let sim = simulate_network(&NetworkSpec {
+        camera,
+        units: "mm".into(),
+        num_points: 120,
+        extent: [3000.0, 2000.0],
+        relief: 500.0,
+        num_stations: 12,
+        distance: 2200.0,
+        elevation_deg: 45.0,
+        rolls: true,
+        num_control: 8,
+        num_check: 8,
+        survey_sigma: 0.5,
+        free_approx_sigma: 50.0,
+        noise: NoiseSpec {
+            sigma_px: 0.3,
+            ..NoiseSpec::default()
+        },
+        seed: 3,
+    })
+    .unwrap();
+    NetworkInput {
+        observations: sim.observations,
+        target: sim.target,
+        default_sigma_px: 0.3,
+    }
+}
+
+/// The true model is brown-k2-p: brown-k1 leaves a radial error (much larger BIC), brown-k3
+/// and brown-k3-p add an insignificant K3 (true value 0), so the rule picks brown-k2-p. The
+/// chosen adjustment's image residuals have the rms that sigma0 implies: sum |v|^2 =
+/// sigma0^2 * sigma^2 * redundancy (up to the control priors' small share), to 5%.
+#[test]
+fn the_true_model_is_chosen_and_residuals_match_sigma0() {
+    let truth = Camera::new(
+        LensModel::from_name("brown-k2-p").unwrap(),
+        vec![768.0, 646.0, 475.0, -0.18, 0.05, 3e-4, -4e-4],
+        ImageSize {
+            width: 1280,
+            height: 960,
+        },
+    )
+    .unwrap();
+    let input = input(truth);
+    let candidates: Vec<LensModel> = ["brown-k1", "brown-k2-p", "brown-k3", "brown-k3-p"]
+        .iter()
+        .map(|n| LensModel::from_name(n).unwrap())
+        .collect();
+    let selection =
+        select_network_model(&input, &NetworkOptions::default(), &candidates, 3.0).unwrap();
+    let names: Vec<String> = selection.trials.iter().map(|t| t.model.name()).collect();
+    assert_eq!(
+        selection.trials[selection.chosen].model.name(),
+        "brown-k2-p",
+        "{:?}",
+        selection
+            .trials
+            .iter()
+            .map(|t| (t.model.name(), t.bic, t.terms_significant, t.note.clone()))
+            .collect::<Vec<_>>()
+    );
+    assert_eq!(names, ["brown-k1", "brown-k2-p", "brown-k3", "brown-k3-p"]);
+    assert!(selection.trials[0].bic > selection.trials[1].bic + 100.0);
+    assert!(!selection.trials[2].terms_significant);
+    assert!(selection.reason.contains("brown-k2-p"));
+
+    let r = &selection.result;
+    let residuals = r.image_residuals(&input);
+    let count: usize = residuals.iter().map(Vec::len).sum();
+    assert_eq!(count, r.num_image_points);
+    let sum_sq: f64 = residuals
+        .iter()
+        .flatten()
+        .map(|p| p.residual_px.norm_squared())
+        .sum();
+    let expected = r.sigma0 * r.sigma0 * 0.09 * r.redundancy as f64;
+    assert!(
+        (sum_sq / expected - 1.0).abs() < 0.05,
+        "sum of squares {sum_sq} vs {expected}"
+    );
+}
+
+#[test]
+fn bad_selection_options_are_errors() {
+    let truth = Camera::new(
+        LensModel::from_name("brown-k1").unwrap(),
+        vec![768.0, 646.0, 475.0, -0.1],
+        ImageSize {
+            width: 1280,
+            height: 960,
+        },
+    )
+    .unwrap();
+    let input = input(truth);
+    let options = NetworkOptions::default();
+    let err = select_network_model(&input, &options, &[], 3.0).unwrap_err();
+    assert!(err.to_string().contains("no candidate"), "{err}");
+    let k1 = [LensModel::from_name("brown-k1").unwrap()];
+    let err = select_network_model(&input, &options, &k1, 0.0).unwrap_err();
+    assert!(err.to_string().contains("t_critical"), "{err}");
+    // A candidate that is not Brown fails; with no other candidate its error is returned.
+    let err = select_network_model(&input, &options, &[LensModel::PinholeSquare], 3.0)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("not a Brown model"), "{err}");
+}
