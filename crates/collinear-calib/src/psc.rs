@@ -92,8 +92,14 @@
 //! with probability 0.001). It is one test of one 2-parameter group, like a term group of
 //! stage 3, but a joint one (two sags of one bent sheet), and it is made with the cleaning
 //! model because that model contains every candidate, so no missing lens term is taken for a
-//! bow. When T exceeds the quantile, the Tukey iterations are repeated from that fit with the
-//! warp estimated, before snooping: a sag puts systematic residuals of 1-2 px at the board
+//! bow. A significant warp is kept only when it also matters and is reproducible: its RMS
+//! displacement of the observations (at the fitted camera and poses) is at least the noise
+//! (the robust stage's sigma0), and the warps of the two alternating halves of the images agree
+//! (their difference's chi-square(2) statistic below its 99% quantile). On OpenCV's real 9 x 6
+//! sample the sag is significant (T ~ 170) but moves the corners by 0.5-0.8 sigma, and
+//! estimating it made the halves' calibrations disagree 1.5-3x more: a deformation below the
+//! noise trades with the distortion terms. When the warp is kept, the Tukey iterations are
+//! repeated from that fit with the warp estimated, before snooping: a sag puts systematic residuals of 1-2 px at the board
 //! centre of near views, which snooping with a flat board rejects as gross errors. Snooping,
 //! every model trial (so BIC's n counts the warp) and the result then estimate it
 //! ([`Calibration::board_warp`], [`PscCalibration::board_warp_test`], and a sentence of the

@@ -191,3 +191,81 @@ fn a_flat_board_keeps_no_warp_and_the_result_is_unchanged() {
     eprintln!("sum of T over {num_seeds} flat captures: {sum:.1} (chi-square({dof}) 99.9% interval {low:.1}..{high:.1})");
     assert!(sum > low && sum < high, "{sum} not in {low}..{high}");
 }
+
+/// OpenCV's real left sample (13 views of a 9 x 6 board, square 1.0): the sag test is
+/// significant (the printed board is bent by a few thousandths of a square), but the sag moves
+/// the corners by less than their noise, so psc does not estimate it and the result is the
+/// flat-board result. Estimating it made the two halves of these images disagree 1.5x more
+/// (0.153 -> 0.234 px; 0.384 -> 1.151 px on the right set). Skipped without the shared data.
+#[test]
+fn a_real_board_bent_below_the_noise_is_not_estimated() {
+    let dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/opencv_chessboard_stereo");
+    if !dir.is_dir() {
+        eprintln!("skipped: {} not found", dir.display());
+        return;
+    }
+    let geometry = collinear_io::TargetGeometry::Chessboard {
+        cols: 9,
+        rows: 6,
+        square: 1.0,
+    };
+    let target = collinear_sim::board_target(&geometry, "squares").unwrap();
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("left") && n.ends_with(".jpg"))
+        .collect();
+    names.sort();
+    let mut observations = collinear_io::ObservationSet {
+        cameras: vec![collinear_io::CameraInfo {
+            name: "left".into(),
+            image_size: collinear_camera::ImageSize {
+                width: 640,
+                height: 480,
+            },
+        }],
+        images: Vec::new(),
+    };
+    for name in &names {
+        let image = collinear_detect::load_gray(dir.join(name)).unwrap();
+        let corners = collinear_detect::detect_chessboard(
+            &image,
+            9,
+            6,
+            &collinear_detect::ChessboardOptions::default(),
+        )
+        .unwrap()
+        .expect("OpenCV's sample boards are all found")
+        .corners;
+        observations
+            .images
+            .push(collinear_detect::image_observations(
+                name, 0, &corners, None,
+            ));
+    }
+    let psc = calibrate_psc(&observations, &target, &PscOptions::default()).unwrap();
+    let test = psc.board_warp_test.as_ref().expect("the warp was tested");
+    assert!(test.test_value > test.critical_value, "{test:?}");
+    assert!(test.below_noise() && !test.kept, "{test:?}");
+    assert!(
+        test.effect_sigmas < 1.0 && test.effect_sigmas > 0.2,
+        "{}",
+        test.effect_sigmas
+    );
+    assert!(psc.calibration.board_warp.is_none());
+    let flat = calibrate_psc(
+        &observations,
+        &target,
+        &PscOptions {
+            board_warp: false,
+            ..PscOptions::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        psc.calibration.camera.params,
+        flat.calibration.camera.params
+    );
+}
