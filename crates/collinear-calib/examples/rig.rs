@@ -31,11 +31,14 @@ fn flag_value<'a>(args: &'a [String], name: &str) -> Option<&'a str> {
 /// The last run of ASCII digits in a name, as a frame number.
 fn frame_of(name: &str) -> Option<usize> {
     let stem = Path::new(name).file_stem()?.to_str()?;
+    // Byte positions of ASCII digits are character boundaries, whatever else the name holds.
     let end = stem.rfind(|c: char| c.is_ascii_digit())? + 1;
-    let start = stem[..end]
-        .rfind(|c: char| !c.is_ascii_digit())
-        .map_or(0, |i| i + 1);
-    stem[start..end].parse().ok()
+    let digits = stem.as_bytes()[..end]
+        .iter()
+        .rev()
+        .take_while(|b| b.is_ascii_digit())
+        .count();
+    stem[end - digits..end].parse().ok()
 }
 
 fn run(args: &[String]) -> Result<serde_json::Value, Box<dyn std::error::Error>> {

@@ -158,6 +158,13 @@ fn difference_core(
         }
     }
     let pixels = compared;
+    if skip_invalid && 2 * pixels.len() < cols * rows {
+        return Err(CalibError::InvalidInput(format!(
+            "only {} of the {} grid pixels can be mapped by both cameras",
+            pixels.len(),
+            cols * rows
+        )));
+    }
     let rms_px =
         (differences_px.iter().map(|d| d * d).sum::<f64>() / differences_px.len() as f64).sqrt();
     let max_px = differences_px.iter().copied().fold(0.0, f64::max);

@@ -79,7 +79,8 @@ pub struct RigOptions {
     /// [`PscOptions::sigma_px`] of the per-camera psc runs.
     pub sigma_px: Option<f64>,
     /// The per-camera psc settings (candidates, robust stage, snooping level); its `sigma_px`
-    /// is replaced by [`RigOptions::sigma_px`].
+    /// is replaced by [`RigOptions::sigma_px`], and its board warp and target estimation are
+    /// off (the joint adjustment keeps the target as given).
     pub psc: PscOptions,
     /// The joint adjustment's solver settings.
     pub lm: LmOptions,
@@ -559,8 +560,12 @@ fn calibrate_single(
     };
     let (camera, subset_poses, rejected, model_choice) = match start {
         RigCameraStart::Psc => {
+            // The joint adjustment uses the target as given (flat, nominal points), so each
+            // camera's model is chosen on that same target: no warp, no estimated points.
             let psc_options = PscOptions {
                 sigma_px: options.sigma_px,
+                board_warp: false,
+                estimate_target: false,
                 ..options.psc.clone()
             };
             let psc = calibrate_psc(&subset, target, &psc_options).map_err(context)?;

@@ -196,6 +196,12 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
             (args.pixel_pitch_mm.is_some(), "--pixel-pitch-mm"),
             (args.hold_camera, "--hold-camera"),
             (args.no_snooping, "--no-snooping"),
+            (args.no_board_warp, "--no-board-warp"),
+            (
+                args.uncertainty_distance.is_some(),
+                "--uncertainty-distance",
+            ),
+            (args.no_cross_validation, "--no-cross-validation"),
         ] {
             if given {
                 bail!("{flag} is not available with --rig");

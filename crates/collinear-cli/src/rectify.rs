@@ -145,6 +145,7 @@ pub fn run(args: &RectifyArgs) -> anyhow::Result<ExitCode> {
     };
     let names = [rig.cameras[a].name.as_str(), rig.cameras[b].name.as_str()];
     let pairs = pairs(&args.images, names)?;
+    check_distinct_outputs(&pairs)?;
     let cameras = rig_cameras(&rig).with_context(|| args.rig.display().to_string())?;
     let (left, right) = (&cameras[a], &cameras[b]);
     let (_, rect) = stereo_matrices(left, right, &relative_pose(&rig, a, b), args.alpha)
@@ -193,6 +194,26 @@ pub fn run(args: &RectifyArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
+/// Every rectified image is written as `DIR/<stem>.png`: two inputs with one stem (cam0/001.png
+/// and cam1/001.png) would overwrite each other, so they are refused before anything is written.
+fn check_distinct_outputs(pairs: &[(PathBuf, PathBuf)]) -> anyhow::Result<()> {
+    let mut seen: std::collections::HashMap<String, &PathBuf> = std::collections::HashMap::new();
+    for path in pairs.iter().flat_map(|(l, r)| [l, r]) {
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if let Some(first) = seen.insert(stem.clone(), path) {
+            bail!(
+                "{} and {} would both be written as {stem}.png; rename one of them (or put the camera name at the start of each file name)",
+                first.display(),
+                path.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 fn rectify_one(
     path: &Path,
     dir: &Path,
@@ -211,6 +232,18 @@ mod tests {
 
     fn paths(names: &[&str]) -> Vec<PathBuf> {
         names.iter().map(PathBuf::from).collect()
+    }
+
+    #[test]
+    fn inputs_with_one_stem_are_refused() {
+        let same = vec![(PathBuf::from("cam0/001.png"), PathBuf::from("cam1/001.png"))];
+        let e = check_distinct_outputs(&same).unwrap_err().to_string();
+        assert!(
+            e.contains("cam0/001.png") && e.contains("cam1/001.png"),
+            "{e}"
+        );
+        let distinct = vec![(PathBuf::from("left01.png"), PathBuf::from("right01.png"))];
+        assert!(check_distinct_outputs(&distinct).is_ok());
     }
 
     #[test]

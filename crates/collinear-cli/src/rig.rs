@@ -668,39 +668,51 @@ fn rig_outputs(result: &RigResult) -> anyhow::Result<Outputs> {
             ),
         ));
     }
-    let transforms: Vec<[f64; 16]> = (1..exported.len())
-        .map(|n| {
-            let t = relative_pose(result, n - 1, n);
-            let r = row_major(&t.rotation);
-            [
-                r[0],
-                r[1],
-                r[2],
-                t.translation.x,
-                r[3],
-                r[4],
-                r[5],
-                t.translation.y,
-                r[6],
-                r[7],
-                r[8],
-                t.translation.z,
-                0.0,
-                0.0,
-                0.0,
-                1.0,
-            ]
-        })
-        .collect();
-    match kalibr_rig_camchain(&exported, &transforms) {
-        Ok(text) => outputs.files.push(OutputFile {
-            name: "camchain.yaml",
-            bytes: text.into_bytes(),
-        }),
-        Err(e @ ExportError::NotRepresentable { .. }) => {
-            outputs.skipped.push(("camchain.yaml", e.to_string()))
+    // Kalibr's T_cn_cnm1 is in metres; the rig's translations are in the target's units.
+    match metres_per_unit(&result.units) {
+        None => outputs.skipped.push((
+            "camchain.yaml",
+            format!(
+                "Kalibr's transforms are in metres and the target's unit \"{}\" is not mm, cm or m",
+                result.units
+            ),
+        )),
+        Some(scale) => {
+            let transforms: Vec<[f64; 16]> = (1..exported.len())
+                .map(|n| {
+                    let t = relative_pose(result, n - 1, n);
+                    let r = row_major(&t.rotation);
+                    [
+                        r[0],
+                        r[1],
+                        r[2],
+                        scale * t.translation.x,
+                        r[3],
+                        r[4],
+                        r[5],
+                        scale * t.translation.y,
+                        r[6],
+                        r[7],
+                        r[8],
+                        scale * t.translation.z,
+                        0.0,
+                        0.0,
+                        0.0,
+                        1.0,
+                    ]
+                })
+                .collect();
+            match kalibr_rig_camchain(&exported, &transforms) {
+                Ok(text) => outputs.files.push(OutputFile {
+                    name: "camchain.yaml",
+                    bytes: text.into_bytes(),
+                }),
+                Err(e @ ExportError::NotRepresentable { .. }) => {
+                    outputs.skipped.push(("camchain.yaml", e.to_string()))
+                }
+                Err(e) => return Err(e).context("making camchain.yaml"),
+            }
         }
-        Err(e) => return Err(e).context("making camchain.yaml"),
     }
     outputs.files.push(OutputFile {
         name: "summary.txt",
@@ -715,9 +727,26 @@ fn rig_outputs(result: &RigResult) -> anyhow::Result<Outputs> {
     Ok(outputs)
 }
 
+/// Metres per unit of a target's lengths, for the formats that are fixed to metres.
+fn metres_per_unit(units: &str) -> Option<f64> {
+    match units {
+        "mm" => Some(1e-3),
+        "cm" => Some(1e-2),
+        "m" => Some(1.0),
+        _ => None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn camchain_translations_are_in_metres() {
+        assert_eq!(metres_per_unit("mm"), Some(1e-3));
+        assert_eq!(metres_per_unit("m"), Some(1.0));
+        assert_eq!(metres_per_unit("squares"), None);
+    }
 
     fn names(list: &[&str]) -> Vec<String> {
         list.iter().map(|s| s.to_string()).collect()

@@ -136,10 +136,11 @@ pub fn parse_opencv_points(text: &str, name: &str) -> Result<OpenCvPoints> {
             }
         }
         if let Some((w, h)) = board_size {
-            if (w * h) as usize != per_frame {
+            let points = u64::from(w) * u64::from(h);
+            if points != per_frame as u64 {
                 return Err(parse_error(
                     node.line,
-                    format!("board_width x board_height = {w} x {h} = {} points, but image_points has {per_frame} per frame", w * h),
+                    format!("board_width x board_height = {w} x {h} = {points} points, but image_points has {per_frame} per frame"),
                 ));
             }
         }

@@ -112,8 +112,8 @@ pub fn opencv_stereo_yaml(
 }
 
 /// Kalibr's camchain of every camera of a rig: `cam0`, `cam1`, ... with, for n >= 1,
-/// `T_cn_cnm1` = cam_n_from_cam_(n-1) (4 x 4, row-major, target units; Kalibr expects metres,
-/// so calibrate with a target in m). `cameras` are the cameras to write (the rig's, or OpenCV
+/// `T_cn_cnm1` = cam_n_from_cam_(n-1) (4 x 4, row-major, in metres as Kalibr expects: the
+/// caller converts from the target's units). `cameras` are the cameras to write (the rig's, or OpenCV
 /// models fitted to them) and `t_cn_cnm1[n - 1]` the transform of camera n.
 /// Errors as [`crate::kalibr_camchain`] for a camera Kalibr cannot hold.
 pub fn kalibr_rig_camchain(cameras: &[Camera], t_cn_cnm1: &[[f64; 16]]) -> Result<String> {

@@ -11,6 +11,7 @@
 //! smallest BIC wins; when none is acceptable, the smallest BIC overall, and the reason says so.
 
 use collinear_camera::{Camera, LensModel};
+use collinear_solve::Loss;
 use nalgebra::Vector2;
 
 use crate::error::{camera as camera_err, NetworkError, Result};
@@ -269,6 +270,13 @@ fn candidate_options(options: &NetworkOptions, model: LensModel) -> Result<Netwo
             .cloned()
             .collect(),
         snooping: false,
+        // Snooping ends in least squares on the cleaned observations; every candidate must be
+        // fitted with that same cost for their sigma0 and BIC to compare.
+        loss: if options.snooping {
+            Loss::Trivial
+        } else {
+            options.loss
+        },
         ..options.clone()
     })
 }
