@@ -50,7 +50,7 @@ pub use opencv::{
     calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,
 };
 pub use psc::{
-    calibrate_psc, BoardWarpTest, ModelTrial, PscCalibration, PscOptions, RadialBin,
+    calibrate_psc, term_groups, BoardWarpTest, ModelTrial, PscCalibration, PscOptions, RadialBin,
     RejectedObservation, SnoopingTest, WarpHalvesTest,
 };
 pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOptions};

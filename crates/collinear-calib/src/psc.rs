@@ -1413,8 +1413,9 @@ fn try_model(
 
 /// (group name, max |t|) of the additional parameters: K/k terms singly, P/p, B, s and tau as
 /// groups (a decentering pair is one physical effect, whose orientation splits it between
-/// the two).
-fn term_groups(t_values: &[(String, f64)]) -> Vec<(String, f64)> {
+/// the two); in a rational model k1..k6 are one group. Shared with the network route's model
+/// choice, so both apply one significance rule.
+pub fn term_groups(t_values: &[(String, f64)]) -> Vec<(String, f64)> {
     let rational = t_values.iter().any(|(name, _)| name == "k4");
     let mut groups: Vec<(String, f64)> = Vec::new();
     for (name, t) in t_values {

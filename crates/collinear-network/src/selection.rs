@@ -10,6 +10,7 @@
 //! group; each K_i alone, P1 P2 one group, B1 B2 one group); among the acceptable candidates the
 //! smallest BIC wins; when none is acceptable, the smallest BIC overall, and the reason says so.
 
+use collinear_calib::term_groups;
 use collinear_camera::{Camera, LensModel};
 use collinear_solve::Loss;
 use nalgebra::Vector2;
@@ -47,23 +48,6 @@ pub struct NetworkSelection {
     pub reason: String,
     /// The adjustment with the chosen model.
     pub result: NetworkResult,
-}
-
-/// (group, max |t|) of the additional parameters: K_i singly, P1 P2 and B1 B2 as groups.
-fn term_groups(t_values: &[(String, f64)]) -> Vec<(String, f64)> {
-    let mut groups: Vec<(String, f64)> = Vec::new();
-    for (name, t) in t_values {
-        let group = match name.as_str() {
-            "P1" | "P2" => "P1,P2".to_string(),
-            "B1" | "B2" => "B1,B2".to_string(),
-            n => n.to_string(),
-        };
-        match groups.iter_mut().find(|(g, _)| *g == group) {
-            Some(entry) => entry.1 = entry.1.max(t.abs()),
-            None => groups.push((group, t.abs())),
-        }
-    }
-    groups
 }
 
 fn trial_of(model: LensModel, result: &NetworkResult, t_critical: f64) -> NetworkTrial {
