@@ -21,7 +21,7 @@ use collinear_camera::{ImageSize, LensModel};
 use collinear_export::read_opencv_points;
 use collinear_io::{read_control_points, read_pm_export_sized};
 use collinear_io::{
-    read_corners_vnl, read_json, read_observation_csv, CalibrationResult, ObservationSet,
+    read_corners_vnl, read_json, read_observation_csv, CalibrationResult, ObservationSet, ScaleBar,
     TargetField, VnlOptions,
 };
 use collinear_network::{network_from_pm, to_brown, CorrectionCamera};
@@ -121,6 +121,17 @@ pub struct CalibrateArgs {
     /// 3D field: no data snooping; every observation is adjusted (as PhotoModeler and DBAT do).
     #[arg(long)]
     no_snooping: bool,
+    /// 3D field: adjust a free network (inner constraints): the control points only start
+    /// the adjustment and are compared with it afterwards, so the survey cannot strain the
+    /// network. Its scale comes from the scale bars when there are any.
+    #[arg(long)]
+    free_network: bool,
+    /// 3D field: a scale bar, the calibrated distance between two target points:
+    /// FROM,TO,LENGTH[,SIGMA] in target units, e.g. 101,102,1500.012,0.005. Repeat for more
+    /// bars; they add to the target file's "scale_bars". In a free network the bars set the
+    /// scale; otherwise they check the control's.
+    #[arg(long, value_name = "FROM,TO,LENGTH[,SIGMA]", value_parser = parse_scale_bar)]
+    scale_bar: Vec<ScaleBar>,
     /// Output folder (created if missing; its parent must exist): calibration.json, camera.yml
     /// (OpenCV), cameras.txt (COLMAP), camera.cameramodel (mrcal), camchain.yaml (Kalibr),
     /// summary.txt and report.html.
@@ -150,6 +161,31 @@ pub fn parse_size(text: &str) -> Result<ImageSize, String> {
     Ok(ImageSize {
         width: pixels(w)?,
         height: pixels(h)?,
+    })
+}
+
+/// `FROM,TO,LENGTH[,SIGMA]`: a scale bar between two target points, in target units.
+pub fn parse_scale_bar(text: &str) -> Result<ScaleBar, String> {
+    let syntax = "a scale bar is FROM,TO,LENGTH[,SIGMA] (two point ids, the calibrated length and its sigma in target units), e.g. 101,102,1500.012,0.005";
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    if !(3..=4).contains(&parts.len()) {
+        return Err(format!("{text:?}: {syntax}"));
+    }
+    let id = |s: &str| {
+        s.parse::<u32>()
+            .map_err(|_| format!("{text:?}: {s:?} is not a point id; {syntax}"))
+    };
+    let number = |s: &str| {
+        s.parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite() && *v >= 0.0)
+            .ok_or_else(|| format!("{text:?}: {s:?} is not a length >= 0; {syntax}"))
+    };
+    Ok(ScaleBar {
+        from: id(parts[0])?,
+        to: id(parts[1])?,
+        length: number(parts[2])?,
+        sigma: parts.get(3).map(|s| number(s)).transpose()?,
     })
 }
 
@@ -196,6 +232,8 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
             (args.pixel_pitch_mm.is_some(), "--pixel-pitch-mm"),
             (args.hold_camera, "--hold-camera"),
             (args.no_snooping, "--no-snooping"),
+            (args.free_network, "--free-network"),
+            (!args.scale_bar.is_empty(), "--scale-bar"),
             (args.no_board_warp, "--no-board-warp"),
             (
                 args.uncertainty_distance.is_some(),
@@ -222,7 +260,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
     }
     let start = Instant::now();
     check_output_dir(&args.output)?;
-    let inputs = match (&args.observations, args.images.is_empty()) {
+    let mut inputs = match (&args.observations, args.images.is_empty()) {
         (Some(_), false) => bail!(
             "give either images or --observations, not both (the images would be detected again)"
         ),
@@ -250,10 +288,24 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
     let field = FieldSettings {
         hold_camera: args.hold_camera,
         snooping: !args.no_snooping,
+        free_network: args.free_network,
     };
-    if (args.hold_camera || args.no_snooping) && !is_field(&inputs.target) {
-        bail!("--hold-camera and --no-snooping are for 3D fields (a field3d or dot_field target, or a PhotoModeler export with a DBAT control file)");
+    let field_only = args.hold_camera
+        || args.no_snooping
+        || args.free_network
+        || !args.scale_bar.is_empty()
+        || !inputs.target.scale_bars.is_empty();
+    if field_only && !is_field(&inputs.target) {
+        bail!("--hold-camera, --no-snooping, --free-network and scale bars are for 3D fields (a field3d or dot_field target, or a PhotoModeler export with a DBAT control file)");
     }
+    inputs
+        .target
+        .scale_bars
+        .extend(args.scale_bar.iter().copied());
+    inputs
+        .target
+        .validate()
+        .map_err(|e| anyhow::anyhow!("target {}: {e}", inputs.target_spec))?;
     let result = calibrate_with(&inputs, &settings, &field)?;
     let options = OutputOptions {
         pixel_pitch_mm: args.pixel_pitch_mm,

@@ -17,11 +17,11 @@ use collinear_camera::LensModel;
 use collinear_io::{
     CalibratedImage, CalibrationResult, CameraRecord, CorrelationMatrix, ImageGrid,
     ModelTrialRecord, PointResidual, PointRole, PoseRecord, ProjectionUncertainty, RejectedRecord,
-    TargetField, TargetGeometry, Warning,
+    ScaleBarReport, TargetField, TargetGeometry, Warning,
 };
 use collinear_network::{
-    select_network_model, ControlUse, NetworkError, NetworkInput, NetworkOptions, NetworkSelection,
-    SnoopingTest,
+    select_network_model, ControlUse, NetworkError, NetworkInput, NetworkOptions, NetworkResult,
+    NetworkSelection, SnoopingTest,
 };
 
 use crate::calibrate::{print_model_table, Inputs, Mode, ModelRow, Settings};
@@ -144,6 +144,9 @@ pub struct FieldSettings {
     /// Data snooping after the robust stage (on by default); off, every observation is
     /// adjusted, as PhotoModeler and DBAT do.
     pub snooping: bool,
+    /// A free network (inner constraints), scaled by the target's scale bars when it has
+    /// any; the control only starts it and is compared afterwards.
+    pub free_network: bool,
 }
 
 impl Default for FieldSettings {
@@ -151,6 +154,7 @@ impl Default for FieldSettings {
         FieldSettings {
             hold_camera: false,
             snooping: true,
+            free_network: false,
         }
     }
 }
@@ -202,7 +206,11 @@ pub fn calibrate_field(
             .filter(|s| !s.is_empty())
             .map(String::from)
             .collect(),
-        control: ControlUse::AsSurveyed,
+        control: if field.free_network {
+            ControlUse::FreeNetwork
+        } else {
+            ControlUse::AsSurveyed
+        },
         snooping: field.snooping,
         hold_camera: field.hold_camera,
         initial_camera: if field.hold_camera {
@@ -276,6 +284,9 @@ pub fn calibrate_field(
     .context("adjusting the field network")?;
     print_selection(&selection);
     let mut result = field_result(inputs, settings, &input, &selection)?;
+    result
+        .warnings
+        .extend(scale_bar_warnings(&selection.result, field.free_network));
     if let Some(note) = start_note {
         result.warnings.push(Warning {
             code: "network-start-camera".into(),
@@ -354,9 +365,76 @@ fn print_selection(selection: &NetworkSelection) {
         ),
         None => println!("check points: none analysed (fewer than 3 adjusted control points)"),
     }
+    if let Some(bars) = &r.scale_bars {
+        print_scale_bars(bars);
+    }
     for w in &r.warnings {
         println!("warning: {w}");
     }
+}
+
+fn print_scale_bars(report: &ScaleBarReport) {
+    match &report.scale {
+        Some(s) => println!(
+            "scale bars: {} set the free network's scale, factor {:.8} +- {:.2e} (relative {:.2e})",
+            report.bars.len(),
+            s.factor,
+            s.sigma,
+            s.relative_sigma
+        ),
+        None => println!(
+            "scale bars: {} check the control's scale",
+            report.bars.len()
+        ),
+    }
+    println!(
+        "{:>8} {:>8} {:>14} {:>14} {:>11} {:>11} {:>7}",
+        "from", "to", "calibrated", "adjusted", "residual", "sigma", "w"
+    );
+    for b in &report.bars {
+        println!(
+            "{:>8} {:>8} {:>14.4} {:>14.4} {:>11.4} {:>11.4} {:>7.2}",
+            b.from,
+            b.to,
+            b.calibrated,
+            b.adjusted,
+            b.calibrated - b.adjusted,
+            b.residual_sigma,
+            b.normalised_residual
+        );
+    }
+    if let (Some(chi2), Some(q)) = (report.chi_square, report.critical_value) {
+        println!(
+            "scale-bar test: chi-square {chi2:.2} on {} dof, 95% critical value {q:.2}: {}",
+            report.dof,
+            if chi2 <= q { "passed" } else { "FAILED" }
+        );
+    }
+}
+
+/// The warnings of the scale bars: a failed test, or a free network left without scale.
+fn scale_bar_warnings(r: &NetworkResult, free_network: bool) -> Vec<Warning> {
+    let mut out = Vec::new();
+    match &r.scale_bars {
+        Some(report) if report.passed == Some(false) => out.push(Warning {
+            code: "scale-bars-inconsistent".into(),
+            message: format!(
+                "the scale bars disagree with {} beyond their sigmas (chi-square {:.2} on {} dof, critical {:.2})",
+                if report.scale.is_some() { "each other" } else { "the control" },
+                report.chi_square.unwrap_or(f64::NAN),
+                report.dof,
+                report.critical_value.unwrap_or(f64::NAN)
+            ),
+            remedy: "check the bars' end-point ids and calibrated lengths (the largest |w| is the likeliest culprit), and that their sigmas are not too small".into(),
+        }),
+        None if free_network => out.push(Warning {
+            code: "free-network-unscaled".into(),
+            message: "the free network has no scale bar, so its size is only that of its start; the check points are compared after a similarity onto the control".into(),
+            remedy: "give scale bars (--scale-bar FROM,TO,LENGTH[,SIGMA], or \"scale_bars\" in the target file) to fix the scale".into(),
+        }),
+        _ => {}
+    }
+    out
 }
 
 /// The calibration result of an adjusted field network.
@@ -547,6 +625,7 @@ fn field_result(
         diagnostics: None,
         cross_validation: None,
         check_points: r.to_check_point_report(),
+        scale_bars: r.scale_bars.clone(),
         warnings,
     })
 }

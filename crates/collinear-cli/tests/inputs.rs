@@ -10,7 +10,7 @@ use std::process::Output;
 
 use collinear_io::{
     observation_csv_text, read_json, write_json, CalibrationResult, ObservationSet, PointRole,
-    TargetField,
+    SimulationTruth, TargetField,
 };
 
 fn s(p: &Path) -> &str {
@@ -349,6 +349,103 @@ fn calibrate_a_simulated_field_recovers_the_truth() {
     std::fs::remove_dir_all(dir).unwrap();
 }
 
+/// Two free points of the field about 1.5-2.5 m apart, and their true distance.
+fn bar_ends(target: &TargetField, truth: &SimulationTruth, skip: &[u32]) -> (u32, u32, f64) {
+    let xyz =
+        |id: u32| nalgebra::Vector3::from(truth.points.iter().find(|p| p.id == id).unwrap().xyz);
+    let free: Vec<u32> = target
+        .points
+        .iter()
+        .filter(|p| p.role == PointRole::Free && !skip.contains(&p.id))
+        .map(|p| p.id)
+        .collect();
+    free.iter()
+        .flat_map(|&a| free.iter().map(move |&b| (a, b)))
+        .map(|(a, b)| (a, b, (xyz(a) - xyz(b)).norm()))
+        .find(|(_, _, d)| (1500.0..2500.0).contains(d))
+        .unwrap()
+}
+
+/// A free network scaled by two scale bars (`--free-network --scale-bar`): the bars set the
+/// scale, the check points (after a rigid motion onto control, no scale) agree with their
+/// survey, and the result lists the bars. A bar 5 mm too long (about 25 of its residual
+/// sigmas) fails the bars' test and is named in a warning.
+#[test]
+fn free_network_takes_its_scale_from_scale_bars() {
+    let dir = scratch("field-bars");
+    let (target_path, observations, _) = field(&dir);
+    let target: TargetField = read_json(&target_path).unwrap();
+    let truth: SimulationTruth = read_json(&dir.join("sim").join("truth.json")).unwrap();
+    let (a, b, d1) = bar_ends(&target, &truth, &[]);
+    let (c, e, d2) = bar_ends(&target, &truth, &[a, b]);
+    let run = |error_mm: f64, out_dir: &Path| {
+        let bar1 = format!("{a},{b},{d1},0.01");
+        let bar2 = format!("{c},{e},{},0.01", d2 + error_mm);
+        collinear(&[
+            "calibrate",
+            "--target",
+            s(&target_path),
+            "--observations",
+            s(&observations),
+            "--sigma-px",
+            "0.3",
+            "--free-network",
+            "--scale-bar",
+            &bar1,
+            "--scale-bar",
+            &bar2,
+            "-o",
+            s(out_dir),
+        ])
+    };
+    let good = dir.join("good");
+    let out = run(0.0, &good);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("set the free network's scale"),
+        "{}",
+        stdout(&out)
+    );
+    let result: CalibrationResult = read_json(&good.join("calibration.json")).unwrap();
+    let bars = result.scale_bars.as_ref().unwrap();
+    let scale = bars.scale.as_ref().unwrap();
+    assert_eq!((bars.bars.len(), bars.dof), (2, 1));
+    assert!(
+        scale.relative_sigma > 0.0 && scale.relative_sigma < 1e-3,
+        "{scale:?}"
+    );
+    assert_eq!(bars.passed, Some(true), "{bars:?}");
+    // Check points surveyed to 0.5 mm per axis: a 3D RMSE of 0.87 mm, plus the network's and
+    // the scale's share; 3 times that is a generous bound that a wrong scale (the start's
+    // size is only that of the control's survey) or a similarity would not explain away.
+    let check = result.check_points.as_ref().unwrap();
+    assert!(check.rmse_3d < 3.0 * 0.87, "{check:?}");
+    assert!(!result
+        .warnings
+        .iter()
+        .any(|w| w.code.starts_with("scale-bars")));
+    let report = std::fs::read_to_string(good.join("report.html")).unwrap();
+    assert!(
+        report.contains("scale bars set the free network"),
+        "report lacks the bars"
+    );
+
+    let bad = dir.join("bad");
+    let out = run(5.0, &bad);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stdout(&out).contains("FAILED"), "{}", stdout(&out));
+    let result: CalibrationResult = read_json(&bad.join("calibration.json")).unwrap();
+    assert!(
+        result
+            .warnings
+            .iter()
+            .any(|w| w.code == "scale-bars-inconsistent"),
+        "{:?}",
+        result.warnings
+    );
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
 /// Field inputs the adjustment cannot use: exit 2, the cause and the fix named, no output.
 #[test]
 fn field_bad_input_writes_nothing() {
@@ -379,7 +476,7 @@ fn field_bad_input_writes_nothing() {
     one.images.truncate(1);
     let one_path = dir.join("one_image.json");
     write_json(&one_path, &one).unwrap();
-    let cases: [(&Path, &Path, &[&str], &str); 5] = [
+    let cases: [(&Path, &Path, &[&str], &str); 8] = [
         (&few_path, &observations_path, &[], "3 control point"),
         (&target_path, &unknown_path, &[], "point 9999"),
         (&target_path, &one_path, &[], "at least 2 images"),
@@ -394,6 +491,24 @@ fn field_bad_input_writes_nothing() {
             &observations_path,
             &["--model", "opencv5"],
             "Brown models",
+        ),
+        (
+            &target_path,
+            &observations_path,
+            &["--scale-bar", "1,2"],
+            "FROM,TO,LENGTH",
+        ),
+        (
+            &target_path,
+            &observations_path,
+            &["--scale-bar", "1,123456,1000"],
+            "point 123456 is not one of the target's points",
+        ),
+        (
+            &target_path,
+            &observations_path,
+            &["--scale-bar", "1,2,0"],
+            "must be finite and > 0",
         ),
     ];
     for (target, observations, extra, needle) in cases {

@@ -26,6 +26,7 @@ fn main() {
             units,
             geometry,
             points: Vec::new(),
+            scale_bars: Vec::new(),
         })
     };
     let target = match target {

@@ -345,6 +345,7 @@ mod tests {
             units: "mm".into(),
             geometry: TargetGeometry::Field3d,
             points: Vec::new(),
+            scale_bars: Vec::new(),
         };
         assert!(matches!(
             detect_target(&image, &field),

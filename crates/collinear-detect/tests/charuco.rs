@@ -17,6 +17,7 @@ fn field_of(geometry: &collinear_io::TargetGeometry) -> collinear_io::TargetFiel
         units: "mm".into(),
         geometry: geometry.clone(),
         points: Vec::new(),
+        scale_bars: Vec::new(),
     }
 }
 use nalgebra::Vector2;

@@ -248,6 +248,7 @@ fn bad_input_is_an_error() {
             square: 10.0,
         },
         points: Vec::new(),
+        scale_bars: Vec::new(),
     };
     assert!(detect_dot_field(&big, &board, &DotFieldOptions::default()).is_err());
     let mut no_square = target();

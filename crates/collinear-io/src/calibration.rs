@@ -60,6 +60,9 @@ pub struct CalibrationResult {
     /// Check points and distances against their surveyed values.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub check_points: Option<CheckPointReport>,
+    /// Scale bars (3D fields that list them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale_bars: Option<ScaleBarReport>,
     /// Every warning of the run, in plain words with the remedy.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<Warning>,
@@ -296,6 +299,54 @@ pub struct DistanceCheck {
     pub to: u32,
     pub surveyed: f64,
     pub estimated: f64,
+}
+
+/// The scale bars of a network: each bar's adjusted length against its calibrated one, and, in
+/// a free network, the scale the bars gave it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ScaleBarReport {
+    /// The scale factor applied to the free network (absent when control fixed the scale and
+    /// the bars only check it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<ScaleFactor>,
+    pub bars: Vec<ScaleBarCheck>,
+    /// `v^T Sigma^-1 v` over the bars' residuals (Sigma: the network's covariance of the bar
+    /// lengths plus the bars' own variances) and its degrees of freedom (bars, less one when
+    /// they set the scale); absent when dof is 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chi_square: Option<f64>,
+    pub dof: usize,
+    /// The 95% critical value of `chi_square` and whether it stays below it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub critical_value: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub passed: Option<bool>,
+}
+
+/// The factor that scaled a free network to its scale bars (generalised least squares over the
+/// bars), with its standard deviation.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ScaleFactor {
+    pub factor: f64,
+    pub sigma: f64,
+    /// `sigma / factor`: the relative precision every distance of the network inherits.
+    pub relative_sigma: f64,
+}
+
+/// One scale bar: calibrated and adjusted length (target units), and the residual's test.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ScaleBarCheck {
+    pub from: u32,
+    pub to: u32,
+    pub calibrated: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibrated_sigma: Option<f64>,
+    pub adjusted: f64,
+    /// Standard deviation of `calibrated - adjusted` before the fit: the bar's own sigma and
+    /// the network's precision of its length combined.
+    pub residual_sigma: f64,
+    /// `(calibrated - adjusted) / residual_sigma`.
+    pub normalised_residual: f64,
 }
 
 /// An `f64` that may be +infinity, stored as `null` (JSON has no infinity).

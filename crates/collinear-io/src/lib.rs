@@ -30,7 +30,8 @@ pub use atomic::write_atomic;
 pub use calibration::{
     CalibratedImage, CalibrationResult, CaptureDiagnostics, CheckPointReport, CheckPointResidual,
     CorrelationMatrix, CrossValidation, DistanceCheck, ImageGrid, ModelTrialRecord, PointResidual,
-    ProjectionUncertainty, RadialBinRecord, RejectedRecord, Sigma0Test, Warning,
+    ProjectionUncertainty, RadialBinRecord, RejectedRecord, ScaleBarCheck, ScaleBarReport,
+    ScaleFactor, Sigma0Test, Warning,
 };
 pub use camera_record::{camera_as_record, CameraRecord};
 pub use csv::{observation_csv_text, parse_observation_csv, read_observation_csv};
@@ -50,7 +51,7 @@ pub use rig::{
     RigCameraRecord, RigFrameRecord, RigImageRecord, RigPairRecord, RigRejectedRecord, RigResult,
 };
 pub use target::{
-    parse_target_spec, FieldMarker, MarkerShape, PointRole, TargetField, TargetGeometry,
+    parse_target_spec, FieldMarker, MarkerShape, PointRole, ScaleBar, TargetField, TargetGeometry,
     TargetPoint,
 };
 pub use truth::{Outlier, SimulationTruth, TrueImage, TruePoint};

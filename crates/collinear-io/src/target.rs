@@ -9,6 +9,23 @@ pub struct TargetField {
     pub units: String,
     pub geometry: TargetGeometry,
     pub points: Vec<TargetPoint>,
+    /// Calibrated distances between pairs of points (scale bars), which set the scale of a
+    /// free network and check the scale of any other.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub scale_bars: Vec<ScaleBar>,
+}
+
+/// A scale bar: the calibrated distance between the centres of two target points.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScaleBar {
+    /// Ids of its two end points (points of the target, usually of role `free`).
+    pub from: u32,
+    pub to: u32,
+    /// Calibrated length, target `units`.
+    pub length: f64,
+    /// Standard deviation of `length`, target `units`; absent = exact.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma: Option<f64>,
 }
 
 impl JsonDocument for TargetField {
@@ -223,6 +240,28 @@ impl TargetField {
                 return Err(format!("target point {} is listed twice", p.id));
             }
         }
+        for (k, bar) in self.scale_bars.iter().enumerate() {
+            let name = format!("scale bar {} ({}-{})", k + 1, bar.from, bar.to);
+            if bar.from == bar.to {
+                return Err(format!("{name}: its two ends are the same point"));
+            }
+            if let Some(id) = [bar.from, bar.to].into_iter().find(|id| !seen.contains(id)) {
+                return Err(format!(
+                    "{name}: point {id} is not one of the target's points; list it (role \"free\" if it was not surveyed)"
+                ));
+            }
+            if !(bar.length.is_finite() && bar.length > 0.0) {
+                return Err(format!(
+                    "{name}: length {} must be finite and > 0",
+                    bar.length
+                ));
+            }
+            if let Some(s) = bar.sigma {
+                if !(s.is_finite() && s >= 0.0) {
+                    return Err(format!("{name}: sigma {s} must be finite and >= 0"));
+                }
+            }
+        }
         Ok(())
     }
 }
@@ -390,6 +429,66 @@ pub fn parse_target_spec(spec: &str) -> Result<(TargetGeometry, String), String>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn scale_bars_read_back_and_are_checked() {
+        let point = |id| TargetPoint {
+            id,
+            xyz: [0.0; 3],
+            sigma: None,
+            role: PointRole::Free,
+        };
+        let bar = ScaleBar {
+            from: 1,
+            to: 2,
+            length: 1500.0,
+            sigma: Some(0.01),
+        };
+        let mut field = TargetField {
+            units: "mm".into(),
+            geometry: TargetGeometry::Field3d,
+            points: vec![point(1), point(2)],
+            scale_bars: vec![bar],
+        };
+        field.validate().unwrap();
+        let text = serde_json::to_string(&field).unwrap();
+        assert!(text.contains("\"scale_bars\""));
+        assert_eq!(serde_json::from_str::<TargetField>(&text).unwrap(), field);
+        // A target file without bars has none.
+        let bare = text.replace(
+            r#","scale_bars":[{"from":1,"to":2,"length":1500.0,"sigma":0.01}]"#,
+            "",
+        );
+        assert!(serde_json::from_str::<TargetField>(&bare)
+            .unwrap()
+            .scale_bars
+            .is_empty());
+        for (change, needle) in [
+            (ScaleBar { to: 1, ..bar }, "same point"),
+            (
+                ScaleBar { to: 7, ..bar },
+                "point 7 is not one of the target's points",
+            ),
+            (
+                ScaleBar {
+                    length: -1.0,
+                    ..bar
+                },
+                "must be finite and > 0",
+            ),
+            (
+                ScaleBar {
+                    sigma: Some(f64::NAN),
+                    ..bar
+                },
+                "sigma NaN",
+            ),
+        ] {
+            field.scale_bars = vec![change];
+            let e = field.validate().unwrap_err();
+            assert!(e.contains("scale bar 1") && e.contains(needle), "{e}");
+        }
+    }
 
     #[test]
     fn asymmetric_and_charuco_specs_parse_and_place_points() {

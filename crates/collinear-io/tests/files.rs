@@ -79,6 +79,7 @@ fn target_round_trips_with_roles_and_sigmas() {
                 role: PointRole::Free,
             },
         ],
+        scale_bars: Vec::new(),
     };
     let text = to_json_string(&target);
     assert!(text.contains("\"role\": \"control\"") && text.contains("\"kind\": \"field3d\""));

@@ -350,6 +350,7 @@ mod tests {
                     role: PointRole::Control,
                 },
             ],
+            scale_bars: Vec::new(),
         };
         let images: Vec<ImageObservations> = (0..2)
             .map(|i| ImageObservations {

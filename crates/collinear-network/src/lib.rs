@@ -12,6 +12,9 @@
 //! - [`snooping`]: data snooping after the robust stage (on by default): gross errors
 //!   removed and listed in [`NetworkResult::rejected`] ([`NetworkRejection`]), with how they
 //!   were tested in [`NetworkResult::snooping`].
+//! - [`scale`]: scale bars set the scale of a free network (generalised least squares with
+//!   the network's covariance of the bar lengths) or check the control's scale
+//!   ([`NetworkResult::scale_bars`]).
 //! - [`select_network_model`]: the lens model chosen among Brown candidates by BIC and the
 //!   significance of their terms, with the table of what was tried;
 //!   [`NetworkResult::image_residuals`] gives every observation's residual.
@@ -42,6 +45,7 @@ pub mod error;
 pub mod init;
 mod network;
 mod photomodeler;
+pub mod scale;
 mod selection;
 pub mod snooping;
 mod stats;

@@ -6,7 +6,7 @@ use collinear_calib::SnoopingTest;
 use collinear_camera::photogrammetric::{to_photogrammetric, PhotogrammetricParams};
 use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_geom::Rigid3;
-use collinear_io::{ObservationSet, PointRole, TargetField};
+use collinear_io::{ObservationSet, PointRole, ScaleBarReport, TargetField};
 use collinear_solve::statistics::MAX_SNOOPING_CAMERA_PARAMS;
 use collinear_solve::{
     solve, CovarianceRequest, Datum, IntrinsicsBlock, Loss, Observation, PointBlock, PointPrior,
@@ -17,6 +17,7 @@ use nalgebra::{DMatrix, Vector2, Vector3};
 use crate::correction::CorrectionCamera;
 use crate::error::{camera as camera_err, NetworkError, Result};
 use crate::init::{initialise, ImageMarks, Start};
+use crate::scale::{check_bars, scale_to_bars};
 use crate::snooping::{snoop, NetworkRejection, SnoopingReport};
 use crate::stats::{check_analysis, CheckAnalysis};
 
@@ -27,7 +28,8 @@ pub struct NetworkInput {
     pub observations: ObservationSet,
     /// Object points with roles: `Control` (surveyed, fixes the datum), `Check` (surveyed,
     /// withheld from the adjustment, compared afterwards), `Free` (estimated; coordinates,
-    /// if any, are not used).
+    /// if any, are not used); and scale bars, which scale a free network and check the scale
+    /// of any other (see [`crate::scale`]).
     pub target: TargetField,
     /// Pixel sigma of the observations that state none, pixels.
     pub default_sigma_px: f64,
@@ -42,7 +44,8 @@ pub enum ControlUse {
     /// Every control point is held fixed.
     Fixed,
     /// Free network with inner constraints; control serves initialisation and the similarity
-    /// transform onto the surveyed frame only.
+    /// transform onto the surveyed frame only. With scale bars the bars set the scale, and
+    /// the transform onto control is a rigid motion.
     FreeNetwork,
 }
 
@@ -164,6 +167,9 @@ pub struct NetworkResult {
     pub rejected: Vec<NetworkRejection>,
     /// How snooping tested (`None` when it was off, or skipped: `warnings` then says why).
     pub snooping: Option<SnoopingReport>,
+    /// The target's scale bars: the scale they gave a free network, or the check of the
+    /// control's scale (`None` without bars).
+    pub scale_bars: Option<ScaleBarReport>,
 }
 
 fn validate(input: &NetworkInput, options: &NetworkOptions) -> Result<ImageSize> {
@@ -478,10 +484,8 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
             (0..problem.points.len()).collect()
         },
     };
-    let summary = solve(
-        &mut problem,
-        &solver_options(options, final_loss, covariance),
-    )?;
+    let final_solver = solver_options(options, final_loss, covariance);
+    let summary = solve(&mut problem, &final_solver)?;
     if !summary.termination.converged() {
         warnings.push(format!(
             "the bundle stopped without converging ({:?}); the statistics describe the last \
@@ -490,13 +494,33 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
         ));
     }
     warnings.extend(summary.warnings.iter().cloned());
+    let bars = &input.target.scale_bars;
+    let scale_bars = match options.control {
+        _ if bars.is_empty() => None,
+        ControlUse::FreeNetwork => scale_to_bars(
+            &mut problem,
+            &final_solver,
+            &layout.ids,
+            bars,
+            summary.sigma0,
+            &mut warnings,
+        )?,
+        _ => check_bars(
+            &problem,
+            &final_solver,
+            &layout.ids,
+            bars,
+            summary.sigma0,
+            &mut warnings,
+        )?,
+    };
     finish(
         input,
         options,
         (problem, layout, summary),
         (start.from_control, start.rounds),
         warnings,
-        snooping,
+        (snooping, scale_bars),
     )
 }
 
@@ -506,7 +530,10 @@ fn finish(
     (problem, layout, summary): (Problem, Layout, Summary),
     (from_control, init_rounds): (usize, usize),
     warnings: Vec<String>,
-    snooping: Option<(SnoopingReport, Vec<NetworkRejection>)>,
+    (snooping, scale_bars): (
+        Option<(SnoopingReport, Vec<NetworkRejection>)>,
+        Option<ScaleBarReport>,
+    ),
 ) -> Result<NetworkResult> {
     let (snooping, rejected) = match snooping {
         Some((report, rejected)) => (Some(report), rejected),
@@ -551,7 +578,13 @@ fn finish(
         Some(s) => Some(millimetre_view(&camera, intrinsics_covariance.as_ref(), s)?),
         None => None,
     };
-    let check = check_analysis(&input.target, &points, options.distance_pairs.as_deref())?;
+    let scaled_by_bars = scale_bars.as_ref().is_some_and(|b| b.scale.is_some());
+    let check = check_analysis(
+        &input.target,
+        &points,
+        options.distance_pairs.as_deref(),
+        !scaled_by_bars,
+    )?;
     let images = layout
         .images
         .iter()
@@ -575,6 +608,7 @@ fn finish(
         warnings,
         rejected,
         snooping,
+        scale_bars,
     })
 }
 

@@ -85,6 +85,7 @@ pub fn network_from_pm(
             units: units.to_string(),
             geometry: TargetGeometry::Field3d,
             points: points.into_values().collect(),
+            scale_bars: Vec::new(),
         },
         default_sigma_px,
     })

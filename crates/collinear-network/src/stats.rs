@@ -1,7 +1,7 @@
 //! Validation against surveyed points: the similarity of the adjusted network onto control,
 //! residuals and RMSE at check points, and distances between point pairs vs surveyed.
 
-use collinear_geom::{estimate_similarity, Similarity3};
+use collinear_geom::{estimate_rigid, estimate_similarity, Similarity3};
 use collinear_io::{CheckPointReport, CheckPointResidual, DistanceCheck, PointRole, TargetField};
 use nalgebra::Vector3;
 
@@ -26,7 +26,8 @@ pub struct DistanceStats {
 #[derive(Clone, Debug, PartialEq)]
 pub struct CheckAnalysis {
     /// `surveyed_from_adjusted`: the similarity that best maps the adjusted control points
-    /// onto their surveyed coordinates (least squares, equal weights).
+    /// onto their surveyed coordinates (least squares, equal weights); a rigid motion (scale
+    /// 1) when scale bars set the network's scale, so that the check points test that scale.
     pub surveyed_from_adjusted: Similarity3,
     pub num_control: usize,
     /// RMS 3D distance of the transformed control points to their surveyed coordinates.
@@ -70,11 +71,13 @@ pub fn distance_stats(errors: &[(f64, f64)]) -> Option<DistanceStats> {
 }
 
 /// The analysis (None with fewer than 3 adjusted control points, which cannot fix a
-/// similarity). `pairs` = None takes every pair of adjusted check points.
+/// similarity). `pairs` = None takes every pair of adjusted check points. `fit_scale` =
+/// false fits a rigid motion instead of a similarity (the scale is already known).
 pub(crate) fn check_analysis(
     target: &TargetField,
     points: &[AdjustedPoint],
     pairs: Option<&[(u32, u32)]>,
+    fit_scale: bool,
 ) -> Result<Option<CheckAnalysis>> {
     let surveyed = |p: &AdjustedPoint| target.point(p.id).map(|t| Vector3::from(t.xyz));
     let (adjusted, truth): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = points
@@ -85,8 +88,15 @@ pub(crate) fn check_analysis(
     if adjusted.len() < 3 {
         return Ok(None);
     }
-    let sim = estimate_similarity(&adjusted, &truth, None)
-        .map_err(geom("similarity of the adjusted control onto the surveyed"))?;
+    let sim = if fit_scale {
+        estimate_similarity(&adjusted, &truth, None)
+            .map_err(geom("similarity of the adjusted control onto the surveyed"))?
+    } else {
+        let rigid = estimate_rigid(&adjusted, &truth, None).map_err(geom(
+            "rigid motion of the adjusted control onto the surveyed",
+        ))?;
+        Similarity3::new(1.0, rigid.rotation, rigid.translation)
+    };
     let control_rmse_3d = (adjusted
         .iter()
         .zip(&truth)
@@ -242,6 +252,7 @@ mod tests {
                     role: roles[i],
                 })
                 .collect(),
+            scale_bars: Vec::new(),
         };
         let rot = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
         let adjusted_from_surveyed = Similarity3::new(2.0, rot, Vector3::new(3.0, -1.0, 0.5));
@@ -260,7 +271,9 @@ mod tests {
                 }
             })
             .collect();
-        let a = check_analysis(&target, &points, None).unwrap().unwrap();
+        let a = check_analysis(&target, &points, None, true)
+            .unwrap()
+            .unwrap();
         assert_eq!(a.num_control, 4);
         assert!(a.control_rmse_3d < 1e-12);
         assert!((a.surveyed_from_adjusted.scale - 0.5).abs() < 1e-12);
@@ -273,6 +286,6 @@ mod tests {
         assert!((d.estimated - expected).abs() < 1e-12);
         // Too little control: no analysis.
         let few: Vec<AdjustedPoint> = points[2..].to_vec();
-        assert!(check_analysis(&target, &few, None).unwrap().is_none());
+        assert!(check_analysis(&target, &few, None, true).unwrap().is_none());
     }
 }

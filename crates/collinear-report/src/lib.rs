@@ -180,7 +180,7 @@ pub fn render_report(
         (
             "check-points",
             "Check points",
-            numbers::check_points(result),
+            numbers::check_points(result) + &numbers::scale_bars(result),
         ),
     ];
     Ok(page(

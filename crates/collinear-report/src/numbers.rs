@@ -494,8 +494,13 @@ pub fn check_points(result: &CalibrationResult) -> String {
         })
         .collect();
     let mut out = format!(
-        "<p>Free network transformed onto {} control points; RMSE at the check points: X {}, Y {}, Z {}, 3D {} {}.</p>",
+        "<p>Adjusted network transformed onto {} control points ({}); RMSE at the check points: X {}, Y {}, Z {}, 3D {} {}.</p>",
         cp.num_control,
+        if result.scale_bars.as_ref().is_some_and(|b| b.scale.is_some()) {
+            "a rigid motion: the scale bars set the scale"
+        } else {
+            "a similarity"
+        },
         sig(cp.rmse_xyz[0], 3),
         sig(cp.rmse_xyz[1], 3),
         sig(cp.rmse_xyz[2], 3),
@@ -532,6 +537,64 @@ pub fn check_points(result: &CalibrationResult) -> String {
             &[],
         ));
     }
+    out
+}
+
+/// The scale bars, when the target had any: the scale they set, or their check of the
+/// control's, with each bar's residual.
+pub fn scale_bars(result: &CalibrationResult) -> String {
+    let Some(report) = &result.scale_bars else {
+        return String::new();
+    };
+    let u = &result.units;
+    let mut out = match &report.scale {
+        Some(s) => format!(
+            "<p>The {} scale bars set the free network's scale: factor {} &plusmn; {} (relative {}).</p>",
+            report.bars.len(),
+            sig(s.factor, 9),
+            sig(s.sigma, 3),
+            sig(s.relative_sigma, 3)
+        ),
+        None => format!(
+            "<p>The {} scale bars check the scale the control gave the network.</p>",
+            report.bars.len()
+        ),
+    };
+    if let (Some(chi2), Some(q)) = (report.chi_square, report.critical_value) {
+        out.push_str(&format!(
+            "<p>Test of the bars: chi-square {} on {} degrees of freedom, 95% critical value {}: {}.</p>",
+            sig(chi2, 3),
+            report.dof,
+            sig(q, 3),
+            if chi2 <= q { "passed" } else { "<b>failed</b>" }
+        ));
+    }
+    let rows: Vec<Vec<String>> = report
+        .bars
+        .iter()
+        .map(|b| {
+            vec![
+                format!("{} - {}", b.from, b.to),
+                sig(b.calibrated, 8),
+                sig(b.adjusted, 8),
+                sig(b.calibrated - b.adjusted, 3),
+                sig(b.residual_sigma, 3),
+                sig(b.normalised_residual, 3),
+            ]
+        })
+        .collect();
+    out.push_str(&table(
+        &[
+            "bar",
+            &format!("calibrated ({u})"),
+            &format!("adjusted ({u})"),
+            &format!("residual ({u})"),
+            &format!("sigma ({u})"),
+            "w",
+        ],
+        &rows,
+        &[],
+    ));
     out
 }
 

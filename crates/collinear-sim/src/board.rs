@@ -53,6 +53,7 @@ pub fn board_target(geometry: &TargetGeometry, units: &str) -> Result<TargetFiel
         units: units.to_string(),
         geometry: geometry.clone(),
         points,
+        scale_bars: Vec::new(),
     })
 }
 

@@ -184,6 +184,7 @@ pub fn dot_field_target(spec: &DotFieldSpec, units: &str) -> Result<TargetField>
             markers,
         },
         points,
+        scale_bars: Vec::new(),
     })
 }
 

@@ -230,6 +230,7 @@ fn nominal_target(
         units: spec.units.clone(),
         geometry: TargetGeometry::Field3d,
         points: target_points,
+        scale_bars: Vec::new(),
     })
 }
 

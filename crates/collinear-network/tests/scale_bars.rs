@@ -1,0 +1,247 @@
+//! Scale bars on simulated networks with known truth: a free network scaled by its bars has
+//! the true size within the predicted sigma of the scale factor (Monte Carlo), and bars in a
+//! controlled network check its lengths within their predicted sigmas.
+
+use collinear_camera::{Camera, ImageSize, LensModel};
+use collinear_geom::estimate_similarity;
+use collinear_io::{PointRole, ScaleBar};
+use collinear_network::{adjust_network, ControlUse, NetworkInput, NetworkOptions};
+use collinear_sim::{simulate_network, NetworkSpec, NoiseSpec, Simulation};
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_distr::StandardNormal;
+
+fn model() -> LensModel {
+    LensModel::Brown {
+        radial: 3,
+        decentering: true,
+        affinity: false,
+    }
+}
+
+fn simulate(seed: u64) -> Simulation {
+    let camera = Camera::new(
+        model(),
+        vec![2400.0, 1010.0, 740.0, -0.12, 0.05, 0.0, 2e-4, -1e-4],
+        ImageSize {
+            width: 2000,
+            height: 1500,
+        },
+    )
+    .unwrap();
+    simulate_network(&NetworkSpec {
+        camera,
+        units: "mm".into(),
+        num_points: 120,
+        extent: [3000.0, 2000.0],
+        relief: 600.0,
+        num_stations: 12,
+        distance: 4000.0,
+        elevation_deg: 45.0,
+        rolls: true,
+        num_control: 8,
+        num_check: 8,
+        survey_sigma: 0.3,
+        free_approx_sigma: 50.0,
+        noise: NoiseSpec {
+            sigma_px: 0.3,
+            ..NoiseSpec::default()
+        },
+        seed,
+    })
+    .unwrap()
+}
+
+fn true_xyz(sim: &Simulation, id: u32) -> Vector3<f64> {
+    Vector3::from(sim.truth.points.iter().find(|p| p.id == id).unwrap().xyz)
+}
+
+/// Bars between free points 1.2-2.5 m apart (at most `count`, no point used twice), with
+/// calibrated lengths drawn around the truth with `sigma_mm`.
+fn bars(sim: &Simulation, count: usize, sigma_mm: f64, seed: u64) -> Vec<ScaleBar> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let free: Vec<u32> = sim
+        .target
+        .points
+        .iter()
+        .filter(|p| p.role == PointRole::Free)
+        .map(|p| p.id)
+        .collect();
+    let mut used = std::collections::HashSet::new();
+    let mut out = Vec::new();
+    for (i, &a) in free.iter().enumerate() {
+        for &b in &free[i + 1..] {
+            let d = (true_xyz(sim, a) - true_xyz(sim, b)).norm();
+            if out.len() < count && (1200.0..2500.0).contains(&d) && !used.contains(&a) {
+                if used.contains(&b) {
+                    continue;
+                }
+                used.insert(a);
+                used.insert(b);
+                let e: f64 = rng.sample(StandardNormal);
+                out.push(ScaleBar {
+                    from: a,
+                    to: b,
+                    length: d + sigma_mm * e,
+                    sigma: Some(sigma_mm),
+                });
+            }
+        }
+    }
+    assert_eq!(out.len(), count);
+    out
+}
+
+fn input(sim: &Simulation, bars: Vec<ScaleBar>) -> NetworkInput {
+    let mut target = sim.target.clone();
+    target.scale_bars = bars;
+    NetworkInput {
+        observations: sim.observations.clone(),
+        target,
+        default_sigma_px: sim.truth.noise_sigma_px,
+    }
+}
+
+fn options(control: ControlUse) -> NetworkOptions {
+    NetworkOptions {
+        model: model(),
+        control,
+        snooping: false,
+        ..NetworkOptions::default()
+    }
+}
+
+/// The scale of the adjusted network against the truth: the factor of the least-squares
+/// similarity of the true points onto the adjusted ones (1 = the true size).
+fn size_against_truth(sim: &Simulation, r: &collinear_network::NetworkResult) -> f64 {
+    let (adjusted, truth): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = r
+        .points
+        .iter()
+        .map(|p| (p.xyz, true_xyz(sim, p.id)))
+        .unzip();
+    estimate_similarity(&truth, &adjusted, None).unwrap().scale
+}
+
+/// One bar sets the scale exactly: the scaled bar has its calibrated length, and with no
+/// redundancy there is no test.
+#[test]
+fn one_bar_scales_the_free_network_to_its_length() {
+    let sim = simulate(21);
+    let bar = bars(&sim, 1, 0.05, 1);
+    let r = adjust_network(&input(&sim, bar.clone()), &options(ControlUse::FreeNetwork)).unwrap();
+    let report = r.scale_bars.as_ref().unwrap();
+    assert!(report.scale.is_some());
+    assert_eq!(report.dof, 0);
+    assert!(report.chi_square.is_none());
+    let b = &report.bars[0];
+    assert!((b.adjusted - bar[0].length).abs() < 1e-9 * bar[0].length);
+    let find = |id: u32| r.points.iter().find(|p| p.id == id).unwrap().xyz;
+    assert!(((find(bar[0].from) - find(bar[0].to)).norm() - bar[0].length).abs() < 1e-9 * 2e3);
+    // The check points then test the bar's scale: a rigid motion onto control, not a
+    // similarity.
+    assert_eq!(r.check.as_ref().unwrap().surveyed_from_adjusted.scale, 1.0);
+}
+
+/// Monte Carlo over captures and bar errors: the scale factor's predicted sigma (bars' sigmas
+/// and the network's precision of their lengths) matches the spread of the true size error.
+/// The network's length precision dominates here (about 0.2 mm on 2 m against the bars'
+/// 0.05 mm), so leaving it out would underpredict the spread several times over.
+#[test]
+fn free_network_scale_sigma_matches_monte_carlo() {
+    let runs = 40;
+    let mut z2 = Vec::new();
+    let mut rel = Vec::new();
+    for seed in 0..runs {
+        let sim = simulate(100 + seed);
+        let r = adjust_network(
+            &input(&sim, bars(&sim, 3, 0.05, seed)),
+            &options(ControlUse::FreeNetwork),
+        )
+        .unwrap();
+        let report = r.scale_bars.as_ref().unwrap();
+        let scale = report.scale.as_ref().unwrap();
+        assert_eq!(report.dof, 2);
+        // The bars alone would claim 1 / sqrt(sum L^2 / sigma^2), several times less.
+        let bars_only = report
+            .bars
+            .iter()
+            .map(|b| (b.adjusted / 0.05).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            .recip();
+        assert!(
+            scale.relative_sigma > 3.0 * bars_only,
+            "{scale:?} vs {bars_only}"
+        );
+        let error = size_against_truth(&sim, &r) - 1.0;
+        z2.push((error / scale.relative_sigma).powi(2));
+        rel.push(scale.relative_sigma);
+    }
+    let mean_z2 = z2.iter().sum::<f64>() / runs as f64;
+    let mean_rel = rel.iter().sum::<f64>() / runs as f64;
+    eprintln!("scale: mean z^2 {mean_z2:.3} over {runs} runs, mean relative sigma {mean_rel:.2e}");
+    // mean z^2 ~ chi2(40)/40 when the sigma is right: 99.9% two-sided bounds.
+    assert!(mean_z2 > 0.42 && mean_z2 < 1.85, "mean z^2 {mean_z2}");
+}
+
+/// With control fixing the scale, the bars are checks: their normalised residuals (network
+/// covariance of the length in the control datum plus the bar's sigma) are standard normal.
+#[test]
+fn bars_check_a_controlled_network() {
+    let mut sum = 0.0;
+    let mut count = 0.0;
+    let mut passed = 0;
+    let runs = 12;
+    for seed in 0..runs {
+        let sim = simulate(300 + seed);
+        let r = adjust_network(
+            &input(&sim, bars(&sim, 3, 0.05, seed)),
+            &options(ControlUse::AsSurveyed),
+        )
+        .unwrap();
+        let report = r.scale_bars.as_ref().unwrap();
+        assert!(report.scale.is_none());
+        assert_eq!(report.dof, 3);
+        for b in &report.bars {
+            sum += b.normalised_residual.powi(2);
+            count += 1.0;
+        }
+        passed += u64::from(report.passed == Some(true));
+        // Control fixed the scale: the similarity onto control is fitted as usual.
+        assert_ne!(r.check.as_ref().unwrap().surveyed_from_adjusted.scale, 1.0);
+    }
+    let mean = sum / count;
+    eprintln!("controlled: mean normalised residual^2 {mean:.3} over {count} bars, {passed}/{runs} passed");
+    // chi2(36)/36: 99.9% two-sided bounds.
+    assert!(mean > 0.38 && mean < 1.95, "{mean}");
+    assert!(passed >= runs - 3, "{passed}/{runs}");
+}
+
+/// A bar whose end point was never adjusted is left out with a warning that names it.
+#[test]
+fn a_bar_on_an_unadjusted_point_is_reported() {
+    let sim = simulate(22);
+    let mut bar = bars(&sim, 1, 0.05, 2);
+    let mut target_input = input(&sim, Vec::new());
+    let lonely = 99_999;
+    target_input.target.points.push(collinear_io::TargetPoint {
+        id: lonely,
+        xyz: [0.0; 3],
+        sigma: None,
+        role: PointRole::Free,
+    });
+    bar.push(ScaleBar {
+        from: bar[0].from,
+        to: lonely,
+        length: 1000.0,
+        sigma: None,
+    });
+    target_input.target.scale_bars = bar;
+    let r = adjust_network(&target_input, &options(ControlUse::FreeNetwork)).unwrap();
+    assert_eq!(r.scale_bars.as_ref().unwrap().bars.len(), 1);
+    assert!(
+        r.warnings.iter().any(|w| w.contains(&format!("-{lonely}"))),
+        "{:?}",
+        r.warnings
+    );
+}
