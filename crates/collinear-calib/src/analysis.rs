@@ -141,17 +141,7 @@ pub fn analyse_psc(
             radial_test_passed: t.radial_test_passed,
             terms_significant: t.terms_significant,
             max_correlation: t.max_correlation.clone(),
-            radial_bins: t
-                .radial_bins
-                .iter()
-                .map(|b| RadialBinRecord {
-                    r_min_px: b.r_min_px,
-                    r_max_px: b.r_max_px,
-                    count: b.count,
-                    mean_px: b.mean_px,
-                    std_error_px: b.std_error_px,
-                })
-                .collect(),
+            radial_bins: t.radial_bins.iter().map(RadialBinRecord::from).collect(),
             chosen: i == psc.chosen,
             note: t.note.clone(),
         })

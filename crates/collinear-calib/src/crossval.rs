@@ -18,8 +18,10 @@
 //! difference above that range says the halves disagree by more than noise: a too small lens
 //! model, a non-rigid or non-flat target, or too optimistic sigmas.
 
+use collinear_camera::Camera;
 use collinear_geom::LmOptions;
 use collinear_io::{CameraRecord, CrossValidation, ImageGrid, ObservationSet, TargetField};
+use nalgebra::DMatrix;
 
 use crate::refine::{refine_core, RefineSetup, Weighting};
 use crate::stats::chi_square_quantile;
@@ -87,10 +89,53 @@ pub(crate) fn cross_validate(
             .map(|(_, &i)| observations.images[i].name.clone())
             .collect()
     };
+    compare_halves(
+        [
+            (&a.camera, &intrinsic_covariance(&a)),
+            (&b.camera, &intrinsic_covariance(&b)),
+        ],
+        &calibration.camera,
+        grid,
+        alpha,
+        format!(
+            "alternating images: {} and {} of {} posed images",
+            posed.len().div_ceil(2),
+            posed.len() / 2,
+            posed.len()
+        ),
+        [names(0), names(1)],
+    )
+}
+
+/// The cross-validation record of two cameras calibrated on disjoint halves of the images
+/// (each with its a posteriori intrinsics covariance, model order): their rotation-compensated
+/// projection difference over a `grid` of the image where both map, against the prediction of
+/// the module notes, linearised at `reference` (the calibration on all images). `split`
+/// describes how the images were divided and `halves` names them. Errors: cameras of
+/// different models or sizes, or a covariance of the wrong size.
+pub fn compare_halves(
+    [(a, cov_a), (b, cov_b)]: [(&Camera, &DMatrix<f64>); 2],
+    reference: &Camera,
+    grid: (usize, usize),
+    alpha: f64,
+    split: String,
+    halves: [Vec<String>; 2],
+) -> Result<CrossValidation> {
+    let n = reference.params.len();
+    for cov in [cov_a, cov_b] {
+        if cov.shape() != (n, n) {
+            return Err(CalibError::InvalidInput(format!(
+                "cross-validation: a {}x{} covariance for the {n} parameters of {}",
+                cov.nrows(),
+                cov.ncols(),
+                reference.model.name()
+            )));
+        }
+    }
     let (cols, rows) = grid;
     // The halves extrapolate to the sensor corners differently: compare where both can map.
-    let diff = projection_difference_where_valid(&a.camera, &b.camera, cols, rows, true)?;
-    let grid_px = crate::uncertainty::grid_pixels(&a.camera, cols, rows);
+    let diff = projection_difference_where_valid(a, b, cols, rows, true)?;
+    let grid_px = crate::uncertainty::grid_pixels(a, cols, rows);
     let values = grid_px
         .iter()
         .map(|q| {
@@ -101,9 +146,8 @@ pub(crate) fn cross_validate(
         })
         .collect();
 
-    let lin = linearise_grid(&calibration.camera, cols, rows)?;
-    let sigma = intrinsic_covariance(&a) + intrinsic_covariance(&b);
-    let c = lin.covariance(&sigma, true);
+    let lin = linearise_grid(reference, cols, rows)?;
+    let c = lin.covariance(&(cov_a + cov_b), true);
     let cells = lin.valid.len() as f64;
     let predicted = (c.trace().max(0.0) / cells).sqrt();
     let nu = effective_dof(&c);
@@ -118,15 +162,10 @@ pub(crate) fn cross_validate(
     } else {
         (None, None, None)
     };
-    let record = CrossValidation {
-        split: format!(
-            "alternating images: {} and {} of {} posed images",
-            posed.len().div_ceil(2),
-            posed.len() / 2,
-            posed.len()
-        ),
-        halves: [names(0), names(1)],
-        cameras: [CameraRecord::from(&a.camera), CameraRecord::from(&b.camera)],
+    Ok(CrossValidation {
+        split,
+        halves,
+        cameras: [CameraRecord::from(a), CameraRecord::from(b)],
         difference: ImageGrid { cols, rows, values },
         fit_rotation: true,
         rms_px: diff.rms_px,
@@ -135,6 +174,5 @@ pub(crate) fn cross_validate(
         effective_dof,
         expected_range_px,
         consistent,
-    };
-    Ok(record)
+    })
 }

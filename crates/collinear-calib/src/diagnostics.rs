@@ -16,10 +16,12 @@
 //!   parameters whose standard deviation exceeds their magnitude.
 //! - The sigma0 test, when it failed.
 
+use collinear_camera::Camera;
+use collinear_geom::Rigid3;
 use collinear_io::{
     CaptureDiagnostics, ImageGrid, ObservationSet, Sigma0Test, TargetField, Warning,
 };
-use nalgebra::{Vector2, Vector3};
+use nalgebra::{DMatrix, Vector2, Vector3};
 
 use crate::Calibration;
 
@@ -60,11 +62,36 @@ pub fn tilt_roll_deg(cam_from_target: &collinear_geom::transform::Rigid3) -> (f6
     (tilt, roll)
 }
 
+/// What the diagnostics read of a calibrated camera: the planar route's [`Calibration`] or a
+/// network adjustment's result.
+#[derive(Clone, Copy, Debug)]
+pub struct DiagnosedCamera<'a> {
+    pub camera: &'a Camera,
+    /// Per image of the observations (same order): `cam_from_target`, `None` if not posed.
+    /// The target frame's z axis is the normal the tilt is measured from.
+    pub cam_from_target: &'a [Option<Rigid3>],
+    /// Standard deviations of the camera parameters (model order; 0 = held).
+    pub param_sigmas: &'a [f64],
+    /// Their correlations (model order).
+    pub correlations: &'a DMatrix<f64>,
+}
+
+impl<'a> From<&'a Calibration> for DiagnosedCamera<'a> {
+    fn from(c: &'a Calibration) -> Self {
+        DiagnosedCamera {
+            camera: &c.camera,
+            cam_from_target: &c.cam_from_target,
+            param_sigmas: &c.param_sigmas,
+            correlations: &c.correlations,
+        }
+    }
+}
+
 /// Observed pixels of the observations that resolve against the target in posed images.
 fn used_pixels(
     observations: &ObservationSet,
     target: &TargetField,
-    calibration: &Calibration,
+    calibration: &DiagnosedCamera,
 ) -> Vec<Vector2<f64>> {
     let ids: std::collections::HashSet<u32> = target.points.iter().map(|p| p.id).collect();
     observations
@@ -92,6 +119,25 @@ pub fn capture_diagnostics(
     observations: &ObservationSet,
     target: &TargetField,
     calibration: &Calibration,
+    sigma0_test: Option<&Sigma0Test>,
+    options: &DiagnosticsOptions,
+) -> (CaptureDiagnostics, Vec<Warning>) {
+    capture_diagnostics_of(
+        observations,
+        target,
+        &DiagnosedCamera::from(calibration),
+        sigma0_test,
+        options,
+    )
+}
+
+/// [`capture_diagnostics`] of any calibrated camera (a network's, say): sensor coverage and
+/// its regions, tilt and roll of every posed image, the number of images for the free
+/// parameters, correlations and undetermined parameters, and the sigma0 test.
+pub fn capture_diagnostics_of(
+    observations: &ObservationSet,
+    target: &TargetField,
+    calibration: &DiagnosedCamera,
     sigma0_test: Option<&Sigma0Test>,
     options: &DiagnosticsOptions,
 ) -> (CaptureDiagnostics, Vec<Warning>) {
@@ -241,7 +287,7 @@ fn region_warnings(
 
 fn tilt_warning(
     normals: &[Vector3<f64>],
-    calibration: &Calibration,
+    calibration: &DiagnosedCamera,
     options: &DiagnosticsOptions,
     warnings: &mut Vec<Warning>,
 ) {
@@ -283,7 +329,7 @@ fn tilt_warning(
 }
 
 fn determinability_warnings(
-    calibration: &Calibration,
+    calibration: &DiagnosedCamera,
     free: &[usize],
     options: &DiagnosticsOptions,
     warnings: &mut Vec<Warning>,

@@ -43,15 +43,18 @@ mod zhang;
 
 pub use analysis::{analyse_calibration, analyse_psc, AnalysisOptions};
 pub use compare::{projection_difference, projection_difference_where_valid, ProjectionDifference};
-pub use diagnostics::{capture_diagnostics, tilt_roll_deg, DiagnosticsOptions};
+pub use crossval::compare_halves;
+pub use diagnostics::{
+    capture_diagnostics, capture_diagnostics_of, tilt_roll_deg, DiagnosedCamera, DiagnosticsOptions,
+};
 pub use error::{CalibError, Result};
 pub use init::{camera_from_pinhole, initialise_planar, PlanarInit};
 pub use opencv::{
     calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,
 };
 pub use psc::{
-    calibrate_psc, term_groups, BoardWarpTest, ModelTrial, PscCalibration, PscOptions, RadialBin,
-    RejectedObservation, SnoopingTest, WarpHalvesTest,
+    calibrate_psc, radial_residual_bins, term_groups, BoardWarpTest, ModelTrial, PscCalibration,
+    PscOptions, RadialBin, RejectedObservation, SnoopingTest, WarpHalvesTest,
 };
 pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOptions};
 pub use rig::{calibrate_rig, RigCalibration, RigCamera, RigCameraStart, RigFrame, RigOptions};

@@ -294,6 +294,18 @@ pub struct RadialBin {
     pub std_error_px: f64,
 }
 
+impl From<&RadialBin> for collinear_io::RadialBinRecord {
+    fn from(b: &RadialBin) -> Self {
+        collinear_io::RadialBinRecord {
+            r_min_px: b.r_min_px,
+            r_max_px: b.r_max_px,
+            count: b.count,
+            mean_px: b.mean_px,
+            std_error_px: b.std_error_px,
+        }
+    }
+}
+
 impl RadialBin {
     /// |mean| / standard error (infinite for a non-zero mean with zero spread).
     pub fn ratio(&self) -> f64 {
@@ -1444,10 +1456,30 @@ fn radial_bins(fit: &Calibration, lin: &Linearisation, num_bins: usize) -> Vec<R
         fit.camera.params[pp_indices[0]],
         fit.camera.params[pp_indices[1]],
     );
-    let mut samples: Vec<(f64, f64)> = (0..lin.keys.len())
-        .filter_map(|k| {
-            let v = -Vector2::new(lin.residuals[2 * k], lin.residuals[2 * k + 1]) * lin.sigma_px[k];
-            let d = lin.observed_px[k] - pp;
+    let samples = (0..lin.keys.len()).map(|k| {
+        let residual =
+            -Vector2::new(lin.residuals[2 * k], lin.residuals[2 * k + 1]) * lin.sigma_px[k];
+        (lin.observed_px[k], residual)
+    });
+    radial_residual_bins(pp, samples, num_bins)
+}
+
+/// The binned radial residual test's bins (paper 001): the radial component (positive
+/// outwards from `principal_point`) of each residual `observed - projected` (pixels, origin at
+/// the centre of the top-left pixel), in `num_bins` bins of equal count by radial distance,
+/// with each bin's mean and its standard error. A lens model that is too small leaves a
+/// systematic radial pattern: a bin mean of several standard errors. Empty when there are
+/// fewer than 2 samples per bin; non-finite residuals and points at the principal point are
+/// left out.
+pub fn radial_residual_bins(
+    principal_point: Vector2<f64>,
+    samples: impl IntoIterator<Item = (Vector2<f64>, Vector2<f64>)>,
+    num_bins: usize,
+) -> Vec<RadialBin> {
+    let mut samples: Vec<(f64, f64)> = samples
+        .into_iter()
+        .filter_map(|(observed, v)| {
+            let d = observed - principal_point;
             let rho = d.norm();
             (v.x.is_finite() && v.y.is_finite() && rho > 1e-9).then(|| (rho, v.dot(&d) / rho))
         })

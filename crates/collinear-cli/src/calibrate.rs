@@ -175,17 +175,20 @@ pub fn parse_scale_bar(text: &str) -> Result<ScaleBar, String> {
         s.parse::<u32>()
             .map_err(|_| format!("{text:?}: {s:?} is not a point id; {syntax}"))
     };
-    let number = |s: &str| {
+    let number = |s: &str, what: &str, ok: fn(f64) -> bool| {
         s.parse::<f64>()
             .ok()
-            .filter(|v| v.is_finite() && *v >= 0.0)
-            .ok_or_else(|| format!("{text:?}: {s:?} is not a length >= 0; {syntax}"))
+            .filter(|v| v.is_finite() && ok(*v))
+            .ok_or_else(|| format!("{text:?}: {s:?} is not {what}; {syntax}"))
     };
     Ok(ScaleBar {
         from: id(parts[0])?,
         to: id(parts[1])?,
-        length: number(parts[2])?,
-        sigma: parts.get(3).map(|s| number(s)).transpose()?,
+        length: number(parts[2], "a length > 0", |v| v > 0.0)?,
+        sigma: parts
+            .get(3)
+            .map(|s| number(s, "a sigma >= 0", |v| v >= 0.0))
+            .transpose()?,
     })
 }
 

@@ -8,20 +8,27 @@
 //! the control (DLT or Zhang for the principal distance, PnP, triangulation: see
 //! `collinear_network::init`). In psc mode the lens model is chosen among Brown candidates by
 //! `collinear_network::select_network_model`; in joint mode `--model` is adjusted alone.
+//! `--free-network` replaces the control datum by inner constraints, with the scale from the
+//! scale bars. The analysis then mirrors the planar route's: cross-validation on two halves
+//! (`collinear_network::cross_validate_network`), capture diagnostics, the sigma0 test and the
+//! projection uncertainty.
 
 use std::collections::HashSet;
 
 use anyhow::{bail, Context};
-use collinear_calib::{projection_uncertainty, sigma0_test, AnalysisOptions};
+use collinear_calib::{
+    capture_diagnostics_of, projection_uncertainty, sigma0_test, AnalysisOptions, DiagnosedCamera,
+    DiagnosticsOptions,
+};
 use collinear_camera::LensModel;
 use collinear_io::{
-    CalibratedImage, CalibrationResult, CameraRecord, CorrelationMatrix, ImageGrid,
-    ModelTrialRecord, PointResidual, PointRole, PoseRecord, ProjectionUncertainty, RejectedRecord,
-    ScaleBarReport, TargetField, TargetGeometry, Warning,
+    CalibratedImage, CalibrationResult, CameraRecord, CorrelationMatrix, CrossValidation,
+    ImageGrid, ModelTrialRecord, PointResidual, PointRole, PoseRecord, ProjectionUncertainty,
+    RadialBinRecord, RejectedRecord, ScaleBarReport, TargetField, TargetGeometry, Warning,
 };
 use collinear_network::{
-    select_network_model, ControlUse, NetworkError, NetworkInput, NetworkOptions, NetworkResult,
-    NetworkSelection, SnoopingTest,
+    cross_validate_network, select_network_model, ControlUse, NetworkError, NetworkInput,
+    NetworkOptions, NetworkResult, NetworkSelection, SnoopingTest, MIN_HALF_IMAGES,
 };
 
 use crate::calibrate::{print_model_table, Inputs, Mode, ModelRow, Settings};
@@ -235,6 +242,7 @@ pub fn calibrate_field(
         if models.len() == 1 { "" } else { "s" }
     );
     let mut start_note = None;
+    let cross_validation_options = options.clone();
     let selection = match select_network_model(&input, &options, &models, T_CRITICAL) {
         Err(NetworkError::Initialisation(why)) if inputs.start_camera.is_some() => {
             let Some((camera, source)) = &inputs.start_camera else {
@@ -284,9 +292,32 @@ pub fn calibrate_field(
     .context("adjusting the field network")?;
     print_selection(&selection);
     let mut result = field_result(inputs, settings, &input, &selection)?;
-    result
-        .warnings
-        .extend(scale_bar_warnings(&selection.result, field.free_network));
+    if settings.cross_validation && !field.hold_camera {
+        eprintln!("cross-validating on two halves of the images...");
+        match field_cross_validation(&input, &cross_validation_options, &selection) {
+            Ok(cv) => {
+                if cv.consistent == Some(false) {
+                    result.warnings.push(Warning {
+                        code: "cross-validation-inconsistent".into(),
+                        message: format!(
+                            "the two halves' cameras differ by rms {:.4} px, outside the {:.4}..{:.4} px their uncertainties predict",
+                            cv.rms_px,
+                            cv.expected_range_px.map_or(f64::NAN, |r| r[0]),
+                            cv.expected_range_px.map_or(f64::NAN, |r| r[1])
+                        ),
+                        remedy: "look for a lens model that is too small, a point field that moved between images, or too optimistic pixel sigmas".into(),
+                    });
+                }
+                result.cross_validation = Some(cv);
+            }
+            Err(w) => result.warnings.push(w),
+        }
+    }
+    result.warnings.extend(scale_bar_warnings(
+        &selection.result,
+        &inputs.target,
+        field.free_network,
+    ));
     if let Some(note) = start_note {
         result.warnings.push(Warning {
             code: "network-start-camera".into(),
@@ -304,7 +335,7 @@ fn print_selection(selection: &NetworkSelection) {
         num_intrinsics: t.num_intrinsics,
         sigma0: t.sigma0,
         bic: t.bic,
-        radial_test_passed: None,
+        radial_test_passed: Some(t.radial_test_passed),
         terms_significant: t.terms_significant,
         max_correlation: t.max_correlation.as_ref(),
         chosen: i == selection.chosen,
@@ -413,28 +444,130 @@ fn print_scale_bars(report: &ScaleBarReport) {
 }
 
 /// The warnings of the scale bars: a failed test, or a free network left without scale.
-fn scale_bar_warnings(r: &NetworkResult, free_network: bool) -> Vec<Warning> {
+fn scale_bar_warnings(r: &NetworkResult, target: &TargetField, free_network: bool) -> Vec<Warning> {
     let mut out = Vec::new();
     match &r.scale_bars {
-        Some(report) if report.passed == Some(false) => out.push(Warning {
-            code: "scale-bars-inconsistent".into(),
-            message: format!(
-                "the scale bars disagree with {} beyond their sigmas (chi-square {:.2} on {} dof, critical {:.2})",
-                if report.scale.is_some() { "each other" } else { "the control" },
-                report.chi_square.unwrap_or(f64::NAN),
-                report.dof,
-                report.critical_value.unwrap_or(f64::NAN)
-            ),
-            remedy: "check the bars' end-point ids and calibrated lengths (the largest |w| is the likeliest culprit), and that their sigmas are not too small".into(),
-        }),
+        Some(report) if report.passed == Some(false) => {
+            let worst = report.bars.iter().max_by(|a, b| {
+                a.normalised_residual
+                    .abs()
+                    .total_cmp(&b.normalised_residual.abs())
+            });
+            let suspect = match worst {
+                Some(b) if report.dof > 1 || report.scale.is_none() => format!(
+                    "; the largest |w| is bar {}-{} (w = {:.1}, residual {:.4})",
+                    b.from,
+                    b.to,
+                    b.normalised_residual,
+                    b.calibrated - b.adjusted
+                ),
+                _ => "; with two bars setting the scale either may be wrong (a third would tell)"
+                    .into(),
+            };
+            out.push(Warning {
+                code: "scale-bars-inconsistent".into(),
+                message: format!(
+                    "the scale bars disagree with {} beyond their sigmas (chi-square {:.2} on {} dof, critical {:.2}){suspect}",
+                    if report.scale.is_some() { "each other" } else { "the control" },
+                    report.chi_square.unwrap_or(f64::NAN),
+                    report.dof,
+                    report.critical_value.unwrap_or(f64::NAN)
+                ),
+                remedy: "check the bars' end-point ids and calibrated lengths, and that their sigmas are not too small".into(),
+            });
+        }
         None if free_network => out.push(Warning {
             code: "free-network-unscaled".into(),
-            message: "the free network has no scale bar, so its size is only that of its start; the check points are compared after a similarity onto the control".into(),
-            remedy: "give scale bars (--scale-bar FROM,TO,LENGTH[,SIGMA], or \"scale_bars\" in the target file) to fix the scale".into(),
+            message: if target.scale_bars.is_empty() {
+                "the free network has no scale bar, so its size is only that of its start; the check points are compared after a similarity onto the control".into()
+            } else {
+                "none of the free network's scale bars could be used (the warnings above name them), so its size is only that of its start; the check points are compared after a similarity onto the control".into()
+            },
+            remedy: "give scale bars whose end points are measured in at least two images (--scale-bar FROM,TO,LENGTH[,SIGMA], or \"scale_bars\" in the target file)".into(),
         }),
         _ => {}
     }
     out
+}
+
+/// The capture diagnostics of the planar route for the network's camera: coverage, tilt and
+/// roll (about the field's z axis), image count, correlations, undetermined parameters.
+fn field_diagnostics(
+    inputs: &Inputs,
+    r: &NetworkResult,
+    sigma0_test: Option<&collinear_io::Sigma0Test>,
+) -> (collinear_io::CaptureDiagnostics, Vec<Warning>) {
+    let cam_from_target: Vec<Option<collinear_geom::Rigid3>> = inputs
+        .observations
+        .images
+        .iter()
+        .map(|image| {
+            r.images
+                .iter()
+                .find(|(name, _)| *name == image.name)
+                .map(|(_, pose)| *pose)
+        })
+        .collect();
+    let n = r.camera.params.len();
+    let correlations = r.intrinsics_covariance.as_ref().map_or_else(
+        || nalgebra::DMatrix::identity(n, n),
+        |c| {
+            nalgebra::DMatrix::from_fn(n, n, |i, j| {
+                let rho = c[(i, j)] / (c[(i, i)] * c[(j, j)]).sqrt();
+                if i == j {
+                    1.0
+                } else if rho.is_finite() {
+                    rho
+                } else {
+                    0.0
+                }
+            })
+        },
+    );
+    let view = DiagnosedCamera {
+        camera: &r.camera,
+        cam_from_target: &cam_from_target,
+        param_sigmas: &r.intrinsics_sigma,
+        correlations: &correlations,
+    };
+    capture_diagnostics_of(
+        &inputs.observations,
+        &inputs.target,
+        &view,
+        sigma0_test,
+        &DiagnosticsOptions::default(),
+    )
+}
+
+/// The cross-validation of the chosen model on two halves of the images, or the warning that
+/// says why there is none.
+fn field_cross_validation(
+    input: &NetworkInput,
+    options: &NetworkOptions,
+    selection: &NetworkSelection,
+) -> Result<CrossValidation, Warning> {
+    let model = selection.result.camera.model;
+    let names = model.param_names();
+    let options = NetworkOptions {
+        model,
+        fixed_parameters: options
+            .fixed_parameters
+            .iter()
+            .filter(|n| names.contains(&n.as_str()))
+            .cloned()
+            .collect(),
+        ..options.clone()
+    };
+    let analysis = AnalysisOptions::default();
+    cross_validate_network(input, &options, &selection.result, analysis.grid, analysis.alpha)
+        .map_err(|e| Warning {
+            code: "cross-validation-skipped".into(),
+            message: format!("no cross-validation: {e}"),
+            remedy: format!(
+                "take more images (at least {} that see enough control each) for two halves that can each be calibrated",
+                2 * MIN_HALF_IMAGES
+            ),
+        })
 }
 
 /// The calibration result of an adjusted field network.
@@ -524,6 +657,8 @@ fn field_result(
             remedy: "measure the point or image in more images, or remove it".into(),
         })
         .collect();
+    let (diagnostics, diagnostic_warnings) = field_diagnostics(inputs, r, sigma0_test.as_ref());
+    warnings.extend(diagnostic_warnings);
     let (cols, rows) = analysis.grid;
     let projection_uncertainty = match r.intrinsics_covariance.as_ref() {
         Some(cov) => match projection_uncertainty(&r.camera, cov, cols, rows) {
@@ -579,12 +714,12 @@ fn field_result(
             sigma0: t.sigma0,
             rms_px: 0.0,
             bic: t.bic,
-            radial_test_passed: true,
+            radial_test_passed: t.radial_test_passed,
             terms_significant: t.terms_significant,
             max_correlation: t.max_correlation.clone(),
-            radial_bins: Vec::new(),
+            radial_bins: t.radial_bins.iter().map(RadialBinRecord::from).collect(),
             chosen: i == selection.chosen,
-            note: format!("{} (no binned radial test on the field route)", t.note),
+            note: t.note.clone(),
         })
         .collect();
     Ok(CalibrationResult {
@@ -622,7 +757,7 @@ fn field_result(
             })
             .collect(),
         projection_uncertainty,
-        diagnostics: None,
+        diagnostics: Some(diagnostics),
         cross_validation: None,
         check_points: r.to_check_point_report(),
         scale_bars: r.scale_bars.clone(),

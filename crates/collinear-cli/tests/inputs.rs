@@ -316,6 +316,16 @@ fn calibrate_a_simulated_field_recovers_the_truth() {
         "sigma0 {}",
         result.sigma0
     );
+    // The planar route's analyses on the field route too: the binned radial test in the
+    // model table, cross-validation on two halves, capture diagnostics.
+    assert!(result.models_tried.iter().all(|t| t.radial_bins.len() == 10));
+    let chosen = result.models_tried.iter().find(|t| t.chosen).unwrap();
+    assert!(chosen.radial_test_passed, "{}", chosen.note);
+    let cv = result.cross_validation.as_ref().unwrap();
+    assert_eq!(cv.halves[0].len() + cv.halves[1].len(), 16);
+    assert_eq!(cv.consistent, Some(true), "{cv:?}");
+    let diagnostics = result.diagnostics.as_ref().unwrap();
+    assert_eq!(diagnostics.tilt_deg.len(), 16);
     let check = result.check_points.as_ref().unwrap();
     assert_eq!(check.points.len(), 8);
     assert_eq!(check.num_control, 8);
@@ -369,7 +379,7 @@ fn bar_ends(target: &TargetField, truth: &SimulationTruth, skip: &[u32]) -> (u32
 /// A free network scaled by two scale bars (`--free-network --scale-bar`): the bars set the
 /// scale, the check points (after a rigid motion onto control, no scale) agree with their
 /// survey, and the result lists the bars. A bar 5 mm too long (about 25 of its residual
-/// sigmas) fails the bars' test and is named in a warning.
+/// sigmas) fails the bars' test and gets a warning (with two bars it cannot say which).
 #[test]
 fn free_network_takes_its_scale_from_scale_bars() {
     let dir = scratch("field-bars");
@@ -378,9 +388,9 @@ fn free_network_takes_its_scale_from_scale_bars() {
     let truth: SimulationTruth = read_json(&dir.join("sim").join("truth.json")).unwrap();
     let (a, b, d1) = bar_ends(&target, &truth, &[]);
     let (c, e, d2) = bar_ends(&target, &truth, &[a, b]);
-    let run = |error_mm: f64, out_dir: &Path| {
-        let bar1 = format!("{a},{b},{d1},0.01");
-        let bar2 = format!("{c},{e},{},0.01", d2 + error_mm);
+    let run = |factor: f64, error_mm: f64, out_dir: &Path| {
+        let bar1 = format!("{a},{b},{},0.01", d1 * factor);
+        let bar2 = format!("{c},{e},{},0.01", d2 * factor + error_mm);
         collinear(&[
             "calibrate",
             "--target",
@@ -399,7 +409,7 @@ fn free_network_takes_its_scale_from_scale_bars() {
         ])
     };
     let good = dir.join("good");
-    let out = run(0.0, &good);
+    let out = run(1.0, 0.0, &good);
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(
         stdout(&out).contains("set the free network's scale"),
@@ -429,9 +439,33 @@ fn free_network_takes_its_scale_from_scale_bars() {
         report.contains("scale bars set the free network"),
         "report lacks the bars"
     );
+    // The bars do set the scale: bars calibrated 0.2% long (consistent with each other)
+    // make the network 0.2% too large, which the rigid fit onto control cannot absorb; the
+    // check points, about 1 m from the centroid, move by about 2 mm.
+    let long = dir.join("long");
+    let out = run(1.002, 0.0, &long);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let scaled: CalibrationResult = read_json(&long.join("calibration.json")).unwrap();
+    let long_check = scaled.check_points.as_ref().unwrap();
+    assert!(
+        long_check.rmse_3d > check.rmse_3d + 0.5,
+        "{} vs {}",
+        long_check.rmse_3d,
+        check.rmse_3d
+    );
+    let factor = |r: &CalibrationResult| {
+        r.scale_bars
+            .as_ref()
+            .unwrap()
+            .scale
+            .as_ref()
+            .unwrap()
+            .factor
+    };
+    assert!((factor(&scaled) / factor(&result) - 1.002).abs() < 1e-6);
 
     let bad = dir.join("bad");
-    let out = run(5.0, &bad);
+    let out = run(1.0, 5.0, &bad);
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(stdout(&out).contains("FAILED"), "{}", stdout(&out));
     let result: CalibrationResult = read_json(&bad.join("calibration.json")).unwrap();
@@ -508,7 +542,7 @@ fn field_bad_input_writes_nothing() {
             &target_path,
             &observations_path,
             &["--scale-bar", "1,2,0"],
-            "must be finite and > 0",
+            "is not a length > 0",
         ),
     ];
     for (target, observations, extra, needle) in cases {

@@ -329,7 +329,9 @@ pub struct ScaleBarReport {
 pub struct ScaleFactor {
     pub factor: f64,
     pub sigma: f64,
-    /// `sigma / factor`: the relative precision every distance of the network inherits.
+    /// `sigma / factor`: the relative precision of the network's overall size (its points'
+    /// spread about their centroid). A distance near a bar is known better than this, one far
+    /// from every bar about this well.
     pub relative_sigma: f64,
 }
 
@@ -342,10 +344,13 @@ pub struct ScaleBarCheck {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub calibrated_sigma: Option<f64>,
     pub adjusted: f64,
-    /// Standard deviation of `calibrated - adjusted` before the fit: the bar's own sigma and
-    /// the network's precision of its length combined.
+    /// Standard deviation of `calibrated - adjusted`: the bar's own sigma and the network's
+    /// precision of its length combined, less what the fit of the scale absorbs when the bars
+    /// set it (0 for a single bar setting the scale: its residual is zero by construction).
     pub residual_sigma: f64,
-    /// `(calibrated - adjusted) / residual_sigma`.
+    /// `(calibrated - adjusted) / residual_sigma`, Baarda's w (0 when `residual_sigma` is 0).
+    /// With two bars setting the scale both have the same |w|: a bad bar needs a third to be
+    /// found.
     pub normalised_residual: f64,
 }
 

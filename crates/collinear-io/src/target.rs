@@ -240,10 +240,16 @@ impl TargetField {
                 return Err(format!("target point {} is listed twice", p.id));
             }
         }
+        let mut pairs = std::collections::HashSet::new();
         for (k, bar) in self.scale_bars.iter().enumerate() {
             let name = format!("scale bar {} ({}-{})", k + 1, bar.from, bar.to);
             if bar.from == bar.to {
                 return Err(format!("{name}: its two ends are the same point"));
+            }
+            if !pairs.insert((bar.from.min(bar.to), bar.from.max(bar.to))) {
+                return Err(format!(
+                    "{name}: the same pair of points is listed twice; give each bar once (the mean of repeated calibrations, with its sigma)"
+                ));
             }
             if let Some(id) = [bar.from, bar.to].into_iter().find(|id| !seen.contains(id)) {
                 return Err(format!(
@@ -488,6 +494,20 @@ mod tests {
             let e = field.validate().unwrap_err();
             assert!(e.contains("scale bar 1") && e.contains(needle), "{e}");
         }
+        // The same pair twice, in either direction.
+        field.scale_bars = vec![
+            bar,
+            ScaleBar {
+                from: 2,
+                to: 1,
+                ..bar
+            },
+        ];
+        let e = field.validate().unwrap_err();
+        assert!(
+            e.contains("scale bar 2") && e.contains("listed twice"),
+            "{e}"
+        );
     }
 
     #[test]

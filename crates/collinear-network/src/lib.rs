@@ -18,6 +18,8 @@
 //! - [`select_network_model`]: the lens model chosen among Brown candidates by BIC and the
 //!   significance of their terms, with the table of what was tried;
 //!   [`NetworkResult::image_residuals`] gives every observation's residual.
+//! - [`cross_validate_network`]: the chosen model on two halves of the images, compared over
+//!   the image against the halves' predicted uncertainty.
 //! - [`correction`]: cameras in PhotoModeler's and DBAT's correction convention and their
 //!   conversion to and from collinear's distorting Brown model.
 //! - [`dbat`]: the bundle in DBAT's own formulation (correction camera, corrected-mm residual,
@@ -40,6 +42,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod correction;
+mod crossval;
 pub mod dbat;
 pub mod error;
 pub mod init;
@@ -53,6 +56,7 @@ mod stats;
 pub use correction::{
     correction_param_names, from_brown, to_brown, ConversionReport, CorrectionCamera,
 };
+pub use crossval::{cross_validate_network, MIN_HALF_IMAGES};
 pub use dbat::{correction_bundle, CorrectionBundleOptions, CorrectionBundleResult};
 pub use error::{NetworkError, Result};
 pub use network::{

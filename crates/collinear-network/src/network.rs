@@ -17,7 +17,7 @@ use nalgebra::{DMatrix, Vector2, Vector3};
 use crate::correction::CorrectionCamera;
 use crate::error::{camera as camera_err, NetworkError, Result};
 use crate::init::{initialise, ImageMarks, Start};
-use crate::scale::{check_bars, scale_to_bars};
+use crate::scale::{check_bars, scale_to_bars, BarContext};
 use crate::snooping::{snoop, NetworkRejection, SnoopingReport};
 use crate::stats::{check_analysis, CheckAnalysis};
 
@@ -403,7 +403,7 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
         .filter(|p| p.role == PointRole::Control)
         .map(|p| (p.id, Vector3::from(p.xyz)))
         .collect();
-    let start = initialise(
+    let mut start = initialise(
         &marks,
         &control,
         options.model,
@@ -412,6 +412,9 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
         options.initial_poses.as_deref(),
     )?;
     let mut warnings = Vec::new();
+    if options.control == ControlUse::FreeNetwork {
+        free_network_points(&mut start, &marks, &mut warnings);
+    }
     for (i, pose) in start.poses.iter().enumerate() {
         if pose.is_none() {
             warnings.push(format!(
@@ -495,24 +498,20 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
     }
     warnings.extend(summary.warnings.iter().cloned());
     let bars = &input.target.scale_bars;
+    let ids = layout.ids.clone();
+    let context = BarContext {
+        ids: &ids,
+        dropped: snooping
+            .as_ref()
+            .map_or(&[], |(report, _)| report.dropped_points.as_slice()),
+        sigma0: summary.sigma0,
+    };
     let scale_bars = match options.control {
         _ if bars.is_empty() => None,
-        ControlUse::FreeNetwork => scale_to_bars(
-            &mut problem,
-            &final_solver,
-            &layout.ids,
-            bars,
-            summary.sigma0,
-            &mut warnings,
-        )?,
-        _ => check_bars(
-            &problem,
-            &final_solver,
-            &layout.ids,
-            bars,
-            summary.sigma0,
-            &mut warnings,
-        )?,
+        ControlUse::FreeNetwork => {
+            scale_to_bars(&mut problem, &final_solver, bars, &context, &mut warnings)?
+        }
+        _ => check_bars(&problem, &final_solver, bars, &context, &mut warnings)?,
     };
     finish(
         input,
@@ -522,6 +521,41 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
         warnings,
         (snooping, scale_bars),
     )
+}
+
+/// In a free network a control point is just another point: one seen in fewer than two
+/// oriented images is not determined, so it is left out (with a warning when it was seen
+/// once; control that no image measures is simply unused).
+fn free_network_points(start: &mut Start, marks: &[ImageMarks], warnings: &mut Vec<String>) {
+    let mut rays: HashMap<u32, usize> = HashMap::new();
+    for (image, pose) in marks.iter().zip(&start.poses) {
+        if pose.is_some() {
+            for (id, _) in image {
+                *rays.entry(*id).or_default() += 1;
+            }
+        }
+    }
+    let weak: Vec<u32> = start
+        .points
+        .keys()
+        .copied()
+        .filter(|id| rays.get(id).copied().unwrap_or(0) < 2)
+        .collect();
+    let seen_once: Vec<String> = weak
+        .iter()
+        .filter(|id| rays.contains_key(id))
+        .map(u32::to_string)
+        .collect();
+    for id in &weak {
+        start.points.remove(id);
+    }
+    if !seen_once.is_empty() {
+        warnings.push(format!(
+            "free network: control point(s) {} are measured in only one oriented image and are \
+             left out (a free network needs two rays to place a point)",
+            seen_once.join(", ")
+        ));
+    }
 }
 
 fn finish(

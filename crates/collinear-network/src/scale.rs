@@ -16,10 +16,20 @@
 //! cross covariances), so that a bar whose length the network measures poorly counts less.
 //! `vᵀ W v` with `v = d - s L` tests the bars against each other (chi-square, bars - 1 dof).
 //!
+//! Each bar's residual is tested with its own standard deviation after the fit,
+//! `Qvv = Sigma - L var(s) L^T` (Baarda's w), and the set by `v^T W v`.
+//!
 //! The bars set the scale only: they do not reshape the network. With one bar this is the
-//! combined adjustment's answer exactly (its length has no redundancy); with several, the
-//! combined adjustment would also nudge the shape towards the bars, by far less than the
-//! points' sigmas unless the bars are much more precise than the network.
+//! combined adjustment's answer exactly (its length has no redundancy). With several it is
+//! not: the combined adjustment (bars as distance observations in a 6-parameter free
+//! datum) would also move the shape towards the bars, and the GLS factor depends a little on
+//! the scale datum of `Q` (the inner datum here, which treats no point as special; a datum
+//! scaled by one bar would fit that bar exactly). The difference is of the order of the
+//! bars' own residuals, which the test reports.
+//!
+//! In a controlled network a bar between two held control points without a sigma has no
+//! variance at all (it checks the survey, not the network): it is left out with a warning
+//! that gives its residual.
 //!
 //! [`ControlUse::FreeNetwork`]: crate::ControlUse::FreeNetwork
 
@@ -36,29 +46,62 @@ use crate::error::{NetworkError, Result};
 const BAR_TEST_ALPHA: f64 = 0.05;
 
 /// A bar whose two ends were adjusted: problem point indices and the bar.
+#[derive(Clone)]
 struct PlacedBar {
     a: usize,
     b: usize,
     bar: ScaleBar,
 }
 
+/// Where the scale bars land: the adjusted points' ids (problem order) and the points data
+/// snooping dropped (so that a warning can say why a bar is unused).
+pub(crate) struct BarContext<'a> {
+    pub ids: &'a [u32],
+    pub dropped: &'a [u32],
+    pub sigma0: f64,
+}
+
 /// Places the bars on the adjusted points; a bar with an end that was not adjusted is left
 /// out with a warning.
-fn place(bars: &[ScaleBar], ids: &[u32], warnings: &mut Vec<String>) -> Vec<PlacedBar> {
-    let index: HashMap<u32, usize> = ids.iter().enumerate().map(|(i, id)| (*id, i)).collect();
+fn place(bars: &[ScaleBar], context: &BarContext, warnings: &mut Vec<String>) -> Vec<PlacedBar> {
+    let index: HashMap<u32, usize> = context
+        .ids
+        .iter()
+        .enumerate()
+        .map(|(i, id)| (*id, i))
+        .collect();
     bars.iter()
         .filter_map(|bar| match (index.get(&bar.from), index.get(&bar.to)) {
             (Some(&a), Some(&b)) => Some(PlacedBar { a, b, bar: *bar }),
             _ => {
+                let missing = if index.contains_key(&bar.from) {
+                    bar.to
+                } else {
+                    bar.from
+                };
+                let why = if context.dropped.contains(&missing) {
+                    "data snooping removed its observations"
+                } else {
+                    "it is not measured in two oriented images"
+                };
                 warnings.push(format!(
-                    "scale bar {}-{} is not used: an end point was not adjusted (measure it \
-                     in at least two oriented images)",
+                    "scale bar {}-{} is not used: end point {missing} was not adjusted ({why})",
                     bar.from, bar.to
                 ));
                 None
             }
         })
         .collect()
+}
+
+/// The a posteriori reference variance the bars' network term uses: sigma0^2, or 1 when the
+/// adjustment has no redundancy to estimate it.
+fn reference_variance(context: &BarContext) -> f64 {
+    if context.sigma0.is_finite() && context.sigma0 > 0.0 {
+        context.sigma0.powi(2)
+    } else {
+        1.0
+    }
 }
 
 /// Adjusted lengths and the network's cofactor of them, `A Q A^T` (not yet times sigma0^2).
@@ -88,44 +131,52 @@ fn lengths_and_cofactor(
     Ok((lengths, &a * q * a.transpose()))
 }
 
-fn inverse(sigma: DMatrix<f64>, what: &str) -> Result<DMatrix<f64>> {
+fn inverse(sigma: DMatrix<f64>) -> Result<DMatrix<f64>> {
     sigma.cholesky().map(|c| c.inverse()).ok_or_else(|| {
-        NetworkError::InvalidInput(format!(
-            "the scale bars' covariance is singular ({what}); give each bar a sigma, or make \
-             sure no two bars share both end points"
-        ))
+        NetworkError::InvalidInput(
+            "the scale bars' lengths are not independent of each other without their own \
+             sigmas (more bars than the points' shape determines, say); give each bar its \
+             calibrated sigma"
+                .into(),
+        )
     })
 }
 
-/// The report of `bars` over `residuals = calibrated - adjusted`, with `sigma` their
-/// covariance.
+/// The report of `bars` over `residuals = calibrated - adjusted`: `sigma` is their
+/// covariance before the fit, `qvv` after it (equal when the bars only check).
 fn report(
     bars: &[PlacedBar],
     adjusted: &DVector<f64>,
-    sigma: &DMatrix<f64>,
-    weight: &DMatrix<f64>,
+    (qvv, weight): (&DMatrix<f64>, &DMatrix<f64>),
     scale: Option<ScaleFactor>,
-) -> Result<ScaleBarReport> {
+) -> ScaleBarReport {
     let calibrated = DVector::from_iterator(bars.len(), bars.iter().map(|b| b.bar.length));
     let residuals = &calibrated - adjusted;
     let dof = bars.len() - usize::from(scale.is_some());
     let chi_square = (dof > 0).then(|| (residuals.transpose() * weight * &residuals)[(0, 0)]);
     let critical_value = (dof > 0).then(|| chi2_quantile(1.0 - BAR_TEST_ALPHA, dof as f64));
-    Ok(ScaleBarReport {
+    ScaleBarReport {
         scale,
         bars: bars
             .iter()
             .enumerate()
             .map(|(k, b)| {
-                let residual_sigma = sigma[(k, k)].max(0.0).sqrt();
+                let residual_sigma = qvv[(k, k)].max(0.0).sqrt();
+                // A residual without redundancy (one bar setting the scale) is zero by
+                // construction: nothing to normalise.
+                let untestable = residual_sigma <= 1e-12 * b.bar.length;
                 ScaleBarCheck {
                     from: b.bar.from,
                     to: b.bar.to,
                     calibrated: b.bar.length,
                     calibrated_sigma: b.bar.sigma,
                     adjusted: adjusted[k],
-                    residual_sigma,
-                    normalised_residual: residuals[k] / residual_sigma,
+                    residual_sigma: if untestable { 0.0 } else { residual_sigma },
+                    normalised_residual: if untestable {
+                        0.0
+                    } else {
+                        residuals[k] / residual_sigma
+                    },
                 }
             })
             .collect(),
@@ -133,7 +184,7 @@ fn report(
         dof,
         critical_value,
         passed: chi_square.zip(critical_value).map(|(c, q)| c <= q),
-    })
+    }
 }
 
 fn bar_variances(bars: &[PlacedBar]) -> DMatrix<f64> {
@@ -148,22 +199,36 @@ fn bar_variances(bars: &[PlacedBar]) -> DMatrix<f64> {
 pub(crate) fn check_bars(
     problem: &Problem,
     solver: &SolverOptions,
-    ids: &[u32],
     bars: &[ScaleBar],
-    sigma0: f64,
+    context: &BarContext,
     warnings: &mut Vec<String>,
 ) -> Result<Option<ScaleBarReport>> {
-    let placed = place(bars, ids, warnings);
+    let mut placed = place(bars, context, warnings);
     if placed.is_empty() {
         return Ok(None);
     }
     let (lengths, cofactor) = lengths_and_cofactor(problem, solver, &placed)?;
-    let sigma = cofactor * sigma0.powi(2) + bar_variances(&placed);
-    let weight = inverse(
-        sigma.clone(),
-        "both ends of a bar held fixed and no bar sigma",
-    )?;
-    report(&placed, &lengths, &sigma, &weight, None).map(Some)
+    let sigma = cofactor * reference_variance(context) + bar_variances(&placed);
+    // A bar between two held points without a sigma has no variance: it checks the survey.
+    let testable: Vec<usize> = (0..placed.len())
+        .filter(|&k| sigma[(k, k)] > (1e-12 * placed[k].bar.length).powi(2))
+        .collect();
+    for k in (0..placed.len()).filter(|k| !testable.contains(k)) {
+        warnings.push(format!(
+            "scale bar {}-{} joins two held control points and has no sigma, so it checks the \
+             survey rather than the network: surveyed distance {:.6}, calibrated {:.6}; it is \
+             left out of the bars' test",
+            placed[k].bar.from, placed[k].bar.to, lengths[k], placed[k].bar.length
+        ));
+    }
+    if testable.is_empty() {
+        return Ok(None);
+    }
+    let sigma = sigma.select_rows(&testable).select_columns(&testable);
+    let lengths = lengths.select_rows(&testable);
+    placed = testable.iter().map(|&k| placed[k].clone()).collect();
+    let weight = inverse(sigma.clone())?;
+    Ok(Some(report(&placed, &lengths, (&sigma, &weight), None)))
 }
 
 /// Scales a free network to its bars (see the module notes): every point is moved to
@@ -173,47 +238,52 @@ pub(crate) fn check_bars(
 pub(crate) fn scale_to_bars(
     problem: &mut Problem,
     solver: &SolverOptions,
-    ids: &[u32],
     bars: &[ScaleBar],
-    sigma0: f64,
+    context: &BarContext,
     warnings: &mut Vec<String>,
 ) -> Result<Option<ScaleBarReport>> {
-    let placed = place(bars, ids, warnings);
+    let placed = place(bars, context, warnings);
     if placed.is_empty() {
         return Ok(None);
     }
     let (lengths, cofactor) = lengths_and_cofactor(problem, solver, &placed)?;
-    let network = cofactor * sigma0.powi(2);
+    let network = cofactor * reference_variance(context);
     let variances = bar_variances(&placed);
     let calibrated = DVector::from_iterator(placed.len(), placed.iter().map(|b| b.bar.length));
-    // Sigma depends on s through the network term; two re-weightings settle it.
-    let mut s = calibrated.sum() / lengths.sum();
-    let mut weight = DMatrix::zeros(0, 0);
-    let mut sigma = DMatrix::zeros(0, 0);
-    for _ in 0..3 {
-        sigma = &network * (s * s) + &variances;
-        weight = inverse(
-            sigma.clone(),
-            "the network does not measure the bar lengths",
-        )?;
+    let fit = |s: f64| -> Result<(DMatrix<f64>, DMatrix<f64>, f64)> {
+        let sigma = &network * (s * s) + &variances;
+        let weight = inverse(sigma.clone())?;
         let wl = &weight * &lengths;
-        s = wl.dot(&calibrated) / wl.dot(&lengths);
+        Ok((sigma, weight, wl.dot(&calibrated) / wl.dot(&lengths)))
+    };
+    // Sigma depends on s through the network term (relative changes of about 1e-4 on
+    // s^2): re-weight until s settles, then take Sigma and W at the final s.
+    let mut s = calibrated.sum() / lengths.sum();
+    for _ in 0..5 {
+        let next = fit(s)?.2;
+        let settled = (next - s).abs() <= 1e-14 * s.abs();
+        s = next;
+        if settled {
+            break;
+        }
     }
+    let (sigma, weight, _) = fit(s)?;
     let information = (&weight * &lengths).dot(&lengths);
-    let sigma_s = information.recip().sqrt();
+    let var_s = information.recip();
+    let scaled = &lengths * s;
+    // Residual covariance after the fit of s: Sigma - (s-scaled lengths' direction) var(s).
+    let qvv = &sigma - &lengths * lengths.transpose() * var_s;
     apply_scale(problem, s);
-    report(
+    Ok(Some(report(
         &placed,
-        &(lengths * s),
-        &sigma,
-        &weight,
+        &scaled,
+        (&qvv, &weight),
         Some(ScaleFactor {
             factor: s,
-            sigma: sigma_s,
-            relative_sigma: sigma_s / s,
+            sigma: var_s.sqrt(),
+            relative_sigma: var_s.sqrt() / s,
         }),
-    )
-    .map(Some)
+    )))
 }
 
 fn apply_scale(problem: &mut Problem, s: f64) {

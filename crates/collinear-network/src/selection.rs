@@ -5,12 +5,14 @@
 //! residuals, including the control priors, r^T r = sigma0^2 * redundancy, n = m - redundancy
 //! unknowns), t = value / sigma of each additional parameter (beyond c, x0, y0), and the largest
 //! |correlation| of the intrinsics. The rule is the one `collinear_calib::calibrate_psc`
-//! documents for planar targets, without its binned radial test: a candidate is *acceptable*
-//! when every group of its additional parameters is significant (max |t| > `t_critical` in the
-//! group; each K_i alone, P1 P2 one group, B1 B2 one group); among the acceptable candidates the
-//! smallest BIC wins; when none is acceptable, the smallest BIC overall, and the reason says so.
+//! documents for planar targets: a candidate is *acceptable* when every group of its
+//! additional parameters is significant (max |t| > `t_critical` in the group; each K_i alone,
+//! P1 P2 one group, B1 B2 one group) and it passes the binned radial residual test of paper
+//! 001 (`collinear_calib::radial_residual_bins`, psc's bins and factor: no bin's mean radial
+//! residual beyond 3 standard errors); among the acceptable candidates the smallest BIC wins;
+//! when none is acceptable, the smallest BIC overall, and the reason says so.
 
-use collinear_calib::term_groups;
+use collinear_calib::{radial_residual_bins, term_groups, PscOptions, RadialBin};
 use collinear_camera::{Camera, LensModel};
 use collinear_solve::Loss;
 use nalgebra::Vector2;
@@ -35,7 +37,50 @@ pub struct NetworkTrial {
     pub terms_significant: bool,
     /// Largest |correlation| between two intrinsics: (name, name, rho).
     pub max_correlation: Option<(String, String, f64)>,
+    /// The binned radial residual test: its bins, and whether no bin mean exceeds psc's
+    /// factor of its standard error.
+    pub radial_bins: Vec<RadialBin>,
+    pub radial_test_passed: bool,
     pub note: String,
+}
+
+impl NetworkTrial {
+    /// Significant terms and no radial pattern left (see the module documentation).
+    pub fn acceptable(&self) -> bool {
+        self.sigma0.is_some() && self.terms_significant && self.radial_test_passed
+    }
+}
+
+/// The radial test of `result`: bins and whether it passed, with the worst bin in words.
+fn radial_test(result: &NetworkResult, input: &NetworkInput) -> (Vec<RadialBin>, bool, String) {
+    let psc = PscOptions::default();
+    let pp_indices = result.camera.model.principal_point_indices();
+    let pp = Vector2::new(
+        result.camera.params[pp_indices[0]],
+        result.camera.params[pp_indices[1]],
+    );
+    let samples = result
+        .image_residuals(input)
+        .into_iter()
+        .flatten()
+        .map(|r| (r.observed_px, r.residual_px));
+    let bins = radial_residual_bins(pp, samples, psc.radial_bins);
+    let worst = bins.iter().max_by(|a, b| a.ratio().total_cmp(&b.ratio()));
+    let passed = worst.is_none_or(|b| b.ratio() <= psc.radial_factor);
+    let note = worst.map_or_else(
+        || "radial test: too few residuals".to_string(),
+        |b| {
+            format!(
+                "radial test {}: worst bin {}-{} px mean {:+.3} px = {:.1} SE",
+                if passed { "passed" } else { "FAILED" },
+                b.r_min_px.round(),
+                b.r_max_px.round(),
+                b.mean_px,
+                b.ratio()
+            )
+        },
+    );
+    (bins, passed, note)
 }
 
 /// The result of [`select_network_model`]: every trial, the chosen one and its adjustment.
@@ -50,7 +95,12 @@ pub struct NetworkSelection {
     pub result: NetworkResult,
 }
 
-fn trial_of(model: LensModel, result: &NetworkResult, t_critical: f64) -> NetworkTrial {
+fn trial_of(
+    model: LensModel,
+    result: &NetworkResult,
+    input: &NetworkInput,
+    t_critical: f64,
+) -> NetworkTrial {
     let names = model.param_names();
     let summary = &result.summary;
     let m = summary.num_residuals as f64;
@@ -82,7 +132,7 @@ fn trial_of(model: LensModel, result: &NetworkResult, t_critical: f64) -> Networ
         }
         best.map(|(a, b, r)| (names[a].to_string(), names[b].to_string(), r))
     });
-    let note = if weak.is_empty() {
+    let terms = if weak.is_empty() {
         let min_t = groups.iter().map(|(_, t)| *t).fold(f64::INFINITY, f64::min);
         if min_t.is_finite() {
             format!("all term groups significant (min max|t| = {min_t:.1})")
@@ -92,6 +142,8 @@ fn trial_of(model: LensModel, result: &NetworkResult, t_critical: f64) -> Networ
     } else {
         weak.join("; ")
     };
+    let (radial_bins, radial_test_passed, radial_note) = radial_test(result, input);
+    let note = format!("{radial_note}; {terms}");
     NetworkTrial {
         model,
         num_intrinsics: names.len(),
@@ -105,6 +157,8 @@ fn trial_of(model: LensModel, result: &NetworkResult, t_critical: f64) -> Networ
         t_values,
         terms_significant: weak.is_empty(),
         max_correlation,
+        radial_bins,
+        radial_test_passed,
         note,
     }
 }
@@ -168,7 +222,7 @@ pub fn select_network_model(
         });
         match reused.map_or_else(|| adjust_network(trial_input, &candidate_options), Ok) {
             Ok(result) => {
-                trials.push(trial_of(model, &result, t_critical));
+                trials.push(trial_of(model, &result, trial_input, t_critical));
                 results.push(Some(result));
             }
             Err(e) => {
@@ -181,6 +235,8 @@ pub fn select_network_model(
                     t_values: Vec::new(),
                     terms_significant: false,
                     max_correlation: None,
+                    radial_bins: Vec::new(),
+                    radial_test_passed: false,
                     note: format!("adjustment failed: {e}"),
                 });
                 results.push(None);
@@ -192,7 +248,7 @@ pub fn select_network_model(
         trials
             .iter()
             .enumerate()
-            .filter(|(_, t)| t.sigma0.is_some() && (!acceptable_only || t.terms_significant))
+            .filter(|(_, t)| t.sigma0.is_some() && (!acceptable_only || t.acceptable()))
             .min_by(|a, b| a.1.bic.total_cmp(&b.1.bic))
             .map(|(i, _)| i)
     };
@@ -200,7 +256,7 @@ pub fn select_network_model(
         (Some(i), _) => (
             i,
             format!(
-                "{}: the smallest BIC ({:.1}) among the candidates whose additional terms are all significant",
+                "{}: the smallest BIC ({:.1}) among the candidates whose additional terms are all significant and that pass the radial test",
                 trials[i].model.name(),
                 trials[i].bic
             ),
@@ -208,7 +264,7 @@ pub fn select_network_model(
         (None, Some(i)) => (
             i,
             format!(
-                "{}: the smallest BIC ({:.1}); no candidate has all its terms significant, so the network may not determine the distortion well (add convergent and rolled images)",
+                "{}: the smallest BIC ({:.1}); no candidate has all its terms significant and passes the radial test, so the network may not determine the distortion well (add convergent and rolled images) or needs a larger lens model",
                 trials[i].model.name(),
                 trials[i].bic
             ),

@@ -2,6 +2,7 @@
 //! the true size within the predicted sigma of the scale factor (Monte Carlo), and bars in a
 //! controlled network check its lengths within their predicted sigmas.
 
+use collinear_calib::chi_square_quantile;
 use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_geom::estimate_similarity;
 use collinear_io::{PointRole, ScaleBar};
@@ -151,6 +152,7 @@ fn free_network_scale_sigma_matches_monte_carlo() {
     let runs = 40;
     let mut z2 = Vec::new();
     let mut rel = Vec::new();
+    let mut chi2 = 0.0;
     for seed in 0..runs {
         let sim = simulate(100 + seed);
         let r = adjust_network(
@@ -173,6 +175,7 @@ fn free_network_scale_sigma_matches_monte_carlo() {
             scale.relative_sigma > 3.0 * bars_only,
             "{scale:?} vs {bars_only}"
         );
+        chi2 += report.chi_square.unwrap();
         let error = size_against_truth(&sim, &r) - 1.0;
         z2.push((error / scale.relative_sigma).powi(2));
         rel.push(scale.relative_sigma);
@@ -182,14 +185,23 @@ fn free_network_scale_sigma_matches_monte_carlo() {
     eprintln!("scale: mean z^2 {mean_z2:.3} over {runs} runs, mean relative sigma {mean_rel:.2e}");
     // mean z^2 ~ chi2(40)/40 when the sigma is right: 99.9% two-sided bounds.
     assert!(mean_z2 > 0.42 && mean_z2 < 1.85, "mean z^2 {mean_z2}");
+    // The bars' test: independent captures, each chi-square(2), so the sum is chi-square(80).
+    let dof = 2.0 * runs as f64;
+    let (lo, hi) = (
+        chi_square_quantile(0.0005, dof).unwrap(),
+        chi_square_quantile(0.9995, dof).unwrap(),
+    );
+    eprintln!("bars' chi-square sum {chi2:.1} on {dof} dof");
+    assert!(chi2 > lo && chi2 < hi, "{chi2} outside [{lo}, {hi}]");
 }
 
-/// With control fixing the scale, the bars are checks: their normalised residuals (network
-/// covariance of the length in the control datum plus the bar's sigma) are standard normal.
+/// With control fixing the scale, the bars are checks: each capture's chi-square of the bars
+/// (the network's covariance of the lengths in the control datum, with their correlations,
+/// plus the bars' sigmas) is chi-square(3), so the sum over independent captures is
+/// chi-square(3 runs).
 #[test]
 fn bars_check_a_controlled_network() {
-    let mut sum = 0.0;
-    let mut count = 0.0;
+    let mut chi2 = 0.0;
     let mut passed = 0;
     let runs = 12;
     for seed in 0..runs {
@@ -202,19 +214,49 @@ fn bars_check_a_controlled_network() {
         let report = r.scale_bars.as_ref().unwrap();
         assert!(report.scale.is_none());
         assert_eq!(report.dof, 3);
-        for b in &report.bars {
-            sum += b.normalised_residual.powi(2);
-            count += 1.0;
-        }
+        chi2 += report.chi_square.unwrap();
         passed += u64::from(report.passed == Some(true));
-        // Control fixed the scale: the similarity onto control is fitted as usual.
-        assert_ne!(r.check.as_ref().unwrap().surveyed_from_adjusted.scale, 1.0);
     }
-    let mean = sum / count;
-    eprintln!("controlled: mean normalised residual^2 {mean:.3} over {count} bars, {passed}/{runs} passed");
-    // chi2(36)/36: 99.9% two-sided bounds.
-    assert!(mean > 0.38 && mean < 1.95, "{mean}");
-    assert!(passed >= runs - 3, "{passed}/{runs}");
+    let dof = 3.0 * runs as f64;
+    let (lo, hi) = (
+        chi_square_quantile(0.0005, dof).unwrap(),
+        chi_square_quantile(0.9995, dof).unwrap(),
+    );
+    eprintln!("controlled: bars' chi-square sum {chi2:.1} on {dof} dof, {passed}/{runs} passed");
+    assert!(chi2 > lo && chi2 < hi, "{chi2} outside [{lo}, {hi}]");
+}
+
+/// A bar between two held control points without a sigma has no variance: it is left out of
+/// the test with a warning that gives its residual, and the adjustment goes on.
+#[test]
+fn a_bar_between_held_control_points_is_left_out_of_the_test() {
+    let sim = simulate(23);
+    let control: Vec<u32> = sim
+        .target
+        .points
+        .iter()
+        .filter(|p| p.role == PointRole::Control)
+        .map(|p| p.id)
+        .take(2)
+        .collect();
+    let mut all = bars(&sim, 1, 0.05, 3);
+    all.push(ScaleBar {
+        from: control[0],
+        to: control[1],
+        length: (true_xyz(&sim, control[0]) - true_xyz(&sim, control[1])).norm(),
+        sigma: None,
+    });
+    let r = adjust_network(&input(&sim, all), &options(ControlUse::Fixed)).unwrap();
+    let report = r.scale_bars.as_ref().unwrap();
+    assert_eq!((report.bars.len(), report.dof), (1, 1));
+    assert!(
+        r.warnings
+            .iter()
+            .any(|w| w.contains(&format!("{}-{}", control[0], control[1]))
+                && w.contains("checks the")),
+        "{:?}",
+        r.warnings
+    );
 }
 
 /// A bar whose end point was never adjusted is left out with a warning that names it.

@@ -72,6 +72,14 @@ fn the_true_model_is_chosen_and_residuals_match_sigma0() {
     assert!(selection.trials[0].bic > selection.trials[1].bic + 100.0);
     assert!(!selection.trials[2].terms_significant);
     assert!(selection.reason.contains("brown-k2-p"));
+    // The binned radial test: K1 alone leaves the K2 pattern (-0.05 at the corners' radius is
+    // several pixels), which bins of a few hundred residuals at 0.3 px resolve many times
+    // over; the true model leaves none.
+    let k1 = &selection.trials[0];
+    assert!(!k1.radial_test_passed && !k1.acceptable(), "{}", k1.note);
+    assert_eq!(k1.radial_bins.len(), 10);
+    let chosen = &selection.trials[selection.chosen];
+    assert!(chosen.radial_test_passed, "{}", chosen.note);
 
     let r = &selection.result;
     let residuals = r.image_residuals(&input);

@@ -570,3 +570,46 @@ fn coplanar_control_in_one_image_is_a_clear_error() {
         "{msg}"
     );
 }
+
+/// Cross-validation of the network route: over captures, the halves' projection difference
+/// has the mean square its prediction gives (E[rms^2] = predicted^2 when the model and sigmas
+/// are right). Each ratio^2 scatters by about sqrt(2 / nu) with nu a few error modes, so the
+/// mean of 10 lies within 0.4..1.8 unless the prediction is off by a factor of about 1.4 in
+/// sigma.
+#[test]
+fn cross_validation_difference_matches_its_prediction() {
+    use collinear_network::cross_validate_network;
+    let runs: u64 = std::env::var("CV_RUNS").map_or(10, |v| v.parse().unwrap());
+    let mut ratio2 = Vec::new();
+    for seed in 0..runs {
+        let sim = simulate(500 + seed);
+        let options = NetworkOptions {
+            model: model(),
+            snooping: false,
+            ..NetworkOptions::default()
+        };
+        let full = adjust_network(&input(&sim), &options).unwrap();
+        let cv = cross_validate_network(&input(&sim), &options, &full, (16, 12), 0.05).unwrap();
+        assert_eq!(cv.halves[0].len() + cv.halves[1].len(), 12);
+        let predicted = cv.predicted_rms_px.unwrap();
+        ratio2.push((cv.rms_px / predicted).powi(2));
+    }
+    let mean = ratio2.iter().sum::<f64>() / runs as f64;
+    eprintln!("cross-validation: mean (rms / predicted)^2 = {mean:.3} over {runs} captures");
+    assert!((0.4..1.8).contains(&mean), "{mean}: {ratio2:?}");
+    // Too few images for two halves is an error that says so.
+    let sim = simulate(600);
+    let mut few = input(&sim);
+    few.observations.images.truncate(5);
+    let options = NetworkOptions {
+        model: model(),
+        snooping: false,
+        ..NetworkOptions::default()
+    };
+    let full = adjust_network(&few, &options).unwrap();
+    let err = cross_validate_network(&few, &options, &full, (16, 12), 0.05).unwrap_err();
+    assert!(
+        err.to_string().contains("at least 6 oriented images"),
+        "{err}"
+    );
+}
