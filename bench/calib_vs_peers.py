@@ -4,7 +4,8 @@
 A benchmark, not a test: it asserts nothing and CI doesn't run it.
 
 For each seed, `collinear simulate planar` makes a capture of 20 views (10 x 7 chessboard,
-25 mm, 0.3 px noise, true model opencv5) twice: clean, and with 2% gross errors (5 to 30 px)
+25 mm, 0.3 px noise, true model opencv5, or with --lens k1k2 the same camera with only k1 k2)
+twice: clean, and with 2% gross errors (5 to 30 px)
 plus a board sag of 1 mm at the centre (--warp 0.5,0.5, mrcal's parabolic warp model). Each
 capture is calibrated with
 
@@ -146,6 +147,13 @@ def diff(example, a, b, tmp):
     return json.loads(run([example, "diff", pa, pb]))["rms_px"]
 
 
+# `collinear simulate planar` flags of each true lens.
+LENSES = {
+    "opencv5": [],
+    "k1k2": ["--params", "k3=0,p1=0,p2=0"],
+}
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
@@ -156,6 +164,12 @@ def main():
     parser.add_argument("--mrcal-python",
                         default=os.path.expanduser("~/.pyenv/versions/3.12.1/bin/python"),
                         help="interpreter with mrcal installed")
+    parser.add_argument("--lens", choices=sorted(LENSES), default="opencv5",
+                        help="the true lens: opencv5 (k1 k2 k3 p1 p2, OpenCV's default model) "
+                             "or k1k2 (k1 k2 only, fx != fy: OpenCV's and mrcal's five "
+                             "coefficients then fit three that are zero)")
+    parser.add_argument("--clean-only", action="store_true",
+                        help="skip the corrupted capture (outliers and sag)")
     parser.add_argument("--mrcal-worker", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.mrcal_worker:
@@ -169,13 +183,15 @@ def main():
         print(f"note: mrcal skipped ({e})", file=sys.stderr)
 
     conditions = [("clean", []), ("2% outliers + 1 mm sag", ["--outliers", "0.02", "--warp", "0.5,0.5"])]
+    if args.clean_only:
+        conditions = conditions[:1]
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, extra in conditions:
             for seed in args.seeds:
                 folder = os.path.join(tmp, f"{seed}_{len(extra)}")
                 run([args.collinear, "simulate", "planar", "-o", folder, "--images", "20",
-                     "--noise-px", "0.3", "--seed", str(seed)] + extra)
+                     "--noise-px", "0.3", "--seed", str(seed)] + LENSES[args.lens] + extra)
                 views, size, target, truth = load(folder)
                 obs_path = os.path.join(folder, "observations.json")
                 target_path = os.path.join(folder, "target.json")
@@ -215,7 +231,7 @@ def main():
                     except Exception as e:  # noqa: BLE001
                         print(f"note: mrcal failed on seed {seed}: {e}", file=sys.stderr)
 
-    print(f"seeds {args.seeds}; projection difference to the truth, rms px (16 x 12 grid, rotation fitted); "
+    print(f"true lens {args.lens}; seeds {args.seeds}; projection difference to the truth, rms px (16 x 12 grid, rotation fitted); "
           f"times median of {args.runs} runs")
     print()
     print("| data | method | diff per seed (px) | mean diff (px) | calibrate s (median) | analysis s | model | board warp per seed |")

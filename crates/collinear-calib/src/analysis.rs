@@ -147,8 +147,15 @@ pub fn analyse_psc(
         })
         .collect();
     result.model_choice = psc.chosen_reason.clone();
-    // The result file has no board-warp section yet: a kept warp is also a warning, since it
-    // says the target is not what its file describes.
+    result.board_warp = psc
+        .board_warp_test
+        .as_ref()
+        .map(|t| t.to_record(psc.calibration.board_warp.as_ref()));
+    result.estimated_points = psc
+        .target
+        .as_ref()
+        .map_or_else(Vec::new, |t| t.points.clone());
+    // A kept warp is also a warning, since it says the target is not what its file describes.
     if let Some(test) = psc.board_warp_test.as_ref().filter(|t| t.kept) {
         let units = &target.units;
         let warp = psc.calibration.board_warp.unwrap_or(test.estimate);

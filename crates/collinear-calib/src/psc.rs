@@ -63,7 +63,9 @@
 //!    The rule: among the acceptable candidates the
 //!    one with the smallest BIC; if none is acceptable, the smallest BIC overall, and the reason
 //!    says so. The default candidates span two families: Brown (one principal distance c; the
-//!    affinity and shear B1 B2 one group) and OpenCV (fx and fy, no shear). A pixel affinity
+//!    affinity and shear B1 B2 one group, with or without decentering, so that a lens with
+//!    non-square pixels but no decentering has a candidate that holds all its terms
+//!    significant) and OpenCV (fx and fy, no shear). A pixel affinity
 //!    without shear costs OpenCV one parameter (fx != fy) and Brown two, so BIC picks the family
 //!    the data need; fx / fy is not a significance-tested term (it is not a distortion
 //!    coefficient), BIC alone weighs it. Every trial starts from the cleaning solution carried
@@ -204,7 +206,9 @@ impl Default for PscOptions {
                 brown(2, false, false),
                 brown(3, false, false),
                 brown(2, true, false),
+                brown(2, false, true),
                 brown(3, true, false),
+                brown(3, false, true),
                 brown(3, true, true),
                 opencv(false, false),
                 opencv(true, false),
@@ -405,7 +409,44 @@ pub struct BoardWarpTest {
     pub kept: bool,
 }
 
+impl From<&BoardWarpEstimate> for collinear_io::SagEstimate {
+    fn from(e: &BoardWarpEstimate) -> Self {
+        collinear_io::SagEstimate {
+            x_sag: e.warp.x_sag,
+            y_sag: e.warp.y_sag,
+            sigmas: e.sigmas,
+            correlation: e.correlation,
+        }
+    }
+}
+
 impl BoardWarpTest {
+    /// The result file's record of this test; `kept_estimate` is the calibration's own
+    /// estimate when the warp was kept.
+    pub fn to_record(
+        &self,
+        kept_estimate: Option<&BoardWarpEstimate>,
+    ) -> collinear_io::BoardWarpRecord {
+        collinear_io::BoardWarpRecord {
+            tested: (&self.estimate).into(),
+            test_value: self.test_value,
+            critical_value: self.critical_value,
+            effect_sigmas: self.effect_sigmas,
+            halves: self
+                .halves
+                .as_ref()
+                .map(|h| collinear_io::WarpHalvesRecord {
+                    halves: [(&h.halves[0]).into(), (&h.halves[1]).into()],
+                    test_value: h.test_value,
+                    critical_value: h.critical_value,
+                }),
+            kept: self.kept,
+            estimate: kept_estimate.filter(|_| self.kept).map(Into::into),
+            centre: self.estimate.warp.centre,
+            half_span: self.estimate.warp.half_span,
+        }
+    }
+
     /// Whether the warp was significant but the two halves of the images disagree on it: the
     /// board (or the corners) deviates from flat in a way the parabolic sag does not describe.
     pub fn not_reproduced(&self) -> bool {
@@ -1649,9 +1690,9 @@ mod tests {
             decentering: false,
             affinity: false,
         };
-        let opencv = PscOptions::default().candidates[7];
+        let opencv = PscOptions::default().candidates[9];
         assert!(matches!(opencv, LensModel::OpenCv(_)));
-        assert!(same_family(&brown, &PscOptions::default().candidates[5]));
+        assert!(same_family(&brown, &PscOptions::default().candidates[7]));
         assert!(!same_family(&brown, &opencv));
     }
 

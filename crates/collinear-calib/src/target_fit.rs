@@ -26,11 +26,33 @@ use crate::problem::{pose_factors, write_reprojection, IntrinsicColumns, Observa
 use crate::refine::{intrinsic_precision, rms_from_sums};
 use crate::{CalibError, Calibration, Result};
 
+/// A posteriori standard deviations of every point's coordinates, in the minimal datum of the
+/// module notes (0 for the held coordinates): the diagonal of sigma0^2 N^-1 over the
+/// coordinate unknowns, which follow the intrinsics and the poses in the state.
+fn point_sigmas(
+    problem: &TargetProblem,
+    normal: &DMatrix<f64>,
+    sigma0: f64,
+) -> Result<Vec<[f64; 3]>> {
+    let first = problem.pose_offset(problem.num_poses);
+    let n = normal.nrows();
+    let selector = DMatrix::from_fn(n, problem.free_coords.len(), |i, j| {
+        f64::from(u8::from(i == first + j))
+    });
+    let columns = crate::refine::inverse_times(normal, &selector)?;
+    let mut sigmas = vec![[0.0; 3]; problem.points.len()];
+    for (j, &(point, axis)) in problem.free_coords.iter().enumerate() {
+        sigmas[point][axis] = sigma0 * columns[(first + j, j)].max(0.0).sqrt();
+    }
+    Ok(sigmas)
+}
+
 /// A calibration with the target points estimated.
 #[derive(Clone, Debug)]
 pub(crate) struct TargetFit {
     pub calibration: Calibration,
-    /// The target with the estimated coordinates (same ids, order and roles).
+    /// The target with the estimated coordinates (same ids, order and roles) and their
+    /// standard deviations relative to the datum points (held coordinates: 0).
     pub target: TargetField,
 }
 
@@ -296,9 +318,16 @@ pub(crate) fn estimate_target(
         }
     }
     let (rms_px, per_image) = rms_from_sums(observations, &sums);
+    let point_sigmas = point_sigmas(&problem, &summary.normal_matrix, sigma0)?;
     let mut estimated = target.clone();
-    for (p, xyz) in estimated.points.iter_mut().zip(&refined_points) {
+    for ((p, xyz), sigma) in estimated
+        .points
+        .iter_mut()
+        .zip(&refined_points)
+        .zip(point_sigmas)
+    {
         p.xyz = [xyz.x, xyz.y, xyz.z];
+        p.sigma = Some(sigma);
     }
     Ok(TargetFit {
         calibration: Calibration {

@@ -142,6 +142,21 @@ fn the_analysis_of_a_warped_board_reports_the_warp() {
     .unwrap();
     assert!(result.model_choice.contains("Board warp: estimated"));
     assert!(result.warnings.iter().any(|w| w.code == "board-warp"));
+    // The result file's section: the test, the decision and the calibration's estimate, which
+    // reads back from JSON.
+    let record = result.board_warp.as_ref().unwrap();
+    assert!(record.kept && record.test_value > record.critical_value);
+    let estimate = record.estimate.as_ref().unwrap();
+    let sag = psc.calibration.board_warp.unwrap();
+    assert_eq!(estimate.x_sag, sag.warp.x_sag);
+    assert!(
+        (estimate.x_sag - 0.5).abs() < 4.0 * estimate.sigmas[0],
+        "{estimate:?}"
+    );
+    assert!(record.halves.is_some());
+    let text = serde_json::to_string(&result).unwrap();
+    let back: collinear_io::CalibrationResult = serde_json::from_str(&text).unwrap();
+    assert_eq!(back.board_warp, result.board_warp);
     // With the warp modelled the a posteriori sigma0 agrees with the 0.3 px a priori.
     assert!(result.sigma0_test.as_ref().unwrap().passed);
     // Residuals of the warped board: 0.3 px noise, not the ~1 px of the sag.

@@ -158,3 +158,52 @@ fn estimating_the_target_absorbs_a_sagging_board() {
     }
     assert!(r.sigma0_test.as_ref().unwrap().passed);
 }
+
+/// The estimated board points' sigmas (relative to the datum points, which sit at corners the
+/// sag does not move, so the truth is in the same frame) against Monte Carlo: over noise
+/// draws on the same poses, the mean of ((estimate - truth) / sigma)^2 over every estimated
+/// coordinate is 1 within the issue's ~20% in sigma ([0.64, 1.44] in variance). The result
+/// file carries the points with those sigmas.
+#[test]
+fn estimated_point_sigmas_match_monte_carlo() {
+    let sag = exact(BoardWarp {
+        x_sag: 0.5,
+        y_sag: 0.5,
+    });
+    let truth_xyz = |id: u32| sag.truth.points.iter().find(|p| p.id == id).unwrap().xyz;
+    let mut sum = 0.0;
+    let mut count = 0usize;
+    let seeds = 12;
+    for seed in 0..seeds {
+        let obs = common::with_noise(&sag, 0.3, 900 + seed);
+        let psc = calibrate_psc(&obs, &sag.target, &options(true)).unwrap();
+        let target = psc.target.as_ref().unwrap();
+        for p in &target.points {
+            let sigma = p.sigma.unwrap();
+            let t = truth_xyz(p.id);
+            for axis in 0..3 {
+                if sigma[axis] > 0.0 {
+                    sum += ((p.xyz[axis] - t[axis]) / sigma[axis]).powi(2);
+                    count += 1;
+                }
+            }
+        }
+        if seed == 0 {
+            let r = analyse_psc(&obs, &sag.target, &psc, &AnalysisOptions::default()).unwrap();
+            assert_eq!(r.estimated_points.len(), sag.target.points.len());
+            assert_eq!(r.estimated_points, target.points);
+            // 54 points x 3 coordinates less the 7 of the datum.
+            assert_eq!(
+                r.estimated_points
+                    .iter()
+                    .flat_map(|p| p.sigma.unwrap())
+                    .filter(|s| *s > 0.0)
+                    .count(),
+                54 * 3 - 7
+            );
+        }
+    }
+    let mean = sum / count as f64;
+    eprintln!("estimated points: mean z^2 {mean:.3} over {count} coordinates, {seeds} draws");
+    assert!((0.64..1.44).contains(&mean), "{mean}");
+}

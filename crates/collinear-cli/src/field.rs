@@ -64,7 +64,7 @@ pub fn is_field(target: &TargetField) -> bool {
 
 /// Checks what the network adjustment cannot repair, with the fix: one camera, two images or
 /// more, every observed id listed in the field, enough control points.
-fn check_field_inputs(inputs: &Inputs) -> anyhow::Result<()> {
+fn check_field_inputs(inputs: &Inputs, free_network: bool) -> anyhow::Result<()> {
     let (observations, target) = (&inputs.observations, &inputs.target);
     if observations.cameras.len() != 1 {
         bail!(
@@ -94,9 +94,13 @@ fn check_field_inputs(inputs: &Inputs) -> anyhow::Result<()> {
         .iter()
         .filter(|p| p.role == PointRole::Control)
         .count();
+    // A free network starts from the images alone (relative orientation).
+    if free_network {
+        return Ok(());
+    }
     if control < MIN_CONTROL {
         bail!(
-            "the target {} has {control} control point(s); a field calibration needs at least {MIN_CONTROL} (6 or more not in one plane for the DLT start), so mark more surveyed points \"control\"",
+            "the target {} has {control} control point(s); a field calibration needs at least {MIN_CONTROL} (6 or more not in one plane for the DLT start), so mark more surveyed points \"control\", or adjust a free network (--free-network, with scale bars for the scale)",
             inputs.target_spec
         );
     }
@@ -112,7 +116,7 @@ fn check_field_inputs(inputs: &Inputs) -> anyhow::Result<()> {
         .count();
     if seen_control < MIN_CONTROL {
         bail!(
-            "only {seen_control} of the target's control points are measured in any image; at least {MIN_CONTROL} must be, so measure more control points"
+            "only {seen_control} of the target's control points are measured in any image; at least {MIN_CONTROL} must be, so measure more control points, or adjust a free network (--free-network)"
         );
     }
     Ok(())
@@ -180,7 +184,7 @@ pub fn calibrate_field(
     settings: &Settings,
     field: &FieldSettings,
 ) -> anyhow::Result<CalibrationResult> {
-    check_field_inputs(inputs)?;
+    check_field_inputs(inputs, field.free_network)?;
     let models = if field.hold_camera {
         if settings.model.is_some() || !settings.fix.is_empty() {
             bail!("--hold-camera holds every camera parameter at the export's values: leave out --model and --fix");
@@ -760,6 +764,8 @@ fn field_result(
         diagnostics: Some(diagnostics),
         cross_validation: None,
         check_points: r.to_check_point_report(),
+        board_warp: None,
+        estimated_points: Vec::new(),
         scale_bars: r.scale_bars.clone(),
         warnings,
     })

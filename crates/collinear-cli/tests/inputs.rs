@@ -318,7 +318,10 @@ fn calibrate_a_simulated_field_recovers_the_truth() {
     );
     // The planar route's analyses on the field route too: the binned radial test in the
     // model table, cross-validation on two halves, capture diagnostics.
-    assert!(result.models_tried.iter().all(|t| t.radial_bins.len() == 10));
+    assert!(result
+        .models_tried
+        .iter()
+        .all(|t| t.radial_bins.len() == 10));
     let chosen = result.models_tried.iter().find(|t| t.chosen).unwrap();
     assert!(chosen.radial_test_passed, "{}", chosen.note);
     let cv = result.cross_validation.as_ref().unwrap();
@@ -463,6 +466,52 @@ fn free_network_takes_its_scale_from_scale_bars() {
             .factor
     };
     assert!((factor(&scaled) / factor(&result) - 1.002).abs() < 1e-6);
+
+    // No control at all: the free network starts from a relative orientation and still
+    // takes its size from the bars.
+    let mut uncontrolled = target.clone();
+    for p in &mut uncontrolled.points {
+        p.role = PointRole::Free;
+        p.sigma = None;
+    }
+    let uncontrolled_path = dir.join("uncontrolled.json");
+    write_json(&uncontrolled_path, &uncontrolled).unwrap();
+    let free_out = dir.join("no-control");
+    let bar1 = format!("{a},{b},{d1},0.01");
+    let bar2 = format!("{c},{e},{d2},0.01");
+    let out = collinear(&[
+        "calibrate",
+        "--target",
+        s(&uncontrolled_path),
+        "--observations",
+        s(&observations),
+        "--sigma-px",
+        "0.3",
+        "--free-network",
+        "--scale-bar",
+        &bar1,
+        "--scale-bar",
+        &bar2,
+        "-o",
+        s(&free_out),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let free: CalibrationResult = read_json(&free_out.join("calibration.json")).unwrap();
+    assert!(free.check_points.is_none());
+    let free_scale = factor(&free);
+    assert!(free_scale > 0.0 && free.scale_bars.as_ref().unwrap().passed == Some(true));
+    // Without --free-network the same target is refused with the remedy.
+    let out = collinear(&[
+        "calibrate",
+        "--target",
+        s(&uncontrolled_path),
+        "--observations",
+        s(&observations),
+        "-o",
+        s(&dir.join("refused")),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("--free-network"), "{}", stderr(&out));
 
     let bad = dir.join("bad");
     let out = run(1.0, 5.0, &bad);

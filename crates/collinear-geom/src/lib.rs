@@ -37,6 +37,8 @@
 //! - [`resection`]: DLT projection matrix, its refinement, RQ and `K [R | -R C]` decomposition.
 //! - [`epnp`](mod@epnp): EPnP, the linear pose from n >= 4 points, coplanar or not, used to start PnP.
 //! - [`pnp`]: calibrated pose from 3D-2D correspondences, planar or not, and its RANSAC.
+//! - [`relative`]: relative orientation of two calibrated views (eight-point essential matrix,
+//!   its decompositions, cheirality, RANSAC with the Sampson distance).
 //! - [`ransac`](mod@ransac): generic LO-RANSAC with MSAC scoring and a deterministic internal sampler.
 
 // Library code returns typed errors; a panic on user input is a bug.
@@ -55,6 +57,7 @@ pub mod lm;
 pub mod normal;
 pub mod pnp;
 pub mod ransac;
+pub mod relative;
 pub mod resection;
 pub mod rotation;
 pub mod transform;
@@ -70,6 +73,10 @@ pub use lm::{levenberg_marquardt, LeastSquaresProblem, LmOptions, LmSummary, Ter
 pub use normal::ColumnSupport;
 pub use pnp::{ransac_pnp, refine_pnp, solve_pnp};
 pub use ransac::{ransac, Estimator, RansacOptions, RansacReport};
+pub use relative::{
+    decompose_essential, essential_eight_point, essential_of, relative_pose, sampson_distance,
+    RelativePose,
+};
 pub use resection::{
     decompose_projection, dlt_projection_matrix, refine_projection_matrix, rq_decomposition,
 };

@@ -60,6 +60,13 @@ pub struct CalibrationResult {
     /// Check points and distances against their surveyed values.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub check_points: Option<CheckPointReport>,
+    /// psc's test for a sagging planar board and, when kept, its estimate.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board_warp: Option<BoardWarpRecord>,
+    /// With `--estimate-target`: the estimated target points (the target's ids and roles),
+    /// `sigma` relative to the datum points the estimate holds (0 for their held coordinates).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub estimated_points: Vec<crate::TargetPoint>,
     /// Scale bars (3D fields that list them).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale_bars: Option<ScaleBarReport>,
@@ -299,6 +306,49 @@ pub struct DistanceCheck {
     pub to: u32,
     pub surveyed: f64,
     pub estimated: f64,
+}
+
+/// psc's board-warp test: mrcal's parabolic sag `dz = x_sag (1 - xr^2) + y_sag (1 - yr^2)`
+/// along the target's +z, `xr`, `yr` in [-1, 1] over the points' bounding box (`centre`,
+/// `half_span`), target units.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BoardWarpRecord {
+    /// The sag estimated for the test (cleaning model, before snooping).
+    pub tested: SagEstimate,
+    /// Wald statistic of the two sags and its chi-square(2) critical value.
+    pub test_value: f64,
+    pub critical_value: f64,
+    /// RMS displacement of the observations the tested sag makes, in noise sigmas.
+    pub effect_sigmas: f64,
+    /// The two halves of the images' estimates and their agreement test (when the sag was
+    /// significant).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub halves: Option<WarpHalvesRecord>,
+    /// Whether the sag was estimated in the calibration.
+    pub kept: bool,
+    /// The calibration's own estimate, when kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimate: Option<SagEstimate>,
+    pub centre: [f64; 2],
+    pub half_span: [f64; 2],
+}
+
+/// Two sags with their standard deviations and correlation, target units.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SagEstimate {
+    pub x_sag: f64,
+    pub y_sag: f64,
+    pub sigmas: [f64; 2],
+    pub correlation: f64,
+}
+
+/// The halves test of a significant sag: each half's estimate, the Wald statistic of their
+/// difference and its 99% chi-square(2) critical value.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WarpHalvesRecord {
+    pub halves: [SagEstimate; 2],
+    pub test_value: f64,
+    pub critical_value: f64,
 }
 
 /// The scale bars of a network: each bar's adjusted length against its calibrated one, and, in

@@ -28,10 +28,10 @@ mod vnl;
 
 pub use atomic::write_atomic;
 pub use calibration::{
-    CalibratedImage, CalibrationResult, CaptureDiagnostics, CheckPointReport, CheckPointResidual,
-    CorrelationMatrix, CrossValidation, DistanceCheck, ImageGrid, ModelTrialRecord, PointResidual,
-    ProjectionUncertainty, RadialBinRecord, RejectedRecord, ScaleBarCheck, ScaleBarReport,
-    ScaleFactor, Sigma0Test, Warning,
+    BoardWarpRecord, CalibratedImage, CalibrationResult, CaptureDiagnostics, CheckPointReport,
+    CheckPointResidual, CorrelationMatrix, CrossValidation, DistanceCheck, ImageGrid,
+    ModelTrialRecord, PointResidual, ProjectionUncertainty, RadialBinRecord, RejectedRecord,
+    SagEstimate, ScaleBarCheck, ScaleBarReport, ScaleFactor, Sigma0Test, Warning, WarpHalvesRecord,
 };
 pub use camera_record::{camera_as_record, CameraRecord};
 pub use csv::{observation_csv_text, parse_observation_csv, read_observation_csv};

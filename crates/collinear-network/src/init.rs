@@ -9,13 +9,17 @@
 //!    of every other point seen by two posed images; then, in rounds, resection of the images
 //!    that see at least [`MIN_RESECTION_POINTS`] known points (RANSAC PnP) and triangulation of
 //!    the points they add, until nothing changes.
+//! 3. A free network whose control orients no image (none, or too little) starts instead from
+//!    the relative orientation of the image pair with the most shared points and enough
+//!    parallax (essential matrix, RANSAC), in that pair's frame with a unit baseline; the
+//!    rounds of step 2 then orient the rest. Its scale comes from scale bars, if any.
 
 use std::collections::{BTreeMap, HashMap};
 
 use collinear_camera::{Camera, LensModel};
 use collinear_geom::{
-    decompose_projection, dlt_projection_matrix, estimate_homography, ransac_pnp, solve_pnp,
-    triangulate_linear, RansacOptions, Rigid3,
+    decompose_projection, dlt_projection_matrix, estimate_homography, ransac_pnp, relative_pose,
+    solve_pnp, triangulate_linear, RansacOptions, Rigid3,
 };
 use nalgebra::{Matrix3, Vector2, Vector3};
 
@@ -209,20 +213,103 @@ fn triangulate_new(
     added
 }
 
+/// Fewest points two images must share to start a network by relative orientation.
+pub const MIN_RELATIVE_POINTS: usize = 15;
+
+/// Median angle between the two rays of the shared points below which a pair is too short a
+/// baseline to start from, degrees.
+const MIN_START_PARALLAX_DEG: f64 = 3.0;
+
+/// The principal distance a network without usable control starts from, relative to the
+/// larger image side: a normal lens (about 53 degrees across). The adjustment's first stage
+/// frees it.
+pub const FREE_START_FOCAL: f64 = 1.0;
+
+/// The start of a network that no control can orient: the pair of images with the most shared
+/// points whose relative orientation succeeds with enough parallax, image `first` at the world
+/// origin and `second` one (arbitrary) unit away. `None` when no pair qualifies.
+fn relative_start(
+    camera: &Camera,
+    images: &[ImageMarks],
+    threshold: f64,
+) -> Option<(usize, usize, Rigid3)> {
+    let rays: Vec<HashMap<u32, Vector2<f64>>> = images
+        .iter()
+        .map(|m| {
+            m.iter()
+                .filter_map(|(id, px)| Some((*id, normalized(camera, px)?)))
+                .collect()
+        })
+        .collect();
+    let mut pairs: Vec<(usize, usize, usize)> = Vec::new();
+    for i in 0..rays.len() {
+        for j in i + 1..rays.len() {
+            let shared = rays[i].keys().filter(|id| rays[j].contains_key(id)).count();
+            if shared >= MIN_RELATIVE_POINTS {
+                pairs.push((shared, i, j));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    pairs.into_iter().find_map(|(_, i, j)| {
+        let (x1, x2): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) = rays[i]
+            .iter()
+            .filter_map(|(id, q)| Some((*q, *rays[j].get(id)?)))
+            .unzip();
+        let options = RansacOptions {
+            threshold,
+            ..RansacOptions::default()
+        };
+        let rel = relative_pose(&x1, &x2, &options).ok()?;
+        if rel.num_inliers < MIN_RELATIVE_POINTS {
+            return None;
+        }
+        let r = rel.cam2_from_cam1.rotation;
+        let mut angles: Vec<f64> = x1
+            .iter()
+            .zip(&x2)
+            .zip(&rel.inliers)
+            .filter(|(_, ok)| **ok)
+            .map(|((p, q), _)| {
+                let a = Vector3::new(p.x, p.y, 1.0).normalize();
+                let b = r.transpose() * Vector3::new(q.x, q.y, 1.0).normalize();
+                a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees()
+            })
+            .collect();
+        let parallax = median(std::mem::take(&mut angles))?;
+        (parallax >= MIN_START_PARALLAX_DEG).then_some((i, j, rel.cam2_from_cam1))
+    })
+}
+
 /// Start values for the adjustment (see the module documentation). `initial`, when given,
 /// replaces the focal-length step; `initial_poses` give the start of the images they name
-/// (the others are resected).
+/// (the others are resected). With `allow_relative` (a free network) a network whose control
+/// cannot orient any image starts from the relative orientation of its best image pair
+/// instead, in an arbitrary frame and scale, and without a camera guess from a principal
+/// distance of [`FREE_START_FOCAL`] times the larger image side.
 pub(crate) fn initialise(
     images: &[ImageMarks],
     control: &HashMap<u32, Vector3<f64>>,
     model: LensModel,
     size: collinear_camera::ImageSize,
-    initial: Option<&Camera>,
-    initial_poses: Option<&[Option<Rigid3>]>,
+    (initial, initial_poses): (Option<&Camera>, Option<&[Option<Rigid3>]>),
+    allow_relative: bool,
 ) -> Result<Start> {
-    let camera = match initial {
-        Some(c) => c.clone(),
-        None => start_camera(model, focal_guess(images, control, size.center())?, size)?,
+    let camera = match (initial, focal_guess(images, control, size.center())) {
+        (Some(c), _) => c.clone(),
+        (None, Ok(f)) => start_camera(model, f, size)?,
+        (None, Err(_)) if allow_relative => start_camera(
+            model,
+            FREE_START_FOCAL * f64::from(size.width.max(size.height)),
+            size,
+        )?,
+        (None, Err(NetworkError::Initialisation(why))) => {
+            return Err(NetworkError::Initialisation(format!(
+                "{why}; or adjust a free network (ControlUse::FreeNetwork, --free-network), \
+                 which starts from the images alone"
+            )))
+        }
+        (None, Err(e)) => return Err(e),
     };
     // Unmodelled distortion reaches a few percent of the image at the corners before the
     // adjustment; the inlier bound must tolerate it.
@@ -240,11 +327,27 @@ pub(crate) fn initialise(
         .filter(|&i| poses[i].is_some() && given(i).is_none())
         .count();
     if poses.iter().all(Option::is_none) {
-        return Err(NetworkError::Initialisation(
-            "no image sees 4 or more control points, so none can be resected; add control \
-             points or measure them in more images"
-                .into(),
-        ));
+        let start = allow_relative
+            .then(|| relative_start(&camera, images, threshold))
+            .flatten();
+        let Some((first, second, cam2_from_cam1)) = start else {
+            return Err(NetworkError::Initialisation(if allow_relative {
+                format!(
+                    "no image sees 4 or more control points, and no two images share \
+                     {MIN_RELATIVE_POINTS} points with {MIN_START_PARALLAX_DEG} degrees of \
+                     parallax for a relative orientation; take convergent images that overlap"
+                )
+            } else {
+                "no image sees 4 or more control points, so none can be resected; add control \
+                 points, measure them in more images, or adjust a free network"
+                    .into()
+            }));
+        };
+        // The relative frame replaces the control's: control no image could orient is not a
+        // start value in it.
+        points.clear();
+        poses[first] = Some(Rigid3::identity());
+        poses[second] = Some(cam2_from_cam1);
     }
     triangulate_new(&camera, images, &poses, &mut points);
     let mut rounds = 0;

@@ -408,8 +408,11 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
         &control,
         options.model,
         size,
-        options.initial_camera.as_ref(),
-        options.initial_poses.as_deref(),
+        (
+            options.initial_camera.as_ref(),
+            options.initial_poses.as_deref(),
+        ),
+        options.control == ControlUse::FreeNetwork,
     )?;
     let mut warnings = Vec::new();
     if options.control == ControlUse::FreeNetwork {

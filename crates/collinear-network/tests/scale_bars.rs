@@ -287,3 +287,44 @@ fn a_bar_on_an_unadjusted_point_is_reported() {
         r.warnings
     );
 }
+
+/// Coded targets and a scale bar, no control at all: the free network starts from the
+/// relative orientation of its best image pair (from a principal distance guessed from the
+/// image size, 17% off here), the bars give it the true size within the predicted sigma (4
+/// sigma: one capture), and the intrinsics agree with the truth within 4 of their sigmas.
+/// Without `FreeNetwork` the same input has no datum, and the error says what to do.
+#[test]
+fn a_network_without_control_starts_from_relative_orientation() {
+    let sim = simulate(24);
+    let mut net = input(&sim, bars(&sim, 3, 0.05, 4));
+    for p in &mut net.target.points {
+        p.role = PointRole::Free;
+        p.sigma = None;
+    }
+    let r = adjust_network(&net, &options(ControlUse::FreeNetwork)).unwrap();
+    assert_eq!(r.images.len(), 12);
+    assert_eq!(r.images_from_control, 0);
+    assert!(r.check.is_none());
+    let scale = r.scale_bars.as_ref().unwrap().scale.clone().unwrap();
+    let error = size_against_truth(&sim, &r) - 1.0;
+    eprintln!(
+        "no control: size error {error:.2e}, predicted sigma {:.2e}; sigma0 {:.4}",
+        scale.relative_sigma, r.sigma0
+    );
+    assert!(
+        error.abs() < 4.0 * scale.relative_sigma,
+        "{error} vs {scale:?}"
+    );
+    let truth = &sim.truth.cameras[0];
+    for (i, name) in r.camera.model.param_names().iter().enumerate() {
+        let t = truth.parameters[*name].as_f64().unwrap();
+        assert!(
+            (r.camera.params[i] - t).abs() < 4.0 * r.intrinsics_sigma[i],
+            "{name}: {} vs {t} +- {}",
+            r.camera.params[i],
+            r.intrinsics_sigma[i]
+        );
+    }
+    let err = adjust_network(&net, &options(ControlUse::AsSurveyed)).unwrap_err();
+    assert!(err.to_string().contains("free network"), "{err}");
+}
