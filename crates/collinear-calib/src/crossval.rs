@@ -121,6 +121,14 @@ pub fn compare_halves(
     split: String,
     halves: [Vec<String>; 2],
 ) -> Result<CrossValidation> {
+    if a.model != reference.model || b.model != reference.model {
+        return Err(CalibError::InvalidInput(format!(
+            "cross-validation: the halves are {} and {}, the reference {}; compare one model",
+            a.model.name(),
+            b.model.name(),
+            reference.model.name()
+        )));
+    }
     let n = reference.params.len();
     for cov in [cov_a, cov_b] {
         if cov.shape() != (n, n) {

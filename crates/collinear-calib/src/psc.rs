@@ -556,11 +556,7 @@ pub fn calibrate_psc(
     let mut model_table = Vec::with_capacity(options.candidates.len());
     let mut fits: Vec<Option<Calibration>> = Vec::with_capacity(options.candidates.len());
     for (i, &model) in options.candidates.iter().enumerate() {
-        let previous = options.candidates[..i]
-            .iter()
-            .rev()
-            .copied()
-            .find(|p| same_family(p, &model));
+        let previous = previous_candidate(&options.candidates[..i], &model);
         let (trial, fit) = try_model(&cleaned_set, target, &cleaned, model, previous, options);
         model_table.push(trial);
         fits.push(fit);
@@ -1268,6 +1264,23 @@ fn same_family(a: &LensModel, b: &LensModel) -> bool {
     std::mem::discriminant(a) == std::mem::discriminant(b)
 }
 
+/// The candidate `model`'s terms are listed against: the latest earlier one of its family
+/// whose parameters it all has (brown-k3-p against brown-k2-p, not against brown-k2-b), else
+/// the latest of its family.
+fn previous_candidate(earlier: &[LensModel], model: &LensModel) -> Option<LensModel> {
+    let names = model.param_names();
+    let family = || {
+        earlier
+            .iter()
+            .rev()
+            .copied()
+            .filter(|p| same_family(p, model))
+    };
+    family()
+        .find(|p| p.param_names().iter().all(|n| names.contains(n)))
+        .or_else(|| family().next())
+}
+
 /// Starting camera of `model` from a calibration of another model: same-named parameters,
 /// Brown's K_i for OpenCV's k_i and P1 = p2, P2 = p1, and the focal lengths through the affinity
 /// fx = c (1 + B1), fy = c, back c = fy, B1 = fx / fy - 1 (the exact relations of
@@ -1681,6 +1694,23 @@ mod tests {
         assert!(brown_to_opencv(&sheared).is_err());
         let dropped = transfer(&sheared, exact.model).unwrap();
         assert_eq!(dropped.params, moved.params);
+    }
+
+    #[test]
+    fn terms_are_listed_against_a_contained_candidate() {
+        let c = PscOptions::default().candidates;
+        let name = |m: Option<LensModel>| m.map(|m| m.name());
+        // brown-k3-p (index 5) follows brown-k2-b, which it does not contain.
+        assert_eq!(c[5].name(), "brown-k3-p");
+        assert_eq!(
+            name(previous_candidate(&c[..5], &c[5])),
+            Some("brown-k2-p".into())
+        );
+        assert_eq!(
+            name(previous_candidate(&c[..6], &c[6])),
+            Some("brown-k2-b".into())
+        );
+        assert_eq!(name(previous_candidate(&c[..8], &c[8])), None);
     }
 
     #[test]

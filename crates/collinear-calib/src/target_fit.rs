@@ -27,14 +27,16 @@ use crate::refine::{intrinsic_precision, rms_from_sums};
 use crate::{CalibError, Calibration, Result};
 
 /// A posteriori standard deviations of every point's coordinates, in the minimal datum of the
-/// module notes (0 for the held coordinates): the diagonal of sigma0^2 N^-1 over the
-/// coordinate unknowns, which follow the intrinsics and the poses in the state.
+/// module notes (0 for the datum's held coordinates; `None` for a point seen too rarely to be
+/// estimated): the diagonal of sigma0^2 N^-1 over the coordinate unknowns, which follow the
+/// intrinsics and the poses in the state.
 fn point_sigmas(
     problem: &TargetProblem,
     normal: &DMatrix<f64>,
     sigma0: f64,
-) -> Result<Vec<[f64; 3]>> {
-    let first = problem.pose_offset(problem.num_poses);
+    estimated: &[bool],
+) -> Result<Vec<Option<[f64; 3]>>> {
+    let first = problem.coords_offset();
     let n = normal.nrows();
     let selector = DMatrix::from_fn(n, problem.free_coords.len(), |i, j| {
         f64::from(u8::from(i == first + j))
@@ -44,7 +46,11 @@ fn point_sigmas(
     for (j, &(point, axis)) in problem.free_coords.iter().enumerate() {
         sigmas[point][axis] = sigma0 * columns[(first + j, j)].max(0.0).sqrt();
     }
-    Ok(sigmas)
+    Ok(sigmas
+        .into_iter()
+        .zip(estimated)
+        .map(|(s, &e)| e.then_some(s))
+        .collect())
 }
 
 /// A calibration with the target points estimated.
@@ -52,7 +58,8 @@ fn point_sigmas(
 pub(crate) struct TargetFit {
     pub calibration: Calibration,
     /// The target with the estimated coordinates (same ids, order and roles) and their
-    /// standard deviations relative to the datum points (held coordinates: 0).
+    /// standard deviations relative to the datum points (the datum's held coordinates: 0;
+    /// points seen in fewer than two images keep their nominal place and have none).
     pub target: TargetField,
 }
 
@@ -318,7 +325,8 @@ pub(crate) fn estimate_target(
         }
     }
     let (rms_px, per_image) = rms_from_sums(observations, &sums);
-    let point_sigmas = point_sigmas(&problem, &summary.normal_matrix, sigma0)?;
+    let estimated_points: Vec<bool> = seen.iter().map(|&n| n >= 2).collect();
+    let point_sigmas = point_sigmas(&problem, &summary.normal_matrix, sigma0, &estimated_points)?;
     let mut estimated = target.clone();
     for ((p, xyz), sigma) in estimated
         .points
@@ -327,7 +335,7 @@ pub(crate) fn estimate_target(
         .zip(point_sigmas)
     {
         p.xyz = [xyz.x, xyz.y, xyz.z];
-        p.sigma = Some(sigma);
+        p.sigma = sigma;
     }
     Ok(TargetFit {
         calibration: Calibration {

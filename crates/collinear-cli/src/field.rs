@@ -63,7 +63,8 @@ pub fn is_field(target: &TargetField) -> bool {
 }
 
 /// Checks what the network adjustment cannot repair, with the fix: one camera, two images or
-/// more, every observed id listed in the field, enough control points.
+/// more, every observed id listed in the field, and enough control points unless the network
+/// is free.
 fn check_field_inputs(inputs: &Inputs, free_network: bool) -> anyhow::Result<()> {
     let (observations, target) = (&inputs.observations, &inputs.target);
     if observations.cameras.len() != 1 {
@@ -513,21 +514,9 @@ fn field_diagnostics(
         })
         .collect();
     let n = r.camera.params.len();
-    let correlations = r.intrinsics_covariance.as_ref().map_or_else(
-        || nalgebra::DMatrix::identity(n, n),
-        |c| {
-            nalgebra::DMatrix::from_fn(n, n, |i, j| {
-                let rho = c[(i, j)] / (c[(i, i)] * c[(j, j)]).sqrt();
-                if i == j {
-                    1.0
-                } else if rho.is_finite() {
-                    rho
-                } else {
-                    0.0
-                }
-            })
-        },
-    );
+    let correlations = r
+        .intrinsics_correlations()
+        .unwrap_or_else(|| nalgebra::DMatrix::identity(n, n));
     let view = DiagnosedCamera {
         camera: &r.camera,
         cam_from_target: &cam_from_target,
@@ -568,7 +557,7 @@ fn field_cross_validation(
             code: "cross-validation-skipped".into(),
             message: format!("no cross-validation: {e}"),
             remedy: format!(
-                "take more images (at least {} that see enough control each) for two halves that can each be calibrated",
+                "take more images (at least {}, convergent and overlapping, each half seeing enough control unless the network is free) for two halves that can each be calibrated",
                 2 * MIN_HALF_IMAGES
             ),
         })
@@ -622,25 +611,10 @@ fn field_result(
             });
         }
     }
-    let correlations = r.intrinsics_covariance.as_ref().map(|c| {
-        let n = names.len();
-        let values = (0..n * n)
-            .map(|k| {
-                let (i, j) = (k / n, k % n);
-                let rho = c[(i, j)] / (c[(i, i)] * c[(j, j)]).sqrt();
-                if i == j {
-                    1.0
-                } else if rho.is_finite() {
-                    rho
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        CorrelationMatrix {
-            names: names.iter().map(|s| s.to_string()).collect(),
-            values,
-        }
+    let correlations = r.intrinsics_correlations().map(|rho| CorrelationMatrix {
+        names: names.iter().map(|s| s.to_string()).collect(),
+        // Row-major (the matrix is symmetric, so nalgebra's column order is the same).
+        values: rho.iter().copied().collect(),
     });
     let all_have_sigmas = inputs
         .observations

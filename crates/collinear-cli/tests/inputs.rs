@@ -386,7 +386,7 @@ fn bar_ends(target: &TargetField, truth: &SimulationTruth, skip: &[u32]) -> (u32
 #[test]
 fn free_network_takes_its_scale_from_scale_bars() {
     let dir = scratch("field-bars");
-    let (target_path, observations, _) = field(&dir);
+    let (target_path, observations, truth_camera) = field(&dir);
     let target: TargetField = read_json(&target_path).unwrap();
     let truth: SimulationTruth = read_json(&dir.join("sim").join("truth.json")).unwrap();
     let (a, b, d1) = bar_ends(&target, &truth, &[]);
@@ -498,8 +498,19 @@ fn free_network_takes_its_scale_from_scale_bars() {
     assert!(out.status.success(), "{}", stderr(&out));
     let free: CalibrationResult = read_json(&free_out.join("calibration.json")).unwrap();
     assert!(free.check_points.is_none());
-    let free_scale = factor(&free);
-    assert!(free_scale > 0.0 && free.scale_bars.as_ref().unwrap().passed == Some(true));
+    assert_eq!(free.scale_bars.as_ref().unwrap().passed, Some(true));
+    // Self-calibrated from the images alone: every parameter within 4 sigma of the truth.
+    for (name, value) in free.camera.parameters.iter() {
+        let (v, t) = (
+            value.as_f64().unwrap(),
+            truth_camera[name].as_f64().unwrap(),
+        );
+        let sigma = free.sigmas[name].as_f64().unwrap();
+        assert!((v - t).abs() < 4.0 * sigma, "{name}: {v} vs {t} +- {sigma}");
+    }
+    // Its cross-validation reports numbers but no verdict (see collinear-network crossval).
+    let cv = free.cross_validation.as_ref().unwrap();
+    assert!(cv.consistent.is_none() && cv.predicted_rms_px.is_some());
     // Without --free-network the same target is refused with the remedy.
     let out = collinear(&[
         "calibrate",

@@ -10,6 +10,7 @@
 use nalgebra::{DMatrix, Matrix3, Vector2, Vector3};
 
 use crate::error::{check_count, check_same_len, degenerate, Result};
+use crate::homography::{apply_homography, estimate_homography};
 use crate::ransac::{ransac, Estimator, RansacOptions};
 use crate::rotation::skew;
 use crate::transform::Rigid3;
@@ -34,8 +35,10 @@ fn conditioning(points: &[Vector2<f64>]) -> Matrix3<f64> {
 /// The essential matrix of at least 8 correspondences (normalised coordinates) by the linear
 /// eight-point algorithm, projected onto the essential manifold (singular values 1, 1, 0).
 /// Errors: fewer than 8 points, mismatched lengths, non-finite values, or a configuration
-/// whose linear system has no unique solution (points on a plane seen without parallax,
-/// collinear points).
+/// whose linear system has no unique solution (noise-free coplanar points, whatever the
+/// parallax: the linear system then has rank 6 at most; identical views; collinear points).
+/// Noisy near-planar scenes pass this test: [`relative_pose`] rejects them by a homography
+/// test.
 pub fn essential_eight_point(x1: &[Vector2<f64>], x2: &[Vector2<f64>]) -> Result<Matrix3<f64>> {
     check_same_len(x1.len(), x2.len(), "the two views' points")?;
     check_count(x1.len(), EIGHT_POINTS)?;
@@ -199,12 +202,18 @@ impl Estimator for EssentialEstimator<'_> {
     }
 }
 
+/// Share of the essential inliers that a homography may explain before the pair counts as
+/// planar (or rotation only), which the eight-point algorithm cannot orient.
+pub const MAX_HOMOGRAPHY_SHARE: f64 = 0.9;
+
 /// The relative orientation of two views from their correspondences (normalised coordinates;
 /// at least 8, ideally dozens): RANSAC over eight-point samples with the Sampson distance
 /// against `options.threshold` (normalised units: pixels / focal length), then the
 /// decomposition that puts most inliers in front of both views. Errors: too few
-/// correspondences, no consensus, or a baseline the points cannot see (no decomposition puts
-/// at least half the inliers in front).
+/// correspondences, no consensus, a scene the eight-point algorithm cannot orient (one
+/// homography maps more than [`MAX_HOMOGRAPHY_SHARE`] of the inliers within twice the
+/// threshold: a planar scene, or views that only rotate), or a baseline the points cannot see
+/// (no decomposition puts at least half the inliers in front).
 pub fn relative_pose(
     x1: &[Vector2<f64>],
     x2: &[Vector2<f64>],
@@ -217,6 +226,24 @@ pub fn relative_pose(
         .filter(|&i| report.inliers[i])
         .map(|i| (x1[i], x2[i]))
         .unzip();
+    if let Ok(h) = estimate_homography(&i1, &i2) {
+        let explained = i1
+            .iter()
+            .zip(&i2)
+            .filter(|(p, q)| {
+                apply_homography(&h, p).is_ok_and(|m| (m - **q).norm() <= 2.0 * options.threshold)
+            })
+            .count();
+        if explained as f64 > MAX_HOMOGRAPHY_SHARE * i1.len() as f64 {
+            return Err(degenerate(format!(
+                "relative orientation: one homography explains {explained} of the {} \
+                 consistent points, so the scene is planar or the views only rotate, which \
+                 the eight-point algorithm cannot orient; use control points or views of a \
+                 field with depth",
+                i1.len()
+            )));
+        }
+    }
     // The final essential matrix from every inlier.
     let e = essential_eight_point(&i1, &i2).unwrap_or(report.model);
     let Some((pose, in_front)) = by_cheirality(&e, &i1, &i2) else {
@@ -335,9 +362,33 @@ mod tests {
     fn degenerate_inputs_are_errors() {
         let (_, x1, x2) = views(7, 0);
         assert!(essential_eight_point(&x1, &x2).is_err());
-        // No baseline: every point maps to itself, and no pose explains it with depth.
+        // Identical views: every skew-symmetric E fits, so no sample gives a unique one.
         let (_, x1, _) = views(20, 0);
         assert!(relative_pose(&x1, &x1, &RansacOptions::default()).is_err());
+        // A plane seen from two places, with noise (which hides the rank deficiency from the
+        // linear system): the homography test refuses it.
+        let pose = Rigid3::new(
+            angle_axis_to_matrix(&Vector3::new(0.0, -0.2, 0.0)),
+            Vector3::new(-1.0, 0.0, 0.2),
+        );
+        let (mut p1, mut p2) = (Vec::new(), Vec::new());
+        for i in 0..60 {
+            let p = Vector3::new(
+                (i % 10) as f64 * 0.4 - 2.0,
+                (i / 10) as f64 * 0.5 - 1.5,
+                6.0,
+            );
+            let q = pose.apply(&p);
+            let wiggle = 2e-5 * ((i * 7919) % 13) as f64;
+            p1.push(Vector2::new(p.x / p.z + wiggle, p.y / p.z));
+            p2.push(Vector2::new(q.x / q.z, q.y / q.z - wiggle));
+        }
+        let options = RansacOptions {
+            threshold: 1e-3,
+            ..Default::default()
+        };
+        let err = relative_pose(&p1, &p2, &options).unwrap_err().to_string();
+        assert!(err.contains("planar"), "{err}");
         let mut bad = x1.clone();
         bad[3].x = f64::NAN;
         assert!(essential_eight_point(&bad, &x1).is_err());

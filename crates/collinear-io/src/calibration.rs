@@ -64,7 +64,8 @@ pub struct CalibrationResult {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub board_warp: Option<BoardWarpRecord>,
     /// With `--estimate-target`: the estimated target points (the target's ids and roles),
-    /// `sigma` relative to the datum points the estimate holds (0 for their held coordinates).
+    /// `sigma` relative to the datum points the estimate holds (0 for their held coordinates;
+    /// absent for a point seen in fewer than two images, which keeps its nominal place).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub estimated_points: Vec<crate::TargetPoint>,
     /// Scale bars (3D fields that list them).

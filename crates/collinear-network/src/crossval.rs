@@ -14,7 +14,8 @@
 //! 8 control points surveyed to 0.3 mm), mean (rms / predicted)^2 is 0.45 with weighted
 //! control in the halves, 0.81 with it fixed (this module's choice), and 1.53 with free
 //! network halves (unexplained so far: the free halves differ more than their covariances
-//! say).
+//! say). A free network's cross-validation therefore reports the difference and the
+//! prediction but no expected range and no verdict.
 
 use collinear_calib::compare_halves;
 use collinear_io::CrossValidation;
@@ -44,9 +45,14 @@ pub fn cross_validate_network(
             full.images.len()
         )));
     }
-    if options.hold_camera || full.intrinsics_covariance.is_none() {
+    if options.hold_camera {
         return Err(NetworkError::InvalidInput(
             "cross-validation compares self-calibrated cameras; this one was held".into(),
+        ));
+    }
+    if full.intrinsics_covariance.is_none() {
+        return Err(NetworkError::InvalidInput(
+            "cross-validation needs the adjustment's intrinsics covariance, which it lacks".into(),
         ));
     }
     let cleaned = full.cleaned_input(input);
@@ -115,7 +121,7 @@ pub fn cross_validate_network(
         names_b.len(),
         full.images.len()
     );
-    compare_halves(
+    let mut record = compare_halves(
         [(&a.camera, &cov_a), (&b.camera, &cov_b)],
         &full.camera,
         grid,
@@ -123,5 +129,12 @@ pub fn cross_validate_network(
         split,
         [names_a, names_b],
     )
-    .map_err(|e| NetworkError::InvalidInput(format!("cross-validation: {e}")))
+    .map_err(|e| NetworkError::InvalidInput(format!("cross-validation: {e}")))?;
+    // Free-network halves differ by more than their covariances predict (module notes): the
+    // numbers stand, the verdict would raise false alarms.
+    if options.control == ControlUse::FreeNetwork {
+        record.expected_range_px = None;
+        record.consistent = None;
+    }
+    Ok(record)
 }

@@ -220,6 +220,9 @@ pub const MIN_RELATIVE_POINTS: usize = 15;
 /// baseline to start from, degrees.
 const MIN_START_PARALLAX_DEG: f64 = 3.0;
 
+/// Image pairs (most shared points first) whose relative orientation is tried at most.
+const MAX_START_PAIRS: usize = 20;
+
 /// The principal distance a network without usable control starts from, relative to the
 /// larger image side: a normal lens (about 53 degrees across). The adjustment's first stage
 /// frees it.
@@ -233,7 +236,8 @@ fn relative_start(
     images: &[ImageMarks],
     threshold: f64,
 ) -> Option<(usize, usize, Rigid3)> {
-    let rays: Vec<HashMap<u32, Vector2<f64>>> = images
+    // Ordered maps: the correspondences, and so RANSAC's samples, are the same every run.
+    let rays: Vec<BTreeMap<u32, Vector2<f64>>> = images
         .iter()
         .map(|m| {
             m.iter()
@@ -251,6 +255,7 @@ fn relative_start(
         }
     }
     pairs.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    pairs.truncate(MAX_START_PAIRS);
     pairs.into_iter().find_map(|(_, i, j)| {
         let (x1, x2): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) = rays[i]
             .iter()
@@ -265,7 +270,7 @@ fn relative_start(
             return None;
         }
         let r = rel.cam2_from_cam1.rotation;
-        let mut angles: Vec<f64> = x1
+        let angles: Vec<f64> = x1
             .iter()
             .zip(&x2)
             .zip(&rel.inliers)
@@ -276,7 +281,7 @@ fn relative_start(
                 a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees()
             })
             .collect();
-        let parallax = median(std::mem::take(&mut angles))?;
+        let parallax = median(angles)?;
         (parallax >= MIN_START_PARALLAX_DEG).then_some((i, j, rel.cam2_from_cam1))
     })
 }
@@ -284,8 +289,8 @@ fn relative_start(
 /// Start values for the adjustment (see the module documentation). `initial`, when given,
 /// replaces the focal-length step; `initial_poses` give the start of the images they name
 /// (the others are resected). With `allow_relative` (a free network) a network whose control
-/// cannot orient any image starts from the relative orientation of its best image pair
-/// instead, in an arbitrary frame and scale, and without a camera guess from a principal
+/// orients fewer than two images starts from the relative orientation of its best image pair
+/// instead, in an arbitrary frame and scale, and, without a camera guess, from a principal
 /// distance of [`FREE_START_FOCAL`] times the larger image side.
 pub(crate) fn initialise(
     images: &[ImageMarks],
@@ -323,10 +328,13 @@ pub(crate) fn initialise(
         .enumerate()
         .map(|(i, m)| given(i).or_else(|| resect(&camera, m, &points, threshold)))
         .collect();
-    let from_control = (0..poses.len())
+    let mut from_control = (0..poses.len())
         .filter(|&i| poses[i].is_some() && given(i).is_none())
         .count();
-    if poses.iter().all(Option::is_none) {
+    let oriented = poses.iter().flatten().count();
+    // One oriented image cannot triangulate anything: a free network starts over from a pair.
+    let restart = allow_relative && oriented < 2 && initial_poses.is_none();
+    if oriented == 0 || restart {
         let start = allow_relative
             .then(|| relative_start(&camera, images, threshold))
             .flatten();
@@ -346,6 +354,8 @@ pub(crate) fn initialise(
         // The relative frame replaces the control's: control no image could orient is not a
         // start value in it.
         points.clear();
+        from_control = 0;
+        poses.iter_mut().for_each(|p| *p = None);
         poses[first] = Some(Rigid3::identity());
         poses[second] = Some(cam2_from_cam1);
     }

@@ -649,6 +649,25 @@ fn finish(
     })
 }
 
+impl NetworkResult {
+    /// The correlation matrix of the camera parameters (param order): 1 on the diagonal, 0
+    /// where a parameter is held; `None` without a covariance.
+    pub fn intrinsics_correlations(&self) -> Option<DMatrix<f64>> {
+        let c = self.intrinsics_covariance.as_ref()?;
+        let n = c.nrows();
+        Some(DMatrix::from_fn(n, n, |i, j| {
+            let rho = c[(i, j)] / (c[(i, i)] * c[(j, j)]).sqrt();
+            if i == j {
+                1.0
+            } else if rho.is_finite() {
+                rho
+            } else {
+                0.0
+            }
+        }))
+    }
+}
+
 /// Values of the millimetre view in a fixed order: c, x0, y0, k.., p1, p2, b1, b2.
 fn mm_vector(pp: &PhotogrammetricParams) -> Vec<f64> {
     let mut v = vec![pp.c_mm, pp.x0_mm, pp.y0_mm];

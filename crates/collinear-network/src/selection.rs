@@ -120,13 +120,14 @@ fn trial_of(
         .filter(|(_, t)| *t <= t_critical)
         .map(|(g, t)| format!("{g} insignificant (max |t| = {t:.1})"))
         .collect();
-    let max_correlation = result.intrinsics_covariance.as_ref().and_then(|c| {
+    let max_correlation = result.intrinsics_correlations().and_then(|rho| {
         let mut best: Option<(usize, usize, f64)> = None;
         for a in 0..names.len() {
             for b in a + 1..names.len() {
-                let rho = c[(a, b)] / (c[(a, a)] * c[(b, b)]).sqrt();
-                if rho.is_finite() && best.is_none_or(|(_, _, r)| rho.abs() > r.abs()) {
-                    best = Some((a, b, rho));
+                let r = rho[(a, b)];
+                // Held parameters have 0: they never win.
+                if r != 0.0 && best.is_none_or(|(_, _, x)| r.abs() > x.abs()) {
+                    best = Some((a, b, r));
                 }
             }
         }
