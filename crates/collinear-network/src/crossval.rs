@@ -13,9 +13,12 @@
 //! count it twice. Simulated (tests/simulated.rs with CV_RUNS=30: 30 captures of 12 images,
 //! 8 control points surveyed to 0.3 mm), mean (rms / predicted)^2 is 0.45 with weighted
 //! control in the halves, 0.81 with it fixed (this module's choice), and 1.53 with free
-//! network halves (unexplained so far: the free halves differ more than their covariances
-//! say). A free network's cross-validation therefore reports the difference and the
-//! prediction but no expected range and no verdict.
+//! network halves. Those are weak: a free network of 6 convergent images hardly determines
+//! the principal distance (from scratch, c wanders by 50-300 px over captures and the bundle
+//! often stops at its iteration limit; tests/simulated.rs), so its linearised covariance
+//! understates the spread, while the full 12-image free network's matches Monte Carlo. A free
+//! network's cross-validation therefore reports the difference and the prediction but no
+//! expected range and no verdict.
 
 use collinear_calib::compare_halves;
 use collinear_io::CrossValidation;

@@ -613,3 +613,41 @@ fn cross_validation_difference_matches_its_prediction() {
         "{err}"
     );
 }
+
+
+/// The free network's intrinsics covariance against Monte Carlo: over 30 captures the sum of
+/// the intrinsics' chi-square against the truth (8 dof each) is chi-square(240) when the
+/// covariance is right (0.1% two-sided bounds). Measured 0.97 per dof; the same captures with
+/// the noisy control held fixed give 1.33 (the survey's errors are then not in the
+/// covariance), and free networks of only 6 of the 12 images 77 (c wanders by 50-300 px and
+/// the bundle often stops at its iteration limit: such a network does not determine c).
+#[test]
+fn free_network_intrinsics_covariance_matches_monte_carlo() {
+    let truth = true_camera();
+    let free: Vec<usize> = (0..truth.params.len()).collect();
+    let runs = 30;
+    let mut sum = 0.0;
+    for seed in 0..runs {
+        let sim = simulate(800 + seed);
+        let options = NetworkOptions {
+            model: model(),
+            control: ControlUse::FreeNetwork,
+            snooping: false,
+            ..NetworkOptions::default()
+        };
+        let r = adjust_network(&input(&sim), &options).unwrap();
+        sum += intrinsics_chi2(
+            &r.camera,
+            r.intrinsics_covariance.as_ref().unwrap(),
+            &truth,
+            &free,
+        );
+    }
+    let dof = 8.0 * runs as f64;
+    let (lo, hi) = (
+        chi_square_quantile(0.0005, dof).unwrap(),
+        chi_square_quantile(0.9995, dof).unwrap(),
+    );
+    eprintln!("free network: intrinsics chi2 {sum:.1} on {dof} dof");
+    assert!(sum > lo && sum < hi, "{sum} outside [{lo}, {hi}]");
+}
