@@ -415,9 +415,16 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
         options.control == ControlUse::FreeNetwork,
     )?;
     let mut warnings = Vec::new();
-    if options.control == ControlUse::FreeNetwork {
-        free_network_points(&mut start, &marks, &mut warnings);
-    }
+    let (marks, sigmas) = without_marks_behind(input, &start, marks, sigmas, &mut warnings)?;
+    // Control held or weighted is placed by the survey; any other point needs two rays.
+    let anchored = |id: u32| {
+        options.control != ControlUse::FreeNetwork
+            && input
+                .target
+                .point(id)
+                .is_some_and(|p| p.role == PointRole::Control)
+    };
+    drop_weak_points(&mut start, &marks, anchored, &mut warnings);
     for (i, pose) in start.poses.iter().enumerate() {
         if pose.is_none() {
             warnings.push(format!(
@@ -526,10 +533,81 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
     )
 }
 
-/// In a free network a control point is just another point: one seen in fewer than two
-/// oriented images is not determined, so it is left out (with a warning when it was seen
-/// once; control that no image measures is simply unused).
-fn free_network_points(start: &mut Start, marks: &[ImageMarks], warnings: &mut Vec<String>) {
+/// Most marks behind their camera at the start that are left out as mistakes; more, or more
+/// than [`MAX_BEHIND_FRACTION`] of the marks, mean the start itself is wrong.
+const MAX_BEHIND_MARKS: usize = 10;
+const MAX_BEHIND_FRACTION: f64 = 0.01;
+
+/// The marks whose point lies behind the oriented camera at the start (a wrong id, or a
+/// control point that disagrees with the resection) are left out with a warning: the
+/// adjustment cannot start from them. Many such marks are an error that lists them: the
+/// start, not a few marks, is wrong then.
+fn without_marks_behind(
+    input: &NetworkInput,
+    start: &Start,
+    mut marks: Vec<ImageMarks>,
+    mut sigmas: Vec<Vec<f64>>,
+    warnings: &mut Vec<String>,
+) -> Result<(Vec<ImageMarks>, Vec<Vec<f64>>)> {
+    let total: usize = marks.iter().map(Vec::len).sum();
+    let mut behind = Vec::new();
+    for (i, (image, sigma)) in marks.iter_mut().zip(&mut sigmas).enumerate() {
+        let Some(pose) = start.poses[i] else {
+            continue;
+        };
+        let keep: Vec<bool> = image
+            .iter()
+            .map(|(id, _)| start.points.get(id).is_none_or(|x| pose.apply(x).z > 0.0))
+            .collect();
+        for ((id, _), _) in image.iter().zip(&keep).filter(|(_, k)| !**k) {
+            behind.push(format!(
+                "point {id} in \"{}\"",
+                input.observations.images[i].name
+            ));
+        }
+        let mut k = keep.iter();
+        image.retain(|_| *k.next().unwrap_or(&true));
+        let mut k = keep.iter();
+        sigma.retain(|_| *k.next().unwrap_or(&true));
+    }
+    if behind.is_empty() {
+        return Ok((marks, sigmas));
+    }
+    let listed = format!(
+        "{}{}",
+        behind
+            .iter()
+            .take(10)
+            .cloned()
+            .collect::<Vec<_>>()
+            .join(", "),
+        if behind.len() > 10 { ", ..." } else { "" }
+    );
+    if behind.len() > MAX_BEHIND_MARKS || behind.len() as f64 > MAX_BEHIND_FRACTION * total as f64 {
+        return Err(NetworkError::Initialisation(format!(
+            "the start puts {} of {total} marks behind their camera ({listed}): the point ids \
+             or the control coordinates disagree with the images (a mirrored or renumbered \
+             control file, say)",
+            behind.len()
+        )));
+    }
+    warnings.push(format!(
+        "{} mark(s) lie behind their camera at the start and are left out ({listed}): check \
+         their ids, or the surveyed coordinates of those points",
+        behind.len()
+    ));
+    Ok((marks, sigmas))
+}
+
+/// A point that nothing but its rays places (any point of a free network; a free or check
+/// point otherwise) needs two rays in oriented images: one seen in fewer is left out, with a
+/// warning when it was seen once (a point no oriented image measures is simply unused).
+fn drop_weak_points(
+    start: &mut Start,
+    marks: &[ImageMarks],
+    anchored: impl Fn(u32) -> bool,
+    warnings: &mut Vec<String>,
+) {
     let mut rays: HashMap<u32, usize> = HashMap::new();
     for (image, pose) in marks.iter().zip(&start.poses) {
         if pose.is_some() {
@@ -542,7 +620,7 @@ fn free_network_points(start: &mut Start, marks: &[ImageMarks], warnings: &mut V
         .points
         .keys()
         .copied()
-        .filter(|id| rays.get(id).copied().unwrap_or(0) < 2)
+        .filter(|&id| !anchored(id) && rays.get(&id).copied().unwrap_or(0) < 2)
         .collect();
     let seen_once: Vec<String> = weak
         .iter()
@@ -554,8 +632,8 @@ fn free_network_points(start: &mut Start, marks: &[ImageMarks], warnings: &mut V
     }
     if !seen_once.is_empty() {
         warnings.push(format!(
-            "free network: control point(s) {} are measured in only one oriented image and are \
-             left out (a free network needs two rays to place a point)",
+            "point(s) {} are measured in only one oriented image and are left out (a point \
+             that no survey places needs two rays)",
             seen_once.join(", ")
         ));
     }
@@ -722,4 +800,99 @@ pub fn millimetre_view(
         None => vec![0.0; base.len()],
     };
     Ok((view.clone(), mm_from_vector(&view, &sigmas)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use collinear_camera::ImageSize;
+    use collinear_io::{CameraInfo, ImageObservations, PointObservation, TargetGeometry};
+
+    /// Two cameras looking down +z at points 0..n; point 999 sits behind them.
+    fn start_and_input(n: u32, behind_marks: usize) -> (Start, NetworkInput) {
+        let camera = Camera::new(
+            LensModel::PinholeSquare,
+            vec![1000.0, 500.0, 500.0],
+            ImageSize {
+                width: 1000,
+                height: 1000,
+            },
+        )
+        .unwrap();
+        let mut points: std::collections::BTreeMap<u32, Vector3<f64>> = (0..n)
+            .map(|i| (i, Vector3::new(f64::from(i % 10), f64::from(i / 10), 10.0)))
+            .collect();
+        points.insert(999, Vector3::new(0.0, 0.0, -5.0));
+        let poses = vec![Some(Rigid3::identity()); 2];
+        let images = (0..2)
+            .map(|k| ImageObservations {
+                name: format!("img{k}"),
+                camera: 0,
+                points: (0..n)
+                    .chain(std::iter::repeat_n(999, usize::from(k < behind_marks)))
+                    .map(|id| PointObservation {
+                        id,
+                        u: 1.0,
+                        v: 2.0,
+                        sigma_px: None,
+                    })
+                    .collect(),
+            })
+            .collect();
+        let input = NetworkInput {
+            observations: ObservationSet {
+                cameras: vec![CameraInfo {
+                    name: "cam".into(),
+                    image_size: camera.image_size,
+                }],
+                images,
+            },
+            target: TargetField {
+                units: "mm".into(),
+                geometry: TargetGeometry::Field3d,
+                points: Vec::new(),
+                scale_bars: Vec::new(),
+            },
+            default_sigma_px: 1.0,
+        };
+        let start = Start {
+            camera,
+            poses,
+            points,
+            from_control: 0,
+            rounds: 0,
+        };
+        (start, input)
+    }
+
+    #[test]
+    fn a_mark_behind_its_camera_is_left_out_and_named() {
+        let (mut start, input) = start_and_input(200, 1);
+        let (marks, sigmas) = image_marks(&input);
+        let mut warnings = Vec::new();
+        let (marks, sigmas) =
+            without_marks_behind(&input, &start, marks, sigmas, &mut warnings).unwrap();
+        assert_eq!(
+            (marks[0].len(), sigmas[0].len(), marks[1].len()),
+            (200, 200, 200)
+        );
+        assert!(
+            warnings[0].contains("point 999 in \"img0\""),
+            "{warnings:?}"
+        );
+        // Point 999 is left with no ray: it is dropped, silently (no oriented image sees it).
+        drop_weak_points(&mut start, &marks, |_| false, &mut warnings);
+        assert!(!start.points.contains_key(&999));
+        assert_eq!(warnings.len(), 1);
+    }
+
+    #[test]
+    fn many_marks_behind_their_cameras_are_an_error() {
+        let (start, input) = start_and_input(20, 2);
+        let (marks, sigmas) = image_marks(&input);
+        let mut warnings = Vec::new();
+        // 2 of 42 marks: above 1%.
+        let err = without_marks_behind(&input, &start, marks, sigmas, &mut warnings).unwrap_err();
+        assert!(err.to_string().contains("2 of 42 marks"), "{err}");
+    }
 }

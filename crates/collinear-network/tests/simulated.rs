@@ -614,7 +614,6 @@ fn cross_validation_difference_matches_its_prediction() {
     );
 }
 
-
 /// The free network's intrinsics covariance against Monte Carlo: over 30 captures the sum of
 /// the intrinsics' chi-square against the truth (8 dof each) is chi-square(240) when the
 /// covariance is right (0.1% two-sided bounds). Measured 0.97 per dof; the same captures with
