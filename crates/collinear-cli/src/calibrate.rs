@@ -129,7 +129,8 @@ pub struct CalibrateArgs {
     /// 3D field: a scale bar, the calibrated distance between two target points:
     /// FROM,TO,LENGTH[,SIGMA] in target units, e.g. 101,102,1500.012,0.005. Repeat for more
     /// bars; they add to the target file's "scale_bars". In a free network the bars set the
-    /// scale; otherwise they check the control's.
+    /// scale (and, two or more, adjust its shape as distance observations); otherwise they
+    /// check the control's.
     #[arg(long, value_name = "FROM,TO,LENGTH[,SIGMA]", value_parser = parse_scale_bar)]
     scale_bar: Vec<ScaleBar>,
     /// Output folder (created if missing; its parent must exist): calibration.json, camera.yml

@@ -395,13 +395,15 @@ pub struct ScaleBarCheck {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub calibrated_sigma: Option<f64>,
     pub adjusted: f64,
-    /// Standard deviation of `calibrated - adjusted`: the bar's own sigma and the network's
-    /// precision of its length combined, less what the fit of the scale absorbs when the bars
-    /// set it (0 for a single bar setting the scale: its residual is zero by construction).
+    /// Standard deviation of `calibrated - adjusted`. Checking a controlled network: the
+    /// bar's own sigma and the network's precision of its length combined. In a free network
+    /// the bars set the scale and reshape it, and this is the residual's sigma after that
+    /// adjustment (0 for exact bars and for a single bar, whose residual is zero by
+    /// construction).
     pub residual_sigma: f64,
-    /// `(calibrated - adjusted) / residual_sigma`, Baarda's w (0 when `residual_sigma` is 0).
-    /// With two bars setting the scale both have the same |w|: a bad bar needs a third to be
-    /// found.
+    /// Baarda's w of the bar's residual (`(calibrated - adjusted) / residual_sigma`, computed so
+    /// that it is defined for exact bars too; 0 for a single bar setting the scale). With two
+    /// bars setting the scale both have the same |w|: a bad bar needs a third to be found.
     pub normalised_residual: f64,
 }
 

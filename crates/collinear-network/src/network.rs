@@ -516,12 +516,18 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
             .map_or(&[], |(report, _)| report.dropped_points.as_slice()),
         sigma0: summary.sigma0,
     };
-    let scale_bars = match options.control {
-        _ if bars.is_empty() => None,
+    let (scale_bars, intrinsics_reduction) = match options.control {
+        _ if bars.is_empty() => (None, None),
         ControlUse::FreeNetwork => {
-            scale_to_bars(&mut problem, &final_solver, bars, &context, &mut warnings)?
+            match scale_to_bars(&mut problem, &final_solver, bars, &context, &mut warnings)? {
+                Some(update) => (Some(update.report), update.intrinsics_reduction),
+                None => (None, None),
+            }
         }
-        _ => check_bars(&problem, &final_solver, bars, &context, &mut warnings)?,
+        _ => (
+            check_bars(&problem, &final_solver, bars, &context, &mut warnings)?,
+            None,
+        ),
     };
     finish(
         input,
@@ -529,8 +535,21 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
         (problem, layout, summary),
         (start.from_control, start.rounds),
         warnings,
-        (snooping, scale_bars),
+        AfterAdjustment {
+            snooping,
+            scale_bars,
+            intrinsics_reduction,
+        },
     )
+}
+
+/// What the stages after the final bundle found, for [`finish`]: the snooping report and
+/// its rejections, the scale bars' report, and the reduction of the intrinsics' a posteriori
+/// covariance by the bars' shape information.
+struct AfterAdjustment {
+    snooping: Option<(SnoopingReport, Vec<NetworkRejection>)>,
+    scale_bars: Option<ScaleBarReport>,
+    intrinsics_reduction: Option<DMatrix<f64>>,
 }
 
 /// Most marks behind their camera at the start that are left out as mistakes; more, or more
@@ -645,20 +664,27 @@ fn finish(
     (problem, layout, summary): (Problem, Layout, Summary),
     (from_control, init_rounds): (usize, usize),
     warnings: Vec<String>,
-    (snooping, scale_bars): (
-        Option<(SnoopingReport, Vec<NetworkRejection>)>,
-        Option<ScaleBarReport>,
-    ),
+    after: AfterAdjustment,
 ) -> Result<NetworkResult> {
+    let AfterAdjustment {
+        snooping,
+        scale_bars,
+        intrinsics_reduction,
+    } = after;
     let (snooping, rejected) = match snooping {
         Some((report, rejected)) => (Some(report), rejected),
         None => (None, Vec::new()),
     };
     let camera = problem.intrinsics[0].camera.clone();
     let cov = summary.covariance.as_ref();
+    // The bars' shape information (a free network's scale bars) shrinks the covariance.
     let intrinsics_covariance = cov
         .and_then(|c| c.intrinsics.first().cloned().flatten())
-        .map(|m| m * summary.sigma0 * summary.sigma0);
+        .map(|m| m * summary.sigma0 * summary.sigma0)
+        .map(|m| match &intrinsics_reduction {
+            Some(r) if r.shape() == m.shape() => m - r,
+            _ => m,
+        });
     let n = camera.params.len();
     let intrinsics_sigma = intrinsics_covariance.as_ref().map_or(vec![0.0; n], |m| {
         (0..n).map(|i| m[(i, i)].max(0.0).sqrt()).collect()

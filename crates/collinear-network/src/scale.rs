@@ -16,16 +16,25 @@
 //! cross covariances), so that a bar whose length the network measures poorly counts less.
 //! `vᵀ W v` with `v = d - s L` tests the bars against each other (chi-square, bars - 1 dof).
 //!
-//! Each bar's residual is tested with its own standard deviation after the fit,
-//! `Qvv = Sigma - L var(s) L^T` (Baarda's w), and the set by `v^T W v`.
+//! With two or more bars, the bars also reshape the network, as a combined adjustment (bars
+//! as distance observations in the bundle) would, linearised at the free solution: with
+//! `r = d - s L` the bars' residuals after the fit of s and `Q_xe` the cofactor of every
+//! unknown with the end points,
 //!
-//! The bars set the scale only: they do not reshape the network. With one bar this is the
-//! combined adjustment's answer exactly (its length has no redundancy). With several it is
-//! not: the combined adjustment (bars as distance observations in a 6-parameter free
-//! datum) would also move the shape towards the bars, and the GLS factor depends a little on
-//! the scale datum of `Q` (the inner datum here, which treats no point as special; a datum
-//! scaled by one bar would fit that bar exactly). The difference is of the order of the
-//! bars' own residuals, which the test reports.
+//! ```text
+//! dx = s sigma0^2 Q_xe A^T W r                      (every unknown: camera, poses, points)
+//! C_intrinsics -= g W~ g^T,   g = s sigma0^2 Q_ie A^T,   W~ = W - W L var(s) L^T W
+//! ```
+//!
+//! (the sequential least-squares update, with the scale estimated jointly). Each bar's
+//! residual after it is `v = R W r` with covariance `R W~ R` (R the bars' variances), so its
+//! Baarda w is `(W r)_k / sqrt(W~_kk)`, defined for exact bars too; the set is tested by
+//! `r^T W r` (chi-square, bars - 1 dof). The update needs `Q_xe`, formed from the full dense
+//! cofactor matrix, so a network with more than [`MAX_RESHAPE_UNKNOWNS`] unknowns is only
+//! scaled (with a warning). The image residuals, sigma0 and the statistics of the adjustment
+//! are those before the update (it moves the images' fit by far less than their noise).
+//! The GLS factor depends slightly on the scale datum of `Q` (the inner datum here, which
+//! treats no point as special).
 //!
 //! In a controlled network a bar between two held control points without a sigma has no
 //! variance at all (it checks the survey, not the network): it is left out with a warning
@@ -104,19 +113,21 @@ fn reference_variance(context: &BarContext) -> f64 {
     }
 }
 
-/// Adjusted lengths and the network's cofactor of them, `A Q A^T` (not yet times sigma0^2).
-fn lengths_and_cofactor(
-    problem: &Problem,
-    solver: &SolverOptions,
-    bars: &[PlacedBar],
-) -> Result<(DVector<f64>, DMatrix<f64>)> {
-    let mut blocks: Vec<usize> = bars.iter().flat_map(|b| [b.a, b.b]).collect();
-    blocks.sort_unstable();
-    blocks.dedup();
-    let ids: Vec<BlockId> = blocks.iter().map(|&i| BlockId::Point(i)).collect();
-    let q = Statistics::new(problem, solver)?.covariance(&ids)?;
-    let slot = |p: usize| 3 * blocks.binary_search(&p).unwrap_or(0);
-    let mut a = DMatrix::<f64>::zeros(bars.len(), q.nrows());
+/// The bars on the adjusted network: their lengths, the Jacobian of the lengths in the end
+/// points' coordinates (a row per bar, 3 columns per end point in `ends` order) and the end
+/// points (problem point indices, increasing).
+struct BarGeometry {
+    lengths: DVector<f64>,
+    jacobian: DMatrix<f64>,
+    ends: Vec<usize>,
+}
+
+fn bar_geometry(problem: &Problem, bars: &[PlacedBar]) -> BarGeometry {
+    let mut ends: Vec<usize> = bars.iter().flat_map(|b| [b.a, b.b]).collect();
+    ends.sort_unstable();
+    ends.dedup();
+    let slot = |p: usize| 3 * ends.binary_search(&p).unwrap_or(0);
+    let mut jacobian = DMatrix::<f64>::zeros(bars.len(), 3 * ends.len());
     let mut lengths = DVector::<f64>::zeros(bars.len());
     for (k, bar) in bars.iter().enumerate() {
         let diff: Vector3<f64> =
@@ -124,11 +135,50 @@ fn lengths_and_cofactor(
         lengths[k] = diff.norm();
         let u = diff / lengths[k];
         for c in 0..3 {
-            a[(k, slot(bar.a) + c)] += u[c];
-            a[(k, slot(bar.b) + c)] -= u[c];
+            jacobian[(k, slot(bar.a) + c)] += u[c];
+            jacobian[(k, slot(bar.b) + c)] -= u[c];
         }
     }
-    Ok((lengths, &a * q * a.transpose()))
+    BarGeometry {
+        lengths,
+        jacobian,
+        ends,
+    }
+}
+
+/// The cofactor of the end points' coordinates (`ends` order), from the solved problem.
+fn end_point_cofactor(
+    problem: &Problem,
+    solver: &SolverOptions,
+    ends: &[usize],
+) -> Result<DMatrix<f64>> {
+    let ids: Vec<BlockId> = ends.iter().map(|&i| BlockId::Point(i)).collect();
+    Ok(Statistics::new(problem, solver)?.covariance(&ids)?)
+}
+
+/// Most unknowns for which the bars also reshape a free network: the update needs the
+/// covariance of every unknown with the bars' end points, formed here as the full dense
+/// cofactor matrix.
+pub const MAX_RESHAPE_UNKNOWNS: usize = 4000;
+
+/// Every block of the problem in state order, with the offset of each block's first
+/// parameter in the joint covariance.
+fn all_blocks(problem: &Problem) -> (Vec<BlockId>, usize) {
+    let mut blocks = Vec::new();
+    let mut size = 0;
+    for (i, b) in problem.intrinsics.iter().enumerate() {
+        blocks.push(BlockId::Intrinsics(i));
+        size += b.camera.params.len();
+    }
+    for i in 0..problem.poses.len() {
+        blocks.push(BlockId::Pose(i));
+        size += 6;
+    }
+    for i in 0..problem.points.len() {
+        blocks.push(BlockId::Point(i));
+        size += 3;
+    }
+    (blocks, size)
 }
 
 fn inverse(sigma: DMatrix<f64>) -> Result<DMatrix<f64>> {
@@ -142,49 +192,63 @@ fn inverse(sigma: DMatrix<f64>) -> Result<DMatrix<f64>> {
     })
 }
 
-/// The report of `bars` over `residuals = calibrated - adjusted`: `sigma` is their
-/// covariance before the fit, `qvv` after it (equal when the bars only check).
+/// The report of `bars`: their `adjusted` lengths, each residual's standard deviation and
+/// Baarda's w, and the bars' chi-square (`None` without redundancy) against its 95% value.
 fn report(
     bars: &[PlacedBar],
     adjusted: &DVector<f64>,
-    (qvv, weight): (&DMatrix<f64>, &DMatrix<f64>),
+    (residual_sigma, w): (&DVector<f64>, &DVector<f64>),
+    chi_square: Option<f64>,
     scale: Option<ScaleFactor>,
 ) -> ScaleBarReport {
-    let calibrated = DVector::from_iterator(bars.len(), bars.iter().map(|b| b.bar.length));
-    let residuals = &calibrated - adjusted;
     let dof = bars.len() - usize::from(scale.is_some());
-    let chi_square = (dof > 0).then(|| (residuals.transpose() * weight * &residuals)[(0, 0)]);
     let critical_value = (dof > 0).then(|| chi2_quantile(1.0 - BAR_TEST_ALPHA, dof as f64));
     ScaleBarReport {
         scale,
         bars: bars
             .iter()
             .enumerate()
-            .map(|(k, b)| {
-                let residual_sigma = qvv[(k, k)].max(0.0).sqrt();
-                // A residual without redundancy (one bar setting the scale) is zero by
-                // construction: nothing to normalise.
-                let untestable = residual_sigma <= 1e-12 * b.bar.length;
-                ScaleBarCheck {
-                    from: b.bar.from,
-                    to: b.bar.to,
-                    calibrated: b.bar.length,
-                    calibrated_sigma: b.bar.sigma,
-                    adjusted: adjusted[k],
-                    residual_sigma: if untestable { 0.0 } else { residual_sigma },
-                    normalised_residual: if untestable {
-                        0.0
-                    } else {
-                        residuals[k] / residual_sigma
-                    },
-                }
+            .map(|(k, b)| ScaleBarCheck {
+                from: b.bar.from,
+                to: b.bar.to,
+                calibrated: b.bar.length,
+                calibrated_sigma: b.bar.sigma,
+                adjusted: adjusted[k],
+                residual_sigma: residual_sigma[k],
+                normalised_residual: w[k],
             })
             .collect(),
-        chi_square,
+        chi_square: chi_square.filter(|_| dof > 0),
         dof,
         critical_value,
-        passed: chi_square.zip(critical_value).map(|(c, q)| c <= q),
+        passed: chi_square
+            .filter(|_| dof > 0)
+            .zip(critical_value)
+            .map(|(c, q)| c <= q),
     }
+}
+
+/// Baarda's w of residuals `v` with covariance `q`: `v_k / sqrt(q_kk)`, with 0 where the
+/// residual has no variance (a single bar setting the scale: its residual is zero by
+/// construction); and those standard deviations.
+fn normalised(
+    v: &DVector<f64>,
+    q: &DMatrix<f64>,
+    bars: &[PlacedBar],
+) -> (DVector<f64>, DVector<f64>) {
+    let sigma = DVector::from_fn(v.len(), |k, _| q[(k, k)].max(0.0).sqrt());
+    let w = DVector::from_fn(v.len(), |k, _| {
+        if sigma[k] > 1e-12 * bars[k].bar.length {
+            v[k] / sigma[k]
+        } else {
+            0.0
+        }
+    });
+    (w, sigma)
+}
+
+fn chi_square(v: &DVector<f64>, weight: &DMatrix<f64>) -> f64 {
+    (v.transpose() * weight * v)[(0, 0)]
 }
 
 fn bar_variances(bars: &[PlacedBar]) -> DMatrix<f64> {
@@ -207,7 +271,10 @@ pub(crate) fn check_bars(
     if placed.is_empty() {
         return Ok(None);
     }
-    let (lengths, cofactor) = lengths_and_cofactor(problem, solver, &placed)?;
+    let geometry = bar_geometry(problem, &placed);
+    let q = end_point_cofactor(problem, solver, &geometry.ends)?;
+    let cofactor = &geometry.jacobian * q * geometry.jacobian.transpose();
+    let lengths = geometry.lengths;
     let sigma = cofactor * reference_variance(context) + bar_variances(&placed);
     // A bar between two held points without a sigma has no variance: it checks the survey.
     let testable: Vec<usize> = (0..placed.len())
@@ -228,33 +295,69 @@ pub(crate) fn check_bars(
     let lengths = lengths.select_rows(&testable);
     placed = testable.iter().map(|&k| placed[k].clone()).collect();
     let weight = inverse(sigma.clone())?;
-    Ok(Some(report(&placed, &lengths, (&sigma, &weight), None)))
+    let calibrated = DVector::from_iterator(placed.len(), placed.iter().map(|b| b.bar.length));
+    let v = &calibrated - &lengths;
+    let (w, residual_sigma) = normalised(&v, &sigma, &placed);
+    Ok(Some(report(
+        &placed,
+        &lengths,
+        (&residual_sigma, &w),
+        Some(chi_square(&v, &weight)),
+        None,
+    )))
 }
 
-/// Scales a free network to its bars (see the module notes): every point is moved to
-/// `c + s (X - c)` about the points' centroid `c` and every pose `cam_from_world` becomes
-/// `[R | s t + (s - 1) R c]`, which leaves every image residual unchanged. Returns the
-/// report, `None` when no bar has both ends adjusted (the network is then left as it is).
+/// What the bars did to a free network besides the report: the reduction of the intrinsics'
+/// a posteriori covariance by the bars' shape information (`None` when they only scaled).
+pub(crate) struct BarUpdate {
+    pub report: ScaleBarReport,
+    pub intrinsics_reduction: Option<DMatrix<f64>>,
+}
+
+/// Scales a free network to its bars and, up to [`MAX_RESHAPE_UNKNOWNS`] unknowns, lets them
+/// reshape it (see the module notes): the shape update `dx = s sigma0^2 Q_xe A^T W r` (r the
+/// bars' residuals after the scale's fit) is applied to every unknown, then every point is
+/// moved to `c + s (X - c)` about the points' centroid `c` and every pose `cam_from_world`
+/// becomes `[R | s t + (s - 1) R c]`. Returns `None` when no bar has both ends adjusted (the
+/// network is then left as it is).
 pub(crate) fn scale_to_bars(
     problem: &mut Problem,
     solver: &SolverOptions,
     bars: &[ScaleBar],
     context: &BarContext,
     warnings: &mut Vec<String>,
-) -> Result<Option<ScaleBarReport>> {
+) -> Result<Option<BarUpdate>> {
     let placed = place(bars, context, warnings);
     if placed.is_empty() {
         return Ok(None);
     }
-    let (lengths, cofactor) = lengths_and_cofactor(problem, solver, &placed)?;
-    let network = cofactor * reference_variance(context);
+    let geometry = bar_geometry(problem, &placed);
+    let (blocks, unknowns) = all_blocks(problem);
+    let e_slots = end_slots(problem, &geometry.ends);
+    // The joint cofactor of every unknown with the end points, when affordable.
+    let (q_ee, q_xe) = if placed.len() > 1 && unknowns <= MAX_RESHAPE_UNKNOWNS {
+        let full = Statistics::new(problem, solver)?.covariance(&blocks)?;
+        let q_xe = full.select_columns(&e_slots);
+        (q_xe.select_rows(&e_slots), Some(q_xe))
+    } else {
+        if placed.len() > 1 {
+            warnings.push(format!(
+                "the scale bars set the scale of this network but do not reshape it: its {unknowns} unknowns are more than the {MAX_RESHAPE_UNKNOWNS} for which the update is formed"
+            ));
+        }
+        (end_point_cofactor(problem, solver, &geometry.ends)?, None)
+    };
+    let a = &geometry.jacobian;
+    let lengths = &geometry.lengths;
+    let s0_sq = reference_variance(context);
+    let network = a * &q_ee * a.transpose() * s0_sq;
     let variances = bar_variances(&placed);
     let calibrated = DVector::from_iterator(placed.len(), placed.iter().map(|b| b.bar.length));
     let fit = |s: f64| -> Result<(DMatrix<f64>, DMatrix<f64>, f64)> {
         let sigma = &network * (s * s) + &variances;
         let weight = inverse(sigma.clone())?;
-        let wl = &weight * &lengths;
-        Ok((sigma, weight, wl.dot(&calibrated) / wl.dot(&lengths)))
+        let wl = &weight * lengths;
+        Ok((sigma, weight, wl.dot(&calibrated) / wl.dot(lengths)))
     };
     // Sigma depends on s through the network term (relative changes of about 1e-4 on
     // s^2): re-weight until s settles, then take Sigma and W at the final s.
@@ -268,22 +371,90 @@ pub(crate) fn scale_to_bars(
         }
     }
     let (sigma, weight, _) = fit(s)?;
-    let information = (&weight * &lengths).dot(&lengths);
-    let var_s = information.recip();
-    let scaled = &lengths * s;
-    // Residual covariance after the fit of s: Sigma - (s-scaled lengths' direction) var(s).
-    let qvv = &sigma - &lengths * lengths.transpose() * var_s;
+    let var_s = (&weight * lengths).dot(lengths).recip();
+    let residual = &calibrated - lengths * s;
+    // Covariance of the residuals after the fit of s, and W restricted to what s leaves.
+    let q_fit = &sigma - lengths * lengths.transpose() * var_s;
+    let w_fit = &weight * &q_fit * &weight;
+    let mut intrinsics_reduction = None;
+    let (adjusted, w, residual_sigma) = match &q_xe {
+        Some(q_xe) => {
+            // The bars' share of the shape (module notes): dx = s sigma0^2 Q_xe A^T W r.
+            let gain = q_xe * a.transpose() * (s * s0_sq);
+            let wr = &weight * &residual;
+            apply_update(problem, &(&gain * &wr));
+            let n_intr = problem
+                .intrinsics
+                .first()
+                .map_or(0, |b| b.camera.params.len());
+            let g_i = gain.rows(0, n_intr);
+            // W Q_fit W = W - W L var(s) L^T W: the information the fit of s leaves to the
+            // shape, so the intrinsics' covariance shrinks by g W~ g^T.
+            intrinsics_reduction = Some(g_i * &w_fit * g_i.transpose());
+            // The bar residual after the update is v = R W r, with covariance R W~ R; its w
+            // is (W r)_k / sqrt(W~_kk), defined also for exact bars (R = 0).
+            let (w, _) = normalised(&wr, &w_fit, &placed);
+            let sigma_v = DVector::from_fn(placed.len(), |k, _| {
+                variances[(k, k)] * w_fit[(k, k)].max(0.0).sqrt()
+            });
+            (bar_geometry(problem, &placed).lengths * s, w, sigma_v)
+        }
+        None => {
+            let (w, sigma_v) = normalised(&residual, &q_fit, &placed);
+            (lengths * s, w, sigma_v)
+        }
+    };
     apply_scale(problem, s);
-    Ok(Some(report(
+    let report = report(
         &placed,
-        &scaled,
-        (&qvv, &weight),
+        &adjusted,
+        (&residual_sigma, &w),
+        Some(chi_square(&residual, &weight)),
         Some(ScaleFactor {
             factor: s,
             sigma: var_s.sqrt(),
             relative_sigma: var_s.sqrt() / s,
         }),
-    )))
+    );
+    Ok(Some(BarUpdate {
+        report,
+        intrinsics_reduction,
+    }))
+}
+
+/// The columns of the end points' coordinates in the joint covariance of [`all_blocks`].
+fn end_slots(problem: &Problem, ends: &[usize]) -> Vec<usize> {
+    let first_point = problem
+        .intrinsics
+        .iter()
+        .map(|b| b.camera.params.len())
+        .sum::<usize>()
+        + 6 * problem.poses.len();
+    ends.iter()
+        .flat_map(|&p| (0..3).map(move |c| first_point + 3 * p + c))
+        .collect()
+}
+
+/// Adds `dx` (the joint numbering of [`all_blocks`]: intrinsics, poses as angle-axis and
+/// translation, points) to the problem's values.
+fn apply_update(problem: &mut Problem, dx: &DVector<f64>) {
+    let mut k = 0;
+    for block in &mut problem.intrinsics {
+        for p in &mut block.camera.params {
+            *p += dx[k];
+            k += 1;
+        }
+    }
+    for pose in &mut problem.poses {
+        let r = pose.cam_from_world.angle_axis() + Vector3::new(dx[k], dx[k + 1], dx[k + 2]);
+        let t = pose.cam_from_world.translation + Vector3::new(dx[k + 3], dx[k + 4], dx[k + 5]);
+        pose.cam_from_world = collinear_geom::Rigid3::from_angle_axis(&r, &t);
+        k += 6;
+    }
+    for point in &mut problem.points {
+        point.p_in_world += Vector3::new(dx[k], dx[k + 1], dx[k + 2]);
+        k += 3;
+    }
 }
 
 fn apply_scale(problem: &mut Problem, s: f64) {

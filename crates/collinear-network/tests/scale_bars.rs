@@ -153,6 +153,7 @@ fn free_network_scale_sigma_matches_monte_carlo() {
     let mut z2 = Vec::new();
     let mut rel = Vec::new();
     let mut chi2 = 0.0;
+    let mut w2 = Vec::new();
     for seed in 0..runs {
         let sim = simulate(100 + seed);
         let r = adjust_network(
@@ -176,6 +177,7 @@ fn free_network_scale_sigma_matches_monte_carlo() {
             "{scale:?} vs {bars_only}"
         );
         chi2 += report.chi_square.unwrap();
+        w2.extend(report.bars.iter().map(|b| b.normalised_residual.powi(2)));
         let error = size_against_truth(&sim, &r) - 1.0;
         z2.push((error / scale.relative_sigma).powi(2));
         rel.push(scale.relative_sigma);
@@ -193,6 +195,72 @@ fn free_network_scale_sigma_matches_monte_carlo() {
     );
     eprintln!("bars' chi-square sum {chi2:.1} on {dof} dof");
     assert!(chi2 > lo && chi2 < hi, "{chi2} outside [{lo}, {hi}]");
+    // Each bar's w is N(0, 1) when the bars are right: the mean of w^2 over the 120 bars (three
+    // per capture, correlated within it) lies near 1.
+    let mean_w2 = w2.iter().sum::<f64>() / w2.len() as f64;
+    eprintln!("bars' mean w^2 {mean_w2:.3} over {} bars", w2.len());
+    assert!((0.6..1.5).contains(&mean_w2), "{mean_w2}");
+}
+
+/// Bars far more precise than the network (1 um against its ~0.2 mm on 2 m) reshape it: the
+/// adjusted bars take their calibrated lengths to a few um, where scaling alone would leave
+/// each at its own share of the network's error; and the intrinsics' covariance only shrinks.
+#[test]
+fn precise_bars_reshape_the_free_network() {
+    let sim = simulate(25);
+    let precise = bars(&sim, 3, 0.001, 5);
+    let r = adjust_network(
+        &input(&sim, precise.clone()),
+        &options(ControlUse::FreeNetwork),
+    )
+    .unwrap();
+    let plain =
+        adjust_network(&input(&sim, Vec::new()), &options(ControlUse::FreeNetwork)).unwrap();
+    let report = r.scale_bars.as_ref().unwrap();
+    for b in &report.bars {
+        eprintln!(
+            "bar {}-{}: calibrated - adjusted {:+.4} mm (sigma {:.4}), w {:+.2}",
+            b.from,
+            b.to,
+            b.calibrated - b.adjusted,
+            b.residual_sigma,
+            b.normalised_residual
+        );
+        assert!((b.calibrated - b.adjusted).abs() < 0.005, "{b:?}");
+    }
+    // Without the reshaping, the same bars' lengths disagree by the network's length errors:
+    // the scaled plain network's bars differ from their calibrated lengths by far more.
+    let s = report.scale.as_ref().unwrap().factor;
+    let find = |res: &collinear_network::NetworkResult, id: u32| {
+        res.points.iter().find(|p| p.id == id).unwrap().xyz
+    };
+    let worst_plain = precise
+        .iter()
+        .map(|b| (s * (find(&plain, b.from) - find(&plain, b.to)).norm() - b.length).abs())
+        .fold(0.0, f64::max);
+    eprintln!("scaling alone would leave up to {worst_plain:.4} mm");
+    assert!(worst_plain > 0.02, "{worst_plain}");
+    // The update barely moves the images' fit: the reprojection rms (of the final values)
+    // grows by well under 1%.
+    let rms = |res: &collinear_network::NetworkResult, bars: Vec<ScaleBar>| {
+        let all: Vec<f64> = res
+            .image_residuals(&input(&sim, bars))
+            .iter()
+            .flatten()
+            .map(|v| v.residual_px.norm_squared())
+            .collect();
+        (all.iter().sum::<f64>() / all.len() as f64).sqrt()
+    };
+    let (after, before) = (rms(&r, precise.clone()), rms(&plain, Vec::new()));
+    eprintln!("image rms {after:.5} px after the bars, {before:.5} px without");
+    assert!(after < before * 1.01, "{after} vs {before}");
+    let (reduced, full) = (
+        r.intrinsics_covariance.as_ref().unwrap(),
+        plain.intrinsics_covariance.as_ref().unwrap(),
+    );
+    for i in 0..reduced.nrows() {
+        assert!(reduced[(i, i)] <= full[(i, i)] * (1.0 + 1e-9) && reduced[(i, i)] > 0.0);
+    }
 }
 
 /// With control fixing the scale, the bars are checks: each capture's chi-square of the bars
