@@ -156,7 +156,8 @@ pub struct NetworkResult {
     pub photogrammetric: Option<(PhotogrammetricParams, PhotogrammetricParams)>,
     /// Check points and distances, when there are at least 3 control points.
     pub check: Option<CheckAnalysis>,
-    /// The final bundle's summary.
+    /// The final bundle's summary (before a free network's scale bars update it: its
+    /// covariance is not reduced by them; `intrinsics_covariance` is).
     pub summary: Summary,
     /// Images resected from control alone at the start, and the resection/triangulation
     /// rounds that oriented the rest.
@@ -678,13 +679,22 @@ fn finish(
     let camera = problem.intrinsics[0].camera.clone();
     let cov = summary.covariance.as_ref();
     // The bars' shape information (a free network's scale bars) shrinks the covariance.
-    let intrinsics_covariance = cov
-        .and_then(|c| c.intrinsics.first().cloned().flatten())
-        .map(|m| m * summary.sigma0 * summary.sigma0)
-        .map(|m| match &intrinsics_reduction {
-            Some(r) if r.shape() == m.shape() => m - r,
-            _ => m,
-        });
+    let intrinsics_covariance = match (
+        cov.and_then(|c| c.intrinsics.first().cloned().flatten())
+            .map(|m| m * summary.sigma0 * summary.sigma0),
+        intrinsics_reduction,
+    ) {
+        (Some(m), Some(r)) if r.shape() == m.shape() => Some(m - r),
+        (Some(_), Some(r)) => {
+            return Err(NetworkError::InvalidInput(format!(
+                "the scale bars' covariance update is {}x{} for {} camera parameters",
+                r.nrows(),
+                r.ncols(),
+                problem.intrinsics[0].camera.params.len()
+            )))
+        }
+        (m, _) => m,
+    };
     let n = camera.params.len();
     let intrinsics_sigma = intrinsics_covariance.as_ref().map_or(vec![0.0; n], |m| {
         (0..n).map(|i| m[(i, i)].max(0.0).sqrt()).collect()

@@ -184,8 +184,9 @@ fn all_blocks(problem: &Problem) -> (Vec<BlockId>, usize) {
 fn inverse(sigma: DMatrix<f64>) -> Result<DMatrix<f64>> {
     sigma.cholesky().map(|c| c.inverse()).ok_or_else(|| {
         NetworkError::InvalidInput(
-            "the scale bars' lengths are not independent of each other without their own \
-             sigmas (more bars than the points' shape determines, say); give each bar its \
+            "the scale bars' covariance is not positive definite: their lengths are not \
+             independent of each other without their own sigmas (more bars than the points' \
+             shape determines, say), or a bar's values are not finite; give each bar its \
              calibrated sigma"
                 .into(),
         )
@@ -375,7 +376,9 @@ pub(crate) fn scale_to_bars(
     let residual = &calibrated - lengths * s;
     // Covariance of the residuals after the fit of s, and W restricted to what s leaves.
     let q_fit = &sigma - lengths * lengths.transpose() * var_s;
-    let w_fit = &weight * &q_fit * &weight;
+    // W Q_fit W = W - (W L)(W L)^T var(s), formed without the cancellation of W Sigma W.
+    let wl = &weight * lengths;
+    let w_fit = &weight - &wl * wl.transpose() * var_s;
     let mut intrinsics_reduction = None;
     let (adjusted, w, residual_sigma) = match &q_xe {
         Some(q_xe) => {
@@ -393,7 +396,14 @@ pub(crate) fn scale_to_bars(
             intrinsics_reduction = Some(g_i * &w_fit * g_i.transpose());
             // The bar residual after the update is v = R W r, with covariance R W~ R; its w
             // is (W r)_k / sqrt(W~_kk), defined also for exact bars (R = 0).
-            let (w, _) = normalised(&wr, &w_fit, &placed);
+            // W~_kk Sigma_kk is dimensionless: 0 only for a residual without redundancy.
+            let w = DVector::from_fn(placed.len(), |k, _| {
+                if w_fit[(k, k)] * sigma[(k, k)] > 1e-20 {
+                    wr[k] / w_fit[(k, k)].sqrt()
+                } else {
+                    0.0
+                }
+            });
             let sigma_v = DVector::from_fn(placed.len(), |k, _| {
                 variances[(k, k)] * w_fit[(k, k)].max(0.0).sqrt()
             });

@@ -240,20 +240,24 @@ fn precise_bars_reshape_the_free_network() {
         .fold(0.0, f64::max);
     eprintln!("scaling alone would leave up to {worst_plain:.4} mm");
     assert!(worst_plain > 0.02, "{worst_plain}");
-    // The update barely moves the images' fit: the reprojection rms (of the final values)
-    // grows by well under 1%.
-    let rms = |res: &collinear_network::NetworkResult, bars: Vec<ScaleBar>| {
-        let all: Vec<f64> = res
-            .image_residuals(&input(&sim, bars))
+    // The update's cost to the images: for bars this precise the whitened sum of squares of
+    // the image residuals rises by sigma0^2 times the bars' chi-square (the update is the
+    // smallest change, in the network's metric, that closes the bars); a wrong pose or
+    // camera update would raise it more.
+    let sum_sq = |res: &collinear_network::NetworkResult, bars: Vec<ScaleBar>| {
+        res.image_residuals(&input(&sim, bars))
             .iter()
             .flatten()
-            .map(|v| v.residual_px.norm_squared())
-            .collect();
-        (all.iter().sum::<f64>() / all.len() as f64).sqrt()
+            .map(|v| (v.residual_px / 0.3).norm_squared())
+            .sum::<f64>()
     };
-    let (after, before) = (rms(&r, precise.clone()), rms(&plain, Vec::new()));
-    eprintln!("image rms {after:.5} px after the bars, {before:.5} px without");
-    assert!(after < before * 1.01, "{after} vs {before}");
+    let rise = sum_sq(&r, precise.clone()) - sum_sq(&plain, Vec::new());
+    let predicted = r.sigma0.powi(2) * report.chi_square.unwrap();
+    eprintln!("image sum of squares rises by {rise:.3}, predicted {predicted:.3}");
+    assert!(
+        (rise / predicted - 1.0).abs() < 0.1,
+        "{rise} vs {predicted}"
+    );
     let (reduced, full) = (
         r.intrinsics_covariance.as_ref().unwrap(),
         plain.intrinsics_covariance.as_ref().unwrap(),
@@ -261,6 +265,9 @@ fn precise_bars_reshape_the_free_network() {
     for i in 0..reduced.nrows() {
         assert!(reduced[(i, i)] <= full[(i, i)] * (1.0 + 1e-9) && reduced[(i, i)] > 0.0);
     }
+    // ... and the bars' shape information does reach the camera: c's variance drops.
+    eprintln!("c variance ratio {:.4}", reduced[(0, 0)] / full[(0, 0)]);
+    assert!(reduced[(0, 0)] < full[(0, 0)] * (1.0 - 1e-4));
 }
 
 /// With control fixing the scale, the bars are checks: each capture's chi-square of the bars
