@@ -391,13 +391,13 @@ fn free_network_takes_its_scale_from_scale_bars() {
     let truth: SimulationTruth = read_json(&dir.join("sim").join("truth.json")).unwrap();
     let (a, b, d1) = bar_ends(&target, &truth, &[]);
     let (c, e, d2) = bar_ends(&target, &truth, &[a, b]);
-    let run = |factor: f64, error_mm: f64, out_dir: &Path| {
+    let run_on = |target: &Path, factor: f64, error_mm: f64, out_dir: &Path| {
         let bar1 = format!("{a},{b},{},0.01", d1 * factor);
         let bar2 = format!("{c},{e},{},0.01", d2 * factor + error_mm);
         collinear(&[
             "calibrate",
             "--target",
-            s(&target_path),
+            s(target),
             "--observations",
             s(&observations),
             "--sigma-px",
@@ -410,6 +410,9 @@ fn free_network_takes_its_scale_from_scale_bars() {
             "-o",
             s(out_dir),
         ])
+    };
+    let run = |factor: f64, error_mm: f64, out_dir: &Path| {
+        run_on(&target_path, factor, error_mm, out_dir)
     };
     let good = dir.join("good");
     let out = run(1.0, 0.0, &good);
@@ -477,24 +480,7 @@ fn free_network_takes_its_scale_from_scale_bars() {
     let uncontrolled_path = dir.join("uncontrolled.json");
     write_json(&uncontrolled_path, &uncontrolled).unwrap();
     let free_out = dir.join("no-control");
-    let bar1 = format!("{a},{b},{d1},0.01");
-    let bar2 = format!("{c},{e},{d2},0.01");
-    let out = collinear(&[
-        "calibrate",
-        "--target",
-        s(&uncontrolled_path),
-        "--observations",
-        s(&observations),
-        "--sigma-px",
-        "0.3",
-        "--free-network",
-        "--scale-bar",
-        &bar1,
-        "--scale-bar",
-        &bar2,
-        "-o",
-        s(&free_out),
-    ]);
+    let out = run_on(&uncontrolled_path, 1.0, 0.0, &free_out);
     assert!(out.status.success(), "{}", stderr(&out));
     let free: CalibrationResult = read_json(&free_out.join("calibration.json")).unwrap();
     assert!(free.check_points.is_none());

@@ -5,44 +5,26 @@
 //!
 //! Run: `cargo run --release -p collinear-network --example snooping_sim [seeds]`
 
-use collinear_camera::{Camera, ImageSize, LensModel};
+use collinear_camera::Camera;
 use collinear_network::{adjust_network, NetworkInput, NetworkOptions, NetworkResult};
-use collinear_sim::{simulate_network, NetworkSpec, NoiseSpec, Simulation};
+use collinear_sim::{simulate_network, NoiseSpec, Simulation};
 use nalgebra::{DMatrix, DVector};
+
+#[path = "../tests/common/mod.rs"]
+mod common;
 
 type Error = Box<dyn std::error::Error>;
 
 fn simulate(seed: u64, outlier_fraction: f64) -> Result<Simulation, Error> {
-    let camera = Camera::new(
-        LensModel::from_name("brown-k3-p")?,
-        vec![2400.0, 1010.0, 740.0, -0.12, 0.05, 0.0, 2e-4, -1e-4],
-        ImageSize {
-            width: 2000,
-            height: 1500,
-        },
-    )?;
-    Ok(simulate_network(&NetworkSpec {
-        camera,
-        units: "mm".into(),
-        num_points: 120,
-        extent: [3000.0, 2000.0],
-        relief: 600.0,
-        num_stations: 12,
-        distance: 4000.0,
-        elevation_deg: 45.0,
-        rolls: true,
-        num_control: 8,
-        num_check: 8,
-        survey_sigma: 0.3,
-        free_approx_sigma: 50.0,
-        noise: NoiseSpec {
+    Ok(simulate_network(&common::network_spec(
+        seed,
+        NoiseSpec {
             sigma_px: 0.3,
             outlier_fraction,
             outlier_min_px: 5.0,
             outlier_max_px: 30.0,
         },
-        seed,
-    })?)
+    ))?)
 }
 
 /// `d^T C^-1 d` of the intrinsics against the truth; `None` without a covariance.

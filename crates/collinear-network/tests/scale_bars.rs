@@ -2,12 +2,14 @@
 //! the true size within the predicted sigma of the scale factor (Monte Carlo), and bars in a
 //! controlled network check its lengths within their predicted sigmas.
 
+mod common;
+
 use collinear_calib::chi_square_quantile;
-use collinear_camera::{Camera, ImageSize, LensModel};
+use collinear_camera::LensModel;
 use collinear_geom::estimate_similarity;
 use collinear_io::{PointRole, ScaleBar};
 use collinear_network::{adjust_network, ControlUse, NetworkInput, NetworkOptions};
-use collinear_sim::{simulate_network, NetworkSpec, NoiseSpec, Simulation};
+use collinear_sim::{simulate_network, NoiseSpec, Simulation};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
@@ -21,35 +23,13 @@ fn model() -> LensModel {
 }
 
 fn simulate(seed: u64) -> Simulation {
-    let camera = Camera::new(
-        model(),
-        vec![2400.0, 1010.0, 740.0, -0.12, 0.05, 0.0, 2e-4, -1e-4],
-        ImageSize {
-            width: 2000,
-            height: 1500,
-        },
-    )
-    .unwrap();
-    simulate_network(&NetworkSpec {
-        camera,
-        units: "mm".into(),
-        num_points: 120,
-        extent: [3000.0, 2000.0],
-        relief: 600.0,
-        num_stations: 12,
-        distance: 4000.0,
-        elevation_deg: 45.0,
-        rolls: true,
-        num_control: 8,
-        num_check: 8,
-        survey_sigma: 0.3,
-        free_approx_sigma: 50.0,
-        noise: NoiseSpec {
+    simulate_network(&common::network_spec(
+        seed,
+        NoiseSpec {
             sigma_px: 0.3,
             ..NoiseSpec::default()
         },
-        seed,
-    })
+    ))
     .unwrap()
 }
 

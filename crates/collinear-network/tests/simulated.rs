@@ -1,8 +1,10 @@
 //! Network adjustment on simulated convergent networks with known truth: the estimated
 //! intrinsics and check points must agree with the truth within their predicted precision.
 
+mod common;
+
 use collinear_calib::chi_square_quantile;
-use collinear_camera::{Camera, ImageSize, LensModel};
+use collinear_camera::{Camera, LensModel};
 use collinear_network::{
     adjust_network, familywise_critical_value, select_network_model, ControlUse, NetworkError,
     NetworkInput, NetworkOptions, NetworkResult, SnoopingTest,
@@ -19,15 +21,7 @@ fn model() -> LensModel {
 }
 
 fn true_camera() -> Camera {
-    Camera::new(
-        model(),
-        vec![2400.0, 1010.0, 740.0, -0.12, 0.05, 0.0, 2e-4, -1e-4],
-        ImageSize {
-            width: 2000,
-            height: 1500,
-        },
-    )
-    .unwrap()
+    common::network_camera()
 }
 
 fn simulate(seed: u64) -> Simulation {
@@ -45,23 +39,7 @@ fn simulate_with(seed: u64, noise: NoiseSpec) -> Simulation {
 }
 
 fn spec(seed: u64, noise: NoiseSpec) -> NetworkSpec {
-    NetworkSpec {
-        camera: true_camera(),
-        units: "mm".into(),
-        num_points: 120,
-        extent: [3000.0, 2000.0],
-        relief: 600.0,
-        num_stations: 12,
-        distance: 4000.0,
-        elevation_deg: 45.0,
-        rolls: true,
-        num_control: 8,
-        num_check: 8,
-        survey_sigma: 0.3,
-        free_approx_sigma: 50.0,
-        noise,
-        seed,
-    }
+    common::network_spec(seed, noise)
 }
 
 fn input(sim: &Simulation) -> NetworkInput {

@@ -65,3 +65,43 @@ pub fn dbat_sign(i: usize) -> f64 {
         1.0
     }
 }
+
+/// The simulated convergent network of the tests and examples: a brown-k3-p camera (2000 x
+/// 1500 px, c 2400), 12 stations at 4 m and 45 degrees elevation with rolls around a 3 x 2 m
+/// field with 0.6 m relief, 120 points of which 8 control and 8 check (surveyed to 0.3 mm).
+pub fn network_spec(seed: u64, noise: collinear_sim::NoiseSpec) -> collinear_sim::NetworkSpec {
+    collinear_sim::NetworkSpec {
+        camera: network_camera(),
+        units: "mm".into(),
+        num_points: 120,
+        extent: [3000.0, 2000.0],
+        relief: 600.0,
+        num_stations: 12,
+        distance: 4000.0,
+        elevation_deg: 45.0,
+        rolls: true,
+        num_control: 8,
+        num_check: 8,
+        survey_sigma: 0.3,
+        free_approx_sigma: 50.0,
+        noise,
+        seed,
+    }
+}
+
+/// The true camera of [`network_spec`].
+pub fn network_camera() -> collinear_camera::Camera {
+    collinear_camera::Camera::new(
+        collinear_camera::LensModel::Brown {
+            radial: 3,
+            decentering: true,
+            affinity: false,
+        },
+        vec![2400.0, 1010.0, 740.0, -0.12, 0.05, 0.0, 2e-4, -1e-4],
+        collinear_camera::ImageSize {
+            width: 2000,
+            height: 1500,
+        },
+    )
+    .unwrap_or_else(|e| panic!("the test camera is valid: {e}"))
+}
