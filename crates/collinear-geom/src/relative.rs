@@ -206,14 +206,24 @@ impl Estimator for EssentialEstimator<'_> {
 /// planar (or rotation only), which the eight-point algorithm cannot orient.
 pub const MAX_HOMOGRAPHY_SHARE: f64 = 0.9;
 
+/// A homography "explains" a correspondence when its transfer error is within this many
+/// times the median Sampson distance of the epipolar fit.
+const HOMOGRAPHY_ERROR_RATIO: f64 = 3.0;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(0.0)
+}
+
 /// The relative orientation of two views from their correspondences (normalised coordinates;
 /// at least 8, ideally dozens): RANSAC over eight-point samples with the Sampson distance
 /// against `options.threshold` (normalised units: pixels / focal length), then the
 /// decomposition that puts most inliers in front of both views. Errors: too few
 /// correspondences, no consensus, a scene the eight-point algorithm cannot orient (one
-/// homography maps more than [`MAX_HOMOGRAPHY_SHARE`] of the inliers within twice the
-/// threshold: a planar scene, or views that only rotate), or a baseline the points cannot see
-/// (no decomposition puts at least half the inliers in front).
+/// homography maps more than [`MAX_HOMOGRAPHY_SHARE`] of the inliers within 3 times the
+/// median Sampson distance of the epipolar fit: a planar scene, or views that only rotate),
+/// or a baseline the points cannot see (no decomposition puts at least half the inliers in
+/// front).
 pub fn relative_pose(
     x1: &[Vector2<f64>],
     x2: &[Vector2<f64>],
@@ -227,19 +237,26 @@ pub fn relative_pose(
         .map(|i| (x1[i], x2[i]))
         .unzip();
     if let Ok(h) = estimate_homography(&i1, &i2) {
+        // Planar (or rotation only) when a homography fits about as well as the epipolar
+        // geometry: its transfer errors are then of the size of the Sampson distances (noise,
+        // unmodelled distortion), where depth would add parallax to them.
+        let sampson: Vec<f64> = i1
+            .iter()
+            .zip(&i2)
+            .map(|(p, q)| sampson_distance(&report.model, p, q))
+            .collect();
+        let tolerance = (HOMOGRAPHY_ERROR_RATIO * median(sampson)).max(1e-12);
         let explained = i1
             .iter()
             .zip(&i2)
-            .filter(|(p, q)| {
-                apply_homography(&h, p).is_ok_and(|m| (m - **q).norm() <= 2.0 * options.threshold)
-            })
+            .filter(|(p, q)| apply_homography(&h, p).is_ok_and(|m| (m - **q).norm() <= tolerance))
             .count();
         if explained as f64 > MAX_HOMOGRAPHY_SHARE * i1.len() as f64 {
             return Err(degenerate(format!(
                 "relative orientation: one homography explains {explained} of the {} \
-                 consistent points, so the scene is planar or the views only rotate, which \
-                 the eight-point algorithm cannot orient; use control points or views of a \
-                 field with depth",
+                 consistent points as well as the epipolar geometry does, so the scene is \
+                 planar or the views only rotate, which the eight-point algorithm cannot \
+                 orient; use control points or views of a field with depth",
                 i1.len()
             )));
         }

@@ -230,16 +230,16 @@ fn report(
 }
 
 /// Baarda's w of residuals `v` with covariance `q`: `v_k / sqrt(q_kk)`, with 0 where the
-/// residual has no variance (a single bar setting the scale: its residual is zero by
+/// residual has no variance relative to the bar's adjusted length `lengths_k` (a single bar setting the scale: its residual is zero by
 /// construction); and those standard deviations.
 fn normalised(
     v: &DVector<f64>,
     q: &DMatrix<f64>,
-    bars: &[PlacedBar],
+    lengths: &DVector<f64>,
 ) -> (DVector<f64>, DVector<f64>) {
     let sigma = DVector::from_fn(v.len(), |k, _| q[(k, k)].max(0.0).sqrt());
     let w = DVector::from_fn(v.len(), |k, _| {
-        if sigma[k] > 1e-12 * bars[k].bar.length {
+        if sigma[k] > 1e-12 * lengths[k] {
             v[k] / sigma[k]
         } else {
             0.0
@@ -278,8 +278,9 @@ pub(crate) fn check_bars(
     let lengths = geometry.lengths;
     let sigma = cofactor * reference_variance(context) + bar_variances(&placed);
     // A bar between two held points without a sigma has no variance: it checks the survey.
+    // Relative to the adjusted length: the network's own units, whatever the bar claims.
     let testable: Vec<usize> = (0..placed.len())
-        .filter(|&k| sigma[(k, k)] > (1e-12 * placed[k].bar.length).powi(2))
+        .filter(|&k| sigma[(k, k)] > (1e-12 * lengths[k]).powi(2))
         .collect();
     for k in (0..placed.len()).filter(|k| !testable.contains(k)) {
         warnings.push(format!(
@@ -298,7 +299,7 @@ pub(crate) fn check_bars(
     let weight = inverse(sigma.clone())?;
     let calibrated = DVector::from_iterator(placed.len(), placed.iter().map(|b| b.bar.length));
     let v = &calibrated - &lengths;
-    let (w, residual_sigma) = normalised(&v, &sigma, &placed);
+    let (w, residual_sigma) = normalised(&v, &sigma, &lengths);
     Ok(Some(report(
         &placed,
         &lengths,
@@ -410,7 +411,7 @@ pub(crate) fn scale_to_bars(
             (bar_geometry(problem, &placed).lengths * s, w, sigma_v)
         }
         None => {
-            let (w, sigma_v) = normalised(&residual, &q_fit, &placed);
+            let (w, sigma_v) = normalised(&residual, &q_fit, &(lengths * s));
             (lengths * s, w, sigma_v)
         }
     };

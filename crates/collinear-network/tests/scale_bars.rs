@@ -383,3 +383,54 @@ fn a_network_without_control_starts_from_relative_orientation() {
     let err = adjust_network(&net, &options(ControlUse::AsSurveyed)).unwrap_err();
     assert!(err.to_string().contains("free network"), "{err}");
 }
+
+/// A bar whose calibrated length is absurd (1e12 mm) is still tested against the network, not
+/// taken for a bar without variance: it fails loudly.
+#[test]
+fn an_absurd_bar_fails_the_test() {
+    let sim = simulate(26);
+    let mut bar = bars(&sim, 1, 0.01, 6);
+    bar[0].length = 1e12;
+    let r = adjust_network(&input(&sim, bar), &options(ControlUse::AsSurveyed)).unwrap();
+    let report = r.scale_bars.as_ref().unwrap();
+    assert_eq!(report.bars.len(), 1);
+    assert_eq!(report.passed, Some(false));
+    assert!(report.bars[0].normalised_residual > 1e6);
+}
+
+/// The relative start on a wide lens with strong distortion (the CLI's default simulated
+/// network: f 768 px on 1280, k1 -0.18) from a principal distance guess 67% too long and no
+/// control: the pair's homography test must not take the distortion-dominated errors for a
+/// plane, and the bundle reaches the true c.
+#[test]
+fn a_wide_lens_without_control_starts_from_relative_orientation() {
+    let camera = collinear_camera::Camera::new(
+        LensModel::from_name("opencv5").unwrap(),
+        vec![
+            769.536, 768.0, 656.14, 470.86, -0.18, 0.05, 4e-4, -2.5e-4, -0.005,
+        ],
+        collinear_camera::ImageSize {
+            width: 1280,
+            height: 960,
+        },
+    )
+    .unwrap();
+    let mut spec = common::network_spec(
+        1,
+        NoiseSpec {
+            sigma_px: 0.3,
+            ..NoiseSpec::default()
+        },
+    );
+    spec.camera = camera;
+    let sim = simulate_network(&spec).unwrap();
+    let mut net = input(&sim, Vec::new());
+    for p in &mut net.target.points {
+        p.role = PointRole::Free;
+        p.sigma = None;
+    }
+    let r = adjust_network(&net, &options(ControlUse::FreeNetwork)).unwrap();
+    assert_eq!(r.images.len(), 12);
+    let c = r.camera.params[0];
+    assert!((c - 768.0).abs() < 0.01 * 768.0, "c {c}");
+}
