@@ -539,20 +539,8 @@ fn field_cross_validation(
     options: &NetworkOptions,
     selection: &NetworkSelection,
 ) -> Result<CrossValidation, Warning> {
-    let model = selection.result.camera.model;
-    let names = model.param_names();
-    let options = NetworkOptions {
-        model,
-        fixed_parameters: options
-            .fixed_parameters
-            .iter()
-            .filter(|n| names.contains(&n.as_str()))
-            .cloned()
-            .collect(),
-        ..options.clone()
-    };
     let analysis = AnalysisOptions::default();
-    cross_validate_network(input, &options, &selection.result, analysis.grid, analysis.alpha)
+    cross_validate_network(input, options, &selection.result, analysis.grid, analysis.alpha)
         .map_err(|e| Warning {
             code: "cross-validation-skipped".into(),
             message: format!("no cross-validation: {e}"),

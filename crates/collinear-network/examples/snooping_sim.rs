@@ -6,7 +6,7 @@
 //! Run: `cargo run --release -p collinear-network --example snooping_sim [seeds]`
 
 use collinear_camera::Camera;
-use collinear_network::{adjust_network, NetworkInput, NetworkOptions, NetworkResult};
+use collinear_network::{adjust_network, NetworkInput, NetworkOptions};
 use collinear_sim::{simulate_network, NoiseSpec, Simulation};
 use nalgebra::{DMatrix, DVector};
 
@@ -35,24 +35,6 @@ fn chi2(est: &Camera, cov: Option<&DMatrix<f64>>, truth: &Camera) -> Option<f64>
     );
     let inv = cov?.clone().try_inverse()?;
     Some((d.transpose() * inv * &d)[(0, 0)])
-}
-
-fn misses_and_false(sim: &Simulation, r: &NetworkResult) -> (usize, usize) {
-    let planted = &sim.truth.outliers;
-    let missed = planted
-        .iter()
-        .filter(|o| {
-            !r.rejected
-                .iter()
-                .any(|x| x.image == o.image && x.id == o.id)
-        })
-        .count();
-    let false_alarms = r
-        .rejected
-        .iter()
-        .filter(|x| !planted.iter().any(|o| o.image == x.image && o.id == x.id))
-        .count();
-    (missed, false_alarms)
 }
 
 fn main() -> Result<(), Error> {
@@ -90,7 +72,7 @@ fn main() -> Result<(), Error> {
                 chi2(&r.camera, cov, &truth).unwrap_or(f64::NAN),
                 chi2(&p.camera, cov, &truth).unwrap_or(f64::NAN),
             );
-            let (m, f) = misses_and_false(&sim, &r);
+            let (m, f) = common::misses_and_false_alarms(&sim, &r, 0.0);
             let report = r.snooping.as_ref();
             planted += sim.truth.outliers.len();
             missed += m;

@@ -25,12 +25,13 @@ use collinear_io::CrossValidation;
 
 use crate::error::{NetworkError, Result};
 use crate::network::{adjust_network, ControlUse, NetworkInput, NetworkOptions, NetworkResult};
+use crate::selection::candidate_options;
 
 /// Fewest oriented images per half: with fewer, a half's camera is too weak to compare.
 pub const MIN_HALF_IMAGES: usize = 3;
 
-/// The cross-validation of `full`, the adjustment of `input` with `options` (its model, its
-/// control use, its fixed parameters). `grid` is the comparison grid (columns, rows) and
+/// The cross-validation of `full`, the adjustment of `input` with `options` (its control use
+/// and weighting; the fixed parameters apply where `full`'s model has them). `grid` is the comparison grid (columns, rows) and
 /// `alpha` the two-sided level of the expected range. Errors: fewer than
 /// [`MIN_HALF_IMAGES`] oriented images per half, a half that cannot be adjusted (it sees too
 /// little control, say), or a camera held fixed (nothing to compare).
@@ -83,21 +84,16 @@ pub fn cross_validate_network(
                     .map(|(_, pose)| *pose)
             })
             .collect();
+        // The chosen model's fixed parameters and the cleaned data's cost, as the model
+        // choice fitted it, from the full solution.
         let half_options = NetworkOptions {
-            model: full.camera.model,
             initial_camera: Some(full.camera.clone()),
             initial_poses: Some(initial_poses),
             control: match options.control {
                 ControlUse::AsSurveyed => ControlUse::Fixed,
                 other => other,
             },
-            snooping: false,
-            loss: if options.snooping {
-                collinear_solve::Loss::Trivial
-            } else {
-                options.loss
-            },
-            ..options.clone()
+            ..candidate_options(options, full.camera.model)?
         };
         let result = adjust_network(&half_input, &half_options).map_err(|e| {
             NetworkError::InvalidInput(format!(

@@ -294,8 +294,12 @@ pub fn select_network_model(
     })
 }
 
-/// `options` for the candidate `model` (see [`select_network_model`]), snooping off.
-fn candidate_options(options: &NetworkOptions, model: LensModel) -> Result<NetworkOptions> {
+/// `options` for the candidate `model` (see [`select_network_model`]), snooping off; also
+/// the halves' options of the cross-validation.
+pub(crate) fn candidate_options(
+    options: &NetworkOptions,
+    model: LensModel,
+) -> Result<NetworkOptions> {
     let names = model.param_names();
     let initial_camera = match &options.initial_camera {
         Some(c) => Some(carried_over(c, model)?),

@@ -7,7 +7,7 @@ use collinear_calib::chi_square_quantile;
 use collinear_camera::{Camera, LensModel};
 use collinear_network::{
     adjust_network, familywise_critical_value, select_network_model, ControlUse, NetworkError,
-    NetworkInput, NetworkOptions, NetworkResult, SnoopingTest,
+    NetworkInput, NetworkOptions, SnoopingTest,
 };
 use collinear_sim::{simulate_network, NetworkSpec, NoiseSpec, Simulation};
 use nalgebra::{DMatrix, DVector, Vector3};
@@ -320,26 +320,6 @@ fn gross(fraction: f64) -> NoiseSpec {
     }
 }
 
-/// (planted errors >= 8 sigma that were not rejected, rejections of good observations).
-fn misses_and_false_alarms(sim: &Simulation, r: &NetworkResult) -> (usize, usize) {
-    let planted = &sim.truth.outliers;
-    let missed = planted
-        .iter()
-        .filter(|o| o.error_px >= 8.0 * sim.truth.noise_sigma_px)
-        .filter(|o| {
-            !r.rejected
-                .iter()
-                .any(|x| x.image == o.image && x.id == o.id)
-        })
-        .count();
-    let false_alarms = r
-        .rejected
-        .iter()
-        .filter(|x| !planted.iter().any(|o| o.image == x.image && o.id == x.id))
-        .count();
-    (missed, false_alarms)
-}
-
 /// 2% planted gross errors of 5-30 px: snooping rejects every one and no good observation,
 /// and afterwards sigma0 and the intrinsics agree with the truth as the covariance predicts,
 /// while the same least-squares adjustment without snooping is biased far beyond it.
@@ -354,7 +334,8 @@ fn snooping_rejects_planted_gross_errors() {
     };
     let r = adjust_network(&input(&sim), &options).unwrap();
     let report = r.snooping.as_ref().unwrap();
-    let (missed, false_alarms) = misses_and_false_alarms(&sim, &r);
+    let (missed, false_alarms) =
+        common::misses_and_false_alarms(&sim, &r, 8.0 * sim.truth.noise_sigma_px);
     eprintln!(
         "{} planted, {} rejected in {} rounds, {missed} missed, {false_alarms} false; \
          critical value {:.2} (n = {}), tau s0 {:.3}, sigma0 {:.3} before, {:.4} after",
@@ -473,7 +454,8 @@ fn model_selection_snoops_before_the_model_table() {
     assert_eq!(candidates[2], model());
     let s =
         select_network_model(&input(&sim), &NetworkOptions::default(), &candidates, 3.0).unwrap();
-    let (missed, false_alarms) = misses_and_false_alarms(&sim, &s.result);
+    let (missed, false_alarms) =
+        common::misses_and_false_alarms(&sim, &s.result, 8.0 * sim.truth.noise_sigma_px);
     eprintln!(
         "selection: {} planted, {} rejected, {missed} missed, {false_alarms} false; sigma0 {:?}",
         sim.truth.outliers.len(),

@@ -105,3 +105,28 @@ pub fn network_camera() -> collinear_camera::Camera {
     )
     .unwrap_or_else(|e| panic!("the test camera is valid: {e}"))
 }
+
+/// (planted gross errors of at least `min_error_px` that snooping did not reject,
+/// rejections of good observations).
+pub fn misses_and_false_alarms(
+    sim: &collinear_sim::Simulation,
+    r: &collinear_network::NetworkResult,
+    min_error_px: f64,
+) -> (usize, usize) {
+    let planted = &sim.truth.outliers;
+    let missed = planted
+        .iter()
+        .filter(|o| o.error_px >= min_error_px)
+        .filter(|o| {
+            !r.rejected
+                .iter()
+                .any(|x| x.image == o.image && x.id == o.id)
+        })
+        .count();
+    let false_alarms = r
+        .rejected
+        .iter()
+        .filter(|x| !planted.iter().any(|o| o.image == x.image && o.id == x.id))
+        .count();
+    (missed, false_alarms)
+}
