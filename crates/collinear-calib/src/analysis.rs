@@ -137,6 +137,7 @@ pub fn analyse_psc(
             num_intrinsics: t.num_intrinsics,
             sigma0: t.sigma0,
             rms_px: t.rms_px,
+            aic: t.aic,
             bic: t.bic,
             radial_test_passed: t.radial_test_passed,
             terms_significant: t.terms_significant,

@@ -35,6 +35,7 @@ mod problem;
 mod psc;
 mod refine;
 mod rig;
+mod selection;
 mod stats;
 mod target_fit;
 mod uncertainty;
@@ -53,11 +54,12 @@ pub use opencv::{
     calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,
 };
 pub use psc::{
-    calibrate_psc, radial_residual_bins, term_groups, BoardWarpTest, ModelTrial, PscCalibration,
-    PscOptions, RadialBin, RejectedObservation, SnoopingTest, WarpHalvesTest,
+    calibrate_psc, radial_residual_bins, BoardWarpTest, ModelTrial, PscCalibration, PscOptions,
+    RadialBin, RejectedObservation, SnoopingTest, WarpHalvesTest,
 };
 pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOptions};
 pub use rig::{calibrate_rig, RigCalibration, RigCamera, RigCameraStart, RigFrame, RigOptions};
+pub use selection::{first_pixel_without_ray, term_groups, InformationCriterion, ModelRule};
 pub use stats::{chi_square_cdf, chi_square_quantile, sigma0_test};
 pub use uncertainty::{
     calibration_uncertainty, intrinsic_covariance, projection_uncertainty,

@@ -46,29 +46,35 @@
 //!    through the intrinsics and weak), the adjustment repeated, until no T_k exceeds c. Points with a redundancy block
 //!    det(Qvv_k) ~ 0 cannot be tested and are skipped. Every rejection is listed.
 //! 3. Model selection, on the cleaned observations. Every candidate lens model is adjusted and
-//!    reported ([`ModelTrial`]): sigma0, redundancy, BIC = m ln(r^T r / m) + n ln m (the Gaussian
-//!    likelihood with the variance factor estimated, so the value does not depend on the
-//!    a priori sigma), t = value / sigma of each additional parameter, the largest |correlation|
+//!    reported ([`ModelTrial`]): sigma0, redundancy, AIC = m ln(r^T r / m) + 2 n and
+//!    BIC = m ln(r^T r / m) + n ln m (the Gaussian likelihood with the variance factor
+//!    estimated, so the values do not depend on the a priori sigma; [`ModelRule`] says which
+//!    ranks, AIC by default, and why), t = value / sigma of each additional parameter, the largest |correlation|
 //!    of the intrinsics, and the binned radial residual test: the radial component of the pixel
 //!    residuals (observed - projected, along the direction from the principal point) is binned by
 //!    radial distance into equal-count bins; a bin mean beyond `radial_factor` standard errors
 //!    (the bin's sample standard deviation / sqrt(count)) is a systematic radial error, i.e. a
 //!    too small radial model (paper 001's identification loop). A candidate is *acceptable* when
-//!    it passes the radial test and every group of its additional parameters is significant
-//!    (max |t| > `t_critical` in the group; K_i are single groups, P1 P2 one group, B1 B2 one
+//!    its model is one-to-one over the image (every pixel of the image border has a
+//!    ray: a fitted k3 or rational term may fold the distortion over in a sensor corner the
+//!    board never reached; this is required only when the cleaning model, the most flexible
+//!    polynomial, is one-to-one: when it folds too, the corners are beyond what the data
+//!    constrain or the lens itself needs more than a polynomial there), it passes the radial test and every group of its additional
+//!    parameters is significant (max |t| > `t_critical` in the group, 2 by default; K_i are single groups, P1 P2 one group, B1 B2 one
 //!    group, likewise OpenCV's p, s and tau groups; in a rational model (opencv8) k1..k6 are
 //!    one group, the radial function as a whole: numerator and denominator can trade a common
 //!    factor (1 + a r^2) almost freely, so their single t say nothing, and whether the
-//!    denominator is needed is decided by the radial test of the polynomial models and BIC).
-//!    The rule: among the acceptable candidates the
-//!    one with the smallest BIC; if none is acceptable, the smallest BIC overall, and the reason
-//!    says so. The default candidates span two families: Brown (one principal distance c; the
+//!    denominator is needed is decided by the radial test of the polynomial models: a rational
+//!    candidate is acceptable only when no polynomial candidate passes it). The rule: among the acceptable candidates the one with the smallest
+//!    criterion; if none is acceptable, the smallest criterion among the models the one-to-one
+//!    requirement leaves (any model when it leaves none), and the reason says so. The default candidates span two families: Brown (one principal distance c; the
 //!    affinity and shear B1 B2 one group, with or without decentering, so that a lens with
 //!    non-square pixels but no decentering has a candidate that holds all its terms
 //!    significant) and OpenCV (fx and fy, no shear). A pixel affinity
-//!    without shear costs OpenCV one parameter (fx != fy) and Brown two, so BIC picks the family
-//!    the data need; fx / fy is not a significance-tested term (it is not a distortion
-//!    coefficient), BIC alone weighs it. Every trial starts from the cleaning solution carried
+//!    without shear costs OpenCV one parameter (fx != fy) and Brown two, so the criterion picks
+//!    the family the data need; fx - fy is tested like a term group ("fx-fy": its value over
+//!    its sigma from the fit's covariance), as Brown's B1 B2 are, so that neither family's
+//!    affinity enters on the criterion alone (AIC's penalty admits a parameter from |t| ~ 1.4). Every trial starts from the cleaning solution carried
 //!    into its model (exactly where the cleaning model contains it: fx = c (1 + B1), fy = c,
 //!    K_i = k_i, P1 = p2, P2 = p1), and its added terms are listed against the previous
 //!    candidate of its own family (all its parameters for a family's first).
@@ -103,7 +109,7 @@
 //! noise trades with the distortion terms. When the warp is kept, the Tukey iterations are
 //! repeated from that fit with the warp estimated, before snooping: a sag puts systematic residuals of 1-2 px at the board
 //! centre of near views, which snooping with a flat board rejects as gross errors. Snooping,
-//! every model trial (so BIC's n counts the warp) and the result then estimate it
+//! every model trial (so the criterion's n counts the warp) and the result then estimate it
 //! ([`Calibration::board_warp`], [`PscCalibration::board_warp_test`], and a sentence of the
 //! model-choice text). A warp not kept leaves the flat result exactly as it was: the test fit is
 //! the only extra work.
@@ -115,6 +121,7 @@
 //! again with the rational candidate and its cleaning is used.
 
 use collinear_camera::{Camera, LensModel, OpenCvTerms};
+use collinear_geom::robust::rayleigh_scale;
 use collinear_geom::transform::Rigid3;
 use collinear_geom::{ColumnSupport, LmOptions};
 use collinear_io::{ObservationSet, TargetField};
@@ -122,6 +129,7 @@ use nalgebra::{Matrix2, Vector2, Vector3};
 
 use crate::problem::WARP_DOF;
 use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
+use crate::selection::{first_pixel_without_ray, term_groups, InformationCriterion, ModelRule};
 use crate::target_fit::estimate_target;
 use crate::warp::{BoardWarp, BoardWarpEstimate};
 use crate::{initialise_planar, CalibError, Calibration, Result};
@@ -133,7 +141,7 @@ pub struct PscOptions {
     /// not in the previous candidate of the same family). Default: Brown K1; K1 K2; K1..K3;
     /// K1 K2 + P; K1..K3 + P; K1..K3 + P + B; then OpenCV opencv4 (fx fy, k1 k2 p1 p2) and
     /// opencv5 (+ k3): an affinity without shear is OpenCV's fx != fy, one parameter fewer
-    /// than Brown's B1 B2, so the data choose between the families by BIC; last opencv8
+    /// than Brown's B1 B2, so the data choose between the families by the criterion; last opencv8
     /// (+ the rational denominator k4 k5 k6), for wide-angle lenses whose distortion a
     /// polynomial in r^2 cannot follow to the image corners.
     pub candidates: Vec<LensModel>,
@@ -165,8 +173,9 @@ pub struct PscOptions {
     /// Largest fraction of the observations snooping may reject before giving up with
     /// [`CalibError::TooManyOutliers`].
     pub max_rejected_fraction: f64,
-    /// |t| = |value / sigma| above which an additional parameter is significant.
-    pub t_critical: f64,
+    /// The information criterion and the significance level of the added terms
+    /// ([`ModelRule`]; default AIC and |t| > 2).
+    pub model_rule: ModelRule,
     /// Number of equal-count radial-distance bins of the radial residual test.
     pub radial_bins: usize,
     /// A bin mean beyond this many standard errors fails the radial test.
@@ -223,7 +232,7 @@ impl Default for PscOptions {
             alpha: 1e-3,
             familywise: true,
             max_rejected_fraction: 0.2,
-            t_critical: 3.0,
+            model_rule: ModelRule::default(),
             radial_bins: 10,
             radial_factor: 3.0,
             estimate_target: false,
@@ -250,8 +259,8 @@ impl PscOptions {
         if !(self.max_rejected_fraction >= 0.0 && self.max_rejected_fraction < 1.0) {
             return bad("max_rejected_fraction must be in [0, 1)");
         }
-        if !(self.t_critical.is_finite() && self.t_critical > 0.0) {
-            return bad("t_critical must be positive");
+        if let Some(problem) = self.model_rule.problem() {
+            return bad(&problem);
         }
         if self.radial_bins == 0 || !(self.radial_factor.is_finite() && self.radial_factor > 0.0) {
             return bad("radial_bins must be >= 1 and radial_factor positive");
@@ -333,10 +342,12 @@ pub struct ModelTrial {
     pub sigma0: Option<f64>,
     pub redundancy: usize,
     pub rms_px: f64,
-    /// m ln(r^T r / m) + n ln m (see the module header); smaller is better.
+    /// m ln(r^T r / m) + 2 n (see the module header); smaller is better.
+    pub aic: f64,
+    /// m ln(r^T r / m) + n ln m; smaller is better.
     pub bic: f64,
     /// (name, value / sigma) of every additional parameter (beyond focal length and principal
-    /// point), model order.
+    /// point), model order, then "fx-fy" for a model with fx and fy (the pixel affinity).
     pub t_values: Vec<(String, f64)>,
     /// Parameters not in the previous candidate.
     pub added_terms: Vec<String>,
@@ -346,7 +357,11 @@ pub struct ModelTrial {
     pub max_correlation: Option<(String, String, f64)>,
     pub radial_bins: Vec<RadialBin>,
     pub radial_test_passed: bool,
-    /// Passes the radial test and all its term groups are significant.
+    /// Every pixel of the image has a ray ([`first_pixel_without_ray`]): the distortion does
+    /// not fold over inside the image.
+    pub one_to_one: bool,
+    /// Passes the radial test, all its term groups are significant, and it is one-to-one or
+    /// the cleaning model is not either (module header).
     pub acceptable: bool,
     /// Why it is (not) acceptable, in words.
     pub note: String,
@@ -555,13 +570,27 @@ pub fn calibrate_psc(
 
     let mut model_table = Vec::with_capacity(options.candidates.len());
     let mut fits: Vec<Option<Calibration>> = Vec::with_capacity(options.candidates.len());
+    // A fold inside the image disqualifies a candidate only when the cleaning model, the
+    // most flexible fit, has none: then the data do not ask for it (module header).
+    let fold_disqualifies = first_pixel_without_ray(&cleaned.camera).is_none();
     for (i, &model) in options.candidates.iter().enumerate() {
         let previous = previous_candidate(&options.candidates[..i], &model);
-        let (trial, fit) = try_model(&cleaned_set, target, &cleaned, model, previous, options);
+        let (trial, fit) = try_model(
+            &cleaned_set,
+            target,
+            &cleaned,
+            Candidate {
+                model,
+                previous,
+                fold_disqualifies,
+            },
+            options,
+        );
         model_table.push(trial);
         fits.push(fit);
     }
-    let (chosen, mut chosen_reason) = choose(&model_table, options)?;
+    reserve_rational_for_failed_polynomials(&mut model_table);
+    let (chosen, mut chosen_reason) = choose(&model_table, options, fold_disqualifies)?;
     if let Some(test) = &board_warp_test {
         chosen_reason.push_str(&format!(". Board warp: {}", test.describe(&target.units)));
     }
@@ -1045,27 +1074,16 @@ fn point_lengths(lin: &Linearisation) -> Vec<f64> {
 /// Median-based scale of normalised 2-D residual lengths, corrected for the fit's average
 /// redundancy (module header).
 fn robust_scale(lengths: &[f64], num_unknowns: usize) -> Result<f64> {
-    let mut finite: Vec<f64> = lengths.iter().copied().filter(|l| l.is_finite()).collect();
+    let finite: Vec<f64> = lengths.iter().copied().filter(|l| l.is_finite()).collect();
     let m = 2 * finite.len();
     if m <= num_unknowns {
         return Err(too_few_points(finite.len(), num_unknowns));
     }
-    finite.sort_by(f64::total_cmp);
-    let mid = finite.len() / 2;
-    let median = if finite.len() % 2 == 0 {
-        0.5 * (finite[mid - 1] + finite[mid])
-    } else {
-        finite[mid]
-    };
-    let s = median / (2.0 * std::f64::consts::LN_2).sqrt()
-        * (m as f64 / (m - num_unknowns) as f64).sqrt();
-    if s.is_finite() && s > 0.0 {
-        Ok(s)
-    } else {
-        Err(CalibError::Undetermined(
+    rayleigh_scale(&finite, m, m - num_unknowns).ok_or_else(|| {
+        CalibError::Undetermined(
             "the residuals are all zero: nothing to estimate a noise level from".into(),
-        ))
-    }
+        )
+    })
 }
 
 /// `base` with each linearised point's sigma divided by sqrt(weight) (IRLS: the residual and
@@ -1347,14 +1365,62 @@ fn transfer(from: &Camera, model: LensModel) -> Result<Camera> {
 }
 
 /// Adjusts one candidate on the cleaned observations and fills its row of the table.
+/// The rational denominator's terms cannot be tested singly (module header), so its need is
+/// shown by the polynomials: while some polynomial candidate passes the radial test, a rational
+/// candidate is not acceptable (AIC would otherwise admit it on a normal lens, where it
+/// overfits the sensor corners: on OpenCV's right stereo sample it could not even be
+/// determined from half of the images).
+fn reserve_rational_for_failed_polynomials(table: &mut [ModelTrial]) {
+    let polynomial_passes = table
+        .iter()
+        .any(|t| t.sigma0.is_some() && !is_rational(&t.model) && t.radial_test_passed);
+    if !polynomial_passes {
+        return;
+    }
+    for t in table
+        .iter_mut()
+        .filter(|t| is_rational(&t.model) && t.acceptable)
+    {
+        t.acceptable = false;
+        t.note.push_str(
+            "; not needed: a polynomial model passes the radial test, so the rational denominator is not tried",
+        );
+    }
+}
+
+/// t of fx - fy for a model with both (OpenCV's pixel affinity, one parameter where Brown has
+/// B1 B2): `(fx - fy) / sigma(fx - fy)` with the fit's covariance, as the term "fx-fy", so that
+/// the affinity is tested in both families alike.
+fn aspect_t_value(fit: &Calibration) -> Option<(String, f64)> {
+    let names = fit.camera.model.param_names();
+    let fx = names.iter().position(|n| *n == "fx")?;
+    let fy = names.iter().position(|n| *n == "fy")?;
+    let (sx, sy) = (fit.param_sigmas[fx], fit.param_sigmas[fy]);
+    let variance = sx * sx + sy * sy - 2.0 * fit.correlations[(fx, fy)] * sx * sy;
+    let t = (fit.camera.params[fx] - fit.camera.params[fy]) / variance.max(0.0).sqrt();
+    Some(("fx-fy".to_string(), if t.is_finite() { t } else { 0.0 }))
+}
+
+/// One model trial's model, the earlier candidate its added terms are counted against, and
+/// whether a fold inside the image makes it unacceptable.
+struct Candidate {
+    model: LensModel,
+    previous: Option<LensModel>,
+    fold_disqualifies: bool,
+}
+
 fn try_model(
     cleaned_set: &ObservationSet,
     target: &TargetField,
     cleaned: &Calibration,
-    model: LensModel,
-    previous: Option<LensModel>,
+    candidate: Candidate,
     options: &PscOptions,
 ) -> (ModelTrial, Option<Calibration>) {
+    let Candidate {
+        model,
+        previous,
+        fold_disqualifies,
+    } = candidate;
     let names = model.param_names();
     let added_terms: Vec<String> = names
         .iter()
@@ -1367,6 +1433,7 @@ fn try_model(
         sigma0: None,
         redundancy: 0,
         rms_px: 0.0,
+        aic: f64::INFINITY,
         bic: f64::INFINITY,
         t_values: Vec::new(),
         added_terms,
@@ -1374,6 +1441,7 @@ fn try_model(
         max_correlation: None,
         radial_bins: Vec::new(),
         radial_test_passed: false,
+        one_to_one: false,
         acceptable: false,
         note: String::new(),
     };
@@ -1404,10 +1472,11 @@ fn try_model(
             return (trial, None);
         }
     };
-    let m = lin.residuals.len() as f64;
-    let n = m - fit.redundancy as f64;
+    let m = lin.residuals.len();
+    let n = m - fit.redundancy;
     let rss = 2.0 * fit.final_cost;
-    trial.bic = m * (rss / m).ln() + n * m.ln();
+    trial.aic = InformationCriterion::Aic.value(m, rss, n);
+    trial.bic = InformationCriterion::Bic.value(m, rss, n);
     trial.sigma0 = Some(fit.sigma0);
     trial.redundancy = fit.redundancy;
     trial.rms_px = fit.rms_px;
@@ -1419,11 +1488,12 @@ fn try_model(
             let t = fit.camera.params[i] / fit.param_sigmas[i];
             (names[i].to_string(), if t.is_finite() { t } else { 0.0 })
         })
+        .chain(aspect_t_value(&fit))
         .collect();
     let groups = term_groups(&trial.t_values);
     let weak: Vec<String> = groups
         .iter()
-        .filter(|(_, t)| *t <= options.t_critical)
+        .filter(|(_, t)| *t <= options.model_rule.t_critical)
         .map(|(g, t)| format!("{g} insignificant (max |t| = {t:.1})"))
         .collect();
     trial.terms_significant = weak.is_empty();
@@ -1447,8 +1517,18 @@ fn try_model(
         .map(|(i, b)| (i, b.ratio()))
         .max_by(|x, y| x.1.total_cmp(&y.1));
     trial.radial_test_passed = worst.is_none_or(|(_, r)| r <= options.radial_factor);
-    trial.acceptable = trial.radial_test_passed && trial.terms_significant;
+    let fold = first_pixel_without_ray(&fit.camera);
+    trial.one_to_one = fold.is_none();
+    trial.acceptable = trial.radial_test_passed
+        && trial.terms_significant
+        && (trial.one_to_one || !fold_disqualifies);
     let mut notes = Vec::new();
+    if let Some(px) = fold {
+        notes.push(format!(
+            "NOT one-to-one over the image: pixel ({:.0}, {:.0}) has no ray (the distortion folds over)",
+            px.x, px.y
+        ));
+    }
     if let Some((i, r)) = worst {
         let bin = &trial.radial_bins[i];
         notes.push(format!(
@@ -1475,31 +1555,6 @@ fn try_model(
     }
     trial.note = notes.join("; ");
     (trial, Some(fit))
-}
-
-/// (group name, max |t|) of the additional parameters: K/k terms singly, P/p, B, s and tau as
-/// groups (a decentering pair is one physical effect, whose orientation splits it between
-/// the two); in a rational model k1..k6 are one group. Shared with the network route's model
-/// choice, so both apply one significance rule.
-pub fn term_groups(t_values: &[(String, f64)]) -> Vec<(String, f64)> {
-    let rational = t_values.iter().any(|(name, _)| name == "k4");
-    let mut groups: Vec<(String, f64)> = Vec::new();
-    for (name, t) in t_values {
-        let group = match name.as_str() {
-            "k1" | "k2" | "k3" | "k4" | "k5" | "k6" if rational => "k1..k6".to_string(),
-            "P1" | "P2" => "P1,P2".to_string(),
-            "B1" | "B2" => "B1,B2".to_string(),
-            "p1" | "p2" => "p1,p2".to_string(),
-            "tau_x" | "tau_y" => "tau".to_string(),
-            n if n.starts_with('s') => "s1..s4".to_string(),
-            n => n.to_string(),
-        };
-        match groups.iter_mut().find(|(g, _)| *g == group) {
-            Some(entry) => entry.1 = entry.1.max(t.abs()),
-            None => groups.push((group, t.abs())),
-        }
-    }
-    groups
 }
 
 /// Radial components of the pixel residuals (observed - projected), in equal-count bins of
@@ -1566,13 +1621,22 @@ pub fn radial_residual_bins(
 }
 
 /// The selection rule of the module header, and the reason in words.
-fn choose(table: &[ModelTrial], options: &PscOptions) -> Result<(usize, String)> {
-    let by_bic = |acceptable_only: bool| {
+fn choose(
+    table: &[ModelTrial],
+    options: &PscOptions,
+    fold_disqualifies: bool,
+) -> Result<(usize, String)> {
+    let criterion = options.model_rule.criterion;
+    let score = |t: &ModelTrial| match criterion {
+        InformationCriterion::Aic => t.aic,
+        InformationCriterion::Bic => t.bic,
+    };
+    let best = |keep: &dyn Fn(&ModelTrial) -> bool| {
         table
             .iter()
             .enumerate()
-            .filter(|(_, t)| t.sigma0.is_some() && (!acceptable_only || t.acceptable))
-            .min_by(|a, b| a.1.bic.total_cmp(&b.1.bic))
+            .filter(|(_, t)| t.sigma0.is_some() && keep(t))
+            .min_by(|a, b| score(a.1).total_cmp(&score(b.1)))
             .map(|(i, _)| i)
     };
     let others = |chosen: usize| {
@@ -1584,22 +1648,31 @@ fn choose(table: &[ModelTrial], options: &PscOptions) -> Result<(usize, String)>
             .collect::<Vec<_>>()
             .join("; ")
     };
-    if let Some(i) = by_bic(true) {
+    if let Some(i) = best(&|t| t.acceptable) {
         let t = &table[i];
         return Ok((
             i,
             format!(
-                "{}: smallest BIC ({:.1}) among the models that pass the binned radial residual test (|bin mean| <= {} SE) and whose every additional-parameter group is significant (|t| > {}); {}. Others: {}",
+                "{}: smallest {} ({:.1}) among the models that {}pass the binned radial residual test (|bin mean| <= {} SE) and whose every additional-parameter group is significant (|t| > {}); {}. Others: {}",
                 t.model.name(),
-                t.bic,
+                criterion.name(),
+                score(t),
+                if fold_disqualifies {
+                    "are one-to-one over the image, "
+                } else {
+                    ""
+                },
                 options.radial_factor,
-                options.t_critical,
+                options.model_rule.t_critical,
                 t.note,
                 others(i)
             ),
         ));
     }
-    let i = by_bic(false).ok_or_else(|| {
+    // A model that folds over inside the image where the cleaning model does not is the last
+    // resort even when nothing is acceptable.
+    let usable = |t: &ModelTrial| t.one_to_one || !fold_disqualifies;
+    let i = best(&usable).or_else(|| best(&|_| true)).ok_or_else(|| {
         CalibError::Undetermined(format!(
             "no candidate model could be adjusted: {}",
             table
@@ -1613,9 +1686,10 @@ fn choose(table: &[ModelTrial], options: &PscOptions) -> Result<(usize, String)>
     Ok((
         i,
         format!(
-            "{}: NO candidate passes both the radial test and the significance test, so the smallest BIC ({:.1}) was taken; {}. Others: {}",
+            "{}: NO candidate passes the one-to-one, radial and significance tests together, so the smallest {} ({:.1}) was taken; {}. Others: {}",
             t.model.name(),
-            t.bic,
+            criterion.name(),
+            score(t),
             t.note,
             others(i)
         ),
@@ -1724,16 +1798,5 @@ mod tests {
         assert!(matches!(opencv, LensModel::OpenCv(_)));
         assert!(same_family(&brown, &PscOptions::default().candidates[7]));
         assert!(!same_family(&brown, &opencv));
-    }
-
-    #[test]
-    fn term_groups_pair_decentering() {
-        let t = vec![
-            ("K1".to_string(), 40.0),
-            ("P1".to_string(), 0.5),
-            ("P2".to_string(), -7.0),
-        ];
-        let g = term_groups(&t);
-        assert_eq!(g, vec![("K1".into(), 40.0), ("P1,P2".into(), 7.0)]);
     }
 }

@@ -37,6 +37,7 @@
 use std::collections::{BTreeMap, HashSet};
 
 use collinear_camera::{Camera, LensModel};
+use collinear_geom::robust::median;
 use collinear_geom::rotation::{angle_axis_to_matrix, matrix_to_angle_axis, skew};
 use collinear_geom::transform::Rigid3;
 use collinear_geom::{levenberg_marquardt, LeastSquaresProblem, LmOptions};
@@ -693,16 +694,6 @@ fn geometric_median(points: &[Vector3<f64>]) -> Vector3<f64> {
     estimate
 }
 
-fn median(values: &mut [f64]) -> f64 {
-    values.sort_by(f64::total_cmp);
-    let mid = values.len() / 2;
-    match values.len() {
-        0 => 0.0,
-        n if n % 2 == 0 => 0.5 * (values[mid - 1] + values[mid]),
-        _ => values[mid],
-    }
-}
-
 /// A frame's relative pose this many times the median deviation from the robust mean (and
 /// beyond the absolute floors below) is not noise: the single-camera poses of one frame have
 /// errors of similar size, so ten medians of them is far in the tail of any plausible spread.
@@ -733,8 +724,8 @@ fn robust_mean_pose(
         .map(|t| (t - mean.translation).norm())
         .collect();
     let rotation_limit =
-        (INCONSISTENT_FACTOR * median(&mut rotation_dev.clone())).max(INCONSISTENT_ROTATION_RAD);
-    let translation_limit = (INCONSISTENT_FACTOR * median(&mut translation_dev.clone()))
+        (INCONSISTENT_FACTOR * median(&rotation_dev).unwrap_or(0.0)).max(INCONSISTENT_ROTATION_RAD);
+    let translation_limit = (INCONSISTENT_FACTOR * median(&translation_dev).unwrap_or(0.0))
         .max(INCONSISTENT_TRANSLATION_FRACTION * mean.translation.norm());
     for (k, (frame, _)) in samples.iter().enumerate() {
         if rotation_dev[k] > rotation_limit || translation_dev[k] > translation_limit {

@@ -313,6 +313,14 @@ fn model_selection_chooses_opencv_for_non_square_pixels() {
     }
     let row = |m: LensModel| psc.model_table.iter().find(|t| t.model == m).unwrap();
     assert_eq!(row(opencv5).added_terms, vec!["k3".to_string()]);
+    // The affinity is tested as a term: fx - fy over its sigma, ~4 here like Brown's B1.
+    let aspect = row(opencv5)
+        .t_values
+        .iter()
+        .find(|(n, _)| n == "fx-fy")
+        .map(|(_, t)| t.abs())
+        .unwrap();
+    assert!(aspect > 2.0, "t(fx - fy) = {aspect}");
     assert_eq!(row(opencv4).added_terms.len(), opencv4.num_params());
     // The same affinity with the shear as an extra parameter is worse by BIC.
     assert!(row(brown(3, true, true)).bic > row(opencv5).bic);
@@ -353,4 +361,62 @@ fn bad_input_is_a_clear_error() {
     };
     let err = calibrate_psc(&sim.observations, &sim.target, &none).unwrap_err();
     assert!(matches!(err, CalibError::InvalidInput(_)), "{err}");
+}
+
+/// A real but small K3 (|t| about 2 to 3 on this capture): AIC with |t| > 2 keeps it more often
+/// than BIC, whose ln m penalty drops terms up to |t| ~ 2.8, and over the captures the kept
+/// term gives the smaller mean squared projection error against the truth (the dropped term's
+/// bias outweighs the variance it costs when its true |t| exceeds 1; selection module header).
+/// The comparison is paired: both rules see the same data, so only the captures where they
+/// choose differently contribute to the difference.
+#[test]
+fn aic_keeps_a_small_real_term_that_bic_drops() {
+    use collinear_calib::{projection_difference, InformationCriterion, ModelRule};
+    let k3 = [-0.2, 0.06, -0.0045];
+    let truth = camera(brown(3, false, false), k3, [0.0, 0.0]);
+    let rule = |criterion| PscOptions {
+        candidates: vec![brown(2, false, false), brown(3, false, false)],
+        model_rule: ModelRule {
+            criterion,
+            ..ModelRule::default()
+        },
+        board_warp: false,
+        ..PscOptions::default()
+    };
+    let (aic, bic) = (
+        rule(InformationCriterion::Aic),
+        rule(InformationCriterion::Bic),
+    );
+    const SEEDS: u64 = 20;
+    let (mut kept_aic, mut kept_bic) = (0, 0);
+    let (mut sum_aic, mut sum_bic) = (0.0, 0.0);
+    for seed in 1..=SEEDS {
+        let sim = simulate(truth.clone(), 0.0, 12, 100 + seed);
+        let with_aic = calibrate_psc(&sim.observations, &sim.target, &aic).unwrap();
+        let with_bic = calibrate_psc(&sim.observations, &sim.target, &bic).unwrap();
+        let keeps =
+            |p: &collinear_calib::PscCalibration| p.calibration.camera.model.num_params() == 6;
+        let error = |p: &collinear_calib::PscCalibration| {
+            projection_difference(&truth, &p.calibration.camera, 16, 12, true)
+                .unwrap()
+                .rms_px
+        };
+        let (e_aic, e_bic) = (error(&with_aic), error(&with_bic));
+        eprintln!(
+            "seed {seed}: K3 kept by AIC {}, by BIC {}; error {e_aic:.3} px vs {e_bic:.3} px",
+            keeps(&with_aic),
+            keeps(&with_bic)
+        );
+        kept_aic += usize::from(keeps(&with_aic));
+        kept_bic += usize::from(keeps(&with_bic));
+        sum_aic += e_aic * e_aic;
+        sum_bic += e_bic * e_bic;
+    }
+    eprintln!(
+        "K3 kept in {kept_aic} of {SEEDS} captures by AIC, {kept_bic} by BIC; rms error {:.3} vs {:.3} px",
+        (sum_aic / SEEDS as f64).sqrt(),
+        (sum_bic / SEEDS as f64).sqrt()
+    );
+    assert!(kept_aic > kept_bic, "AIC {kept_aic}, BIC {kept_bic}");
+    assert!(sum_aic < sum_bic, "AIC {sum_aic}, BIC {sum_bic}");
 }

@@ -117,15 +117,24 @@ fn psc_chooses_opencv8_for_a_wide_rational_lens() {
     assert!(rms < 0.1, "rms {rms}");
 }
 
-/// The opencv5 truth of the other calibration tests: opencv8's k4..k6 are not significant (or
-/// do not lower BIC), so psc does not choose it.
+/// The opencv5 truth of the other calibration tests: polynomial models pass the radial test,
+/// so the rational candidate is not acceptable whatever its criterion, and psc does not
+/// choose it.
 #[test]
 fn psc_does_not_choose_opencv8_for_an_opencv5_lens() {
     let sim = simulate(common::true_camera(), 12, 17);
     let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
     print_table(&psc);
     let opencv8 = LensModel::from_name("opencv8").unwrap();
-    assert!(psc.model_table.iter().any(|t| t.model == opencv8));
+    let row8 = psc.model_table.iter().find(|t| t.model == opencv8).unwrap();
+    assert!(!row8.acceptable, "{}", row8.note);
+    assert!(psc
+        .model_table
+        .iter()
+        .any(|t| t.model != opencv8 && t.radial_test_passed));
+    if row8.radial_test_passed && row8.terms_significant {
+        assert!(row8.note.contains("not needed"), "{}", row8.note);
+    }
     assert_ne!(
         psc.calibration.camera.model, opencv8,
         "{}",

@@ -15,7 +15,8 @@ use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use collinear_calib::{
     analyse_calibration, analyse_psc, calibrate_opencv, calibrate_planar, calibrate_psc,
-    AnalysisOptions, Calibration, OpenCvFlags, PscCalibration, PscOptions, RefineOptions,
+    AnalysisOptions, Calibration, InformationCriterion, ModelRule, OpenCvFlags, PscCalibration,
+    PscOptions, RefineOptions,
 };
 use collinear_camera::{ImageSize, LensModel};
 use collinear_export::read_opencv_points;
@@ -97,6 +98,11 @@ pub struct CalibrateArgs {
     /// least the noise and both halves of the images agree on it.
     #[arg(long)]
     no_board_warp: bool,
+    /// psc and 3D fields: the information criterion that ranks the acceptable lens models:
+    /// aic (default: the smallest expected prediction error) or bic (the most probable model;
+    /// drops small real terms more often).
+    #[arg(long, default_value = "aic", value_parser = parse_criterion)]
+    criterion: InformationCriterion,
     /// Give the projection uncertainty for points at this distance from the camera (target
     /// units, e.g. 1000 for 1 m with a target in mm) instead of at infinity.
     #[arg(long, value_name = "D")]
@@ -148,6 +154,11 @@ pub enum Mode {
 }
 
 /// `WIDTHxHEIGHT` in pixels, e.g. `640x480`.
+fn parse_criterion(text: &str) -> Result<InformationCriterion, String> {
+    InformationCriterion::from_name(text)
+        .ok_or_else(|| format!("{text:?} is not a criterion: give aic or bic"))
+}
+
 pub fn parse_size(text: &str) -> Result<ImageSize, String> {
     let (w, h) = text
         .split_once(['x', 'X'])
@@ -207,6 +218,7 @@ pub struct Settings {
     pub monte_carlo_runs: usize,
     /// psc: test for a sagging board and estimate it when it is found.
     pub board_warp: bool,
+    pub criterion: InformationCriterion,
     /// Distance of the projection uncertainty (target units); `None`: infinity.
     pub uncertainty_distance: Option<f64>,
 }
@@ -284,6 +296,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
         estimate_target: args.estimate_target,
         monte_carlo_runs: args.monte_carlo,
         board_warp: !args.no_board_warp,
+        criterion: args.criterion,
         uncertainty_distance: args.uncertainty_distance,
     };
     if args.estimate_target && args.mode != Mode::Psc {
@@ -757,6 +770,10 @@ pub fn calibrate_with(
                 sigma_px: settings.sigma_px,
                 estimate_target: settings.estimate_target,
                 board_warp: settings.board_warp,
+                model_rule: ModelRule {
+                    criterion: settings.criterion,
+                    ..ModelRule::default()
+                },
                 ..PscOptions::default()
             };
             let psc = calibrate_psc(observations, target, &options).with_context(context)?;
@@ -896,6 +913,7 @@ fn print_psc(result: &PscCalibration) {
             name: t.model.name(),
             num_intrinsics: t.num_intrinsics,
             sigma0: t.sigma0,
+            aic: t.aic,
             bic: t.bic,
             radial_test_passed: Some(t.radial_test_passed),
             terms_significant: t.terms_significant,
@@ -911,6 +929,7 @@ pub(crate) struct ModelRow<'a> {
     pub name: String,
     pub num_intrinsics: usize,
     pub sigma0: Option<f64>,
+    pub aic: f64,
     pub bic: f64,
     /// The binned radial test (psc only; the field route does not run it).
     pub radial_test_passed: Option<bool>,
@@ -929,8 +948,8 @@ pub(crate) fn print_model_table<'a>(rows: impl Iterator<Item = ModelRow<'a>>) {
         String::new()
     };
     println!(
-        "  {:<14} {:>3} {:>8} {:>10}{radial_heading} {:>7}  strongest correlation",
-        "model", "n", "sigma0", "BIC", "signif"
+        "  {:<14} {:>3} {:>8} {:>10} {:>10}{radial_heading} {:>7}  strongest correlation",
+        "model", "n", "sigma0", "AIC", "BIC", "signif"
     );
     for row in &rows {
         let correlation = row
@@ -943,10 +962,11 @@ pub(crate) fn print_model_table<'a>(rows: impl Iterator<Item = ModelRow<'a>>) {
             (true, None) => format!(" {:>7}", "-"),
         };
         println!(
-            "  {:<14} {:>3} {:>8} {:>10.1}{radial_cell} {:>7}  {correlation}{}",
+            "  {:<14} {:>3} {:>8} {:>10.1} {:>10.1}{radial_cell} {:>7}  {correlation}{}",
             row.name,
             row.num_intrinsics,
             row.sigma0.map_or("-".into(), |s| format!("{s:.4}")),
+            row.aic,
             row.bic,
             if row.terms_significant { "yes" } else { "no" },
             if row.chosen { "  <- chosen" } else { "" }

@@ -67,15 +67,9 @@ fn stats(values: &[f64]) -> (f64, f64, f64) {
         return (f64::NAN, f64::NAN, f64::NAN);
     }
     let rms = (values.iter().map(|d| d * d).sum::<f64>() / values.len() as f64).sqrt();
-    let mut sorted = values.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    let n = sorted.len();
-    let median = if n % 2 == 1 {
-        sorted[n / 2]
-    } else {
-        0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
-    };
-    (rms, median, sorted[n - 1])
+    let median = collinear_geom::robust::median(values).unwrap_or(f64::NAN);
+    let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    (rms, median, max)
 }
 
 /// The differences at pixels inside the central 80% of the image in both directions.

@@ -18,7 +18,7 @@ use std::collections::HashSet;
 use anyhow::{bail, Context};
 use collinear_calib::{
     capture_diagnostics_of, projection_uncertainty, sigma0_test, AnalysisOptions, DiagnosedCamera,
-    DiagnosticsOptions,
+    DiagnosticsOptions, ModelRule,
 };
 use collinear_camera::LensModel;
 use collinear_io::{
@@ -46,9 +46,6 @@ pub const FIELD_CANDIDATES: [&str; 6] = [
 
 /// Lens model of `--mode joint` on a field when `--model` is not given.
 pub const FIELD_DEFAULT_MODEL: &str = "brown-k3-p";
-
-/// Critical |t| of a significant additional-parameter group (psc's default).
-const T_CRITICAL: f64 = 3.0;
 
 /// Control points below which no start is possible: the DLT needs 6 non-coplanar ones in one
 /// image, Zhang's focal constraints 4 coplanar ones in each of 2 images.
@@ -248,7 +245,11 @@ pub fn calibrate_field(
     );
     let mut start_note = None;
     let cross_validation_options = options.clone();
-    let selection = match select_network_model(&input, &options, &models, T_CRITICAL) {
+    let rule = ModelRule {
+        criterion: settings.criterion,
+        ..ModelRule::default()
+    };
+    let selection = match select_network_model(&input, &options, &models, &rule) {
         Err(NetworkError::Initialisation(why)) if inputs.start_camera.is_some() => {
             let Some((camera, source)) = &inputs.start_camera else {
                 bail!("cannot initialise the network: {why}");
@@ -283,11 +284,11 @@ pub fn calibrate_field(
                 initial_poses,
                 ..with_camera.clone()
             };
-            match select_network_model(&input, &with_poses, &models, T_CRITICAL) {
+            match select_network_model(&input, &with_poses, &models, &rule) {
                 Ok(selection) => Ok(selection),
                 Err(_) if with_poses.initial_poses.is_some() => {
                     eprintln!("the export's orientations give no start; resecting the images from its camera");
-                    select_network_model(&input, &with_camera, &models, T_CRITICAL)
+                    select_network_model(&input, &with_camera, &models, &rule)
                 }
                 Err(e) => Err(e),
             }
@@ -339,6 +340,7 @@ fn print_selection(selection: &NetworkSelection) {
         name: t.model.name(),
         num_intrinsics: t.num_intrinsics,
         sigma0: t.sigma0,
+        aic: t.aic,
         bic: t.bic,
         radial_test_passed: Some(t.radial_test_passed),
         terms_significant: t.terms_significant,
@@ -679,6 +681,7 @@ fn field_result(
             num_intrinsics: t.num_intrinsics,
             sigma0: t.sigma0,
             rms_px: 0.0,
+            aic: t.aic,
             bic: t.bic,
             radial_test_passed: t.radial_test_passed,
             terms_significant: t.terms_significant,

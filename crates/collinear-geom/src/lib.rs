@@ -59,6 +59,7 @@ pub mod pnp;
 pub mod ransac;
 pub mod relative;
 pub mod resection;
+pub mod robust;
 pub mod rotation;
 pub mod transform;
 pub mod triangulate;

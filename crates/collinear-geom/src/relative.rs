@@ -12,6 +12,7 @@ use nalgebra::{DMatrix, Matrix3, Vector2, Vector3};
 use crate::error::{check_count, check_same_len, degenerate, Result};
 use crate::homography::{apply_homography, estimate_homography};
 use crate::ransac::{ransac, Estimator, RansacOptions};
+use crate::robust::median;
 use crate::rotation::skew;
 use crate::transform::Rigid3;
 use crate::triangulate::triangulate_linear;
@@ -210,11 +211,6 @@ pub const MAX_HOMOGRAPHY_SHARE: f64 = 0.9;
 /// times the median Sampson distance of the epipolar fit.
 const HOMOGRAPHY_ERROR_RATIO: f64 = 3.0;
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied().unwrap_or(0.0)
-}
-
 /// The relative orientation of two views from their correspondences (normalised coordinates;
 /// at least 8, ideally dozens): RANSAC over eight-point samples with the Sampson distance
 /// against `options.threshold` (normalised units: pixels / focal length), then the
@@ -245,7 +241,7 @@ pub fn relative_pose(
             .zip(&i2)
             .map(|(p, q)| sampson_distance(&report.model, p, q))
             .collect();
-        let tolerance = (HOMOGRAPHY_ERROR_RATIO * median(sampson)).max(1e-12);
+        let tolerance = (HOMOGRAPHY_ERROR_RATIO * median(&sampson).unwrap_or(0.0)).max(1e-12);
         let explained = i1
             .iter()
             .zip(&i2)

@@ -145,8 +145,12 @@ pub struct ModelTrialRecord {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sigma0: Option<f64>,
     pub rms_px: f64,
-    /// Bayesian information criterion; smaller is better. Infinite for a candidate whose
-    /// adjustment failed, stored as `null` (JSON has no infinity) and read back as infinity.
+    /// Akaike information criterion, `m ln(r^T r / m) + 2 n`; smaller is better. Infinite
+    /// for a candidate whose adjustment failed, stored as `null` (JSON has no infinity) and read
+    /// back as infinity (also when absent: files written before it was recorded).
+    #[serde(with = "infinite_as_null", default = "infinity")]
+    pub aic: f64,
+    /// Bayesian information criterion, `m ln(r^T r / m) + n ln m`; as `aic`.
     #[serde(with = "infinite_as_null")]
     pub bic: f64,
     pub radial_test_passed: bool,
@@ -408,6 +412,10 @@ pub struct ScaleBarCheck {
 }
 
 /// An `f64` that may be +infinity, stored as `null` (JSON has no infinity).
+fn infinity() -> f64 {
+    f64::INFINITY
+}
+
 mod infinite_as_null {
     use serde::{Deserialize, Deserializer, Serializer};
 

@@ -17,6 +17,7 @@
 use std::collections::{BTreeMap, HashMap};
 
 use collinear_camera::{Camera, LensModel};
+use collinear_geom::robust::median;
 use collinear_geom::{
     decompose_projection, dlt_projection_matrix, estimate_homography, ransac_pnp, relative_pose,
     solve_pnp, triangulate_linear, RansacOptions, Rigid3,
@@ -71,14 +72,6 @@ fn principal_frame(points: &[Vector3<f64>]) -> Option<(Rigid3, bool)> {
     Some((Rigid3::new(rotation, -rotation * mean), planar))
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    Some(v[v.len() / 2])
-}
-
 /// The control points an image sees: (world point, pixel).
 fn control_in(
     marks: &ImageMarks,
@@ -113,7 +106,7 @@ fn focal_guess(
             })
             .filter(|f| f.is_finite() && *f > 0.0)
             .collect();
-        return median(focals).ok_or_else(|| {
+        return median(&focals).ok_or_else(|| {
             NetworkError::Initialisation(
                 "no image sees 6 or more non-coplanar control points, which the DLT needs; add \
                  control points or give an initial camera"
@@ -281,7 +274,7 @@ fn relative_start(
                 a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees()
             })
             .collect();
-        let parallax = median(angles)?;
+        let parallax = median(&angles)?;
         (parallax >= MIN_START_PARALLAX_DEG).then_some((i, j, rel.cam2_from_cam1))
     })
 }

@@ -1,18 +1,25 @@
 //! Lens-model selection for a network, and the image residuals of an adjusted network.
 //!
 //! Every candidate Brown model is adjusted with [`adjust_network`] and reported
-//! ([`NetworkTrial`]): sigma0, redundancy, BIC = m ln(r^T r / m) + n ln m (m normalised
-//! residuals, including the control priors, r^T r = sigma0^2 * redundancy, n = m - redundancy
-//! unknowns), t = value / sigma of each additional parameter (beyond c, x0, y0), and the largest
+//! ([`NetworkTrial`]): sigma0, redundancy, AIC = m ln(r^T r / m) + 2 n and
+//! BIC = m ln(r^T r / m) + n ln m (m normalised residuals, including the control priors,
+//! r^T r = sigma0^2 * redundancy, n = m - redundancy unknowns), t = value / sigma of each additional parameter (beyond c, x0, y0), and the largest
 //! |correlation| of the intrinsics. The rule is the one `collinear_calib::calibrate_psc`
-//! documents for planar targets: a candidate is *acceptable* when every group of its
-//! additional parameters is significant (max |t| > `t_critical` in the group; each K_i alone,
+//! documents for planar targets ([`ModelRule`]): a candidate is *acceptable* when its model
+//! is one-to-one over the image (`collinear_calib::first_pixel_without_ray`; required only
+//! when the candidate with the most parameters is), every group of
+//! its additional parameters is significant (max |t| > the rule's `t_critical` in the group; each K_i alone,
 //! P1 P2 one group, B1 B2 one group) and it passes the binned radial residual test of paper
 //! 001 (`collinear_calib::radial_residual_bins`, psc's bins and factor: no bin's mean radial
-//! residual beyond 3 standard errors); among the acceptable candidates the smallest BIC wins;
-//! when none is acceptable, the smallest BIC overall, and the reason says so.
+//! residual beyond 3 standard errors); among the acceptable candidates the smallest value of
+//! the rule's criterion (AIC by default) wins; when none is acceptable, the smallest among the
+//! candidates the one-to-one requirement leaves (any candidate when it leaves none), and the
+//! reason says so.
 
-use collinear_calib::{radial_residual_bins, term_groups, PscOptions, RadialBin};
+use collinear_calib::{
+    first_pixel_without_ray, radial_residual_bins, term_groups, InformationCriterion, ModelRule,
+    PscOptions, RadialBin,
+};
 use collinear_camera::{Camera, LensModel};
 use collinear_solve::Loss;
 use nalgebra::Vector2;
@@ -30,6 +37,7 @@ pub struct NetworkTrial {
     pub sigma0: Option<f64>,
     pub redundancy: usize,
     /// Smaller is better (see the module documentation).
+    pub aic: f64,
     pub bic: f64,
     /// (name, value / sigma) of every additional parameter, model order.
     pub t_values: Vec<(String, f64)>,
@@ -41,13 +49,21 @@ pub struct NetworkTrial {
     /// factor of its standard error.
     pub radial_bins: Vec<RadialBin>,
     pub radial_test_passed: bool,
+    /// Every pixel of the image has a ray: the distortion does not fold over in the image.
+    pub one_to_one: bool,
+    /// Significant terms, no radial pattern left, and one-to-one where the largest candidate
+    /// is (see the module documentation).
+    pub acceptable: bool,
     pub note: String,
 }
 
 impl NetworkTrial {
-    /// Significant terms and no radial pattern left (see the module documentation).
-    pub fn acceptable(&self) -> bool {
-        self.sigma0.is_some() && self.terms_significant && self.radial_test_passed
+    /// The value of `criterion` (smaller is better).
+    pub fn score(&self, criterion: InformationCriterion) -> f64 {
+        match criterion {
+            InformationCriterion::Aic => self.aic,
+            InformationCriterion::Bic => self.bic,
+        }
     }
 }
 
@@ -102,10 +118,9 @@ fn trial_of(
     t_critical: f64,
 ) -> NetworkTrial {
     let names = model.param_names();
-    let summary = &result.summary;
-    let m = summary.num_residuals as f64;
+    let m = result.summary.num_residuals;
     let rss = result.sigma0 * result.sigma0 * result.redundancy as f64;
-    let n = m - result.redundancy as f64;
+    let n = m.saturating_sub(result.redundancy);
     let t_values: Vec<(String, f64)> = model
         .distortion_indices()
         .iter()
@@ -144,22 +159,28 @@ fn trial_of(
         weak.join("; ")
     };
     let (radial_bins, radial_test_passed, radial_note) = radial_test(result, input);
-    let note = format!("{radial_note}; {terms}");
+    let fold = first_pixel_without_ray(&result.camera);
+    let note = match fold {
+        Some(px) => format!(
+            "NOT one-to-one over the image: pixel ({:.0}, {:.0}) has no ray (the distortion folds over); {radial_note}; {terms}",
+            px.x, px.y
+        ),
+        None => format!("{radial_note}; {terms}"),
+    };
     NetworkTrial {
         model,
         num_intrinsics: names.len(),
         sigma0: Some(result.sigma0),
         redundancy: result.redundancy,
-        bic: if rss > 0.0 && m > 0.0 {
-            m * (rss / m).ln() + n * m.ln()
-        } else {
-            f64::INFINITY
-        },
+        aic: InformationCriterion::Aic.value(m, rss, n),
+        bic: InformationCriterion::Bic.value(m, rss, n),
         t_values,
         terms_significant: weak.is_empty(),
         max_correlation,
         radial_bins,
         radial_test_passed,
+        one_to_one: fold.is_none(),
+        acceptable: false,
         note,
     }
 }
@@ -175,24 +196,22 @@ fn trial_of(
 /// the chosen result carries that cleaning's `rejected` list and `snooping` report, and its
 /// warnings.
 ///
-/// Errors: no candidates, `t_critical` not positive, snooping failing with every candidate,
+/// Errors: no candidates, a `rule` whose `t_critical` is not positive, snooping failing with every candidate,
 /// or every candidate failing (the error of the first is returned, since the input, not the
 /// model, is then at fault).
 pub fn select_network_model(
     input: &NetworkInput,
     options: &NetworkOptions,
     candidates: &[LensModel],
-    t_critical: f64,
+    rule: &ModelRule,
 ) -> Result<NetworkSelection> {
     if candidates.is_empty() {
         return Err(NetworkError::InvalidInput(
             "no candidate lens models to choose from".into(),
         ));
     }
-    if !(t_critical.is_finite() && t_critical > 0.0) {
-        return Err(NetworkError::InvalidInput(format!(
-            "t_critical = {t_critical} must be finite and > 0"
-        )));
+    if let Some(problem) = rule.problem() {
+        return Err(NetworkError::InvalidInput(problem));
     }
     // Snooping once, with the largest candidate (a too small model leaves systematic
     // residuals that the tests would take for gross errors), then every candidate on the
@@ -223,7 +242,7 @@ pub fn select_network_model(
         });
         match reused.map_or_else(|| adjust_network(trial_input, &candidate_options), Ok) {
             Ok(result) => {
-                trials.push(trial_of(model, &result, trial_input, t_critical));
+                trials.push(trial_of(model, &result, trial_input, rule.t_critical));
                 results.push(Some(result));
             }
             Err(e) => {
@@ -232,12 +251,15 @@ pub fn select_network_model(
                     num_intrinsics: names.len(),
                     sigma0: None,
                     redundancy: 0,
+                    aic: f64::INFINITY,
                     bic: f64::INFINITY,
                     t_values: Vec::new(),
                     terms_significant: false,
                     max_correlation: None,
                     radial_bins: Vec::new(),
                     radial_test_passed: false,
+                    one_to_one: false,
+                    acceptable: false,
                     note: format!("adjustment failed: {e}"),
                 });
                 results.push(None);
@@ -245,29 +267,47 @@ pub fn select_network_model(
             }
         }
     }
-    let best = |acceptable_only: bool| {
+    // A fold inside the image disqualifies only when the largest candidate, the most flexible
+    // fit, has none: then the data do not ask for it.
+    let fold_disqualifies = trials
+        .iter()
+        .filter(|t| t.sigma0.is_some())
+        .max_by_key(|t| t.num_intrinsics)
+        .is_some_and(|t| t.one_to_one);
+    for t in &mut trials {
+        t.acceptable = t.sigma0.is_some()
+            && t.terms_significant
+            && t.radial_test_passed
+            && (t.one_to_one || !fold_disqualifies);
+    }
+    let criterion = rule.criterion;
+    let best = |keep: &dyn Fn(&NetworkTrial) -> bool| {
         trials
             .iter()
             .enumerate()
-            .filter(|(_, t)| t.sigma0.is_some() && (!acceptable_only || t.acceptable()))
-            .min_by(|a, b| a.1.bic.total_cmp(&b.1.bic))
+            .filter(|(_, t)| t.sigma0.is_some() && keep(t))
+            .min_by(|a, b| a.1.score(criterion).total_cmp(&b.1.score(criterion)))
             .map(|(i, _)| i)
     };
-    let (chosen, reason) = match (best(true), best(false)) {
+    let fallback = best(&|t| t.one_to_one || !fold_disqualifies).or_else(|| best(&|_| true));
+    let (chosen, reason) = match (best(&|t| t.acceptable), fallback) {
         (Some(i), _) => (
             i,
             format!(
-                "{}: the smallest BIC ({:.1}) among the candidates whose additional terms are all significant and that pass the radial test",
+                "{}: the smallest {} ({:.1}) among the candidates that are one-to-one over the image, whose additional terms are all significant (|t| > {}) and that pass the radial test",
                 trials[i].model.name(),
-                trials[i].bic
+                criterion.name(),
+                trials[i].score(criterion),
+                rule.t_critical
             ),
         ),
         (None, Some(i)) => (
             i,
             format!(
-                "{}: the smallest BIC ({:.1}); no candidate has all its terms significant and passes the radial test, so the network may not determine the distortion well (add convergent and rolled images) or needs a larger lens model",
+                "{}: the smallest {} ({:.1}); no candidate is one-to-one over the image, has all its terms significant and passes the radial test, so the network may not determine the distortion well (add convergent and rolled images) or needs a larger lens model",
                 trials[i].model.name(),
-                trials[i].bic
+                criterion.name(),
+                trials[i].score(criterion)
             ),
         ),
         (None, None) => {

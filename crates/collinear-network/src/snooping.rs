@@ -99,7 +99,7 @@ pub fn familywise_critical_value(alpha: f64, num_tested: usize) -> f64 {
 
 /// The robust scale of the module documentation, `None` without residuals or redundancy.
 fn robust_scale(problem: &Problem, summary: &Summary) -> Option<f64> {
-    let mut lengths: Vec<f64> = problem
+    let lengths: Vec<f64> = problem
         .observations
         .iter()
         .filter_map(|o| {
@@ -111,19 +111,7 @@ fn robust_scale(problem: &Problem, summary: &Summary) -> Option<f64> {
         })
         .filter(|e| e.is_finite())
         .collect();
-    if lengths.is_empty() || summary.redundancy == 0 {
-        return None;
-    }
-    lengths.sort_by(f64::total_cmp);
-    let n = lengths.len();
-    let median = if n % 2 == 1 {
-        lengths[n / 2]
-    } else {
-        0.5 * (lengths[n / 2 - 1] + lengths[n / 2])
-    };
-    let s = median / (2.0 * std::f64::consts::LN_2).sqrt()
-        * (summary.num_residuals as f64 / summary.redundancy as f64).sqrt();
-    (s.is_finite() && s > 0.0).then_some(s)
+    collinear_geom::robust::rayleigh_scale(&lengths, summary.num_residuals, summary.redundancy)
 }
 
 /// The tests above `critical_value` that are the largest T both of their image (pose) and,

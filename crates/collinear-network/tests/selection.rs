@@ -1,5 +1,6 @@
 //! Model selection for a simulated network with known truth, and the residuals of the result.
 
+use collinear_calib::ModelRule;
 use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_network::{select_network_model, NetworkInput, NetworkOptions};
 use collinear_sim::{simulate_network, NetworkSpec, NoiseSpec};
@@ -55,8 +56,13 @@ fn the_true_model_is_chosen_and_residuals_match_sigma0() {
         .iter()
         .map(|n| LensModel::from_name(n).unwrap())
         .collect();
-    let selection =
-        select_network_model(&input, &NetworkOptions::default(), &candidates, 3.0).unwrap();
+    let selection = select_network_model(
+        &input,
+        &NetworkOptions::default(),
+        &candidates,
+        &ModelRule::default(),
+    )
+    .unwrap();
     let names: Vec<String> = selection.trials.iter().map(|t| t.model.name()).collect();
     assert_eq!(
         selection.trials[selection.chosen].model.name(),
@@ -76,7 +82,7 @@ fn the_true_model_is_chosen_and_residuals_match_sigma0() {
     // several pixels), which bins of a few hundred residuals at 0.3 px resolve many times
     // over; the true model leaves none.
     let k1 = &selection.trials[0];
-    assert!(!k1.radial_test_passed && !k1.acceptable(), "{}", k1.note);
+    assert!(!k1.radial_test_passed && !k1.acceptable, "{}", k1.note);
     assert_eq!(k1.radial_bins.len(), 10);
     let chosen = &selection.trials[selection.chosen];
     assert!(chosen.radial_test_passed, "{}", chosen.note);
@@ -110,14 +116,28 @@ fn bad_selection_options_are_errors() {
     .unwrap();
     let input = input(truth);
     let options = NetworkOptions::default();
-    let err = select_network_model(&input, &options, &[], 3.0).unwrap_err();
+    let err = select_network_model(&input, &options, &[], &ModelRule::default()).unwrap_err();
     assert!(err.to_string().contains("no candidate"), "{err}");
     let k1 = [LensModel::from_name("brown-k1").unwrap()];
-    let err = select_network_model(&input, &options, &k1, 0.0).unwrap_err();
+    let err = select_network_model(
+        &input,
+        &options,
+        &k1,
+        &ModelRule {
+            t_critical: 0.0,
+            ..ModelRule::default()
+        },
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("t_critical"), "{err}");
     // A candidate that is not Brown fails; with no other candidate its error is returned.
-    let err = select_network_model(&input, &options, &[LensModel::PinholeSquare], 3.0)
-        .unwrap_err()
-        .to_string();
+    let err = select_network_model(
+        &input,
+        &options,
+        &[LensModel::PinholeSquare],
+        &ModelRule::default(),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(err.contains("not a Brown model"), "{err}");
 }

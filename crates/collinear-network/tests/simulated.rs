@@ -3,7 +3,7 @@
 
 mod common;
 
-use collinear_calib::chi_square_quantile;
+use collinear_calib::{chi_square_quantile, ModelRule};
 use collinear_camera::{Camera, LensModel};
 use collinear_network::{
     adjust_network, familywise_critical_value, select_network_model, ControlUse, NetworkError,
@@ -452,8 +452,13 @@ fn model_selection_snoops_before_the_model_table() {
         .map(|n| LensModel::from_name(n).unwrap())
         .collect();
     assert_eq!(candidates[2], model());
-    let s =
-        select_network_model(&input(&sim), &NetworkOptions::default(), &candidates, 3.0).unwrap();
+    let s = select_network_model(
+        &input(&sim),
+        &NetworkOptions::default(),
+        &candidates,
+        &ModelRule::default(),
+    )
+    .unwrap();
     let (missed, false_alarms) =
         common::misses_and_false_alarms(&sim, &s.result, 8.0 * sim.truth.noise_sigma_px);
     eprintln!(

@@ -142,6 +142,7 @@ pub fn model_choice(result: &CalibrationResult) -> String {
                 m.num_intrinsics.to_string(),
                 m.sigma0.map_or("failed".to_string(), |s| sig(s, 4)),
                 sig(m.rms_px, 4),
+                format!("{:.1}", m.aic),
                 format!("{:.1}", m.bic),
                 yes_no(m.radial_test_passed),
                 yes_no(m.terms_significant),
@@ -159,6 +160,7 @@ pub fn model_choice(result: &CalibrationResult) -> String {
             "intrinsics",
             "sigma0",
             "RMS (px)",
+            "AIC",
             "BIC",
             "radial test",
             "terms significant",
@@ -168,7 +170,7 @@ pub fn model_choice(result: &CalibrationResult) -> String {
         &rows,
         &chosen,
     ));
-    out.push_str("<p class=\"note\">BIC: Bayesian information criterion, smaller is better. Radial test: no ring of the binned radial residual is off zero by more than its standard errors allow.</p>");
+    out.push_str("<p class=\"note\">AIC, BIC: Akaike's and the Bayesian information criterion, smaller is better; the choice ranks by the one named in the model choice (AIC unless --criterion bic). Radial test: no ring of the binned radial residual is off zero by more than its standard errors allow.</p>");
     out
 }
 

@@ -1,0 +1,212 @@
+//! The rule that ranks candidate lens models, shared by psc (planar targets) and the network
+//! route (3D fields): which information criterion, which significance level for the added
+//! terms, and the check that a model is one-to-one over the image.
+//!
+//! Both criteria are the Gaussian log-likelihood with the variance factor estimated,
+//! `m ln(r^T r / m)`, plus a penalty per unknown (`m` residual components, `n` unknowns):
+//! AIC `2 n`, BIC `n ln m`. For nested models that differ by one parameter with true
+//! noncentrality `delta` (its expected |t|), leaving the parameter out biases the projection by
+//! `delta^2` in units of the parameter's own variance contribution, and keeping it costs that
+//! variance once: leaving it out pays only while `|delta| < 1`. BIC's penalty (`ln m`, about 8
+//! for a few thousand corners) drops terms up to |t| ~ 2.8, so a real but small term (a k3 of
+//! -0.005 measured at |t| = 2.5) is dropped most of the time, at a projection error several
+//! times its variance. AIC keeps terms from |t| ~ 1.4: it estimates the prediction error, which
+//! is what a calibration is for. The t-test at `t_critical` (default 2, the 95% two-sided
+//! level) then keeps a term that is indistinguishable from zero out of the chosen model.
+
+use collinear_camera::Camera;
+use nalgebra::Vector2;
+
+/// The information criterion that ranks the acceptable candidates (module header).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InformationCriterion {
+    /// Akaike: `m ln(r^T r / m) + 2 n` (the default; prediction error).
+    Aic,
+    /// Schwarz: `m ln(r^T r / m) + n ln m` (consistent: the true model as m grows).
+    Bic,
+}
+
+impl InformationCriterion {
+    /// "AIC" or "BIC".
+    pub fn name(self) -> &'static str {
+        match self {
+            InformationCriterion::Aic => "AIC",
+            InformationCriterion::Bic => "BIC",
+        }
+    }
+
+    /// Parses "aic" or "bic" (any case).
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name.to_ascii_lowercase().as_str() {
+            "aic" => Some(InformationCriterion::Aic),
+            "bic" => Some(InformationCriterion::Bic),
+            _ => None,
+        }
+    }
+
+    /// The criterion of a fit with `num_residuals` residual components, weighted sum of
+    /// squares `rss` and `num_unknowns` unknowns; infinite when it is undefined (no residuals
+    /// or a zero sum of squares). Smaller is better.
+    pub fn value(self, num_residuals: usize, rss: f64, num_unknowns: usize) -> f64 {
+        let (m, n) = (num_residuals as f64, num_unknowns as f64);
+        if !(m > 0.0 && rss > 0.0 && rss.is_finite()) {
+            return f64::INFINITY;
+        }
+        let penalty = match self {
+            InformationCriterion::Aic => 2.0,
+            InformationCriterion::Bic => m.ln(),
+        };
+        m * (rss / m).ln() + n * penalty
+    }
+}
+
+/// How the candidates are judged: a candidate is acceptable when every group of its additional
+/// parameters has max |t| > `t_critical`, it passes the binned radial residual test, and its
+/// model is one-to-one over the image; among those, the smallest `criterion` wins.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ModelRule {
+    pub criterion: InformationCriterion,
+    /// |t| = |value / sigma| above which an additional parameter group is significant.
+    pub t_critical: f64,
+}
+
+impl Default for ModelRule {
+    fn default() -> Self {
+        ModelRule {
+            criterion: InformationCriterion::Aic,
+            t_critical: 2.0,
+        }
+    }
+}
+
+impl ModelRule {
+    /// `None` when the rule is usable, else what is wrong with it.
+    pub fn problem(&self) -> Option<String> {
+        (!(self.t_critical.is_finite() && self.t_critical > 0.0))
+            .then(|| format!("t_critical = {} must be finite and > 0", self.t_critical))
+    }
+}
+
+/// Pixels per side of the image border that [`first_pixel_without_ray`] checks: a fold confined
+/// to a sensor corner is found (1/64 of a side from it).
+const BORDER_SAMPLES: usize = 65;
+
+/// The first pixel on the image's outer border ((-0.5, -0.5) to (W - 0.5, H - 0.5)) that has
+/// no ray through `camera`: its distortion folds over there, or the pixel lies beyond the
+/// model's largest image radius. `None` when every border pixel has one. The border is where a
+/// fold shows first: the pixels that have a ray under a radial distortion form a disc about
+/// the principal point (up to the largest image radius of the radial function), so a pixel
+/// without one has, farther out in its direction, border pixels without one too. A
+/// calibration must be one-to-one over the image to be used (undistortion maps, rays).
+pub fn first_pixel_without_ray(camera: &Camera) -> Option<Vector2<f64>> {
+    let (w, h) = (
+        f64::from(camera.image_size.width),
+        f64::from(camera.image_size.height),
+    );
+    let steps = (BORDER_SAMPLES - 1) as f64;
+    (0..BORDER_SAMPLES)
+        .flat_map(|i| {
+            let (u, v) = (-0.5 + w * i as f64 / steps, -0.5 + h * i as f64 / steps);
+            [
+                Vector2::new(u, -0.5),
+                Vector2::new(u, h - 0.5),
+                Vector2::new(-0.5, v),
+                Vector2::new(w - 0.5, v),
+            ]
+        })
+        .find(|px| camera.unproject(px).is_err())
+}
+
+/// (group name, max |t|) of the additional parameters: K/k terms singly, P/p, B, s and tau as
+/// pairs or sets; in a rational model (k4..k6 present) k1..k6 are one group (module header of
+/// `psc`).
+pub fn term_groups(t_values: &[(String, f64)]) -> Vec<(String, f64)> {
+    let rational = t_values.iter().any(|(n, _)| n == "k4");
+    let mut groups: Vec<(String, f64)> = Vec::new();
+    for (name, t) in t_values {
+        let group = match name.as_str() {
+            "k1" | "k2" | "k3" | "k4" | "k5" | "k6" if rational => "k1..k6".to_string(),
+            "P1" | "P2" => "P1,P2".to_string(),
+            "B1" | "B2" => "B1,B2".to_string(),
+            "p1" | "p2" => "p1,p2".to_string(),
+            "tau_x" | "tau_y" => "tau".to_string(),
+            n if n.starts_with('s') => "s1..s4".to_string(),
+            n => n.to_string(),
+        };
+        match groups.iter_mut().find(|(g, _)| *g == group) {
+            Some(entry) => entry.1 = entry.1.max(t.abs()),
+            None => groups.push((group, t.abs())),
+        }
+    }
+    groups
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use collinear_camera::{ImageSize, LensModel, OpenCvTerms};
+
+    #[test]
+    fn criteria_differ_only_in_the_penalty() {
+        let (m, rss) = (1000, 800.0);
+        let base = 1000.0 * (0.8f64).ln();
+        let aic = InformationCriterion::Aic.value(m, rss, 10);
+        let bic = InformationCriterion::Bic.value(m, rss, 10);
+        assert!((aic - (base + 20.0)).abs() < 1e-9);
+        assert!((bic - (base + 10.0 * 1000f64.ln())).abs() < 1e-9);
+        assert_eq!(InformationCriterion::Aic.value(0, rss, 1), f64::INFINITY);
+        assert_eq!(InformationCriterion::Bic.value(m, 0.0, 1), f64::INFINITY);
+        assert_eq!(
+            InformationCriterion::from_name("BIC"),
+            Some(InformationCriterion::Bic)
+        );
+        assert_eq!(InformationCriterion::from_name("x"), None);
+        assert!(ModelRule::default().problem().is_none());
+        let bad = ModelRule {
+            t_critical: 0.0,
+            ..ModelRule::default()
+        };
+        assert!(bad.problem().unwrap().contains("t_critical"));
+    }
+
+    /// A k3 large enough that the radial function turns back inside the image (at a distorted
+    /// radius of about 0.65, 520 px from the centre): the corner pixels have no ray. Without it
+    /// the radial function rises monotonically (its derivative 1 - 0.3 r^2 + 0.05 r^4 has no
+    /// real root) and every pixel has one.
+    #[test]
+    fn a_folding_distortion_has_pixels_without_rays() {
+        let size = ImageSize {
+            width: 1280,
+            height: 960,
+        };
+        let model = LensModel::OpenCv(OpenCvTerms {
+            k3: true,
+            rational: false,
+            thin_prism: false,
+            tilt: false,
+        });
+        let camera = |k3: f64| {
+            Camera::new(
+                model,
+                vec![800.0, 800.0, 640.0, 480.0, -0.1, 0.01, 0.0, 0.0, k3],
+                size,
+            )
+            .unwrap()
+        };
+        assert_eq!(first_pixel_without_ray(&camera(0.0)), None);
+        let px = first_pixel_without_ray(&camera(-0.5)).expect("the corners fold");
+        let from_centre = (px - Vector2::new(639.5, 479.5)).norm();
+        assert!(from_centre > 520.0, "{px}");
+    }
+
+    #[test]
+    fn term_groups_pair_decentering() {
+        let t = vec![
+            ("K1".to_string(), 40.0),
+            ("P1".to_string(), 3.0),
+            ("P2".to_string(), -7.0),
+        ];
+        let g = term_groups(&t);
+        assert_eq!(g, vec![("K1".into(), 40.0), ("P1,P2".into(), 7.0)]);
+    }
+}
