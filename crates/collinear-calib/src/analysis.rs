@@ -141,6 +141,8 @@ pub fn analyse_psc(
             bic: t.bic,
             radial_test_passed: t.radial_test_passed,
             terms_significant: t.terms_significant,
+            one_to_one: Some(t.one_to_one),
+            acceptable: Some(t.acceptable),
             max_correlation: t.max_correlation.clone(),
             radial_bins: t.radial_bins.iter().map(RadialBinRecord::from).collect(),
             chosen: i == psc.chosen,

@@ -57,15 +57,17 @@
 //!    too small radial model (paper 001's identification loop). A candidate is *acceptable* when
 //!    its model is one-to-one over the image (every pixel of the image border has a
 //!    ray: a fitted k3 or rational term may fold the distortion over in a sensor corner the
-//!    board never reached; this is required only when the cleaning model, the most flexible
-//!    polynomial, is one-to-one: when it folds too, the corners are beyond what the data
+//!    board never reached; this is required only when the cleaning model's fit (the largest
+//!    polynomial candidate, or the rational one or `cleaning_model` where that cleaned) is
+//!    one-to-one: when it folds too, the corners are beyond what the data
 //!    constrain or the lens itself needs more than a polynomial there), it passes the radial test and every group of its additional
 //!    parameters is significant (max |t| > `t_critical` in the group, 2 by default; K_i are single groups, P1 P2 one group, B1 B2 one
 //!    group, likewise OpenCV's p, s and tau groups; in a rational model (opencv8) k1..k6 are
 //!    one group, the radial function as a whole: numerator and denominator can trade a common
 //!    factor (1 + a r^2) almost freely, so their single t say nothing, and whether the
 //!    denominator is needed is decided by the radial test of the polynomial models: a rational
-//!    candidate is acceptable only when no polynomial candidate passes it). The rule: among the acceptable candidates the one with the smallest
+//!    candidate is acceptable only when no polynomial candidate passes it, and its k1..k6 group
+//!    is not t-tested). The rule: among the acceptable candidates the one with the smallest
 //!    criterion; if none is acceptable, the smallest criterion among the models the one-to-one
 //!    requirement leaves (any model when it leaves none), and the reason says so. The default candidates span two families: Brown (one principal distance c; the
 //!    affinity and shear B1 B2 one group, with or without decentering, so that a lens with
@@ -129,7 +131,9 @@ use nalgebra::{Matrix2, Vector2, Vector3};
 
 use crate::problem::WARP_DOF;
 use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
-use crate::selection::{first_pixel_without_ray, term_groups, InformationCriterion, ModelRule};
+use crate::selection::{
+    first_pixel_without_ray, term_groups, InformationCriterion, ModelRule, RATIONAL_GROUP,
+};
 use crate::target_fit::estimate_target;
 use crate::warp::{BoardWarp, BoardWarpEstimate};
 use crate::{initialise_planar, CalibError, Calibration, Result};
@@ -139,7 +143,7 @@ use crate::{initialise_planar, CalibError, Calibration, Result};
 pub struct PscOptions {
     /// Lens models to try, each family smallest first (the "added terms" of a trial are those
     /// not in the previous candidate of the same family). Default: Brown K1; K1 K2; K1..K3;
-    /// K1 K2 + P; K1..K3 + P; K1..K3 + P + B; then OpenCV opencv4 (fx fy, k1 k2 p1 p2) and
+    /// K1 K2 + P; K1 K2 + B; K1..K3 + P; K1..K3 + B; K1..K3 + P + B; then OpenCV opencv4 (fx fy, k1 k2 p1 p2) and
     /// opencv5 (+ k3): an affinity without shear is OpenCV's fx != fy, one parameter fewer
     /// than Brown's B1 B2, so the data choose between the families by the criterion; last opencv8
     /// (+ the rational denominator k4 k5 k6), for wide-angle lenses whose distortion a
@@ -589,8 +593,10 @@ pub fn calibrate_psc(
         model_table.push(trial);
         fits.push(fit);
     }
-    reserve_rational_for_failed_polynomials(&mut model_table);
-    let (chosen, mut chosen_reason) = choose(&model_table, options, fold_disqualifies)?;
+    let rational_ruled_out =
+        reserve_rational_for_failed_polynomials(&mut model_table, fold_disqualifies);
+    let (chosen, mut chosen_reason) =
+        choose(&model_table, options, fold_disqualifies, rational_ruled_out)?;
     if let Some(test) = &board_warp_test {
         chosen_reason.push_str(&format!(". Board warp: {}", test.describe(&target.units)));
     }
@@ -1364,33 +1370,38 @@ fn transfer(from: &Camera, model: LensModel) -> Result<Camera> {
     Ok(Camera::new(model, params, from.image_size)?)
 }
 
-/// Adjusts one candidate on the cleaned observations and fills its row of the table.
 /// The rational denominator's terms cannot be tested singly (module header), so its need is
-/// shown by the polynomials: while some polynomial candidate passes the radial test, a rational
-/// candidate is not acceptable (AIC would otherwise admit it on a normal lens, where it
-/// overfits the sensor corners: on OpenCV's right stereo sample it could not even be
-/// determined from half of the images).
-fn reserve_rational_for_failed_polynomials(table: &mut [ModelTrial]) {
-    let polynomial_passes = table
-        .iter()
-        .any(|t| t.sigma0.is_some() && !is_rational(&t.model) && t.radial_test_passed);
-    if !polynomial_passes {
-        return;
+/// shown by the polynomials: while some usable polynomial candidate (one-to-one where that is
+/// required) passes the radial test, a rational candidate is not acceptable (AIC would
+/// otherwise admit it on a normal lens, where it overfits the sensor corners: on OpenCV's
+/// right stereo sample it could not even be determined from half of the images). Returns
+/// whether rational candidates are ruled out.
+fn reserve_rational_for_failed_polynomials(
+    table: &mut [ModelTrial],
+    fold_disqualifies: bool,
+) -> bool {
+    let polynomial_passes = table.iter().any(|t| {
+        t.sigma0.is_some()
+            && !is_rational(&t.model)
+            && t.radial_test_passed
+            && (t.one_to_one || !fold_disqualifies)
+    });
+    if polynomial_passes {
+        for t in table.iter_mut().filter(|t| is_rational(&t.model)) {
+            t.acceptable = false;
+            t.note.push_str(
+                "; not accepted: a polynomial model passes the radial test, so the rational denominator is not needed",
+            );
+        }
     }
-    for t in table
-        .iter_mut()
-        .filter(|t| is_rational(&t.model) && t.acceptable)
-    {
-        t.acceptable = false;
-        t.note.push_str(
-            "; not needed: a polynomial model passes the radial test, so the rational denominator is not tried",
-        );
-    }
+    polynomial_passes
 }
 
 /// t of fx - fy for a model with both (OpenCV's pixel affinity, one parameter where Brown has
 /// B1 B2): `(fx - fy) / sigma(fx - fy)` with the fit's covariance, as the term "fx-fy", so that
-/// the affinity is tested in both families alike.
+/// the affinity is tested in both families alike. Square pixels are Brown's candidates without
+/// B; the rational model is not tested on it (it is there for the radial function, and no
+/// square-pixel rational candidate exists).
 fn aspect_t_value(fit: &Calibration) -> Option<(String, f64)> {
     let names = fit.camera.model.param_names();
     let fx = names.iter().position(|n| *n == "fx")?;
@@ -1409,6 +1420,7 @@ struct Candidate {
     fold_disqualifies: bool,
 }
 
+/// Adjusts one candidate on the cleaned observations and fills its row of the table.
 fn try_model(
     cleaned_set: &ObservationSet,
     target: &TargetField,
@@ -1488,11 +1500,12 @@ fn try_model(
             let t = fit.camera.params[i] / fit.param_sigmas[i];
             (names[i].to_string(), if t.is_finite() { t } else { 0.0 })
         })
-        .chain(aspect_t_value(&fit))
+        .chain(aspect_t_value(&fit).filter(|_| !is_rational(&model)))
         .collect();
     let groups = term_groups(&trial.t_values);
     let weak: Vec<String> = groups
         .iter()
+        .filter(|(g, _)| g != RATIONAL_GROUP)
         .filter(|(_, t)| *t <= options.model_rule.t_critical)
         .map(|(g, t)| format!("{g} insignificant (max |t| = {t:.1})"))
         .collect();
@@ -1525,7 +1538,7 @@ fn try_model(
     let mut notes = Vec::new();
     if let Some(px) = fold {
         notes.push(format!(
-            "NOT one-to-one over the image: pixel ({:.0}, {:.0}) has no ray (the distortion folds over)",
+            "NOT one-to-one over the image: pixel ({:.1}, {:.1}) has no ray (the distortion folds over)",
             px.x, px.y
         ));
     }
@@ -1625,6 +1638,7 @@ fn choose(
     table: &[ModelTrial],
     options: &PscOptions,
     fold_disqualifies: bool,
+    rational_ruled_out: bool,
 ) -> Result<(usize, String)> {
     let criterion = options.model_rule.criterion;
     let score = |t: &ModelTrial| match criterion {
@@ -1671,7 +1685,9 @@ fn choose(
     }
     // A model that folds over inside the image where the cleaning model does not is the last
     // resort even when nothing is acceptable.
-    let usable = |t: &ModelTrial| t.one_to_one || !fold_disqualifies;
+    let usable = |t: &ModelTrial| {
+        (t.one_to_one || !fold_disqualifies) && !(rational_ruled_out && is_rational(&t.model))
+    };
     let i = best(&usable).or_else(|| best(&|_| true)).ok_or_else(|| {
         CalibError::Undetermined(format!(
             "no candidate model could be adjusted: {}",
@@ -1686,7 +1702,7 @@ fn choose(
     Ok((
         i,
         format!(
-            "{}: NO candidate passes the one-to-one, radial and significance tests together, so the smallest {} ({:.1}) was taken; {}. Others: {}",
+            "{}: NO candidate passes the radial and significance tests together (and is one-to-one where that is required), so the smallest {} ({:.1}) was taken; {}. Others: {}",
             t.model.name(),
             criterion.name(),
             score(t),

@@ -96,7 +96,9 @@ const BORDER_SAMPLES: usize = 65;
 /// model's largest image radius. `None` when every border pixel has one. The border is where a
 /// fold shows first: the pixels that have a ray under a radial distortion form a disc about
 /// the principal point (up to the largest image radius of the radial function), so a pixel
-/// without one has, farther out in its direction, border pixels without one too. A
+/// without one has, farther out in its direction, border pixels without one too (exactly so
+/// for a radial model; approximately with decentering, thin prism or tilt terms, which are
+/// small next to the radial ones). A
 /// calibration must be one-to-one over the image to be used (undistortion maps, rays).
 pub fn first_pixel_without_ray(camera: &Camera) -> Option<Vector2<f64>> {
     let (w, h) = (
@@ -117,6 +119,10 @@ pub fn first_pixel_without_ray(camera: &Camera) -> Option<Vector2<f64>> {
         .find(|px| camera.unproject(px).is_err())
 }
 
+/// The group of a rational model's radial terms, k1..k6, whose single t say nothing
+/// (numerator and denominator trade a common factor): psc does not t-test it.
+pub const RATIONAL_GROUP: &str = "k1..k6";
+
 /// (group name, max |t|) of the additional parameters: K/k terms singly, P/p, B, s and tau as
 /// pairs or sets; in a rational model (k4..k6 present) k1..k6 are one group (module header of
 /// `psc`).
@@ -125,7 +131,7 @@ pub fn term_groups(t_values: &[(String, f64)]) -> Vec<(String, f64)> {
     let mut groups: Vec<(String, f64)> = Vec::new();
     for (name, t) in t_values {
         let group = match name.as_str() {
-            "k1" | "k2" | "k3" | "k4" | "k5" | "k6" if rational => "k1..k6".to_string(),
+            "k1" | "k2" | "k3" | "k4" | "k5" | "k6" if rational => RATIONAL_GROUP.to_string(),
             "P1" | "P2" => "P1,P2".to_string(),
             "B1" | "B2" => "B1,B2".to_string(),
             "p1" | "p2" => "p1,p2".to_string(),

@@ -56,6 +56,18 @@ fn psc_chooses_opencv8_for_a_wide_rational_lens() {
         "{}",
         psc.chosen_reason
     );
+    // Chosen by the rule, not as the fallback: its k1..k6 group is not t-tested, and no
+    // polynomial passes the radial test.
+    assert!(
+        psc.model_table[psc.chosen].acceptable,
+        "{}",
+        psc.chosen_reason
+    );
+    assert!(
+        !psc.chosen_reason.contains("NO candidate"),
+        "{}",
+        psc.chosen_reason
+    );
     let opencv5 = LensModel::from_name("opencv5").unwrap();
     let row5 = psc.model_table.iter().find(|t| t.model == opencv5).unwrap();
     assert!(!row5.acceptable, "{}", row5.note);

@@ -59,7 +59,8 @@ pub struct CalibrateArgs {
     mode: Mode,
     /// Lens model (see `collinear models`): for --mode joint [default: opencv5 for a board,
     /// brown-k3-p for a 3D field]; for a 3D field in --mode psc it replaces the candidates
-    /// (brown-k1, -k2, -k3, -k2-p, -k3-p, -k3-p-b) with this one model.
+    /// (psc's Brown candidates: brown-k1, -k2, -k3, -k2-p, -k2-b, -k3-p, -k3-b, -k3-p-b) with
+    /// this one model.
     #[arg(long)]
     model: Option<String>,
     /// cv::calibrateCamera flags for --mode opencv, e.g. "FIX_ASPECT_RATIO|ZERO_TANGENT_DIST"
@@ -98,11 +99,15 @@ pub struct CalibrateArgs {
     /// least the noise and both halves of the images agree on it.
     #[arg(long)]
     no_board_warp: bool,
-    /// psc and 3D fields: the information criterion that ranks the acceptable lens models:
-    /// aic (default: the smallest expected prediction error) or bic (the most probable model;
-    /// drops small real terms more often).
-    #[arg(long, default_value = "aic", value_parser = parse_criterion)]
-    criterion: InformationCriterion,
+    /// psc (boards and 3D fields): the information criterion that ranks the acceptable lens
+    /// models [possible values: aic, bic; default aic]: aic has the smallest expected prediction
+    /// error, bic looks for the most probable model and drops small real terms more often.
+    #[arg(long, value_parser = parse_criterion)]
+    criterion: Option<InformationCriterion>,
+    /// psc: |t| above which an additional parameter group is significant [default: 2]; with
+    /// --criterion bic and 3 the rule of collinear before AIC became the default.
+    #[arg(long, value_name = "T")]
+    t_critical: Option<f64>,
     /// Give the projection uncertainty for points at this distance from the camera (target
     /// units, e.g. 1000 for 1 m with a target in mm) instead of at infinity.
     #[arg(long, value_name = "D")]
@@ -153,12 +158,30 @@ pub enum Mode {
     Opencv,
 }
 
-/// `WIDTHxHEIGHT` in pixels, e.g. `640x480`.
+/// The model rule of `--criterion` and `--t-critical`, psc's defaults where not given; refused
+/// outside psc mode, where no model is chosen.
+fn model_rule(args: &CalibrateArgs) -> anyhow::Result<ModelRule> {
+    let given = args.criterion.is_some() || args.t_critical.is_some();
+    if given && args.mode != Mode::Psc {
+        bail!("--criterion and --t-critical choose among lens models, which only --mode psc does (give --model for one model)");
+    }
+    let default = ModelRule::default();
+    let rule = ModelRule {
+        criterion: args.criterion.unwrap_or(default.criterion),
+        t_critical: args.t_critical.unwrap_or(default.t_critical),
+    };
+    if let Some(problem) = rule.problem() {
+        bail!("--t-critical: {problem}");
+    }
+    Ok(rule)
+}
+
 fn parse_criterion(text: &str) -> Result<InformationCriterion, String> {
     InformationCriterion::from_name(text)
         .ok_or_else(|| format!("{text:?} is not a criterion: give aic or bic"))
 }
 
+/// `WIDTHxHEIGHT` in pixels, e.g. `640x480`.
 pub fn parse_size(text: &str) -> Result<ImageSize, String> {
     let (w, h) = text
         .split_once(['x', 'X'])
@@ -218,7 +241,7 @@ pub struct Settings {
     pub monte_carlo_runs: usize,
     /// psc: test for a sagging board and estimate it when it is found.
     pub board_warp: bool,
-    pub criterion: InformationCriterion,
+    pub model_rule: ModelRule,
     /// Distance of the projection uncertainty (target units); `None`: infinity.
     pub uncertainty_distance: Option<f64>,
 }
@@ -251,6 +274,8 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
             (args.free_network, "--free-network"),
             (!args.scale_bar.is_empty(), "--scale-bar"),
             (args.no_board_warp, "--no-board-warp"),
+            (args.criterion.is_some(), "--criterion"),
+            (args.t_critical.is_some(), "--t-critical"),
             (
                 args.uncertainty_distance.is_some(),
                 "--uncertainty-distance",
@@ -296,7 +321,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
         estimate_target: args.estimate_target,
         monte_carlo_runs: args.monte_carlo,
         board_warp: !args.no_board_warp,
-        criterion: args.criterion,
+        model_rule: model_rule(args)?,
         uncertainty_distance: args.uncertainty_distance,
     };
     if args.estimate_target && args.mode != Mode::Psc {
@@ -770,10 +795,7 @@ pub fn calibrate_with(
                 sigma_px: settings.sigma_px,
                 estimate_target: settings.estimate_target,
                 board_warp: settings.board_warp,
-                model_rule: ModelRule {
-                    criterion: settings.criterion,
-                    ..ModelRule::default()
-                },
+                model_rule: settings.model_rule,
                 ..PscOptions::default()
             };
             let psc = calibrate_psc(observations, target, &options).with_context(context)?;

@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use anyhow::bail;
 use clap::Args;
-use collinear_calib::{projection_difference, InformationCriterion};
+use collinear_calib::{projection_difference, ModelRule};
 use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_io::{CalibrationResult, ObservationSet, TargetGeometry};
 use collinear_sim::{simulate_planar, NoiseSpec, RenderOptions, Simulation};
@@ -114,7 +114,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
         estimate_target: false,
         monte_carlo_runs: 0,
         board_warp: true,
-        criterion: InformationCriterion::Aic,
+        model_rule: ModelRule::default(),
         uncertainty_distance: None,
     };
     let stage = Instant::now();

@@ -18,7 +18,7 @@ use std::collections::HashSet;
 use anyhow::{bail, Context};
 use collinear_calib::{
     capture_diagnostics_of, projection_uncertainty, sigma0_test, AnalysisOptions, DiagnosedCamera,
-    DiagnosticsOptions, ModelRule,
+    DiagnosticsOptions, PscOptions,
 };
 use collinear_camera::LensModel;
 use collinear_io::{
@@ -33,16 +33,15 @@ use collinear_network::{
 
 use crate::calibrate::{print_model_table, Inputs, Mode, ModelRow, Settings};
 
-/// Brown candidates of the field route's model selection, smallest first.
-/// The Brown candidates of psc's planar default.
-pub const FIELD_CANDIDATES: [&str; 6] = [
-    "brown-k1",
-    "brown-k2",
-    "brown-k3",
-    "brown-k2-p",
-    "brown-k3-p",
-    "brown-k3-p-b",
-];
+/// The field route's candidates: the Brown models of psc's planar default, in its order
+/// (smallest first), so that both routes choose among the same models.
+fn field_candidates() -> Vec<LensModel> {
+    PscOptions::default()
+        .candidates
+        .into_iter()
+        .filter(|m| matches!(m, LensModel::Brown { .. }))
+        .collect()
+}
 
 /// Lens model of `--mode joint` on a field when `--model` is not given.
 pub const FIELD_DEFAULT_MODEL: &str = "brown-k3-p";
@@ -122,26 +121,21 @@ fn check_field_inputs(inputs: &Inputs, free_network: bool) -> anyhow::Result<()>
 
 /// The candidates of psc mode, or the one model of joint mode (Brown models only).
 fn field_models(settings: &Settings) -> anyhow::Result<Vec<LensModel>> {
-    let names: Vec<&str> = match (settings.mode, settings.model.as_deref()) {
+    let name = match (settings.mode, settings.model.as_deref()) {
         (Mode::Opencv, _) => bail!(
             "--mode opencv is cv::calibrateCamera's planar method; a 3D field is calibrated with --mode psc (model chosen) or --mode joint --model brown-..."
         ),
-        (_, Some(name)) => vec![name],
-        (Mode::Psc, None) => FIELD_CANDIDATES.to_vec(),
-        (Mode::Joint, None) => vec![FIELD_DEFAULT_MODEL],
+        (Mode::Psc, None) => return Ok(field_candidates()),
+        (_, Some(name)) => name,
+        (Mode::Joint, None) => FIELD_DEFAULT_MODEL,
     };
-    names
-        .into_iter()
-        .map(|name| {
-            let model = LensModel::from_name(name)?;
-            if !matches!(model, LensModel::Brown { .. }) {
-                bail!(
-                    "--model {name}: a field calibration uses Brown models (brown-k<0..7>[-p][-b], e.g. {FIELD_DEFAULT_MODEL})"
-                );
-            }
-            Ok(model)
-        })
-        .collect()
+    let model = LensModel::from_name(name)?;
+    if !matches!(model, LensModel::Brown { .. }) {
+        bail!(
+            "--model {name}: a field calibration uses Brown models (brown-k<0..7>[-p][-b], e.g. {FIELD_DEFAULT_MODEL})"
+        );
+    }
+    Ok(vec![model])
 }
 
 /// Choices that exist only on the field route.
@@ -245,10 +239,7 @@ pub fn calibrate_field(
     );
     let mut start_note = None;
     let cross_validation_options = options.clone();
-    let rule = ModelRule {
-        criterion: settings.criterion,
-        ..ModelRule::default()
-    };
+    let rule = settings.model_rule;
     let selection = match select_network_model(&input, &options, &models, &rule) {
         Err(NetworkError::Initialisation(why)) if inputs.start_camera.is_some() => {
             let Some((camera, source)) = &inputs.start_camera else {
@@ -483,6 +474,11 @@ fn scale_bar_warnings(r: &NetworkResult, target: &TargetField, free_network: boo
                 remedy: "check the bars' end-point ids and calibrated lengths, and that their sigmas are not too small".into(),
             });
         }
+        Some(report) if report.scale.is_some() => {
+            if let Some(w) = bars_against_control(report, r) {
+                out.push(w);
+            }
+        }
         None if free_network => out.push(Warning {
             code: "free-network-unscaled".into(),
             message: if target.scale_bars.is_empty() {
@@ -495,6 +491,31 @@ fn scale_bar_warnings(r: &NetworkResult, target: &TargetField, free_network: boo
         _ => {}
     }
     out
+}
+
+/// Sigmas beyond which the bars' scale and the control's differ (one-sided tails of 3e-5: a
+/// correct capture essentially never warns, while a wrong bar length or unit always does).
+const SCALE_DISAGREEMENT_SIGMAS: f64 = 4.0;
+
+/// A warning when the control, fitted by a similarity after the bars set the scale, would
+/// scale the network by more than its and the bars' sigmas allow: a wrong bar length or unit,
+/// which a single bar (no redundancy among the bars) cannot reveal by itself.
+fn bars_against_control(report: &ScaleBarReport, r: &NetworkResult) -> Option<Warning> {
+    let bars = report.scale.as_ref()?;
+    let control = r.check.as_ref()?.control_scale?;
+    let sigma = control.sigma.hypot(bars.relative_sigma);
+    let off = control.factor - 1.0;
+    (off.abs() > SCALE_DISAGREEMENT_SIGMAS * sigma).then(|| Warning {
+        code: "scale-bars-disagree-with-control".into(),
+        message: format!(
+            "the control would scale the network by {:.6} after the scale bars set it (the bars' size is {:+.3}% off the control's, {:.1} sigma of {:.2e})",
+            control.factor,
+            -100.0 * off / control.factor,
+            off.abs() / sigma,
+            sigma
+        ),
+        remedy: "check the bars' calibrated lengths and their units against the control's (mm vs m), and the bars' end-point ids".into(),
+    })
 }
 
 /// The capture diagnostics of the planar route for the network's camera: coverage, tilt and
@@ -685,6 +706,8 @@ fn field_result(
             bic: t.bic,
             radial_test_passed: t.radial_test_passed,
             terms_significant: t.terms_significant,
+            one_to_one: Some(t.one_to_one),
+            acceptable: Some(t.acceptable),
             max_correlation: t.max_correlation.clone(),
             radial_bins: t.radial_bins.iter().map(RadialBinRecord::from).collect(),
             chosen: i == selection.chosen,

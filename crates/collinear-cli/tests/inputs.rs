@@ -300,7 +300,8 @@ fn calibrate_a_simulated_field_recovers_the_truth() {
     let result: CalibrationResult = read_json(&out_dir.join("calibration.json")).unwrap();
     assert_eq!(result.mode, "network");
     assert_eq!(result.camera.model, "brown-k3-p");
-    assert_eq!(result.models_tried.len(), 6);
+    // psc's eight Brown candidates.
+    assert_eq!(result.models_tried.len(), 8);
     for (name, value) in result.camera.parameters.iter() {
         let t = truth[name].as_f64().unwrap();
         let v = value.as_f64().unwrap();
@@ -381,7 +382,8 @@ fn bar_ends(target: &TargetField, truth: &SimulationTruth, skip: &[u32]) -> (u32
 
 /// A free network scaled by two scale bars (`--free-network --scale-bar`): the bars set the
 /// scale, the check points (after a rigid motion onto control, no scale) agree with their
-/// survey, and the result lists the bars. A bar 5 mm too long (about 25 of its residual
+/// survey, and the result lists the bars; bars that agree with each other but not with the
+/// control get a warning. A bar 5 mm too long (about 25 of its residual
 /// sigmas) fails the bars' test and gets a warning (with two bars it cannot say which).
 #[test]
 fn free_network_takes_its_scale_from_scale_bars() {
@@ -469,6 +471,22 @@ fn free_network_takes_its_scale_from_scale_bars() {
             .factor
     };
     assert!((factor(&scaled) / factor(&result) - 1.002).abs() < 1e-6);
+    // Bars 1% long agree with each other, so only the control can tell: about 20 sigmas of
+    // the control's and the bars' scale, a warning that names the disagreement.
+    let wrong_unit = dir.join("one-percent");
+    let out = run(1.01, 0.0, &wrong_unit);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let wrong: CalibrationResult = read_json(&wrong_unit.join("calibration.json")).unwrap();
+    let warning = wrong
+        .warnings
+        .iter()
+        .find(|w| w.code == "scale-bars-disagree-with-control")
+        .unwrap_or_else(|| panic!("{:?}", wrong.warnings));
+    assert!(
+        warning.message.contains("% off the control"),
+        "{}",
+        warning.message
+    );
 
     // No control at all: the free network starts from a relative orientation and still
     // takes its size from the bars.

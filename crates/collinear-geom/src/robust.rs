@@ -7,8 +7,8 @@
 //! scale is corrected by `sqrt(m / r)`, as sigma0 is.
 
 /// The sample median (the mean of the two middle values for an even count); `None` when
-/// `values` is empty. NaN sorts last (`f64::total_cmp`), so filter it out first where it can
-/// occur.
+/// `values` is empty. NaNs are ordered by `f64::total_cmp` (negative ones first, positive ones
+/// last) and so shift the median: filter them out first where they can occur.
 pub fn median(values: &[f64]) -> Option<f64> {
     let mut sorted = values.to_vec();
     sorted.sort_by(f64::total_cmp);

@@ -155,6 +155,14 @@ pub struct ModelTrialRecord {
     pub bic: f64,
     pub radial_test_passed: bool,
     pub terms_significant: bool,
+    /// Whether every pixel of the image border has a ray (the distortion does not fold over
+    /// inside the image); absent in files written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub one_to_one: Option<bool>,
+    /// Whether the candidate met every condition of the rule (the chosen one is the acceptable
+    /// candidate with the smallest criterion, unless none is); absent as `one_to_one`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub acceptable: Option<bool>,
     /// Largest |correlation| between two intrinsics: (name, name, rho).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_correlation: Option<(String, String, f64)>,
@@ -411,11 +419,12 @@ pub struct ScaleBarCheck {
     pub normalised_residual: f64,
 }
 
-/// An `f64` that may be +infinity, stored as `null` (JSON has no infinity).
+/// The value of a criterion that was not recorded.
 fn infinity() -> f64 {
     f64::INFINITY
 }
 
+/// An `f64` that may be +infinity, stored as `null` (JSON has no infinity).
 mod infinite_as_null {
     use serde::{Deserialize, Deserializer, Serializer};
 

@@ -15,7 +15,7 @@
 //! - [`scale`]: scale bars set the scale of a free network (generalised least squares with
 //!   the network's covariance of the bar lengths) or check the control's scale
 //!   ([`NetworkResult::scale_bars`]).
-//! - [`select_network_model`]: the lens model chosen among Brown candidates by BIC and the
+//! - [`select_network_model`]: the lens model chosen among Brown candidates by AIC (or BIC) and the
 //!   significance of their terms, with the table of what was tried;
 //!   [`NetworkResult::image_residuals`] gives every observation's residual.
 //! - [`cross_validate_network`]: the chosen model on two halves of the images, compared over
@@ -68,4 +68,4 @@ pub use selection::{select_network_model, NetworkResidual, NetworkSelection, Net
 pub use snooping::{familywise_critical_value, NetworkRejection, SnoopingReport};
 // The test kind is psc's, so that both routes report it alike.
 pub use collinear_calib::SnoopingTest;
-pub use stats::{distance_stats, CheckAnalysis, DistanceStats};
+pub use stats::{distance_stats, CheckAnalysis, ControlScale, DistanceStats};

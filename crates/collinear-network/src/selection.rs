@@ -162,7 +162,7 @@ fn trial_of(
     let fold = first_pixel_without_ray(&result.camera);
     let note = match fold {
         Some(px) => format!(
-            "NOT one-to-one over the image: pixel ({:.0}, {:.0}) has no ray (the distortion folds over); {radial_note}; {terms}",
+            "NOT one-to-one over the image: pixel ({:.1}, {:.1}) has no ray (the distortion folds over); {radial_note}; {terms}",
             px.x, px.y
         ),
         None => format!("{radial_note}; {terms}"),
@@ -294,10 +294,15 @@ pub fn select_network_model(
         (Some(i), _) => (
             i,
             format!(
-                "{}: the smallest {} ({:.1}) among the candidates that are one-to-one over the image, whose additional terms are all significant (|t| > {}) and that pass the radial test",
+                "{}: the smallest {} ({:.1}) among the candidates {}whose additional terms are all significant (|t| > {}) and that pass the radial test",
                 trials[i].model.name(),
                 criterion.name(),
                 trials[i].score(criterion),
+                if fold_disqualifies {
+                    "that are one-to-one over the image, "
+                } else {
+                    ""
+                },
                 rule.t_critical
             ),
         ),
@@ -356,7 +361,7 @@ pub(crate) fn candidate_options(
             .collect(),
         snooping: false,
         // Snooping ends in least squares on the cleaned observations; every candidate must be
-        // fitted with that same cost for their sigma0 and BIC to compare.
+        // fitted with that same cost for their sigma0 and criteria to compare.
         loss: if options.snooping {
             Loss::Trivial
         } else {

@@ -45,6 +45,43 @@ pub struct CheckAnalysis {
     pub predicted_rmse_xyz: Option<[f64; 3]>,
     pub distances: Vec<DistanceCheck>,
     pub distance_stats: Option<DistanceStats>,
+    /// When scale bars set the scale (a rigid fit): the scale factor a similarity onto the
+    /// control would apply on top of it (surveyed / adjusted size), and its standard deviation
+    /// from that fit's residuals. 1 within a few sigmas when the bars and the control agree.
+    pub control_scale: Option<ControlScale>,
+}
+
+/// The scale of the control relative to the adjusted network: see
+/// [`CheckAnalysis::control_scale`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControlScale {
+    pub factor: f64,
+    /// sqrt(rss / (3 n - 7) / sum |x_i - centroid|^2): the least-squares sigma of the scale of
+    /// a similarity fitted to n points with equal weights.
+    pub sigma: f64,
+}
+
+/// The similarity fit's scale and its sigma (see [`ControlScale`]); `None` with fewer than 3
+/// points or a failed fit.
+fn control_scale(adjusted: &[Vector3<f64>], truth: &[Vector3<f64>]) -> Option<ControlScale> {
+    let n = adjusted.len();
+    if n < 3 {
+        return None;
+    }
+    let sim = estimate_similarity(adjusted, truth, None).ok()?;
+    let rss: f64 = adjusted
+        .iter()
+        .zip(truth)
+        .map(|(a, t)| (sim.apply(a) - t).norm_squared())
+        .sum();
+    let centroid = adjusted.iter().sum::<Vector3<f64>>() / n as f64;
+    let spread: f64 = adjusted.iter().map(|a| (a - centroid).norm_squared()).sum();
+    let dof = (3 * n).saturating_sub(7).max(1) as f64;
+    let sigma = (rss / dof / spread).sqrt() * sim.scale;
+    (sigma.is_finite() && spread > 0.0).then_some(ControlScale {
+        factor: sim.scale,
+        sigma,
+    })
 }
 
 /// Error statistics of `errors` (estimated - surveyed) with their surveyed lengths.
@@ -170,6 +207,9 @@ pub(crate) fn check_analysis(
         .map(|d| (d.estimated - d.surveyed, d.surveyed))
         .collect();
     Ok(Some(CheckAnalysis {
+        control_scale: (!fit_scale)
+            .then(|| control_scale(&adjusted, &truth))
+            .flatten(),
         surveyed_from_adjusted: sim,
         num_control: adjusted.len(),
         control_rmse_3d,
