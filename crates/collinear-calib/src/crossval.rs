@@ -80,7 +80,9 @@ pub(crate) fn cross_validate(
         )?
         .calibration)
     };
-    let (a, b) = (half(0)?, half(1)?);
+    // Independent adjustments: one per core.
+    let (a, b) = rayon::join(|| half(0), || half(1));
+    let (a, b) = (a?, b?);
     let names = |parity: usize| -> Vec<String> {
         posed
             .iter()

@@ -128,6 +128,7 @@ use collinear_geom::transform::Rigid3;
 use collinear_geom::{ColumnSupport, LmOptions};
 use collinear_io::{ObservationSet, TargetField};
 use nalgebra::{Matrix2, Vector2, Vector3};
+use rayon::prelude::*;
 
 use crate::problem::WARP_DOF;
 use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
@@ -572,27 +573,24 @@ pub fn calibrate_psc(
         .keys
         .len();
 
-    let mut model_table = Vec::with_capacity(options.candidates.len());
-    let mut fits: Vec<Option<Calibration>> = Vec::with_capacity(options.candidates.len());
     // A fold inside the image disqualifies a candidate only when the cleaning model, the
     // most flexible fit, has none: then the data do not ask for it (module header).
     let fold_disqualifies = first_pixel_without_ray(&cleaned.camera).is_none();
-    for (i, &model) in options.candidates.iter().enumerate() {
-        let previous = previous_candidate(&options.candidates[..i], &model);
-        let (trial, fit) = try_model(
-            &cleaned_set,
-            target,
-            &cleaned,
-            Candidate {
+    // The trials are independent adjustments from the same cleaned solution, and half of
+    // psc's time (profiled): they run in parallel, in the candidates' order.
+    let (mut model_table, mut fits): (Vec<ModelTrial>, Vec<Option<Calibration>>) = options
+        .candidates
+        .par_iter()
+        .enumerate()
+        .map(|(i, &model)| {
+            let candidate = Candidate {
                 model,
-                previous,
+                previous: previous_candidate(&options.candidates[..i], &model),
                 fold_disqualifies,
-            },
-            options,
-        );
-        model_table.push(trial);
-        fits.push(fit);
-    }
+            };
+            try_model(&cleaned_set, target, &cleaned, candidate, options)
+        })
+        .unzip();
     let rational_ruled_out =
         reserve_rational_for_failed_polynomials(&mut model_table, fold_disqualifies);
     let (chosen, mut chosen_reason) =

@@ -126,7 +126,9 @@ fn one_bar_scales_the_free_network_to_its_length() {
 /// Monte Carlo over captures and bar errors: the scale factor's predicted sigma (bars' sigmas
 /// and the network's precision of their lengths) matches the spread of the true size error.
 /// The network's length precision dominates here (about 0.2 mm on 2 m against the bars'
-/// 0.05 mm), so leaving it out would underpredict the spread several times over.
+/// 0.05 mm), so leaving it out would underpredict the spread several times over. The control's
+/// scale on top of the bars' (`CheckAnalysis::control_scale`) is 1 within its and the bars'
+/// sigmas, which the CLI's disagreement warning relies on.
 #[test]
 fn free_network_scale_sigma_matches_monte_carlo() {
     let runs = 40;
@@ -134,6 +136,7 @@ fn free_network_scale_sigma_matches_monte_carlo() {
     let mut rel = Vec::new();
     let mut chi2 = 0.0;
     let mut w2 = Vec::new();
+    let mut control_z2 = Vec::new();
     for seed in 0..runs {
         let sim = simulate(100 + seed);
         let r = adjust_network(
@@ -161,7 +164,17 @@ fn free_network_scale_sigma_matches_monte_carlo() {
         let error = size_against_truth(&sim, &r) - 1.0;
         z2.push((error / scale.relative_sigma).powi(2));
         rel.push(scale.relative_sigma);
+        // The control's scale on top of the bars' (the CLI warns beyond 4 sigmas of both).
+        let control = r.check.as_ref().unwrap().control_scale.unwrap();
+        let sigma = control.sigma.hypot(scale.relative_sigma);
+        control_z2.push(((control.factor - 1.0) / sigma).powi(2));
     }
+    let mean_control_z2 = control_z2.iter().sum::<f64>() / runs as f64;
+    eprintln!("control scale vs bars: mean z^2 {mean_control_z2:.3} over {runs} runs");
+    assert!(
+        mean_control_z2 > 0.42 && mean_control_z2 < 1.85,
+        "{mean_control_z2}"
+    );
     let mean_z2 = z2.iter().sum::<f64>() / runs as f64;
     let mean_rel = rel.iter().sum::<f64>() / runs as f64;
     eprintln!("scale: mean z^2 {mean_z2:.3} over {runs} runs, mean relative sigma {mean_rel:.2e}");
