@@ -1555,7 +1555,11 @@ fn try_model(
         ));
     }
     if weak.is_empty() {
-        let min_t = groups.iter().map(|(_, t)| *t).fold(f64::INFINITY, f64::min);
+        let min_t = groups
+            .iter()
+            .filter(|(g, _)| g != RATIONAL_GROUP)
+            .map(|(_, t)| *t)
+            .fold(f64::INFINITY, f64::min);
         if min_t.is_finite() {
             notes.push(format!(
                 "all term groups significant (min max|t| = {min_t:.1})"
