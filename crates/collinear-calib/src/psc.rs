@@ -133,7 +133,8 @@ use rayon::prelude::*;
 use crate::problem::WARP_DOF;
 use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
 use crate::selection::{
-    first_pixel_without_ray, term_groups, InformationCriterion, ModelRule, RATIONAL_GROUP,
+    first_pixel_without_ray, pick_candidate, term_groups, InformationCriterion, ModelRule, Pick,
+    RATIONAL_GROUP,
 };
 use crate::target_fit::estimate_target;
 use crate::warp::{BoardWarp, BoardWarpEstimate};
@@ -1647,14 +1648,6 @@ fn choose(
         InformationCriterion::Aic => t.aic,
         InformationCriterion::Bic => t.bic,
     };
-    let best = |keep: &dyn Fn(&ModelTrial) -> bool| {
-        table
-            .iter()
-            .enumerate()
-            .filter(|(_, t)| t.sigma0.is_some() && keep(t))
-            .min_by(|a, b| score(a.1).total_cmp(&score(b.1)))
-            .map(|(i, _)| i)
-    };
     let others = |chosen: usize| {
         table
             .iter()
@@ -1664,7 +1657,19 @@ fn choose(
             .collect::<Vec<_>>()
             .join("; ")
     };
-    if let Some(i) = best(&|t| t.acceptable) {
+    // A model that folds over inside the image where the cleaning model does not, or a ruled-out
+    // rational one, is the last resort even when nothing is acceptable.
+    let usable = |t: &ModelTrial| {
+        (t.one_to_one || !fold_disqualifies) && !(rational_ruled_out && is_rational(&t.model))
+    };
+    let pick = pick_candidate(
+        table,
+        |t| t.sigma0.is_some(),
+        score,
+        |t| t.acceptable,
+        usable,
+    );
+    if let Some(Pick::Acceptable(i)) = pick {
         let t = &table[i];
         return Ok((
             i,
@@ -1685,21 +1690,16 @@ fn choose(
             ),
         ));
     }
-    // A model that folds over inside the image where the cleaning model does not is the last
-    // resort even when nothing is acceptable.
-    let usable = |t: &ModelTrial| {
-        (t.one_to_one || !fold_disqualifies) && !(rational_ruled_out && is_rational(&t.model))
-    };
-    let i = best(&usable).or_else(|| best(&|_| true)).ok_or_else(|| {
-        CalibError::Undetermined(format!(
+    let Some(Pick::Fallback(i)) = pick else {
+        return Err(CalibError::Undetermined(format!(
             "no candidate model could be adjusted: {}",
             table
                 .iter()
                 .map(|t| format!("{}: {}", t.model.name(), t.note))
                 .collect::<Vec<_>>()
                 .join("; ")
-        ))
-    })?;
+        )));
+    };
     let t = &table[i];
     Ok((
         i,

@@ -87,6 +87,41 @@ impl ModelRule {
     }
 }
 
+/// The rule's pick among candidates (see [`pick_candidate`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pick {
+    /// The acceptable candidate with the smallest criterion.
+    Acceptable(usize),
+    /// No candidate is acceptable: the smallest criterion among the usable ones, or among all
+    /// adjusted ones when none is usable.
+    Fallback(usize),
+}
+
+/// The rule's pick shared by psc and the network route: the smallest `score` among the
+/// `adjusted` candidates that are `acceptable`; when none is, the smallest among those that are
+/// `usable`, then among all adjusted ones. `None` when no candidate was adjusted.
+pub fn pick_candidate<T>(
+    candidates: &[T],
+    adjusted: impl Fn(&T) -> bool,
+    score: impl Fn(&T) -> f64,
+    acceptable: impl Fn(&T) -> bool,
+    usable: impl Fn(&T) -> bool,
+) -> Option<Pick> {
+    let best = |keep: &dyn Fn(&T) -> bool| {
+        candidates
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| adjusted(t) && keep(t))
+            .min_by(|a, b| score(a.1).total_cmp(&score(b.1)))
+            .map(|(i, _)| i)
+    };
+    best(&acceptable).map(Pick::Acceptable).or_else(|| {
+        best(&usable)
+            .or_else(|| best(&|_| true))
+            .map(Pick::Fallback)
+    })
+}
+
 /// Pixels per side of the image border that [`first_pixel_without_ray`] checks: a fold confined
 /// to a sensor corner is found (1/64 of a side from it).
 const BORDER_SAMPLES: usize = 65;
@@ -203,6 +238,26 @@ mod tests {
         let px = first_pixel_without_ray(&camera(-0.5)).expect("the corners fold");
         let from_centre = (px - Vector2::new(639.5, 479.5)).norm();
         assert!(from_centre > 520.0, "{px}");
+    }
+
+    #[test]
+    fn the_pick_falls_back_to_usable_then_to_any_adjusted_candidate() {
+        // (adjusted, score, acceptable, usable)
+        let rows = [
+            (true, 3.0, true, true),
+            (true, 1.0, false, true),
+            (false, 0.0, true, true),
+            (true, 0.5, false, false),
+        ];
+        let pick = |rows: &[(bool, f64, bool, bool)]| {
+            pick_candidate(rows, |r| r.0, |r| r.1, |r| r.2, |r| r.3)
+        };
+        assert_eq!(pick(&rows), Some(Pick::Acceptable(0)));
+        let none_acceptable: Vec<_> = rows.iter().map(|r| (r.0, r.1, false, r.3)).collect();
+        assert_eq!(pick(&none_acceptable), Some(Pick::Fallback(1)));
+        let none_usable: Vec<_> = rows.iter().map(|r| (r.0, r.1, false, false)).collect();
+        assert_eq!(pick(&none_usable), Some(Pick::Fallback(3)));
+        assert_eq!(pick(&[(false, 1.0, true, true)]), None);
     }
 
     #[test]

@@ -17,8 +17,8 @@
 //! reason says so.
 
 use collinear_calib::{
-    first_pixel_without_ray, radial_residual_bins, term_groups, InformationCriterion, ModelRule,
-    PscOptions, RadialBin,
+    first_pixel_without_ray, pick_candidate, radial_residual_bins, term_groups,
+    InformationCriterion, ModelRule, Pick, PscOptions, RadialBin,
 };
 use collinear_camera::{Camera, LensModel};
 use collinear_solve::Loss;
@@ -281,17 +281,15 @@ pub fn select_network_model(
             && (t.one_to_one || !fold_disqualifies);
     }
     let criterion = rule.criterion;
-    let best = |keep: &dyn Fn(&NetworkTrial) -> bool| {
-        trials
-            .iter()
-            .enumerate()
-            .filter(|(_, t)| t.sigma0.is_some() && keep(t))
-            .min_by(|a, b| a.1.score(criterion).total_cmp(&b.1.score(criterion)))
-            .map(|(i, _)| i)
-    };
-    let fallback = best(&|t| t.one_to_one || !fold_disqualifies).or_else(|| best(&|_| true));
-    let (chosen, reason) = match (best(&|t| t.acceptable), fallback) {
-        (Some(i), _) => (
+    let pick = pick_candidate(
+        &trials,
+        |t| t.sigma0.is_some(),
+        |t| t.score(criterion),
+        |t| t.acceptable,
+        |t| t.one_to_one || !fold_disqualifies,
+    );
+    let (chosen, reason) = match pick {
+        Some(Pick::Acceptable(i)) => (
             i,
             format!(
                 "{}: the smallest {} ({:.1}) among the candidates {}whose additional terms are all significant (|t| > {}) and that pass the radial test",
@@ -306,7 +304,7 @@ pub fn select_network_model(
                 rule.t_critical
             ),
         ),
-        (None, Some(i)) => (
+        Some(Pick::Fallback(i)) => (
             i,
             format!(
                 "{}: the smallest {} ({:.1}); no candidate is one-to-one over the image, has all its terms significant and passes the radial test, so the network may not determine the distortion well (add convergent and rolled images) or needs a larger lens model",
@@ -315,7 +313,7 @@ pub fn select_network_model(
                 trials[i].score(criterion)
             ),
         ),
-        (None, None) => {
+        None => {
             return Err(first_error.unwrap_or_else(|| {
                 NetworkError::InvalidInput("every candidate model failed".into())
             }))
