@@ -133,8 +133,8 @@ use rayon::prelude::*;
 use crate::problem::WARP_DOF;
 use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
 use crate::selection::{
-    first_pixel_without_ray, pick_candidate, term_groups, InformationCriterion, ModelRule, Pick,
-    RATIONAL_GROUP,
+    first_pixel_without_ray, fold_note, pick_candidate, term_groups, InformationCriterion,
+    ModelRule, Pick, RATIONAL_GROUP,
 };
 use crate::target_fit::estimate_target;
 use crate::warp::{BoardWarp, BoardWarpEstimate};
@@ -1536,10 +1536,7 @@ fn try_model(
         && (trial.one_to_one || !fold_disqualifies);
     let mut notes = Vec::new();
     if let Some(px) = fold {
-        notes.push(format!(
-            "NOT one-to-one over the image: pixel ({:.1}, {:.1}) has no ray (the distortion folds over)",
-            px.x, px.y
-        ));
+        notes.push(fold_note(&px));
     }
     if let Some((i, r)) = worst {
         let bin = &trial.radial_bins[i];
@@ -1644,10 +1641,7 @@ fn choose(
     rational_ruled_out: bool,
 ) -> Result<(usize, String)> {
     let criterion = options.model_rule.criterion;
-    let score = |t: &ModelTrial| match criterion {
-        InformationCriterion::Aic => t.aic,
-        InformationCriterion::Bic => t.bic,
-    };
+    let score = |t: &ModelTrial| criterion.of(t.aic, t.bic);
     let others = |chosen: usize| {
         table
             .iter()

@@ -44,6 +44,14 @@ impl InformationCriterion {
         }
     }
 
+    /// This criterion's value of a trial that has both recorded.
+    pub fn of(self, aic: f64, bic: f64) -> f64 {
+        match self {
+            InformationCriterion::Aic => aic,
+            InformationCriterion::Bic => bic,
+        }
+    }
+
     /// The criterion of a fit with `num_residuals` residual components, weighted sum of
     /// squares `rss` and `num_unknowns` unknowns; infinite when it is undefined (no residuals
     /// or a zero sum of squares). Smaller is better.
@@ -157,6 +165,14 @@ pub fn first_pixel_without_ray(camera: &Camera) -> Option<Vector2<f64>> {
 /// The group of a rational model's radial terms, k1..k6, whose single t say nothing
 /// (numerator and denominator trade a common factor): psc does not t-test it.
 pub const RATIONAL_GROUP: &str = "k1..k6";
+
+/// The note of a candidate that is not one-to-one: the border pixel without a ray.
+pub fn fold_note(px: &Vector2<f64>) -> String {
+    format!(
+        "NOT one-to-one over the image: pixel ({:.1}, {:.1}) has no ray (the distortion folds over)",
+        px.x, px.y
+    )
+}
 
 /// (group name, max |t|) of the additional parameters: K/k terms singly, P/p, B, s and tau as
 /// pairs or sets; in a rational model (k4..k6 present) k1..k6 are one group (module header of

@@ -17,7 +17,7 @@
 //! reason says so.
 
 use collinear_calib::{
-    first_pixel_without_ray, pick_candidate, radial_residual_bins, term_groups,
+    first_pixel_without_ray, fold_note, pick_candidate, radial_residual_bins, term_groups,
     InformationCriterion, ModelRule, Pick, PscOptions, RadialBin,
 };
 use collinear_camera::{Camera, LensModel};
@@ -60,10 +60,7 @@ pub struct NetworkTrial {
 impl NetworkTrial {
     /// The value of `criterion` (smaller is better).
     pub fn score(&self, criterion: InformationCriterion) -> f64 {
-        match criterion {
-            InformationCriterion::Aic => self.aic,
-            InformationCriterion::Bic => self.bic,
-        }
+        criterion.of(self.aic, self.bic)
     }
 }
 
@@ -161,10 +158,7 @@ fn trial_of(
     let (radial_bins, radial_test_passed, radial_note) = radial_test(result, input);
     let fold = first_pixel_without_ray(&result.camera);
     let note = match fold {
-        Some(px) => format!(
-            "NOT one-to-one over the image: pixel ({:.1}, {:.1}) has no ray (the distortion folds over); {radial_note}; {terms}",
-            px.x, px.y
-        ),
+        Some(px) => format!("{}; {radial_note}; {terms}", fold_note(&px)),
         None => format!("{radial_note}; {terms}"),
     };
     NetworkTrial {
