@@ -6,10 +6,10 @@
 //! moves a target point along the target's +z by dz, so its columns are
 //! d px / d p_in_cam * R * e_z * d dz / d sag.
 
-use collinear_camera::Camera;
+use collinear_camera::{Camera, Projector};
 use collinear_geom::rotation::{rotation_with_left_jacobian, skew};
 use collinear_geom::transform::Rigid3;
-use collinear_geom::LeastSquaresProblem;
+use collinear_geom::{ArrowLayout, LeastSquaresProblem};
 
 use crate::warp::BoardWarp;
 use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, Vector2, Vector3};
@@ -134,6 +134,9 @@ impl LeastSquaresProblem for CalibrationProblem<'_> {
             params: self.intrinsics(x),
             ..self.camera.clone()
         };
+        let Some(projectors) = projectors_or_nan([&camera], residuals) else {
+            return Ok(());
+        };
         // One buffer for every point's d px / d params (the buffer the trait hands over is
         // zero-filled, so only the non-zero entries are written).
         let mut d_px_d_params = Vec::with_capacity(2 * camera.params.len());
@@ -155,7 +158,7 @@ impl LeastSquaresProblem for CalibrationProblem<'_> {
             };
             let p_in_target = warp.map_or(obs.p_in_target, |w| w.apply(&obs.p_in_target));
             let d_px_d_p = write_reprojection(
-                &camera,
+                &projectors[0],
                 &poses[obs.pose],
                 &p_in_target,
                 &rows,
@@ -174,6 +177,21 @@ impl LeastSquaresProblem for CalibrationProblem<'_> {
             }
         }
         Ok(())
+    }
+
+    /// Intrinsics and warp shared, one block per pose, when the observations come grouped by
+    /// pose (as [`crate::refine`] resolves them).
+    fn arrow_layout(&self) -> Option<ArrowLayout> {
+        let rows = self
+            .observations
+            .iter()
+            .flat_map(|obs| [Some(obs.pose), Some(obs.pose)]);
+        ArrowLayout::from_row_blocks(
+            self.free_intrinsics.len() + self.warp_dof(),
+            POSE_DOF,
+            self.num_poses,
+            rows,
+        )
     }
 }
 
@@ -198,14 +216,15 @@ pub(crate) struct ObservationRows<'a> {
 }
 
 /// Writes one observation's weighted residual (projected - observed) / sigma and, when asked,
-/// its intrinsics and pose Jacobian entries; `pose` is [`pose_factors`]'s (R, left Jacobian, t).
+/// its intrinsics and pose Jacobian entries; `pose` is [`pose_factors`]'s (R, left Jacobian, t),
+/// `camera` the camera validated once per evaluation.
 /// Returns the weighted d px / d p_in_cam times R (d px / d p_in_target), for problems with
 /// further columns for the target point; `None` without a Jacobian or when the projection failed
 /// (then the residuals are NaN: a step that moves a point behind the camera is a bad step, and a
 /// NaN cost makes the minimiser reject it and shorten the step).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn write_reprojection(
-    camera: &Camera,
+    camera: &Projector,
     pose: &(Matrix3<f64>, Matrix3<f64>, Vector3<f64>),
     p_in_target: &Vector3<f64>,
     rows: &ObservationRows,
@@ -256,6 +275,23 @@ pub(crate) fn write_reprojection(
     j.fixed_view_mut::<2, 3>(row, rows.pose_column + 3)
         .copy_from(&d_px_d_t);
     Some(d_px_d_point * rotation * weight)
+}
+
+/// The cameras validated for projection ([`Camera::projector`]), or `None` with every residual
+/// set to NaN when one rejects its parameters (a focal length stepped below zero): a bad step,
+/// as a point that does not project is.
+pub(crate) fn projectors_or_nan<'a>(
+    cameras: impl IntoIterator<Item = &'a Camera>,
+    residuals: &mut DVector<f64>,
+) -> Option<Vec<Projector<'a>>> {
+    let projectors: Option<Vec<Projector<'a>>> = cameras
+        .into_iter()
+        .map(|camera| camera.projector().ok())
+        .collect();
+    if projectors.is_none() {
+        residuals.fill(f64::NAN);
+    }
+    projectors
 }
 
 /// R, the left Jacobian of the angle-axis, and t of every pose, from the angle-axis and
@@ -319,6 +355,26 @@ mod tests {
         (camera, observations, poses)
     }
 
+    /// All intrinsics free and a board warp over the fixture's 4 x 3 grid (0.09 x 0.04).
+    fn warped_problem<'a>(
+        camera: &'a Camera,
+        observations: &'a [Observation],
+    ) -> CalibrationProblem<'a> {
+        CalibrationProblem {
+            camera,
+            free_intrinsics: (0..camera.params.len()).collect(),
+            fx_from_fy: None,
+            board_warp: Some(BoardWarp {
+                x_sag: 2e-3,
+                y_sag: -1e-3,
+                centre: [0.045, 0.02],
+                half_span: [0.045, 0.02],
+            }),
+            num_poses: 2,
+            observations,
+        }
+    }
+
     fn analytic_jacobian(problem: &CalibrationProblem, x: &DVector<f64>) -> DMatrix<f64> {
         let (m, n) = (problem.num_residuals(), problem.num_params());
         let mut r = DVector::zeros(m);
@@ -364,6 +420,27 @@ mod tests {
         };
         let x = problem.pack(&camera, &poses);
         assert_matches_finite_differences(&problem, &x);
+    }
+
+    /// Observations grouped by pose declare the arrow layout, and the Jacobian (warp columns
+    /// included) stays inside it; interleaved poses declare none.
+    #[test]
+    fn grouped_observations_declare_an_arrow_layout_that_holds() {
+        let (camera, observations, poses) = fixture();
+        let interleaved = warped_problem(&camera, &observations);
+        assert_eq!(interleaved.arrow_layout(), None);
+        let mut sorted = observations.clone();
+        sorted.sort_by_key(|obs| obs.pose);
+        let grouped = CalibrationProblem {
+            observations: &sorted,
+            ..interleaved
+        };
+        let layout = grouped.arrow_layout().unwrap();
+        assert_eq!(layout.shared, camera.params.len() + WARP_DOF);
+        assert_eq!(layout.block_rows, vec![(0, 12), (12, 24)]);
+        layout.check(24, grouped.num_params()).unwrap();
+        let j = analytic_jacobian(&grouped, &grouped.pack(&camera, &poses));
+        assert!(layout.holds(&j));
     }
 
     /// The tied parameterisation fx = a * fy (OpenCV's FIX_ASPECT_RATIO): the fy column against
@@ -413,20 +490,8 @@ mod tests {
     fn board_warp_jacobian_matches_finite_differences() {
         // The fixture's points are a flat 4 x 3 grid spanning 0.09 x 0.04.
         let (camera, observations, poses) = fixture();
-        let warp = BoardWarp {
-            x_sag: 2e-3,
-            y_sag: -1e-3,
-            centre: [0.045, 0.02],
-            half_span: [0.045, 0.02],
-        };
-        let problem = CalibrationProblem {
-            camera: &camera,
-            free_intrinsics: (0..camera.params.len()).collect(),
-            fx_from_fy: None,
-            board_warp: Some(warp),
-            num_poses: 2,
-            observations: &observations,
-        };
+        let problem = warped_problem(&camera, &observations);
+        let warp = problem.board_warp.unwrap();
         let x = problem.pack(&camera, &poses);
         assert_eq!(x.len(), camera.params.len() + WARP_DOF + 12);
         assert_eq!(problem.warp(&x), Some(warp));

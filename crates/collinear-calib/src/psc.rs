@@ -125,7 +125,7 @@
 use collinear_camera::{Camera, LensModel, OpenCvTerms};
 use collinear_geom::robust::rayleigh_scale;
 use collinear_geom::transform::Rigid3;
-use collinear_geom::{ColumnSupport, LmOptions};
+use collinear_geom::LmOptions;
 use collinear_io::{ObservationSet, TargetField};
 use nalgebra::{Matrix2, Vector2, Vector3};
 use rayon::prelude::*;
@@ -243,7 +243,10 @@ impl Default for PscOptions {
             radial_factor: 3.0,
             estimate_target: false,
             board_warp: true,
-            lm: LmOptions::default(),
+            lm: LmOptions {
+                function_tolerance: PSC_FUNCTION_TOLERANCE,
+                ..LmOptions::default()
+            },
         }
     }
 }
@@ -968,6 +971,11 @@ struct RobustStage {
 }
 
 /// Huber's and Tukey's thresholds on e = |r| / s (see the module header).
+/// psc's Levenberg-Marquardt stops when a step lowers the cost by less than this fraction
+/// (the generic 1e-12 costs one or two more iterations per adjustment, of dozens). With whitened
+/// residuals the cost is about m / 2, so the point is then within sqrt(2 * 1e-10 * m / 2) ~ 1e-3
+/// standard deviations of the optimum, and an information criterion within ~1e-6 of its value.
+const PSC_FUNCTION_TOLERANCE: f64 = 1e-10;
 const HUBER_C: f64 = 2.5;
 const TUKEY_C: f64 = 5.0;
 
@@ -1210,47 +1218,43 @@ fn worst_per_image(
 /// Qvv_k = I - J_k N^-1 J_k^T; `None` for a point that cannot be tested.
 ///
 /// Only the 2 x 2 diagonal blocks of Qvv are needed, and the two rows J_k of point k are
-/// non-zero only on the intrinsics and that image's pose, so each block is J_k restricted to
-/// those columns times the matching sub-block of N^-1: no m x n product is formed.
+/// non-zero only on the intrinsics and that image's pose (the linearisation's arrow layout), so
+/// each block needs only the intrinsics' and that pose's blocks of N^-1: neither N^-1 nor an
+/// m x n product is formed.
 fn test_values(lin: &Linearisation, s0: f64) -> Result<Vec<Option<f64>>> {
-    let j = lin
-        .jacobian
-        .as_ref()
-        .ok_or_else(|| CalibError::InvalidInput("snooping needs the Jacobian".into()))?;
-    let support = ColumnSupport::of(j);
-    let inverse = support
-        .normal_matrix(j)
-        .cholesky()
-        .map(|c| c.inverse())
+    let (Some(j), Some(layout)) = (lin.jacobian.as_ref(), lin.layout.as_ref()) else {
+        return Err(CalibError::InvalidInput(
+            "snooping needs the Jacobian of observations grouped by image".into(),
+        ));
+    };
+    let inverse = layout
+        .inverse_blocks(&layout.normal_matrix(j))
         .ok_or_else(|| {
             CalibError::Undetermined(
                 "the normal matrix is singular during data snooping: too few points remain in some image"
                     .into(),
             )
         })?;
+    let shared = layout.shared;
     Ok((0..lin.keys.len())
         .map(|k| {
             let (ru, rv) = (lin.residuals[2 * k], lin.residuals[2 * k + 1]);
             if !(ru.is_finite() && rv.is_finite()) {
                 return None;
             }
-            let (a, b) = (2 * k, 2 * k + 1);
-            let mut columns = support.columns_of_row(a);
-            columns.extend(support.columns_of_row(b));
-            columns.sort_unstable();
-            columns.dedup();
-            // H = J_k N^-1 J_k^T over the columns where J_k can be non-zero.
-            let mut h = Matrix2::zeros();
-            for &c in &columns {
-                let (ja, jb) = (j[(a, c)], j[(b, c)]);
-                for &d in &columns {
-                    let n_cd = inverse[(c, d)];
-                    h[(0, 0)] += ja * n_cd * j[(a, d)];
-                    h[(0, 1)] += ja * n_cd * j[(b, d)];
-                    h[(1, 0)] += jb * n_cd * j[(a, d)];
-                    h[(1, 1)] += jb * n_cd * j[(b, d)];
-                }
-            }
+            let pose = lin.pose[k];
+            let j_shared = j.view((2 * k, 0), (2, shared));
+            let j_pose = j.view(
+                (2 * k, shared + layout.block_size * pose),
+                (2, layout.block_size),
+            );
+            // H = J_k N^-1 J_k^T, with J_k = [J_shared J_pose].
+            let cross = j_shared * &inverse.cross[pose] * j_pose.transpose();
+            let h = j_shared * &inverse.shared * j_shared.transpose()
+                + j_pose * &inverse.diagonal[pose] * j_pose.transpose()
+                + &cross
+                + cross.transpose();
+            let h = Matrix2::new(h[(0, 0)], h[(0, 1)], h[(1, 0)], h[(1, 1)]);
             let q = Matrix2::identity() - h;
             // An observation with (almost) no redundancy cannot be checked by the others.
             if q.determinant() < 1e-8 {

@@ -6,11 +6,11 @@
 
 use collinear_camera::Camera;
 use collinear_geom::transform::Rigid3;
-use collinear_geom::{levenberg_marquardt, LmOptions};
+use collinear_geom::{levenberg_marquardt, ArrowLayout, LmOptions};
 use collinear_io::{ObservationSet, TargetField};
 use nalgebra::{DMatrix, Vector2, Vector3};
 
-use crate::problem::{CalibrationProblem, Observation, WARP_DOF};
+use crate::problem::{CalibrationProblem, Observation};
 use crate::warp::{BoardWarp, BoardWarpEstimate};
 use crate::{CalibError, Result};
 
@@ -192,12 +192,18 @@ pub(crate) fn refine_core(
     };
     let redundancy = m - n;
     let sigma0 = (2.0 * summary.final_cost / redundancy as f64).sqrt();
-    let (mut param_sigmas, mut correlations) = intrinsic_precision(
-        &summary.normal_matrix,
-        &problem.free_intrinsics,
-        names.len(),
-        sigma0,
-    )?;
+    // One factorisation for the intrinsics' and the warp's precision (the leading unknowns).
+    let shared = problem.free_intrinsics.len() + problem.warp_dof();
+    let covariance = match collinear_geom::LeastSquaresProblem::arrow_layout(&problem) {
+        Some(layout) => layout
+            .shared_inverse(&summary.normal_matrix)
+            .ok_or_else(singular_normal_matrix)?,
+        None => leading_columns_of_inverse(&summary.normal_matrix, shared)?
+            .rows(0, shared)
+            .into_owned(),
+    };
+    let (mut param_sigmas, mut correlations) =
+        intrinsic_precision(&covariance, &problem.free_intrinsics, names.len(), sigma0);
     if let Some(aspect) = setup.fx_from_fy {
         // fx = a fy: its sigma is a times fy's, and it correlates with everything as fy does.
         param_sigmas[0] = aspect.abs() * param_sigmas[1];
@@ -213,11 +219,11 @@ pub(crate) fn refine_core(
     }
     let board_warp = match warp {
         Some(warp) => Some(warp_precision(
-            &summary.normal_matrix,
+            &covariance,
             problem.free_intrinsics.len(),
             warp,
             sigma0,
-        )?),
+        )),
         None => None,
     };
     let mut cam_from_target = vec![None; observations.images.len()];
@@ -312,6 +318,11 @@ pub(crate) struct Linearisation {
     /// d residuals / d state (free intrinsics, the warp's two when estimated, then 6 per posed
     /// image) when asked for.
     pub jacobian: Option<DMatrix<f64>>,
+    /// The Jacobian's arrow layout: the intrinsics (and warp) shared, one block per posed
+    /// image (the observations are grouped by image, so it always exists).
+    pub layout: Option<ArrowLayout>,
+    /// Pose (block of `layout`) of each observation.
+    pub pose: Vec<usize>,
 }
 
 /// Residuals (and the Jacobian) of the same problem [`refine_core`] solves, evaluated at
@@ -353,47 +364,48 @@ pub(crate) fn linearise(
         sigma_px: resolved.iter().map(|o| o.sigma_px).collect(),
         residuals,
         jacobian,
+        layout: collinear_geom::LeastSquaresProblem::arrow_layout(&problem),
+        pose: resolved.iter().map(|o| o.pose).collect(),
     })
 }
 
-/// Standard deviations and correlations of the intrinsics from the normal matrix, whose first
-/// `free.len()` unknowns are the free intrinsics.
+/// Standard deviations and correlations of the intrinsics from `covariance`, N^-1 restricted
+/// to (at least) the leading unknowns, whose first `free.len()` are the free intrinsics.
 pub(crate) fn intrinsic_precision(
-    normal: &DMatrix<f64>,
+    covariance: &DMatrix<f64>,
     free: &[usize],
     num_intrinsics: usize,
     sigma0: f64,
-) -> Result<(Vec<f64>, DMatrix<f64>)> {
-    let inverse = leading_columns_of_inverse(normal, free.len())?;
+) -> (Vec<f64>, DMatrix<f64>) {
     let mut sigmas = vec![0.0; num_intrinsics];
     let mut correlations = DMatrix::zeros(num_intrinsics, num_intrinsics);
     for (a, &ia) in free.iter().enumerate() {
-        sigmas[ia] = sigma0 * inverse[(a, a)].sqrt();
+        sigmas[ia] = sigma0 * covariance[(a, a)].sqrt();
         for (b, &ib) in free.iter().enumerate() {
-            correlations[(ia, ib)] = inverse[(a, b)] / (inverse[(a, a)] * inverse[(b, b)]).sqrt();
+            correlations[(ia, ib)] =
+                covariance[(a, b)] / (covariance[(a, a)] * covariance[(b, b)]).sqrt();
         }
     }
-    Ok((sigmas, correlations))
+    (sigmas, correlations)
 }
 
 /// Standard deviations and correlation of the warp, whose two unknowns follow the
-/// `num_free` free intrinsics in the normal matrix.
+/// `num_free` free intrinsics in `covariance` (N^-1 restricted to the leading unknowns).
 fn warp_precision(
-    normal: &DMatrix<f64>,
+    covariance: &DMatrix<f64>,
     num_free: usize,
     warp: BoardWarp,
     sigma0: f64,
-) -> Result<BoardWarpEstimate> {
-    let inverse = leading_columns_of_inverse(normal, num_free + WARP_DOF)?;
+) -> BoardWarpEstimate {
     let (a, b) = (num_free, num_free + 1);
-    Ok(BoardWarpEstimate {
+    BoardWarpEstimate {
         warp,
         sigmas: [
-            sigma0 * inverse[(a, a)].sqrt(),
-            sigma0 * inverse[(b, b)].sqrt(),
+            sigma0 * covariance[(a, a)].sqrt(),
+            sigma0 * covariance[(b, b)].sqrt(),
         ],
-        correlation: inverse[(a, b)] / (inverse[(a, a)] * inverse[(b, b)]).sqrt(),
-    })
+        correlation: covariance[(a, b)] / (covariance[(a, a)] * covariance[(b, b)]).sqrt(),
+    }
 }
 
 /// The first `k` columns of N^-1, N^-1 [I_k; 0]: the covariance block of the leading unknowns
@@ -418,27 +430,20 @@ pub(crate) fn leading_columns_of_inverse(normal: &DMatrix<f64>, k: usize) -> Res
 pub(crate) fn inverse_times(normal: &DMatrix<f64>, rhs: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     let n = normal.nrows();
     let k = rhs.ncols();
-    let d: Vec<f64> = (0..n)
-        .map(|i| {
-            let v = normal[(i, i)];
-            if v > 0.0 && v.is_finite() {
-                v.sqrt()
-            } else {
-                1.0
-            }
-        })
-        .collect();
+    let d = collinear_geom::arrow::jacobi_scales(normal);
     let scaled = DMatrix::from_fn(n, n, |i, j| normal[(i, j)] / (d[i] * d[j]));
     let scaled_rhs = DMatrix::from_fn(n, k, |i, j| rhs[(i, j)] / d[i]);
     let solved = scaled.cholesky().map(|c| c.solve(&scaled_rhs));
     solved
         .map(|y| DMatrix::from_fn(n, k, |i, j| y[(i, j)] / d[i]))
-        .ok_or_else(|| {
-        CalibError::Undetermined(
-            "the normal matrix is singular: some parameters are not determined by these images; fix them (e.g. k3, the tilt terms) or add images with more tilt and coverage of the sensor corners"
-                .into(),
-        )
-    })
+        .ok_or_else(singular_normal_matrix)
+}
+
+fn singular_normal_matrix() -> CalibError {
+    CalibError::Undetermined(
+        "the normal matrix is singular: some parameters are not determined by these images; fix them (e.g. k3, the tilt terms) or add images with more tilt and coverage of the sensor corners"
+            .into(),
+    )
 }
 
 fn residual_stats(

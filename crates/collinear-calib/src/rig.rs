@@ -45,7 +45,8 @@ use collinear_io::{ObservationSet, TargetField};
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, SMatrix, Vector2, Vector3, Vector6};
 
 use crate::problem::{
-    pose_factors, write_reprojection, IntrinsicColumns, ObservationRows, POSE_DOF,
+    pose_factors, projectors_or_nan, write_reprojection, IntrinsicColumns, ObservationRows,
+    POSE_DOF,
 };
 use crate::refine::{leading_columns_of_inverse, rms_from_sums};
 use crate::{
@@ -900,6 +901,9 @@ impl LeastSquaresProblem for RigProblem<'_> {
         mut jacobian: Option<&mut DMatrix<f64>>,
     ) -> collinear_geom::Result<()> {
         let cameras = self.cameras_at(x);
+        let Some(projectors) = projectors_or_nan(&cameras, residuals) else {
+            return Ok(());
+        };
         let extrinsics = pose_factors(x, (1..self.cameras.len()).map(|c| self.extrinsic_offset(c)));
         let frames = pose_factors(x, (0..self.num_frames).map(|f| self.frame_offset(f)));
         let mut d_px_d_params = Vec::new();
@@ -920,7 +924,7 @@ impl LeastSquaresProblem for RigProblem<'_> {
                     sigma_px: obs.sigma_px,
                 };
                 write_reprojection(
-                    &cameras[0],
+                    &projectors[0],
                     frame,
                     &obs.p_in_target,
                     &rows,
@@ -941,7 +945,7 @@ impl LeastSquaresProblem for RigProblem<'_> {
                 sigma_px: obs.sigma_px,
             };
             let d_px_d_rig = write_reprojection(
-                &cameras[c],
+                &projectors[c],
                 &extrinsics[c - 1],
                 &p_in_rig,
                 &rows,

@@ -22,8 +22,10 @@ use collinear_geom::{levenberg_marquardt, LeastSquaresProblem, LmOptions};
 use collinear_io::{ObservationSet, TargetField};
 use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 
-use crate::problem::{pose_factors, write_reprojection, IntrinsicColumns, ObservationRows};
-use crate::refine::{intrinsic_precision, rms_from_sums};
+use crate::problem::{
+    pose_factors, projectors_or_nan, write_reprojection, IntrinsicColumns, ObservationRows,
+};
+use crate::refine::{intrinsic_precision, leading_columns_of_inverse, rms_from_sums};
 use crate::{CalibError, Calibration, Result};
 
 /// A posteriori standard deviations of every point's coordinates, in the minimal datum of the
@@ -157,6 +159,9 @@ impl LeastSquaresProblem for TargetProblem<'_> {
             params,
             ..self.camera.clone()
         };
+        let Some(projectors) = projectors_or_nan([&camera], residuals) else {
+            return Ok(());
+        };
         let mut d_px_d_params = Vec::with_capacity(2 * camera.params.len());
         // Per pose once: R, the left Jacobian of the angle-axis, and t.
         let poses = pose_factors(x, (0..self.num_poses).map(|pose| self.pose_offset(pose)));
@@ -173,7 +178,7 @@ impl LeastSquaresProblem for TargetProblem<'_> {
                 sigma_px: obs.sigma_px,
             };
             let d_px_d_p = write_reprojection(
-                &camera,
+                &projectors[0],
                 &poses[obs.pose],
                 &points[obs.point],
                 &rows,
@@ -303,11 +308,11 @@ pub(crate) fn estimate_target(
     let redundancy = m - n;
     let sigma0 = (2.0 * summary.final_cost / redundancy as f64).sqrt();
     let (param_sigmas, correlations) = intrinsic_precision(
-        &summary.normal_matrix,
+        &leading_columns_of_inverse(&summary.normal_matrix, free_intrinsics.len())?,
         free_intrinsics,
         params.len(),
         sigma0,
-    )?;
+    );
     let camera = Camera {
         params,
         ..start.camera.clone()

@@ -106,20 +106,34 @@ pub(crate) struct GridLinearisation {
     pub rays: Vec<Vector3<f64>>,
     /// d px / d intrinsics, stacked (2 V x n).
     pub g: DMatrix<f64>,
-    /// P = I - R (R^T R)^-1 R^T (2 V x 2 V).
-    pub rotation_projector: DMatrix<f64>,
+    /// R: d px / d rotation of the camera frame, stacked (2 V x 3).
+    rotation: DMatrix<f64>,
+    /// (R^T R)^-1.
+    rotation_gram_inverse: DMatrix<f64>,
 }
 
 impl GridLinearisation {
     /// Stacked covariance G Sigma G^T, optionally with the rotation removed.
     pub fn covariance(&self, sigma: &DMatrix<f64>, compensate_rotation: bool) -> DMatrix<f64> {
-        let c = &self.g * sigma * self.g.transpose();
         if compensate_rotation {
-            &self.rotation_projector * c * &self.rotation_projector
+            stacked_covariance(&self.without_rotation(&self.g), sigma)
         } else {
-            c
+            stacked_covariance(&self.g, sigma)
         }
     }
+
+    /// P a, with P = I - R (R^T R)^-1 R^T the projector that removes what a rotation of the
+    /// camera frame explains, for a stacked 2 V x k matrix `a`. P is never formed (it is
+    /// 2 V x 2 V); P C P = (P A) Sigma (P A)^T for C = A Sigma A^T, P being symmetric and
+    /// idempotent.
+    fn without_rotation(&self, a: &DMatrix<f64>) -> DMatrix<f64> {
+        a - &self.rotation * (&self.rotation_gram_inverse * (self.rotation.transpose() * a))
+    }
+}
+
+/// A Sigma A^T.
+fn stacked_covariance(a: &DMatrix<f64>, sigma: &DMatrix<f64>) -> DMatrix<f64> {
+    a * (sigma * a.transpose())
 }
 
 /// Grid pixels of `camera`'s image, the order [`crate::projection_difference`] uses.
@@ -186,16 +200,16 @@ pub(crate) fn linearise_grid(
         g.view_mut((2 * i, 0), (2, n)).copy_from(gb);
         r.view_mut((2 * i, 0), (2, 3)).copy_from(rb);
     }
-    let rtr_inv = (r.transpose() * &r)
+    let rotation_gram_inverse = (r.transpose() * &r)
         .try_inverse()
         .ok_or_else(|| CalibError::Undetermined("the grid does not determine a rotation".into()))?;
-    let rotation_projector = DMatrix::identity(m, m) - &r * rtr_inv * r.transpose();
     Ok(GridLinearisation {
         pixels,
         valid,
         rays,
         g,
-        rotation_projector,
+        rotation: r,
+        rotation_gram_inverse,
     })
 }
 
@@ -303,8 +317,7 @@ pub fn projection_uncertainty_at_distance(
         let p = camera.project_with_jacobians(&point)?;
         h.view_mut((2 * i, n), (2, 3)).copy_from(&p.d_px_d_point);
     }
-    let stacked = &h * covariance * h.transpose();
-    let compensated = &lin.rotation_projector * stacked * &lin.rotation_projector;
+    let compensated = stacked_covariance(&lin.without_rotation(&h), covariance);
     let intrinsics = covariance.view((0, 0), (n, n)).into_owned();
     map_from(lin, &compensated, &intrinsics, cols, rows)
 }
@@ -446,7 +459,11 @@ pub(crate) fn intrinsics_and_centre_covariance(
         l_t.view_mut((first_pose + POSE_DOF * i, k), (POSE_DOF, 3))
             .copy_from(&block.transpose());
     }
-    let normal = jacobian.transpose() * &jacobian;
+    // Scaling rows keeps the zero pattern, so the layout still describes the Jacobian.
+    let normal = match &lin.layout {
+        Some(layout) => layout.normal_matrix(&jacobian),
+        None => jacobian.transpose() * &jacobian,
+    };
     let z = l_t.transpose() * inverse_times(&normal, &l_t)? * calibration.sigma0.powi(2);
     // Back to model order, tau last.
     let index = |slot: usize| if slot < k { free[slot] } else { n + slot - k };

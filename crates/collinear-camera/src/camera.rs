@@ -200,20 +200,8 @@ impl Camera {
         p_in_cam: &Vector3<f64>,
         d_px_d_params: &mut Vec<f64>,
     ) -> Result<(Vector2<f64>, Matrix2x3<f64>)> {
-        let n = self.model.num_params();
-        let mut buf = std::mem::take(d_px_d_params);
-        buf.clear();
-        buf.resize(2 * n, 0.0);
-        let mut jac = DMatrix::from_vec(2, n, buf);
-        let result = self.project_impl(p_in_cam, Some(&mut jac));
-        *d_px_d_params = jac.data.into();
-        let (px, d_px_d_point) = result?;
-        if !d_px_d_params.iter().all(|v| v.is_finite()) {
-            return Err(CameraError::OutsideValidRegion {
-                what: "parameter Jacobian is not finite".to_string(),
-            });
-        }
-        Ok((px, d_px_d_point))
+        self.projector()?
+            .project_with_jacobians_into(p_in_cam, d_px_d_params)
     }
 
     #[inline]

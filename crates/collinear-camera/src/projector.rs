@@ -214,6 +214,31 @@ impl<'a> Projector<'a> {
         self.model.project(p_in_cam, None).map(|(px, _)| px)
     }
 
+    /// [`Camera::project_with_jacobians_into`] without the per-call validation: the pixel and
+    /// d px / d point of `p_in_cam`, with d px / d params written into `d_px_d_params`
+    /// (resized to 2 x num_params, column-major: entry (row, param) at `2 * param + row`).
+    /// On error the buffer's contents are unspecified.
+    pub fn project_with_jacobians_into(
+        &self,
+        p_in_cam: &Vector3<f64>,
+        d_px_d_params: &mut Vec<f64>,
+    ) -> Result<(Vector2<f64>, Matrix2x3<f64>)> {
+        let n = self.camera.model.num_params();
+        let mut buf = std::mem::take(d_px_d_params);
+        buf.clear();
+        buf.resize(2 * n, 0.0);
+        let mut jac = DMatrix::from_vec(2, n, buf);
+        let result = self.model.project(p_in_cam, Some(&mut jac));
+        *d_px_d_params = jac.data.into();
+        let (px, d_px_d_point) = result?;
+        if !d_px_d_params.iter().all(|v| v.is_finite()) {
+            return Err(CameraError::OutsideValidRegion {
+                what: "parameter Jacobian is not finite".to_string(),
+            });
+        }
+        Ok((px, d_px_d_point))
+    }
+
     /// Projects `points[i]` into `out[i]`: `Some(pixel)` bit-identical to
     /// [`Camera::project`], `None` where that errs (the reason is dropped; call
     /// [`Projector::project`] on the point for it). Errors only with `BatchLengthMismatch`

@@ -28,6 +28,9 @@
 //! - [`normal`]: [`ColumnSupport`], `J^T J` and `J^T r` over the row ranges where each Jacobian
 //!   column is non-zero (the block structure of calibration and small adjustments), used by
 //!   [`levenberg_marquardt`].
+//! - [`arrow`](mod@arrow): [`ArrowLayout`], the declared structure of problems whose unknowns are
+//!   a few shared ones and per-image blocks (a calibration), for which [`levenberg_marquardt`]
+//!   neither scans the Jacobian nor factorises the full normal matrix.
 //! - [`rotation`]: Rodrigues, quaternions, axis rotations, omega-phi-kappa, and
 //!   [`rotate_point_with_jacobians`] with the exact derivative in the angle-axis components.
 //! - [`transform`]: [`Rigid3`], [`Similarity3`], homogeneous 4x4 builders, and
@@ -48,6 +51,7 @@
 )]
 #![warn(missing_docs)]
 
+pub mod arrow;
 pub mod distribution;
 pub mod epnp;
 pub mod error;
@@ -64,6 +68,7 @@ pub mod rotation;
 pub mod transform;
 pub mod triangulate;
 
+pub use arrow::{ArrowInverse, ArrowLayout};
 pub use epnp::{epnp, epnp_candidates};
 pub use error::{GeomError, Result};
 pub use homography::{

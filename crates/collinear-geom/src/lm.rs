@@ -5,7 +5,9 @@
 //! points needs a sparse solver; this one serves resection, PnP, triangulation, homography
 //! refinement and single-camera calibration. The Jacobian is dense storage, but `J^T J` and
 //! `J^T r` are formed only where its columns are non-zero ([`crate::normal::ColumnSupport`]),
-//! once per accepted point, so a calibration's pose blocks cost little.
+//! once per accepted point, so a calibration's pose blocks cost little. A problem that declares
+//! its arrowhead structure ([`ArrowLayout`]: shared unknowns, then per-image blocks) is not
+//! scanned, and its damped system is solved by eliminating the blocks.
 //!
 //! Each iteration solves the damped normal equations
 //!
@@ -23,6 +25,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::arrow::ArrowLayout;
 use crate::error::{invalid, non_finite, Result};
 use crate::normal::ColumnSupport;
 
@@ -45,6 +48,15 @@ pub trait LeastSquaresProblem {
         residuals: &mut DVector<f64>,
         jacobian: Option<&mut DMatrix<f64>>,
     ) -> Result<()>;
+
+    /// The arrowhead structure of the Jacobian, when the problem has one and declares it
+    /// ([`ArrowLayout`]): the solver then forms `J^T J` from the layout instead of scanning the
+    /// Jacobian, and eliminates the blocks instead of factorising all of `J^T J`. `evaluate`
+    /// must then write no non-zero outside the layout. `None` (the default): the solver finds
+    /// the structure by scanning ([`ColumnSupport`]).
+    fn arrow_layout(&self) -> Option<ArrowLayout> {
+        None
+    }
 }
 
 /// Settings of [`levenberg_marquardt`].
@@ -158,7 +170,11 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem + ?Sized>(
     if x0.iter().any(|v| !v.is_finite()) {
         return Err(non_finite("initial parameter vector x0"));
     }
-    let mut solver = Solver::new(options.initial_lambda);
+    let layout = problem.arrow_layout();
+    if let Some(layout) = &layout {
+        layout.check(m, n)?;
+    }
+    let mut solver = Solver::new(options.initial_lambda, layout);
     let mut state = State::at(problem, x0, m, n, &mut solver.jacobian)?;
     let initial_cost = state.cost;
     let mut iterations = 0;
@@ -208,17 +224,38 @@ impl State {
         buffer: &mut JacobianBuffer,
     ) -> Result<Self> {
         let residuals = evaluate_full(problem, &x, m, n, buffer.zeroed(m, n))?;
+        Self::from_evaluation(x, residuals, buffer)
+    }
+
+    /// The state at `x` from its residuals and its Jacobian (in `buffer`); the error (a
+    /// non-finite cost or Jacobian) is reported only at x0, a trial point is just rejected.
+    fn from_evaluation(
+        x: DVector<f64>,
+        residuals: DVector<f64>,
+        buffer: &mut JacobianBuffer,
+    ) -> Result<Self> {
         let jacobian = &buffer.matrix;
         let cost = half_squared_norm(&residuals);
-        let support = ColumnSupport::of(jacobian);
-        let normal = support.normal_matrix(jacobian);
-        // A NaN or infinite Jacobian entry lies inside its column's support (it is not 0), so
-        // it makes that column's diagonal entry of J^T J non-finite: no separate scan needed.
+        let (normal, gradient) = match &buffer.layout {
+            Some(layout) => (
+                layout.normal_matrix(jacobian),
+                layout.gradient(jacobian, &residuals),
+            ),
+            None => {
+                let support = ColumnSupport::of(jacobian);
+                let products = (
+                    support.normal_matrix(jacobian),
+                    support.gradient(jacobian, &residuals),
+                );
+                buffer.support = Some(support);
+                products
+            }
+        };
+        // A NaN or infinite Jacobian entry lies inside its column's support (or the layout),
+        // so it makes that column's diagonal entry of J^T J non-finite: no separate scan needed.
         if !cost.is_finite() || normal.diagonal().iter().any(|v| !v.is_finite()) {
             return Err(non_finite("residuals or Jacobian at the initial point x0"));
         }
-        let gradient = support.gradient(jacobian, &residuals);
-        buffer.support = Some(support);
         Ok(Self {
             gradient,
             normal,
@@ -256,15 +293,21 @@ struct JacobianBuffer {
     /// Where `matrix` may be non-zero after the last successful evaluation; `None` when that is
     /// unknown (never evaluated, or an evaluation that failed part-way).
     support: Option<ColumnSupport>,
+    /// The problem's declared layout, which holds for every evaluation.
+    layout: Option<ArrowLayout>,
 }
 
 impl JacobianBuffer {
     /// The buffer zero-filled at m x n: only the last support is cleared when it is known
     /// (for a calibration about 1/6 of the matrix), else all of it.
     fn zeroed(&mut self, m: usize, n: usize) -> &mut DMatrix<f64> {
-        let cleared = match self.support.take() {
-            Some(support) => support.clear(&mut self.matrix),
-            None => false,
+        let cleared = match (&self.layout, self.support.take()) {
+            (Some(layout), _) if self.matrix.shape() == (m, n) => {
+                layout.clear(&mut self.matrix);
+                true
+            }
+            (None, Some(support)) => support.clear(&mut self.matrix),
+            _ => false,
         };
         if !cleared {
             if self.matrix.shape() == (m, n) {
@@ -279,13 +322,14 @@ impl JacobianBuffer {
 }
 
 impl Solver {
-    fn new(lambda: f64) -> Self {
+    fn new(lambda: f64, layout: Option<ArrowLayout>) -> Self {
         Self {
             lambda,
             nu: 2.0,
             jacobian: JacobianBuffer {
                 matrix: DMatrix::zeros(0, 0),
                 support: None,
+                layout,
             },
         }
     }
@@ -308,9 +352,16 @@ impl Solver {
         // Predicted reduction of the quadratic model: -g.dx - 0.5 dx^T (J^T J) dx.
         let predicted = -gradient.dot(&dx) - 0.5 * dx.dot(&(normal * &dx));
         let x_new = &state.x + &dx;
-        let Some(new_cost) = trial_cost(problem, &x_new, state.residuals.len()) else {
+        let (m, n) = (state.residuals.len(), state.x.len());
+        // The trial point's Jacobian is evaluated with its residuals: most steps are accepted,
+        // and one evaluation with the Jacobian costs less than one without plus one with.
+        let Ok(residuals) = evaluate_full(problem, &x_new, m, n, self.jacobian.zeroed(m, n)) else {
             return self.reject();
         };
+        let new_cost = half_squared_norm(&residuals);
+        if !new_cost.is_finite() {
+            return self.reject();
+        }
         let actual = state.cost - new_cost;
         let rho = if predicted > 0.0 {
             actual / predicted
@@ -320,9 +371,7 @@ impl Solver {
         if !(rho > 0.0 && actual > 0.0) {
             return self.reject();
         }
-        let m = state.residuals.len();
-        let n = state.x.len();
-        let Ok(new_state) = State::at(problem, x_new, m, n, &mut self.jacobian) else {
+        let Ok(new_state) = State::from_evaluation(x_new, residuals, &mut self.jacobian) else {
             return self.reject();
         };
         let old_cost = state.cost;
@@ -353,24 +402,12 @@ impl Solver {
             let d = damped[(i, i)];
             damped[(i, i)] = d + self.lambda * d.max(floor);
         }
-        let dx = damped.cholesky()?.solve(&(-gradient));
+        let dx = match &self.jacobian.layout {
+            Some(layout) => layout.solve(&damped, &(-gradient))?,
+            None => damped.cholesky()?.solve(&(-gradient)),
+        };
         dx.iter().all(|v| v.is_finite()).then_some(dx)
     }
-}
-
-/// Cost at a trial point, or None when it cannot be evaluated or is not finite.
-fn trial_cost<P: LeastSquaresProblem + ?Sized>(
-    problem: &P,
-    x: &DVector<f64>,
-    m: usize,
-) -> Option<f64> {
-    let mut residuals = DVector::zeros(m);
-    problem.evaluate(x, &mut residuals, None).ok()?;
-    if residuals.len() != m {
-        return None;
-    }
-    let cost = half_squared_norm(&residuals);
-    cost.is_finite().then_some(cost)
 }
 
 /// Residuals at `x`, and the Jacobian into `jacobian` (zero-filled, m x n).
@@ -519,6 +556,131 @@ mod tests {
             .map(|&t| exp_model(&truth, t) + noise.sample(&mut rng))
             .collect();
         (ExpFit { t, y }, truth)
+    }
+
+    /// Curves y = a_c exp(b t) + d_c sharing the rate b: unknowns [b | a_0 d_0 | a_1 d_1 | ...],
+    /// curve c's residuals on rows 8c..8c+8. `declare` says whether it declares that layout.
+    struct SharedRate {
+        y: Vec<Vec<f64>>,
+        declare: bool,
+    }
+
+    const RATE_TIMES: [f64; 8] = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.4, 2.0];
+
+    impl LeastSquaresProblem for SharedRate {
+        fn num_params(&self) -> usize {
+            1 + 2 * self.y.len()
+        }
+        fn num_residuals(&self) -> usize {
+            RATE_TIMES.len() * self.y.len()
+        }
+        fn evaluate(
+            &self,
+            x: &DVector<f64>,
+            r: &mut DVector<f64>,
+            mut jac: Option<&mut DMatrix<f64>>,
+        ) -> Result<()> {
+            for (c, y) in self.y.iter().enumerate() {
+                let (a, d) = (x[1 + 2 * c], x[2 + 2 * c]);
+                for (i, (&t, &y)) in RATE_TIMES.iter().zip(y).enumerate() {
+                    let row = RATE_TIMES.len() * c + i;
+                    let e = (x[0] * t).exp();
+                    r[row] = a * e + d - y;
+                    if let Some(j) = jac.as_deref_mut() {
+                        j[(row, 0)] = a * t * e;
+                        j[(row, 1 + 2 * c)] = e;
+                        j[(row, 2 + 2 * c)] = 1.0;
+                    }
+                }
+            }
+            Ok(())
+        }
+        fn arrow_layout(&self) -> Option<ArrowLayout> {
+            let rows = (0..self.num_residuals()).map(|row| Some(row / RATE_TIMES.len()));
+            self.declare
+                .then(|| ArrowLayout::from_row_blocks(1, 2, self.y.len(), rows))
+                .flatten()
+        }
+    }
+
+    /// The declared layout changes how the normal equations are formed and solved, not the
+    /// minimum: both runs end at the same point (the last iterations, which decide at the
+    /// rounding level, may differ), which is the truth within the noise.
+    #[test]
+    fn a_declared_arrow_layout_gives_the_scanned_solution() {
+        let mut rng = StdRng::seed_from_u64(5);
+        let noise = Normal::new(0.0, 1e-3).unwrap();
+        let truth = (-1.2, [(1.0, 0.2), (2.5, -0.4), (0.7, 1.0), (1.8, 0.0)]);
+        let y: Vec<Vec<f64>> = truth
+            .1
+            .iter()
+            .map(|&(a, d)| {
+                RATE_TIMES
+                    .iter()
+                    .map(|&t| a * (truth.0 * t).exp() + d + noise.sample(&mut rng))
+                    .collect()
+            })
+            .collect();
+        let x0 = DVector::from_fn(9, |i, _| if i == 0 { -0.5 } else { 1.0 });
+        let mut runs = [true, false].map(|declare| {
+            let problem = SharedRate {
+                y: y.clone(),
+                declare,
+            };
+            assert_eq!(problem.arrow_layout().is_some(), declare);
+            let mut r = DVector::zeros(problem.num_residuals());
+            let mut j = DMatrix::zeros(problem.num_residuals(), 9);
+            problem.evaluate(&x0, &mut r, Some(&mut j)).unwrap();
+            if let Some(layout) = problem.arrow_layout() {
+                assert!(layout.holds(&j));
+            }
+            levenberg_marquardt(&problem, x0.clone(), &LmOptions::default()).unwrap()
+        });
+        let scanned = runs[1].clone();
+        let declared = &mut runs[0];
+        assert!((&declared.x - &scanned.x).amax() < 1e-9);
+        assert!((&declared.normal_matrix - &scanned.normal_matrix).amax() < 1e-9);
+        // The rate from 32 points of noise 1e-3: its sigma is ~1e-3, so 5e-3 is a 5-sigma bound.
+        assert!(
+            (declared.x[0] - truth.0).abs() < 5e-3,
+            "rate {}",
+            declared.x[0]
+        );
+    }
+
+    /// A layout that does not fit the problem is an error, not a silent wrong solve.
+    #[test]
+    fn a_layout_of_the_wrong_size_is_refused() {
+        struct Wrong;
+        impl LeastSquaresProblem for Wrong {
+            fn num_params(&self) -> usize {
+                3
+            }
+            fn num_residuals(&self) -> usize {
+                4
+            }
+            fn evaluate(
+                &self,
+                x: &DVector<f64>,
+                r: &mut DVector<f64>,
+                _: Option<&mut DMatrix<f64>>,
+            ) -> Result<()> {
+                r.fill(x.sum());
+                Ok(())
+            }
+            fn arrow_layout(&self) -> Option<ArrowLayout> {
+                Some(ArrowLayout {
+                    shared: 1,
+                    block_size: 1,
+                    block_rows: vec![(0, 2), (2, 6)],
+                })
+            }
+        }
+        let result = levenberg_marquardt(&Wrong, DVector::zeros(3), &LmOptions::default());
+        assert!(
+            matches!(result, Err(GeomError::InvalidInput { .. })),
+            "{result:?}"
+        );
     }
 
     #[test]

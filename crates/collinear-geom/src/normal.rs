@@ -251,7 +251,7 @@ fn column_slice(j: &DMatrix<f64>, c: usize) -> &[f64] {
 }
 
 /// Dot product with four accumulators, so that the loop vectorises.
-fn dot(a: &[f64], b: &[f64]) -> f64 {
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let len = a.len().min(b.len());
     let (a, b) = (a[..len].chunks_exact(4), b[..len].chunks_exact(4));
     let tail: f64 = a
