@@ -15,6 +15,8 @@ capture is calibrated with
   and separately the analysis (uncertainty, diagnostics, cross-validation); the warp column is
   psc's decision per seed (kept or not, the test value T against chi-square(2) at 0.001: 13.8);
 - cv2.calibrateCamera with its default 5-coefficient model (the true model);
+- collinear --mode opencv (`examples/opencv_mode`, flags 0): the same model and cost as
+  calibrateCamera, timed around the calibration alone, as OpenCV's call is;
 - mrcal.optimize with LENSMODEL_OPENCV5 (the true model), seeded from OpenCV's solution, with
   its outlier rejection and regularisation and, on the sagging board, its board-warp
   estimation (do_optimize_calobject_warp). Timed without the seeding: on clean data the seed is
@@ -161,6 +163,8 @@ def main():
     parser.add_argument("--collinear", default=os.path.join(ROOT, "target/release/collinear"))
     parser.add_argument("--example",
                         default=os.path.join(ROOT, "target/release/examples/calib_json"))
+    parser.add_argument("--opencv-mode",
+                        default=os.path.join(ROOT, "target/release/examples/opencv_mode"))
     parser.add_argument("--mrcal-python",
                         default=os.path.expanduser("~/.pyenv/versions/3.12.1/bin/python"),
                         help="interpreter with mrcal installed")
@@ -218,6 +222,15 @@ def main():
                 d = diff(args.example, truth, opencv_record(k, dist, size), tmp)
                 rows.setdefault((name, "OpenCV calibrateCamera"), []).append(
                     (d, statistics.median(r[0] for r in results), None, "opencv5", "-"))
+
+                cv_mode = [json.loads(run([args.opencv_mode, obs_path, target_path, "0"]))
+                           for _ in range(args.runs)]
+                rows.setdefault((name, "collinear --mode opencv"), []).append(
+                    (diff(args.example, truth, {
+                        "model": cv_mode[0]["model"],
+                        "image_size": {"width": size[0], "height": size[1]},
+                        "parameters": cv_mode[0]["params"]}, tmp),
+                     statistics.median(o["wall_s"] for o in cv_mode), None, "opencv5", "-"))
 
                 if mrcal_ok:
                     try:

@@ -61,7 +61,10 @@
 //!    polynomial candidate, or the rational one or `cleaning_model` where that cleaned) is
 //!    one-to-one: when it folds too, the corners are beyond what the data
 //!    constrain or the lens itself needs more than a polynomial there), it passes the radial test and every group of its additional
-//!    parameters is significant (max |t| > `t_critical` in the group, 2 by default; K_i are single groups, P1 P2 one group, B1 B2 one
+//!    parameters is significant (|t| > `t_critical`, 2 by default, for a single term; for a group
+//!    of d, its Wald statistic t^T R^-1 t (R the terms' correlations) beyond the chi-square(d)
+//!    quantile of the same p-value, [`group_significance`]: the largest |t| of a group is no test
+//!    of it; K_i are single groups, P1 P2 one group, B1 B2 one
 //!    group, likewise OpenCV's p, s and tau groups; in a rational model (opencv8) k1..k6 are
 //!    one group, the radial function as a whole: numerator and denominator can trade a common
 //!    factor (1 + a r^2) almost freely, so their single t say nothing, and whether the
@@ -127,13 +130,13 @@ use collinear_geom::robust::rayleigh_scale;
 use collinear_geom::transform::Rigid3;
 use collinear_geom::LmOptions;
 use collinear_io::{ObservationSet, TargetField};
-use nalgebra::{Matrix2, Vector2, Vector3};
+use nalgebra::{DMatrix, Matrix2, Vector2, Vector3};
 use rayon::prelude::*;
 
 use crate::problem::WARP_DOF;
 use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
 use crate::selection::{
-    first_pixel_without_ray, fold_note, pick_candidate, term_groups, InformationCriterion,
+    first_pixel_without_ray, fold_note, group_significance, pick_candidate, InformationCriterion,
     ModelRule, Pick, RATIONAL_GROUP,
 };
 use crate::target_fit::estimate_target;
@@ -970,12 +973,14 @@ struct RobustStage {
     scale: Option<f64>,
 }
 
-/// Huber's and Tukey's thresholds on e = |r| / s (see the module header).
 /// psc's Levenberg-Marquardt stops when a step lowers the cost by less than this fraction
 /// (the generic 1e-12 costs one or two more iterations per adjustment, of dozens). With whitened
-/// residuals the cost is about m / 2, so the point is then within sqrt(2 * 1e-10 * m / 2) ~ 1e-3
-/// standard deviations of the optimum, and an information criterion within ~1e-6 of its value.
+/// residuals the cost is about m / 2; a step that small, taken near Gauss-Newton (the damping
+/// has shrunk by then), leaves the point about sqrt(1e-10 m) standard deviations from the
+/// optimum (5e-4 for 2800 residuals, 3e-3 for 1e5) and an information criterion about 1e-10 m
+/// from its value.
 const PSC_FUNCTION_TOLERANCE: f64 = 1e-10;
+/// Huber's and Tukey's thresholds on e = |r| / s (see the module header).
 const HUBER_C: f64 = 2.5;
 const TUKEY_C: f64 = 5.0;
 
@@ -1505,12 +1510,20 @@ fn try_model(
         })
         .chain(aspect_t_value(&fit).filter(|_| !is_rational(&model)))
         .collect();
-    let groups = term_groups(&trial.t_values);
+    // Correlations in the order of `t_values`; the fx-fy pseudo-term is a group of its own.
+    let correlations =
+        DMatrix::from_fn(trial.t_values.len(), trial.t_values.len(), |a, b| {
+            match (extra.get(a), extra.get(b)) {
+                (Some(&i), Some(&j)) => fit.correlations[(i, j)],
+                _ => f64::from(u8::from(a == b)),
+            }
+        });
+    let groups = group_significance(&trial.t_values, &correlations);
     let weak: Vec<String> = groups
         .iter()
         .filter(|(g, _)| g != RATIONAL_GROUP)
         .filter(|(_, t)| *t <= options.model_rule.t_critical)
-        .map(|(g, t)| format!("{g} insignificant (max |t| = {t:.1})"))
+        .map(|(g, t)| format!("{g} insignificant (|t| = {t:.1})"))
         .collect();
     trial.terms_significant = weak.is_empty();
 
@@ -1564,7 +1577,7 @@ fn try_model(
             .fold(f64::INFINITY, f64::min);
         if min_t.is_finite() {
             notes.push(format!(
-                "all term groups significant (min max|t| = {min_t:.1})"
+                "all term groups significant (min |t| = {min_t:.1})"
             ));
         }
     } else {
@@ -1800,6 +1813,7 @@ mod tests {
             name(previous_candidate(&c[..6], &c[6])),
             Some("brown-k2-b".into())
         );
+        // opencv4 (8), the first of its family.
         assert_eq!(name(previous_candidate(&c[..8], &c[8])), None);
     }
 

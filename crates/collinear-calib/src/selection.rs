@@ -15,7 +15,8 @@
 //! level) then keeps a term that is indistinguishable from zero out of the chosen model.
 
 use collinear_camera::Camera;
-use nalgebra::Vector2;
+use collinear_geom::distribution::{chi2_quantile, chi2_sf};
+use nalgebra::{DMatrix, DVector, Vector2};
 
 /// The information criterion that ranks the acceptable candidates (module header).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -69,12 +70,14 @@ impl InformationCriterion {
 }
 
 /// How the candidates are judged: a candidate is acceptable when every group of its additional
-/// parameters has max |t| > `t_critical`, it passes the binned radial residual test, and its
+/// parameters is significant ([`group_significance`] > `t_critical`), it passes the binned radial residual test, and its
 /// model is one-to-one over the image; among those, the smallest `criterion` wins.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ModelRule {
     pub criterion: InformationCriterion,
-    /// |t| = |value / sigma| above which an additional parameter group is significant.
+    /// |t| = |value / sigma| above which an additional parameter is significant; a group of
+    /// several, when its Wald statistic has the p-value of a single parameter at this |t|
+    /// ([`group_significance`]).
     pub t_critical: f64,
 }
 
@@ -181,15 +184,7 @@ pub fn term_groups(t_values: &[(String, f64)]) -> Vec<(String, f64)> {
     let rational = t_values.iter().any(|(n, _)| n == "k4");
     let mut groups: Vec<(String, f64)> = Vec::new();
     for (name, t) in t_values {
-        let group = match name.as_str() {
-            "k1" | "k2" | "k3" | "k4" | "k5" | "k6" if rational => RATIONAL_GROUP.to_string(),
-            "P1" | "P2" => "P1,P2".to_string(),
-            "B1" | "B2" => "B1,B2".to_string(),
-            "p1" | "p2" => "p1,p2".to_string(),
-            "tau_x" | "tau_y" => "tau".to_string(),
-            n if n.starts_with('s') => "s1..s4".to_string(),
-            n => n.to_string(),
-        };
+        let group = group_of(name, rational);
         match groups.iter_mut().find(|(g, _)| *g == group) {
             Some(entry) => entry.1 = entry.1.max(t.abs()),
             None => groups.push((group, t.abs())),
@@ -198,10 +193,119 @@ pub fn term_groups(t_values: &[(String, f64)]) -> Vec<(String, f64)> {
     groups
 }
 
+/// The term group a parameter belongs to ([`term_groups`]).
+fn group_of(name: &str, rational: bool) -> String {
+    match name {
+        "k1" | "k2" | "k3" | "k4" | "k5" | "k6" if rational => RATIONAL_GROUP.to_string(),
+        "P1" | "P2" => "P1,P2".to_string(),
+        "B1" | "B2" => "B1,B2".to_string(),
+        "p1" | "p2" => "p1,p2".to_string(),
+        "tau_x" | "tau_y" => "tau".to_string(),
+        n if n.starts_with('s') => "s1..s4".to_string(),
+        n => n.to_string(),
+    }
+}
+
+/// (group name, significance) of each group of [`term_groups`] from the t values of its
+/// parameters (`t_values`, value / sigma, in the order of `correlations`' rows and columns):
+/// the group's Wald statistic W = t^T R^-1 t, R the parameters' correlations, which is
+/// chi-square(d) for a group of d parameters that are zero, given as the |t| of a single
+/// parameter with the same p-value (W^(1/2) itself for d = 1).
+///
+/// The largest |t| in a group is no test of the group: two correlated terms can each look
+/// insignificant and be significant together, and of two independent ones that are zero one
+/// exceeds 2 with probability 8.9%, not 4.6%. On a simulated K1 K2 lens with fx/fy 1.002 (the
+/// test `model_selection_does_not_add_k3_to_a_k1_k2_lens`) the largest |t| admitted a
+/// decentering and a shear together (brown-k2-p-b) that the Wald tests reject.
+/// Where R is singular (a group of terms the data cannot tell apart) it falls back to the
+/// largest |t|.
+pub fn group_significance(
+    t_values: &[(String, f64)],
+    correlations: &DMatrix<f64>,
+) -> Vec<(String, f64)> {
+    let rational = t_values.iter().any(|(n, _)| n == "k4");
+    let mut members: Vec<(String, Vec<usize>)> = Vec::new();
+    for (i, (name, _)) in t_values.iter().enumerate() {
+        let group = group_of(name, rational);
+        match members.iter_mut().find(|(g, _)| *g == group) {
+            Some(entry) => entry.1.push(i),
+            None => members.push((group, vec![i])),
+        }
+    }
+    members
+        .into_iter()
+        .map(|(group, indices)| {
+            let t = DVector::from_iterator(indices.len(), indices.iter().map(|&i| t_values[i].1));
+            let max_t = t.amax();
+            let r = DMatrix::from_fn(indices.len(), indices.len(), |a, b| {
+                correlations[(indices[a], indices[b])]
+            });
+            let wald = r
+                .cholesky()
+                .map(|c| t.dot(&c.solve(&t)))
+                .filter(|w| w.is_finite());
+            let significance = match wald {
+                Some(w) if indices.len() > 1 => equivalent_t(w, indices.len()),
+                _ => max_t,
+            };
+            (group, significance)
+        })
+        .collect()
+}
+
+/// The |t| of one parameter whose chi-square(1) statistic t^2 has the p-value of `wald` under
+/// chi-square(`dof`).
+fn equivalent_t(wald: f64, dof: usize) -> f64 {
+    let d = dof as f64;
+    let p = chi2_sf(wald, d);
+    if p > 1e-12 {
+        chi2_quantile(1.0 - p, 1.0).max(0.0).sqrt()
+    } else {
+        // Far in the tail the chi-square(d) survival function is that of chi-square(1) at
+        // W - (d - 1) ln W, up to a constant.
+        (wald - (d - 1.0) * wald.ln()).max(0.0).sqrt()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use collinear_camera::{ImageSize, LensModel, OpenCvTerms};
+
+    /// The Wald test of a group against its largest |t|: one term at 2.1 beside a zero is not a
+    /// significant pair, two anti-correlated terms at 1.5 are, a single term keeps its |t|, and
+    /// a singular group falls back to the largest |t|.
+    #[test]
+    fn groups_are_tested_jointly() {
+        let names = |t: &[f64]| -> Vec<(String, f64)> {
+            ["K1", "P1", "P2"]
+                .iter()
+                .zip(t)
+                .map(|(n, t)| (n.to_string(), *t))
+                .collect()
+        };
+        let independent = DMatrix::identity(3, 3);
+        let g = group_significance(&names(&[-3.0, 2.1, 0.0]), &independent);
+        assert_eq!(g[0], ("K1".to_string(), 3.0));
+        // W = 4.41 ~ chi2(2): p = exp(-2.205) = 0.110, the p of a single |t| of 1.60.
+        assert_eq!(g[1].0, "P1,P2");
+        assert!((g[1].1 - 1.598).abs() < 0.005, "{}", g[1].1);
+        let mut correlated = DMatrix::identity(3, 3);
+        correlated[(1, 2)] = -0.9;
+        correlated[(2, 1)] = -0.9;
+        // W = t^T R^-1 t = 2 * 1.5^2 / (1 - 0.9) = 45: far beyond any level.
+        let g = group_significance(&names(&[0.5, 1.5, 1.5]), &correlated);
+        assert!(g[1].1 > 6.0, "{}", g[1].1);
+        assert!(term_groups(&names(&[0.5, 1.5, 1.5]))[1].1 < 2.0);
+        let mut singular = DMatrix::identity(3, 3);
+        singular[(1, 2)] = 1.0;
+        singular[(2, 1)] = 1.0;
+        let g = group_significance(&names(&[0.5, 1.2, 1.7]), &singular);
+        assert_eq!(g[1].1, 1.7);
+        // Continuous into the far tail, where the survival function is not used.
+        assert!(equivalent_t(60.0, 2) > equivalent_t(50.0, 2));
+        assert!((equivalent_t(55.0, 2) - equivalent_t(55.5, 2)).abs() < 0.1);
+    }
 
     #[test]
     fn criteria_differ_only_in_the_penalty() {

@@ -26,7 +26,9 @@ use crate::error::{invalid, Result};
 /// Unknowns: `shared` first, then `block_rows.len()` blocks of `block_size`. The columns of
 /// block `b` may be non-zero only in the rows `block_rows[b] = (start, end)`, and the row ranges
 /// of different blocks are disjoint. The shared columns may be non-zero anywhere. A problem that
-/// declares a layout must not write outside it: the entries there are taken as zero.
+/// declares a layout must not write outside it: the entries there are taken as zero. The
+/// products and solves below index by the layout: [`ArrowLayout::check`] it against the
+/// problem's sizes first (the solver does).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ArrowLayout {
     /// Number of leading unknowns any row may depend on.
@@ -40,7 +42,8 @@ pub struct ArrowLayout {
 impl ArrowLayout {
     /// The layout of blocks `0..num_blocks` whose rows are given by `block_of_row` (the block
     /// each residual row depends on, `None` for a row of the shared unknowns only), or `None`
-    /// when a block's rows are not contiguous (the layout cannot describe them).
+    /// when a block's rows are not contiguous (the layout cannot describe them) or a block index
+    /// is not below `num_blocks`.
     pub fn from_row_blocks(
         shared: usize,
         block_size: usize,
@@ -184,6 +187,7 @@ impl ArrowLayout {
     /// Solves `a x = rhs` for a symmetric `a` with this layout's zero pattern (a normal matrix,
     /// damped or not), by eliminating the blocks. `None` when `a` is not positive definite
     /// (a block or the Schur complement has no Cholesky factor) or the solution is not finite.
+    /// A nearly singular `a` can pass with a huge solution, as with any Cholesky.
     pub fn solve(&self, a: &DMatrix<f64>, rhs: &DVector<f64>) -> Option<DVector<f64>> {
         let (k, size) = (self.shared, self.block_size);
         let mut schur = a.view((0, 0), (k, k)).into_owned();
@@ -433,11 +437,16 @@ mod tests {
         let a = &units * a * &units;
         let dense = a.clone().cholesky().unwrap().inverse();
         let blocks = layout.inverse_blocks(&a).unwrap();
+        // Each entry against its own scale sqrt(inv_ii inv_jj): the units spread the entries
+        // over 20 orders of magnitude, so one absolute bound would check only the largest.
         let close = |x: &DMatrix<f64>, r0: usize, c0: usize| {
-            let expected = dense.view((r0, c0), x.shape());
-            x.iter()
-                .zip(expected.iter())
-                .all(|(x, e)| (x - e).abs() <= 1e-9 * e.abs().max(1e-300) + 1e-12 * dense.amax())
+            (0..x.nrows()).all(|i| {
+                (0..x.ncols()).all(|j| {
+                    let (r, c) = (r0 + i, c0 + j);
+                    let scale = (dense[(r, r)] * dense[(c, c)]).sqrt();
+                    (x[(i, j)] - dense[(r, c)]).abs() <= 1e-9 * scale
+                })
+            })
         };
         assert!(close(&blocks.shared, 0, 0));
         assert!(close(&layout.shared_inverse(&a).unwrap(), 0, 0));
@@ -458,10 +467,10 @@ mod tests {
         let a = layout.normal_matrix(&j);
         // Block 2 has no rows and no damping: V_2 = 0.
         assert!(layout.solve(&a, &DVector::zeros(11)).is_none());
-        // A shared column equal to another: S is singular.
+        // A shared unknown no row depends on: U, and so S, has an exact zero pivot (a copied
+        // column would leave a pivot that rounding makes positive or negative).
         let mut copy = j.clone();
-        let first = copy.column(0).into_owned();
-        copy.set_column(1, &first);
+        copy.column_mut(1).fill(0.0);
         let mut a = layout.normal_matrix(&copy);
         for i in 3..a.nrows() {
             a[(i, i)] += 0.1;

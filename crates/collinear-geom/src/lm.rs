@@ -38,7 +38,8 @@ pub trait LeastSquaresProblem {
     /// Fills residuals r(x) (len num_residuals) and, when asked, the Jacobian dr/dx
     /// (num_residuals x num_params, residuals on the rows).
     ///
-    /// Both buffers arrive with the right size (the Jacobian zero-filled); an implementation
+    /// Both buffers arrive with the right size (the Jacobian zero-filled, or zero outside the
+    /// declared [`LeastSquaresProblem::arrow_layout`] and to be overwritten inside it); an implementation
     /// must not resize them. It may return an error (for example when `x` leaves the
     /// problem's domain); the solver then treats the trial point as a rejected step, except at
     /// `x0`, where the error is returned.
@@ -52,8 +53,9 @@ pub trait LeastSquaresProblem {
     /// The arrowhead structure of the Jacobian, when the problem has one and declares it
     /// ([`ArrowLayout`]): the solver then forms `J^T J` from the layout instead of scanning the
     /// Jacobian, and eliminates the blocks instead of factorising all of `J^T J`. `evaluate`
-    /// must then write no non-zero outside the layout. `None` (the default): the solver finds
-    /// the structure by scanning ([`ColumnSupport`]).
+    /// must then write no non-zero outside the layout, and a layout that does not fit the
+    /// problem's sizes ([`ArrowLayout::check`]) is an `InvalidInput` error of the solve. `None`
+    /// (the default): the solver finds the structure by scanning ([`ColumnSupport`]).
     fn arrow_layout(&self) -> Option<ArrowLayout> {
         None
     }
@@ -203,9 +205,10 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem + ?Sized>(
 
 /// The current (accepted) point with its residuals, gradient `J^T r` and normal matrix `J^T J`.
 ///
-/// Both products are formed once per accepted point (rejected steps reuse them) over the row
-/// ranges where each Jacobian column is non-zero ([`ColumnSupport`]): for a calibration the pose
-/// columns of different images never overlap, which makes this the cheap part of an iteration.
+/// Both products are formed once per accepted point (rejected steps reuse them), from the
+/// problem's [`ArrowLayout`] when it declares one, else over the row ranges where each Jacobian
+/// column is non-zero ([`ColumnSupport`]): for a calibration the pose columns of different
+/// images never overlap, which makes this the cheap part of an iteration.
 struct State {
     x: DVector<f64>,
     residuals: DVector<f64>,
@@ -235,6 +238,10 @@ impl State {
         buffer: &mut JacobianBuffer,
     ) -> Result<Self> {
         let jacobian = &buffer.matrix;
+        debug_assert!(
+            buffer.layout.as_ref().is_none_or(|l| l.holds(jacobian)),
+            "the problem wrote outside its declared arrow layout"
+        );
         let cost = half_squared_norm(&residuals);
         let (normal, gradient) = match &buffer.layout {
             Some(layout) => (
@@ -290,8 +297,9 @@ struct Solver {
 /// The m x n Jacobian storage reused by every evaluation, with the support of what it holds.
 struct JacobianBuffer {
     matrix: DMatrix<f64>,
-    /// Where `matrix` may be non-zero after the last successful evaluation; `None` when that is
-    /// unknown (never evaluated, or an evaluation that failed part-way).
+    /// Where `matrix` may be non-zero after the last accepted evaluation; `None` when that is
+    /// unknown (never evaluated, or a trial point that was rejected or failed part-way: the next
+    /// evaluation then zero-fills all of it). Not used with a layout.
     support: Option<ColumnSupport>,
     /// The problem's declared layout, which holds for every evaluation.
     layout: Option<ArrowLayout>,
@@ -354,7 +362,8 @@ impl Solver {
         let x_new = &state.x + &dx;
         let (m, n) = (state.residuals.len(), state.x.len());
         // The trial point's Jacobian is evaluated with its residuals: most steps are accepted,
-        // and one evaluation with the Jacobian costs less than one without plus one with.
+        // and one evaluation with the Jacobian costs less than one without plus one with. A
+        // rejected step costs a Jacobian (and, without a layout, a full zero fill next time).
         let Ok(residuals) = evaluate_full(problem, &x_new, m, n, self.jacobian.zeroed(m, n)) else {
             return self.reject();
         };

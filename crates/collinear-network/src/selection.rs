@@ -8,7 +8,8 @@
 //! documents for planar targets ([`ModelRule`]): a candidate is *acceptable* when its model
 //! is one-to-one over the image (`collinear_calib::first_pixel_without_ray`; required only
 //! when the candidate with the most parameters is), every group of
-//! its additional parameters is significant (max |t| > the rule's `t_critical` in the group; each K_i alone,
+//! its additional parameters is significant (`collinear_calib::group_significance` > the rule's
+//! `t_critical`: a single term's |t|, a group's Wald statistic at the same p-value; each K_i alone,
 //! P1 P2 one group, B1 B2 one group) and it passes the binned radial residual test of paper
 //! 001 (`collinear_calib::radial_residual_bins`, psc's bins and factor: no bin's mean radial
 //! residual beyond 3 standard errors); among the acceptable candidates the smallest value of
@@ -17,12 +18,12 @@
 //! reason says so.
 
 use collinear_calib::{
-    first_pixel_without_ray, fold_note, pick_candidate, radial_residual_bins, term_groups,
-    InformationCriterion, ModelRule, Pick, PscOptions, RadialBin,
+    first_pixel_without_ray, fold_note, group_significance, pick_candidate, radial_residual_bins,
+    term_groups, InformationCriterion, ModelRule, Pick, PscOptions, RadialBin,
 };
 use collinear_camera::{Camera, LensModel};
 use collinear_solve::Loss;
-use nalgebra::Vector2;
+use nalgebra::{DMatrix, Vector2};
 
 use crate::error::{camera as camera_err, NetworkError, Result};
 use crate::network::{adjust_network, NetworkInput, NetworkOptions, NetworkResult};
@@ -126,13 +127,21 @@ fn trial_of(
             (names[i].to_string(), if t.is_finite() { t } else { 0.0 })
         })
         .collect();
-    let groups = term_groups(&t_values);
+    let correlations = result.intrinsics_correlations();
+    let extra = model.distortion_indices();
+    let groups = match &correlations {
+        Some(rho) => group_significance(
+            &t_values,
+            &DMatrix::from_fn(extra.len(), extra.len(), |a, b| rho[(extra[a], extra[b])]),
+        ),
+        None => term_groups(&t_values),
+    };
     let weak: Vec<String> = groups
         .iter()
         .filter(|(_, t)| *t <= t_critical)
-        .map(|(g, t)| format!("{g} insignificant (max |t| = {t:.1})"))
+        .map(|(g, t)| format!("{g} insignificant (|t| = {t:.1})"))
         .collect();
-    let max_correlation = result.intrinsics_correlations().and_then(|rho| {
+    let max_correlation = correlations.and_then(|rho| {
         let mut best: Option<(usize, usize, f64)> = None;
         for a in 0..names.len() {
             for b in a + 1..names.len() {
@@ -148,7 +157,7 @@ fn trial_of(
     let terms = if weak.is_empty() {
         let min_t = groups.iter().map(|(_, t)| *t).fold(f64::INFINITY, f64::min);
         if min_t.is_finite() {
-            format!("all term groups significant (min max|t| = {min_t:.1})")
+            format!("all term groups significant (min |t| = {min_t:.1})")
         } else {
             "no additional parameters".into()
         }
