@@ -11,8 +11,9 @@
 //! per camera 1..K-1: angle-axis (3), translation (3) of cam_from_rig |
 //! per frame: angle-axis, translation of rig_from_world]. Residuals
 //! (projected - observed) / sigma per observation, ordered by frame, so a frame's columns are
-//! non-zero on one block of rows and the normal matrix is formed by block
-//! ([`collinear_geom::ColumnSupport`], inside the Levenberg-Marquardt solver).
+//! non-zero on one block of rows: the problem declares that arrow layout
+//! ([`collinear_geom::ArrowLayout`]), and the Levenberg-Marquardt solver forms the normal
+//! matrix by block and eliminates the frames.
 //!
 //! Jacobian: camera 0's rows are the single-camera kernel ([`crate::problem`]) with the frame's
 //! pose. For camera c > 0 the kernel runs with cam_from_rig_c as the pose and the point in the
@@ -40,7 +41,7 @@ use collinear_camera::{Camera, LensModel};
 use collinear_geom::robust::median;
 use collinear_geom::rotation::{angle_axis_to_matrix, matrix_to_angle_axis, skew};
 use collinear_geom::transform::Rigid3;
-use collinear_geom::{levenberg_marquardt, LeastSquaresProblem, LmOptions};
+use collinear_geom::{levenberg_marquardt, ArrowLayout, LeastSquaresProblem, LmOptions};
 use collinear_io::{ObservationSet, TargetField};
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, SMatrix, Vector2, Vector3, Vector6};
 
@@ -890,6 +891,17 @@ impl LeastSquaresProblem for RigProblem<'_> {
         self.num_intrinsics() + POSE_DOF * (self.cameras.len() - 1 + self.num_frames)
     }
 
+    /// Every camera's intrinsics and cam_from_rig shared, one block per frame
+    /// (rig_from_world), when the observations come grouped by frame (as the rig calibration
+    /// resolves them).
+    fn arrow_layout(&self) -> Option<ArrowLayout> {
+        let rows = self
+            .observations
+            .iter()
+            .flat_map(|obs| [Some(obs.frame), Some(obs.frame)]);
+        ArrowLayout::from_row_blocks(self.frame_offset(0), POSE_DOF, self.num_frames, rows)
+    }
+
     fn num_residuals(&self) -> usize {
         2 * self.observations.len()
     }
@@ -1069,6 +1081,18 @@ mod tests {
         // Held intrinsics: only the extrinsic and frame columns remain.
         let held = RigProblem::new(&cameras, true, 2, &observations);
         assert_eq!(held.num_params(), 24);
+        // Frames interleaved declare no arrow layout; grouped by frame they do, and the
+        // Jacobian stays inside it.
+        assert_eq!(problem.arrow_layout(), None);
+        let mut grouped = observations.clone();
+        grouped.sort_by_key(|obs| obs.frame);
+        let problem = RigProblem::new(&cameras, false, 2, &grouped);
+        let layout = problem.arrow_layout().unwrap();
+        assert_eq!(layout.shared, 27 + 12);
+        layout.check(m, n).unwrap();
+        let mut j = DMatrix::zeros(m, n);
+        problem.evaluate(&x, &mut r, Some(&mut j)).unwrap();
+        assert!(layout.holds(&j));
     }
 
     #[test]
