@@ -20,6 +20,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{invalid, Result};
+use crate::normal::{column_slice as column, dot};
 
 /// Where the non-zero entries of an arrowhead problem's Jacobian may be (see the module doc).
 ///
@@ -342,17 +343,6 @@ pub fn jacobi_scales(a: &DMatrix<f64>) -> Vec<f64> {
             }
         })
         .collect()
-}
-
-/// Column `c` of a column-major matrix as a slice.
-fn column(j: &DMatrix<f64>, c: usize) -> &[f64] {
-    let m = j.nrows();
-    &j.as_slice()[c * m..(c + 1) * m]
-}
-
-/// Dot product with four accumulators, so that the loop vectorises.
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    crate::normal::dot(a, b)
 }
 
 #[cfg(test)]

@@ -245,7 +245,7 @@ fn non_zero_range(column: &[f64]) -> (usize, usize) {
 }
 
 /// Column `c` of a column-major matrix as a slice.
-fn column_slice(j: &DMatrix<f64>, c: usize) -> &[f64] {
+pub(crate) fn column_slice(j: &DMatrix<f64>, c: usize) -> &[f64] {
     let m = j.nrows();
     &j.as_slice()[c * m..(c + 1) * m]
 }
