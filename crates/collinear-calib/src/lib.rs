@@ -61,7 +61,7 @@ pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOpti
 pub use rig::{calibrate_rig, RigCalibration, RigCamera, RigCameraStart, RigFrame, RigOptions};
 pub use selection::{
     first_pixel_without_ray, fold_note, group_significance, pick_candidate, term_groups,
-    InformationCriterion, ModelRule, Pick, RATIONAL_GROUP,
+    InformationCriterion, ModelRule, Pick, ShearTest, MIN_EFFECT_SIGMAS, RATIONAL_GROUP,
 };
 pub use stats::{chi_square_cdf, chi_square_quantile, sigma0_test};
 pub use uncertainty::{

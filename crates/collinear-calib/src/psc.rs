@@ -92,6 +92,19 @@
 //! chosen model is adjusted once more with the points free, so its standard deviations include
 //! the board's uncertainty.
 //!
+//! Shear ([`ShearTest`]): Brown's B2 (u gains c B2 yd) has no counterpart in OpenCV, Kalibr,
+//! COLMAP or mrcal, and a digital sensor's axes are square to far below a pixel, so a fitted
+//! shear is mostly a stand-in for another small deformation. The trials estimate it only when
+//! the cleaning solution's B2 (the cleaning model contains every candidate) moves the
+//! observations by at least the noise, [`MIN_EFFECT_SIGMAS`] (RMS of the displacement against
+//! B2 = 0 at the same camera and poses, over sigma0 times each a priori sigma: the rule of the
+//! board warp); otherwise every Brown candidate with B holds B2 at 0, its B1 alone carrying
+//! the pixel affinity as OpenCV's fx/fy does, and its t tests count B1 only. On OpenCV's
+//! right stereo sample the cleaning shear moves the corners by 0.8 sigma, yet it is
+//! significant (|t| ~ 8) with the decentering: estimated, it chose brown-k2-p-b, which no
+//! exchange format holds, and the halves' calibrations disagreed on it (B2 -1.7e-3 against
+//! -0.7e-3); held, the model is opencv4 and the export exact.
+//!
 //! Board warp ([`PscOptions::board_warp`], on by default; not with `estimate_target`): a printed
 //! board on a stand sags, and a flat model cannot absorb even 1 mm of it (on 20 views of a
 //! 10 x 7 board the intrinsics move by many sigma, ~6 px of projection difference). The warp is
@@ -137,7 +150,7 @@ use crate::problem::WARP_DOF;
 use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
 use crate::selection::{
     first_pixel_without_ray, fold_note, group_significance, pick_candidate, InformationCriterion,
-    ModelRule, Pick, RATIONAL_GROUP,
+    ModelRule, Pick, ShearTest, MIN_EFFECT_SIGMAS, RATIONAL_GROUP,
 };
 use crate::target_fit::estimate_target;
 use crate::warp::{BoardWarp, BoardWarpEstimate};
@@ -227,6 +240,7 @@ impl Default for PscOptions {
                 brown(2, false, true),
                 brown(3, true, false),
                 brown(3, false, true),
+                brown(2, true, true),
                 brown(3, true, true),
                 opencv(false, false),
                 opencv(true, false),
@@ -412,6 +426,9 @@ pub struct PscCalibration {
     /// point by point, or one that is not a planar board). When the warp is kept,
     /// `calibration.board_warp` (and `cleaned.board_warp`) hold its final estimate.
     pub board_warp_test: Option<BoardWarpTest>,
+    /// Whether Brown's shear B2 was held at 0 in the model trials (`None` when the cleaning
+    /// model has no B2, so none was held): module header, "Shear".
+    pub shear_test: Option<ShearTest>,
 }
 
 /// The test whether a planar board is warped ([`BoardWarp`]), made with the cleaning model
@@ -482,7 +499,7 @@ impl BoardWarpTest {
 
     /// Whether the warp was significant but moves the points by less than the noise.
     pub fn below_noise(&self) -> bool {
-        self.test_value > self.critical_value && self.effect_sigmas < MIN_WARP_EFFECT_SIGMAS
+        self.test_value > self.critical_value && self.effect_sigmas < MIN_EFFECT_SIGMAS
     }
 
     /// The decision in words, with the estimate (`units`: the target's).
@@ -583,6 +600,8 @@ pub fn calibrate_psc(
     // A fold inside the image disqualifies a candidate only when the cleaning model, the
     // most flexible fit, has none: then the data do not ask for it (module header).
     let fold_disqualifies = first_pixel_without_ray(&cleaned.camera).is_none();
+    let shear_test = shear_test(&cleaned_set, &cleaned);
+    let hold_shear = shear_test.is_some_and(|t| t.held);
     // The trials are independent adjustments from the same cleaned solution, and half of
     // psc's time (profiled): they run in parallel, in the candidates' order.
     let (mut model_table, mut fits): (Vec<ModelTrial>, Vec<Option<Calibration>>) = options
@@ -590,10 +609,17 @@ pub fn calibrate_psc(
         .par_iter()
         .enumerate()
         .map(|(i, &model)| {
+            let twin = hold_shear
+                .then(|| opencv_twin(&model, &options.candidates))
+                .flatten();
+            if let Some(twin) = twin {
+                return (not_tried(model, twin), None);
+            }
             let candidate = Candidate {
                 model,
                 previous: previous_candidate(&options.candidates[..i], &model),
                 fold_disqualifies,
+                hold_shear,
             };
             try_model(&cleaned_set, target, &cleaned, candidate, options)
         })
@@ -604,6 +630,9 @@ pub fn calibrate_psc(
         choose(&model_table, options, fold_disqualifies, rational_ruled_out)?;
     if let Some(test) = &board_warp_test {
         chosen_reason.push_str(&format!(". Board warp: {}", test.describe(&target.units)));
+    }
+    if let Some(test) = &shear_test {
+        chosen_reason.push_str(&format!(". {}", test.describe()));
     }
     let mut calibration = fits
         .get_mut(chosen)
@@ -631,6 +660,7 @@ pub fn calibrate_psc(
         sigma_px: options.sigma_px,
         target: final_target,
         board_warp_test,
+        shear_test,
     })
 }
 
@@ -777,7 +807,7 @@ fn warp_test(
     // by 0.5-0.8 noise sigma and made the two halves' calibrations disagree twice as much; a
     // 1 mm sag of a 10 x 7 board at 0.3 px noise moves them by about 2 sigma.
     let effect_sigmas = warp_effect(&set, target, &fit) / robust.sigma0;
-    let visible = effect_sigmas >= MIN_WARP_EFFECT_SIGMAS;
+    let visible = effect_sigmas >= MIN_EFFECT_SIGMAS;
     // A significant sag must also be the same sag in two independent halves of the images; a
     // deformation the parabola does not describe (or a systematic error of the corners) gives
     // halves that disagree, and estimating it then trades with the focal length and the
@@ -876,9 +906,22 @@ fn warp_effect(set: &ObservationSet, target: &TargetField, fit: &Calibration) ->
     }
 }
 
-/// The smallest RMS displacement of the observations, in units of the robust stage's sigma0,
-/// for which a significant board warp is estimated (see [`warp_test`]).
-const MIN_WARP_EFFECT_SIGMAS: f64 = 1.0;
+/// [`ShearTest`] of the cleaning solution `fit` on the posed observations of `set`.
+fn shear_test(set: &ObservationSet, fit: &Calibration) -> Option<ShearTest> {
+    let samples = set
+        .images
+        .iter()
+        .zip(&fit.cam_from_target)
+        .filter(|(_, pose)| pose.is_some())
+        .flat_map(|(image, _)| image.points.iter())
+        .map(|p| (p.v, p.sigma_px.unwrap_or(1.0)));
+    ShearTest::of(&fit.camera, samples, fit.sigma0)
+}
+
+/// Index of Brown's shear B2 among `model`'s parameters.
+fn shear_index(model: &LensModel) -> Option<usize> {
+    model.param_names().iter().position(|n| *n == "B2")
+}
 
 /// Confidence of the test that the two halves of the images see the same board warp: a true
 /// sag is dropped with probability 1 - this.
@@ -1420,12 +1463,62 @@ fn aspect_t_value(fit: &Calibration) -> Option<(String, f64)> {
     Some(("fx-fy".to_string(), if t.is_finite() { t } else { 0.0 }))
 }
 
+/// The OpenCV candidate among `candidates` that is exactly the Brown `model` with its shear
+/// B2 held at 0: K1..K3 P1 P2 B1 are k1..k3 p2 p1 and fx / fy - 1 (collinear-camera's convert
+/// module), so brown-k2-p-b is opencv4 and brown-k3-p-b opencv5.
+fn opencv_twin(model: &LensModel, candidates: &[LensModel]) -> Option<LensModel> {
+    let LensModel::Brown {
+        radial,
+        decentering: true,
+        affinity: true,
+    } = *model
+    else {
+        return None;
+    };
+    candidates.iter().copied().find(|c| {
+        matches!(c, LensModel::OpenCv(t)
+            if !t.rational && !t.thin_prism && !t.tilt && radial == if t.k3 { 3 } else { 2 })
+    })
+}
+
+/// The table row of a candidate that was not adjusted because, with B2 held at 0, it is
+/// `twin`.
+fn not_tried(model: LensModel, twin: LensModel) -> ModelTrial {
+    blank_trial(
+        model,
+        format!("not adjusted: with B2 held at 0 it is {}", twin.name()),
+    )
+}
+
+/// The table row of `model` before (or without) its adjustment.
+fn blank_trial(model: LensModel, note: String) -> ModelTrial {
+    ModelTrial {
+        model,
+        num_intrinsics: model.num_params(),
+        sigma0: None,
+        redundancy: 0,
+        rms_px: 0.0,
+        aic: f64::INFINITY,
+        bic: f64::INFINITY,
+        t_values: Vec::new(),
+        added_terms: Vec::new(),
+        terms_significant: false,
+        max_correlation: None,
+        radial_bins: Vec::new(),
+        radial_test_passed: false,
+        one_to_one: false,
+        acceptable: false,
+        note,
+    }
+}
+
 /// One model trial's model, the earlier candidate its added terms are counted against, and
 /// whether a fold inside the image makes it unacceptable.
 struct Candidate {
     model: LensModel,
     previous: Option<LensModel>,
     fold_disqualifies: bool,
+    hold_shear: bool,
 }
 
 /// Adjusts one candidate on the cleaned observations and fills its row of the table.
@@ -1440,33 +1533,26 @@ fn try_model(
         model,
         previous,
         fold_disqualifies,
+        hold_shear,
     } = candidate;
     let names = model.param_names();
+    let held = shear_index(&model).filter(|_| hold_shear);
     let added_terms: Vec<String> = names
         .iter()
-        .filter(|n| previous.is_none_or(|p| !p.param_names().contains(n)))
+        .enumerate()
+        .filter(|(i, n)| Some(*i) != held && previous.is_none_or(|p| !p.param_names().contains(n)))
+        .map(|(_, n)| n)
         .map(|n| n.to_string())
         .collect();
     let mut trial = ModelTrial {
-        model,
-        num_intrinsics: names.len(),
-        sigma0: None,
-        redundancy: 0,
-        rms_px: 0.0,
-        aic: f64::INFINITY,
-        bic: f64::INFINITY,
-        t_values: Vec::new(),
         added_terms,
-        terms_significant: false,
-        max_correlation: None,
-        radial_bins: Vec::new(),
-        radial_test_passed: false,
-        one_to_one: false,
-        acceptable: false,
-        note: String::new(),
+        ..blank_trial(model, String::new())
     };
-    let free: Vec<usize> = (0..names.len()).collect();
-    let adjust = |camera: Camera| {
+    let free: Vec<usize> = (0..names.len()).filter(|&i| Some(i) != held).collect();
+    let adjust = |mut camera: Camera| {
+        if let Some(b2) = held {
+            camera.params[b2] = 0.0;
+        }
         refine_from(
             cleaned_set,
             target,
@@ -1501,7 +1587,11 @@ fn try_model(
     trial.redundancy = fit.redundancy;
     trial.rms_px = fit.rms_px;
 
-    let extra = model.distortion_indices();
+    let extra: Vec<usize> = model
+        .distortion_indices()
+        .into_iter()
+        .filter(|&i| Some(i) != held)
+        .collect();
     trial.t_values = extra
         .iter()
         .map(|&i| {
@@ -1552,6 +1642,9 @@ fn try_model(
         && trial.terms_significant
         && (trial.one_to_one || !fold_disqualifies);
     let mut notes = Vec::new();
+    if held.is_some() {
+        notes.push("B2 held at 0".to_string());
+    }
     if let Some(px) = fold {
         notes.push(fold_note(&px));
     }
@@ -1813,8 +1906,14 @@ mod tests {
             name(previous_candidate(&c[..6], &c[6])),
             Some("brown-k2-b".into())
         );
-        // opencv4 (8), the first of its family.
-        assert_eq!(name(previous_candidate(&c[..8], &c[8])), None);
+        // brown-k2-p-b (7) contains both brown-k2-p and brown-k2-b: the latest is taken.
+        assert_eq!(c[7].name(), "brown-k2-p-b");
+        assert_eq!(
+            name(previous_candidate(&c[..7], &c[7])),
+            Some("brown-k2-b".into())
+        );
+        // opencv4 (9), the first of its family.
+        assert_eq!(name(previous_candidate(&c[..9], &c[9])), None);
     }
 
     #[test]
@@ -1824,7 +1923,7 @@ mod tests {
             decentering: false,
             affinity: false,
         };
-        let opencv = PscOptions::default().candidates[9];
+        let opencv = PscOptions::default().candidates[10];
         assert!(matches!(opencv, LensModel::OpenCv(_)));
         assert!(same_family(&brown, &PscOptions::default().candidates[7]));
         assert!(!same_family(&brown, &opencv));

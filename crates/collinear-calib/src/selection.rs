@@ -108,6 +108,70 @@ pub enum Pick {
     Fallback(usize),
 }
 
+/// The smallest RMS displacement of the observations, in units of the noise (a fit's sigma0
+/// times each observation's a priori sigma), for which a deformation that no exchange format
+/// holds is estimated: a significant board warp (`calibrate_psc`'s module header, "Board
+/// warp") and Brown's shear B2 ([`ShearTest`]).
+pub const MIN_EFFECT_SIGMAS: f64 = 1.0;
+
+/// Whether the model trials estimate Brown's shear B2 (`calibrate_psc`'s module header,
+/// "Shear"), decided on a fit with the model that contains every candidate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ShearTest {
+    /// RMS over the observations of the displacement the fit's B2 makes (against B2 = 0 at the
+    /// same camera and poses), in units of the noise: sigma0 times each a priori sigma.
+    pub effect_sigmas: f64,
+    /// B2 is held at 0 in every trial: its effect is below [`MIN_EFFECT_SIGMAS`].
+    pub held: bool,
+}
+
+impl ShearTest {
+    /// The test of `camera`'s B2 on observations given as (v, a priori sigma), both in pixels,
+    /// with the fit's a posteriori `sigma0`; `None` for a model without B2 or no observations.
+    ///
+    /// Brown's projection is u = cx + c (1 + B1) xd + c B2 yd, v = cy + c yd, so B2 moves a
+    /// projection by exactly B2 (v - cy) along u; the observed v stands for the projected one
+    /// (they differ by a residual, times B2 ~ 1e-3).
+    pub fn of(
+        camera: &Camera,
+        observations: impl IntoIterator<Item = (f64, f64)>,
+        sigma0: f64,
+    ) -> Option<ShearTest> {
+        let names = camera.model.param_names();
+        let b2 = camera.params[names.iter().position(|n| *n == "B2")?];
+        let cy = camera.params[camera.model.principal_point_indices()[1]];
+        let (mut sum, mut count) = (0.0, 0usize);
+        for (v, sigma) in observations {
+            sum += (b2 * (v - cy) / sigma).powi(2);
+            count += 1;
+        }
+        if count == 0 {
+            return None;
+        }
+        let effect_sigmas = (sum / count as f64).sqrt() / sigma0;
+        Some(ShearTest {
+            effect_sigmas,
+            // 0 / 0 (no shear, sigma0 = 0) holds it.
+            held: effect_sigmas.is_nan() || effect_sigmas < MIN_EFFECT_SIGMAS,
+        })
+    }
+
+    /// One sentence for the model-choice text.
+    pub fn describe(&self) -> String {
+        if self.held {
+            format!(
+                "Brown's shear B2 held at 0 in every candidate: the fit with the largest model moves the observations by {:.2} noise sigma with it (RMS), below {MIN_EFFECT_SIGMAS}",
+                self.effect_sigmas
+            )
+        } else {
+            format!(
+                "Brown's shear B2 estimated: the fit with the largest model moves the observations by {:.2} noise sigma with it (RMS)",
+                self.effect_sigmas
+            )
+        }
+    }
+}
+
 /// The rule's pick shared by psc and the network route: the smallest `score` among the
 /// `adjusted` candidates that are `acceptable`; when none is, the smallest among those that are
 /// `usable`, then among all adjusted ones. `None` when no candidate was adjusted.
@@ -389,5 +453,51 @@ mod tests {
         ];
         let g = term_groups(&t);
         assert_eq!(g, vec![("K1".into(), 40.0), ("P1,P2".into(), 7.0)]);
+    }
+
+    /// B2's displacement is exactly B2 (v - cy) along u (checked against two projections), its
+    /// RMS is taken over the observations in units of sigma0 times each sigma, and the shear is
+    /// held below one noise sigma.
+    #[test]
+    fn the_shear_test_measures_b2_in_noise_sigmas() {
+        let model = LensModel::Brown {
+            radial: 2,
+            decentering: true,
+            affinity: true,
+        };
+        let size = ImageSize {
+            width: 1280,
+            height: 960,
+        };
+        let params = vec![760.0, 652.0, 471.0, -0.2, 0.06, 1.2e-3, -8e-4, 2e-3, 3e-3];
+        let sheared = Camera::new(model, params.clone(), size).unwrap();
+        let mut square = params;
+        square[8] = 0.0;
+        let square = Camera::new(model, square, size).unwrap();
+        for p in [[0.3, -0.2, 1.0], [-0.5, 0.4, 2.0], [0.1, 0.35, 0.8]] {
+            let p = nalgebra::Vector3::from(p);
+            let (a, b) = (sheared.project(&p).unwrap(), square.project(&p).unwrap());
+            assert!((a.x - b.x - 3e-3 * (a.y - 471.0)).abs() < 1e-9, "{a} {b}");
+            assert!((a.y - b.y).abs() < 1e-12);
+        }
+        // v - cy = +-100 px with sigma 0.5 px: B2 moves each by 0.3 px = 0.6 sigma, 1.2 noise
+        // sigma at sigma0 0.5.
+        let observations = [(571.0, 0.5), (371.0, 0.5)];
+        let test = ShearTest::of(&sheared, observations, 0.5).unwrap();
+        assert!((test.effect_sigmas - 1.2).abs() < 1e-12, "{test:?}");
+        assert!(!test.held);
+        let test = ShearTest::of(&sheared, observations, 0.75).unwrap();
+        assert!(
+            (test.effect_sigmas - 0.8).abs() < 1e-12 && test.held,
+            "{test:?}"
+        );
+        assert!(ShearTest::of(&sheared, [], 0.5).is_none());
+        let no_affinity = LensModel::Brown {
+            radial: 2,
+            decentering: true,
+            affinity: false,
+        };
+        let unsheared = Camera::new(no_affinity, square.params[..7].to_vec(), size).unwrap();
+        assert!(ShearTest::of(&unsheared, observations, 0.5).is_none());
     }
 }

@@ -225,7 +225,16 @@ fn a_good_capture_triggers_no_warning_and_fills_every_section() {
     }
     assert_eq!(r.models_tried.len(), psc.model_table.len());
     assert_eq!(r.models_tried.iter().filter(|m| m.chosen).count(), 1);
-    assert!(r.models_tried.iter().all(|m| !m.radial_bins.is_empty()));
+    // Every adjusted trial has its radial bins (the shear is held on this capture, so
+    // brown-k2-p-b and brown-k3-p-b are opencv4 and opencv5 and not adjusted again).
+    assert!(r
+        .models_tried
+        .iter()
+        .all(|m| m.sigma0.is_none() || !m.radial_bins.is_empty()));
+    assert_eq!(
+        r.models_tried.iter().filter(|m| m.sigma0.is_none()).count(),
+        2
+    );
     assert!(!r.model_choice.is_empty());
     let pu = r.projection_uncertainty.as_ref().unwrap();
     assert_eq!(pu.grid.values.len(), 16 * 12);

@@ -282,9 +282,46 @@ fn model_selection_finds_decentering_and_the_radial_test_flags_a_small_model() {
     );
 }
 
-/// OpenCV truth (opencv5, fx / fy - 1 = 2e-3, no shear): the OpenCV family wins. Brown needs
-/// B1 B2 for the same affinity (B2 = 0 wasted, BIC ln m worse); opencv4 fails on k3 (t ~ 10 for
-/// the simulated -0.02 over this capture). The chosen parameters are within 4 sigmas, and the
+/// A shear B2 = 3e-3 (0.3 px at 100 px from cy: about 2 noise sigma RMS over this capture's
+/// corners at 0.3 px) is estimated, by a model with B2, within 4 sigma of the truth; the same
+/// capture without it holds B2 at 0, so the model chosen has an exact OpenCV form.
+#[test]
+fn a_shear_is_estimated_only_when_it_moves_the_corners_beyond_the_noise() {
+    let model = brown(2, true, true);
+    let mut truth = camera(model, K3_TRUTH, P_TRUTH);
+    let b2 = model.param_names().iter().position(|n| *n == "B2").unwrap();
+    for (shear, seed) in [(3e-3, 31), (0.0, 32)] {
+        truth.params[b2] = shear;
+        let sim = simulate(truth.clone(), 0.0, 12, seed);
+        let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
+        print_table(&psc);
+        let test = psc.shear_test.expect("the cleaning model has B2");
+        let chosen = &psc.calibration;
+        let estimated = param(&chosen.camera, "B2");
+        if shear != 0.0 {
+            assert!(!test.held && test.effect_sigmas > 1.5, "{test:?}");
+            let i = chosen
+                .camera
+                .model
+                .param_names()
+                .iter()
+                .position(|n| *n == "B2");
+            let sigma = chosen.param_sigmas[i.expect(&psc.chosen_reason)];
+            assert!(
+                (estimated - shear).abs() < 4.0 * sigma,
+                "{estimated} +- {sigma}"
+            );
+        } else {
+            assert!(test.held && test.effect_sigmas < 0.5, "{test:?}");
+            assert_eq!(estimated, 0.0, "{}", psc.chosen_reason);
+            assert!(psc.chosen_reason.contains("B2 held at 0"));
+        }
+    }
+}
+
+/// OpenCV truth (opencv5, fx / fy - 1 = 2e-3, no shear): the OpenCV family wins. The shear is
+/// held at 0 (it moves nothing), so brown-k3-p-b is opencv5 and not adjusted again; opencv4
+/// fails on k3 (t ~ 10 for the simulated -0.02 over this capture). The chosen parameters are within 4 sigmas, and the
 /// added terms of opencv5 are counted against opencv4, not against the Brown candidate before.
 #[test]
 fn model_selection_chooses_opencv_for_non_square_pixels() {

@@ -59,8 +59,8 @@ pub struct CalibrateArgs {
     mode: Mode,
     /// Lens model (see `collinear models`): for --mode joint [default: opencv5 for a board,
     /// brown-k3-p for a 3D field]; for a 3D field in --mode psc it replaces the candidates
-    /// (psc's Brown candidates: brown-k1, -k2, -k3, -k2-p, -k2-b, -k3-p, -k3-b, -k3-p-b) with
-    /// this one model.
+    /// (psc's Brown candidates: brown-k1, -k2, -k3, -k2-p, -k2-b, -k3-p, -k3-b, -k2-p-b,
+    /// -k3-p-b) with this one model.
     #[arg(long)]
     model: Option<String>,
     /// cv::calibrateCamera flags for --mode opencv, e.g. "FIX_ASPECT_RATIO|ZERO_TANGENT_DIST"

@@ -300,8 +300,8 @@ fn calibrate_a_simulated_field_recovers_the_truth() {
     let result: CalibrationResult = read_json(&out_dir.join("calibration.json")).unwrap();
     assert_eq!(result.mode, "network");
     assert_eq!(result.camera.model, "brown-k3-p");
-    // psc's eight Brown candidates.
-    assert_eq!(result.models_tried.len(), 8);
+    // psc's nine Brown candidates.
+    assert_eq!(result.models_tried.len(), 9);
     for (name, value) in result.camera.parameters.iter() {
         let t = truth[name].as_f64().unwrap();
         let v = value.as_f64().unwrap();

@@ -16,10 +16,15 @@
 //! the rule's criterion (AIC by default) wins; when none is acceptable, the smallest among the
 //! candidates the one-to-one requirement leaves (any candidate when it leaves none), and the
 //! reason says so.
+//!
+//! Brown's shear B2 is estimated only when, in the fit with the largest candidate (the
+//! cleaning one when the data are snooped), it moves the observations by at least the noise
+//! (`collinear_calib::ShearTest`, psc's rule); otherwise every candidate with B2 is adjusted
+//! again with B2 held at 0 and tested without it.
 
 use collinear_calib::{
     first_pixel_without_ray, fold_note, group_significance, pick_candidate, radial_residual_bins,
-    term_groups, InformationCriterion, ModelRule, Pick, PscOptions, RadialBin,
+    term_groups, InformationCriterion, ModelRule, Pick, PscOptions, RadialBin, ShearTest,
 };
 use collinear_camera::{Camera, LensModel};
 use collinear_solve::Loss;
@@ -107,20 +112,28 @@ pub struct NetworkSelection {
     pub reason: String,
     /// The adjustment with the chosen model.
     pub result: NetworkResult,
+    /// Whether B2 was held at 0 (`None` when the largest candidate has no B2).
+    pub shear_test: Option<ShearTest>,
 }
 
+/// The table row of `model`'s adjustment `result`; the `fixed` parameters are not tested.
 fn trial_of(
     model: LensModel,
     result: &NetworkResult,
     input: &NetworkInput,
     t_critical: f64,
+    fixed: &[String],
 ) -> NetworkTrial {
     let names = model.param_names();
     let m = result.summary.num_residuals;
     let rss = result.sigma0 * result.sigma0 * result.redundancy as f64;
     let n = m.saturating_sub(result.redundancy);
-    let t_values: Vec<(String, f64)> = model
+    let extra: Vec<usize> = model
         .distortion_indices()
+        .into_iter()
+        .filter(|&i| !fixed.iter().any(|f| f == names[i]))
+        .collect();
+    let t_values: Vec<(String, f64)> = extra
         .iter()
         .map(|&i| {
             let t = result.camera.params[i] / result.intrinsics_sigma[i];
@@ -128,7 +141,6 @@ fn trial_of(
         })
         .collect();
     let correlations = result.intrinsics_correlations();
-    let extra = model.distortion_indices();
     let groups = match &correlations {
         Some(rho) => group_significance(
             &t_values,
@@ -228,45 +240,41 @@ pub fn select_network_model(
         .as_ref()
         .map(|c| without(input, &c.rejected, c.snooping.as_ref()));
     let trial_input = cleaned_input.as_ref().unwrap_or(input);
-    let mut trials = Vec::new();
-    let mut results: Vec<Option<NetworkResult>> = Vec::new();
-    let mut first_error = None;
-    for &model in candidates {
-        let names = model.param_names();
-        let candidate_options = candidate_options(options, model)?;
-        // The cleaning candidate's snooped adjustment ends in least squares on the cleaned
-        // observations: it is this trial already. Re-adjusting it would also have to start
-        // again from the control, which can fail when snooping dropped a control point (the
-        // prague2016 fixed control with the camera held).
-        let reused = cleaning.as_ref().filter(|c| c.model == model).map(|c| {
-            let mut r = c.result.clone();
-            r.warnings.retain(|w| !w.contains("data snooping"));
-            r
-        });
-        match reused.map_or_else(|| adjust_network(trial_input, &candidate_options), Ok) {
-            Ok(result) => {
-                trials.push(trial_of(model, &result, trial_input, rule.t_critical));
-                results.push(Some(result));
-            }
-            Err(e) => {
-                trials.push(NetworkTrial {
-                    model,
-                    num_intrinsics: names.len(),
-                    sigma0: None,
-                    redundancy: 0,
-                    aic: f64::INFINITY,
-                    bic: f64::INFINITY,
-                    t_values: Vec::new(),
-                    terms_significant: false,
-                    max_correlation: None,
-                    radial_bins: Vec::new(),
-                    radial_test_passed: false,
-                    one_to_one: false,
-                    acceptable: false,
-                    note: format!("adjustment failed: {e}"),
-                });
-                results.push(None);
-                first_error.get_or_insert(e);
+    let Trials {
+        mut trials,
+        mut results,
+        first_error,
+    } = adjust_candidates(
+        trial_input,
+        options,
+        candidates,
+        cleaning.as_ref(),
+        rule,
+        false,
+    )?;
+    // Brown's shear is estimated only where it matters (`ShearTest`, as psc decides it), on
+    // the fit with the largest candidate, the cleaning one where the data were snooped; not
+    // when the camera or B2 is held anyway.
+    let shear_free = !options.hold_camera && !options.fixed_parameters.iter().any(|f| f == "B2");
+    let largest = trials
+        .iter()
+        .zip(&results)
+        .filter_map(|(t, r)| Some((t, r.as_ref()?)))
+        .max_by_key(|(t, _)| t.num_intrinsics);
+    let shear_test = largest
+        .filter(|_| shear_free)
+        .and_then(|(_, r)| shear_test(r, trial_input));
+    if shear_test.is_some_and(|t| t.held) {
+        let with_shear: Vec<LensModel> = candidates
+            .iter()
+            .copied()
+            .filter(|m| m.param_names().contains(&"B2"))
+            .collect();
+        let held = adjust_candidates(trial_input, options, &with_shear, None, rule, true)?;
+        for ((trial, result), model) in held.trials.into_iter().zip(held.results).zip(with_shear) {
+            if let Some(i) = candidates.iter().position(|&c| c == model) {
+                trials[i] = trial;
+                results[i] = result;
             }
         }
     }
@@ -295,7 +303,7 @@ pub fn select_network_model(
         Some(Pick::Acceptable(i)) => (
             i,
             format!(
-                "{}: the smallest {} ({:.1}) among the candidates {}whose additional terms are all significant (|t| > {}) and that pass the radial test",
+                "{}: the smallest {} ({:.1}) among the candidates {}whose additional terms are all significant (|t| > {}) and that pass the radial test{}",
                 trials[i].model.name(),
                 criterion.name(),
                 trials[i].score(criterion),
@@ -304,16 +312,18 @@ pub fn select_network_model(
                 } else {
                     ""
                 },
-                rule.t_critical
+                rule.t_critical,
+                shear_sentence(shear_test.as_ref()),
             ),
         ),
         Some(Pick::Fallback(i)) => (
             i,
             format!(
-                "{}: the smallest {} ({:.1}); no candidate is one-to-one over the image, has all its terms significant and passes the radial test, so the network may not determine the distortion well (add convergent and rolled images) or needs a larger lens model",
+                "{}: the smallest {} ({:.1}); no candidate is one-to-one over the image, has all its terms significant and passes the radial test, so the network may not determine the distortion well (add convergent and rolled images) or needs a larger lens model{}",
                 trials[i].model.name(),
                 criterion.name(),
-                trials[i].score(criterion)
+                trials[i].score(criterion),
+                shear_sentence(shear_test.as_ref()),
             ),
         ),
         None => {
@@ -337,7 +347,118 @@ pub fn select_network_model(
         chosen,
         reason,
         result,
+        shear_test,
     })
+}
+
+/// The trials of [`adjust_candidates`], in the candidates' order.
+struct Trials {
+    trials: Vec<NetworkTrial>,
+    /// Each trial's adjustment; `None` where it failed.
+    results: Vec<Option<NetworkResult>>,
+    first_error: Option<NetworkError>,
+}
+
+/// The trials of `candidates` on `input` (snooping off). The `cleaning` candidate reuses its
+/// snooped adjustment. With `hold_shear` every candidate holds B2 at 0.
+fn adjust_candidates(
+    input: &NetworkInput,
+    options: &NetworkOptions,
+    candidates: &[LensModel],
+    cleaning: Option<&Cleaning>,
+    rule: &ModelRule,
+    hold_shear: bool,
+) -> Result<Trials> {
+    let mut trials = Vec::new();
+    let mut results = Vec::new();
+    let mut first_error = None;
+    for &model in candidates {
+        let mut candidate_options = candidate_options(options, model)?;
+        if hold_shear {
+            hold_at_zero(&mut candidate_options, "B2")?;
+        }
+        // The cleaning candidate's snooped adjustment ends in least squares on the cleaned
+        // observations: it is this trial already. Re-adjusting it would also have to start
+        // again from the control, which can fail when snooping dropped a control point (the
+        // prague2016 fixed control with the camera held).
+        let reused = cleaning.filter(|c| c.model == model).map(|c| {
+            let mut r = c.result.clone();
+            r.warnings.retain(|w| !w.contains("data snooping"));
+            r
+        });
+        match reused.map_or_else(|| adjust_network(input, &candidate_options), Ok) {
+            Ok(result) => {
+                let mut trial = trial_of(
+                    model,
+                    &result,
+                    input,
+                    rule.t_critical,
+                    &candidate_options.fixed_parameters,
+                );
+                if hold_shear {
+                    trial.note = format!("B2 held at 0; {}", trial.note);
+                }
+                trials.push(trial);
+                results.push(Some(result));
+            }
+            Err(e) => {
+                trials.push(NetworkTrial {
+                    model,
+                    num_intrinsics: model.num_params(),
+                    sigma0: None,
+                    redundancy: 0,
+                    aic: f64::INFINITY,
+                    bic: f64::INFINITY,
+                    t_values: Vec::new(),
+                    terms_significant: false,
+                    max_correlation: None,
+                    radial_bins: Vec::new(),
+                    radial_test_passed: false,
+                    one_to_one: false,
+                    acceptable: false,
+                    note: format!("adjustment failed: {e}"),
+                });
+                results.push(None);
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    Ok(Trials {
+        trials,
+        results,
+        first_error,
+    })
+}
+
+/// `options` with the parameter `name` held at 0 (also in its initial camera).
+fn hold_at_zero(options: &mut NetworkOptions, name: &str) -> Result<()> {
+    if let Some(camera) = &mut options.initial_camera {
+        if let Some(i) = camera.model.param_names().iter().position(|n| *n == name) {
+            let mut params = camera.params.clone();
+            params[i] = 0.0;
+            *camera = Camera::new(camera.model, params, camera.image_size)
+                .map_err(camera_err("start camera"))?;
+        }
+    }
+    if !options.fixed_parameters.iter().any(|f| f == name) {
+        options.fixed_parameters.push(name.to_string());
+    }
+    Ok(())
+}
+
+/// The [`ShearTest`] of an adjusted network on its image observations.
+fn shear_test(result: &NetworkResult, input: &NetworkInput) -> Option<ShearTest> {
+    let observations = result
+        .image_residuals(input)
+        .into_iter()
+        .flatten()
+        .map(|r| (r.observed_px.y, r.sigma_px));
+    ShearTest::of(&result.camera, observations, result.sigma0)
+}
+
+/// ". " and the shear decision's sentence, or nothing.
+fn shear_sentence(test: Option<&ShearTest>) -> String {
+    test.map_or_else(String::new, |t| format!(". {}", t.describe()))
 }
 
 /// `options` for the candidate `model` (see [`select_network_model`]), snooping off; also
@@ -447,6 +568,8 @@ pub struct NetworkResidual {
     pub observed_px: Vector2<f64>,
     /// Observed - projected, pixels.
     pub residual_px: Vector2<f64>,
+    /// The observation's a priori standard deviation (its own, else the input's default), pixels.
+    pub sigma_px: f64,
 }
 
 /// `input` without the `rejected` observations and those of the points snooping dropped.
@@ -506,6 +629,7 @@ impl NetworkResult {
                             id: p.id,
                             observed_px,
                             residual_px: observed_px - projected,
+                            sigma_px: p.sigma_px.unwrap_or(input.default_sigma_px),
                         })
                     })
                     .collect()

@@ -141,3 +141,54 @@ fn bad_selection_options_are_errors() {
     .to_string();
     assert!(err.contains("not a Brown model"), "{err}");
 }
+
+/// Brown's shear is estimated only when the largest candidate's B2 moves the observations by
+/// at least the noise (psc's rule): a true B2 = 3e-3 (0.3 px at 100 px from cy, at 0.3 px
+/// noise) is kept and estimated within 4 sigma; with no shear the B2 candidate is adjusted
+/// again with B2 held at 0 and its terms are tested without it.
+#[test]
+fn the_shear_is_held_unless_it_moves_the_observations_beyond_the_noise() {
+    let candidates: Vec<LensModel> = ["brown-k2-p", "brown-k2-p-b"]
+        .iter()
+        .map(|n| LensModel::from_name(n).unwrap())
+        .collect();
+    let sheared = candidates[1];
+    for shear in [3e-3, 0.0] {
+        let truth = Camera::new(
+            sheared,
+            vec![768.0, 646.0, 475.0, -0.18, 0.05, 3e-4, -4e-4, 0.0, shear],
+            ImageSize {
+                width: 1280,
+                height: 960,
+            },
+        )
+        .unwrap();
+        let selection = select_network_model(
+            &input(truth),
+            &NetworkOptions::default(),
+            &candidates,
+            &ModelRule::default(),
+        )
+        .unwrap();
+        let test = selection.shear_test.expect("the largest candidate has B2");
+        let trial = &selection.trials[1];
+        let names: Vec<&str> = trial.t_values.iter().map(|(n, _)| n.as_str()).collect();
+        if shear != 0.0 {
+            assert!(!test.held && test.effect_sigmas > 1.5, "{test:?}");
+            assert_eq!(selection.trials[selection.chosen].model, sheared);
+            let r = &selection.result;
+            let (b2, sigma) = (r.camera.params[8], r.intrinsics_sigma[8]);
+            assert!((b2 - shear).abs() < 4.0 * sigma, "B2 {b2} +- {sigma}");
+            assert!(names.contains(&"B2"), "{names:?}");
+        } else {
+            assert!(test.held && test.effect_sigmas < 0.5, "{test:?}");
+            assert!(trial.note.starts_with("B2 held at 0"), "{}", trial.note);
+            assert!(!names.contains(&"B2"), "{names:?}");
+            assert!(
+                selection.reason.contains("B2 held at 0"),
+                "{}",
+                selection.reason
+            );
+        }
+    }
+}
