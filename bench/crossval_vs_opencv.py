@@ -23,6 +23,10 @@ Unless --subpix-win 0, OpenCV's own corners (findChessboardCorners + cornerSubPi
 11 as in OpenCV's calibration sample) are also calibrated by OpenCV and, written as
 observations, by collinear psc.
 
+With --random-splits N, each set is also split at random N times (halves of the alternating
+split's sizes) and OpenCV and psc compared per split: medians, the median ratio and the number of
+splits on which psc's halves agree better.
+
 Pixel convention: collinear's (0, 0) is the centre of the top-left pixel, as OpenCV's corner
 functions and calibrateCamera have it, so u, v pass unchanged both ways.
 """
@@ -70,11 +74,18 @@ def compare(exe, a, b, log):
 
 def split_alternately(obs):
     """The observations' images sorted by name, as two observations dicts (odd, even places)."""
+    return split_by(obs, range(0, len(obs["images"]), 2))
+
+
+def split_by(obs, places_a):
+    """The observations' images sorted by name, as two observations dicts: the images at
+    `places_a` (places in the sorted order) and the others."""
     images = sorted(obs["images"], key=lambda im: im["name"])
+    chosen = set(places_a)
     halves = []
-    for start in (0, 1):
+    for in_a in (True, False):
         half = dict(obs)
-        half["images"] = images[start::2]
+        half["images"] = [im for i, im in enumerate(images) if (i in chosen) == in_a]
         halves.append(half)
     return halves
 
@@ -129,10 +140,10 @@ def opencv_corners(paths, win):
             "images": images}
 
 
-def halves_of(obs, work, tag):
-    """Writes both halves of the alternating split as observations JSON; returns their paths."""
+def halves_of(obs, work, tag, split=split_alternately):
+    """Writes both halves of `split(obs)` as observations JSON; returns their paths."""
     paths = []
-    for i, half in enumerate(split_alternately(obs)):
+    for i, half in enumerate(split(obs)):
         path = os.path.join(work, f"{tag}_half{'AB'[i]}.json")
         json.dump(half, open(path, "w"))
         paths.append(path)
@@ -159,10 +170,10 @@ def collinear_halves(exe, halves, work, tag, mode, model=None):
     return diff, "/".join(models)
 
 
-def opencv_halves(exe, obs, xyz, work, tag):
-    """cv2.calibrateCamera on each half; compare of the two YAML files."""
+def opencv_halves(exe, obs, xyz, work, tag, split=split_alternately):
+    """cv2.calibrateCamera on each half of `split(obs)`; compare of the two YAML files."""
     ymls = []
-    for i, half in enumerate(split_alternately(obs)):
+    for i, half in enumerate(split(obs)):
         path = os.path.join(work, f"{tag}_opencv_{'AB'[i]}.yml")
         opencv_calibrate(half, xyz, path)
         ymls.append(path)
@@ -267,6 +278,53 @@ def one_set(exe, prefix, work, subpix_win):
           "(`collinear compare --fit-rotation`)", rows, reference)
 
 
+def random_splits(exe, prefix, work, subpix_win, count, seed):
+    """`count` random splits of the images into halves (sizes as the alternating split's):
+    the two halves' difference (whole-image rms) for OpenCV and for psc, per split, and their
+    medians. One split is one draw of the halves' noise: at the noise floor, which method
+    comes out ahead on one split is a coin flip, so the medians and the count of splits each
+    wins carry the comparison."""
+    paths = sorted(glob.glob(os.path.join(DATA, prefix + "*.jpg")))
+    if not paths:
+        return
+    obs_path = os.path.join(work, f"{prefix}_obs.json")
+    target_path = os.path.join(work, f"{prefix}_target.json")
+    run([exe, "detect", "--target", TARGET, *paths, "-o", obs_path, "--write-target",
+         target_path], obs_path + ".log")
+    obs = json.load(open(obs_path))
+    xyz = {p["id"]: p["xyz"] for p in json.load(open(target_path))["points"]}
+    corner_sets = [("collinear", obs)]
+    if subpix_win > 0:
+        cv_obs = opencv_corners(paths, subpix_win)
+        if cv_obs is not None:
+            corner_sets.append(("OpenCV", cv_obs))
+    rng = np.random.default_rng(seed)
+    print(f"\n### {prefix} set: {count} random splits (seed {seed}), whole-image rms px\n")
+    print("| corners | images | OpenCV median | psc median | psc / OpenCV (median of ratios) "
+          "| splits psc better | psc models (most common) |")
+    print("|---|---|---|---|---|---|---|")
+    for corners, data in corner_sets:
+        n = len(data["images"])
+        ours, theirs, ratios, models = [], [], [], {}
+        for k in range(count):
+            places = sorted(rng.choice(n, size=(n + 1) // 2, replace=False).tolist())
+            split = lambda o, places=places: split_by(o, places)
+            tag = f"{prefix}_{corners}_split{k}"
+            opencv = opencv_halves(exe, data, xyz, work, tag, split)["whole image"][0]
+            diff, model = collinear_halves(exe, halves_of(data, work, tag, split), work, tag,
+                                           "psc")
+            psc = diff["whole image"][0]
+            ours.append(psc)
+            theirs.append(opencv)
+            ratios.append(psc / opencv)
+            models[model] = models.get(model, 0) + 1
+        common = sorted(models.items(), key=lambda kv: -kv[1])[:3]
+        print(f"| {corners} | {n} | {fmt(float(np.median(theirs)))} | "
+              f"{fmt(float(np.median(ours)))} | {fmt(float(np.median(ratios)))} | "
+              f"{sum(r < 1 for r in ratios)} of {count} | "
+              + ", ".join(f"{m} ({c})" for m, c in common) + " |")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--collinear", default="target/release/collinear")
@@ -275,6 +333,9 @@ def main():
                         help="cornerSubPix winSize (half side) for the rows on OpenCV's own "
                              "corners; 0 skips them")
     parser.add_argument("--keep", help="write the intermediate files into this folder")
+    parser.add_argument("--random-splits", type=int, default=0, metavar="N",
+                        help="also compare OpenCV and psc over N random splits per set")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the random splits")
     args = parser.parse_args()
     if not os.path.isdir(DATA):
         print(f"note: {DATA} is absent; nothing to do")
@@ -292,6 +353,9 @@ def main():
         work = work_ctx.name
     for prefix in args.sets.split(","):
         one_set(exe, prefix.strip(), work, args.subpix_win)
+        if args.random_splits > 0:
+            random_splits(exe, prefix.strip(), work, args.subpix_win, args.random_splits,
+                          args.seed)
     if work_ctx:
         work_ctx.cleanup()
 
