@@ -60,8 +60,9 @@ pub use psc::{
 pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOptions};
 pub use rig::{calibrate_rig, RigCalibration, RigCamera, RigCameraStart, RigFrame, RigOptions};
 pub use selection::{
-    first_pixel_without_ray, fold_note, group_significance, pick_candidate, term_groups,
-    InformationCriterion, ModelRule, Pick, ShearTest, MIN_EFFECT_SIGMAS, RATIONAL_GROUP,
+    first_pixel_without_ray, fold_note, group_significance, pick_candidate, radial_verdict,
+    strongest_correlation, t_values, term_groups, InformationCriterion, ModelRule, Pick, ShearTest,
+    TermTests, MIN_EFFECT_SIGMAS, RATIONAL_GROUP,
 };
 pub use stats::{chi_square_cdf, chi_square_quantile, sigma0_test};
 pub use uncertainty::{

@@ -149,8 +149,8 @@ use rayon::prelude::*;
 use crate::problem::WARP_DOF;
 use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
 use crate::selection::{
-    first_pixel_without_ray, fold_note, group_significance, pick_candidate, InformationCriterion,
-    ModelRule, Pick, ShearTest, MIN_EFFECT_SIGMAS, RATIONAL_GROUP,
+    first_pixel_without_ray, fold_note, pick_candidate, radial_verdict, strongest_correlation,
+    t_values, InformationCriterion, ModelRule, Pick, ShearTest, TermTests, MIN_EFFECT_SIGMAS,
 };
 use crate::target_fit::estimate_target;
 use crate::warp::{BoardWarp, BoardWarpEstimate};
@@ -1592,12 +1592,8 @@ fn try_model(
         .into_iter()
         .filter(|&i| Some(i) != held)
         .collect();
-    trial.t_values = extra
-        .iter()
-        .map(|&i| {
-            let t = fit.camera.params[i] / fit.param_sigmas[i];
-            (names[i].to_string(), if t.is_finite() { t } else { 0.0 })
-        })
+    trial.t_values = t_values(&fit.camera, &fit.param_sigmas, &extra)
+        .into_iter()
         .chain(aspect_t_value(&fit).filter(|_| !is_rational(&model)))
         .collect();
     // Correlations in the order of `t_values`; the fx-fy pseudo-term is a group of its own.
@@ -1608,75 +1604,28 @@ fn try_model(
                 _ => f64::from(u8::from(a == b)),
             }
         });
-    let groups = group_significance(&trial.t_values, &correlations);
-    let weak: Vec<String> = groups
-        .iter()
-        .filter(|(g, _)| g != RATIONAL_GROUP)
-        .filter(|(_, t)| *t <= options.model_rule.t_critical)
-        .map(|(g, t)| format!("{g} insignificant (|t| = {t:.1})"))
-        .collect();
-    trial.terms_significant = weak.is_empty();
-
-    let mut best: Option<(usize, usize, f64)> = None;
-    for a in 0..names.len() {
-        for b in a + 1..names.len() {
-            let rho = fit.correlations[(a, b)];
-            if rho.is_finite() && best.is_none_or(|(_, _, r)| rho.abs() > r.abs()) {
-                best = Some((a, b, rho));
-            }
-        }
-    }
-    trial.max_correlation = best.map(|(a, b, r)| (names[a].to_string(), names[b].to_string(), r));
-
+    let terms = TermTests::new(
+        &trial.t_values,
+        Some(&correlations),
+        options.model_rule.t_critical,
+    );
+    trial.terms_significant = terms.significant;
+    trial.max_correlation = strongest_correlation(&names, &fit.correlations);
     trial.radial_bins = radial_bins(&fit, &lin, options.radial_bins);
-    let worst = trial
-        .radial_bins
-        .iter()
-        .enumerate()
-        .map(|(i, b)| (i, b.ratio()))
-        .max_by(|x, y| x.1.total_cmp(&y.1));
-    trial.radial_test_passed = worst.is_none_or(|(_, r)| r <= options.radial_factor);
+    let (radial_passed, radial_note) = radial_verdict(&trial.radial_bins, options.radial_factor);
+    trial.radial_test_passed = radial_passed;
     let fold = first_pixel_without_ray(&fit.camera);
     trial.one_to_one = fold.is_none();
     trial.acceptable = trial.radial_test_passed
         && trial.terms_significant
         && (trial.one_to_one || !fold_disqualifies);
-    let mut notes = Vec::new();
-    if held.is_some() {
-        notes.push("B2 held at 0".to_string());
-    }
-    if let Some(px) = fold {
-        notes.push(fold_note(&px));
-    }
-    if let Some((i, r)) = worst {
-        let bin = &trial.radial_bins[i];
-        notes.push(format!(
-            "radial test {}: worst bin {}-{} px mean {:+.3} px = {r:.1} SE",
-            if trial.radial_test_passed {
-                "passed"
-            } else {
-                "FAILED"
-            },
-            bin.r_min_px.round(),
-            bin.r_max_px.round(),
-            bin.mean_px
-        ));
-    }
-    if weak.is_empty() {
-        let min_t = groups
-            .iter()
-            .filter(|(g, _)| g != RATIONAL_GROUP)
-            .map(|(_, t)| *t)
-            .fold(f64::INFINITY, f64::min);
-        if min_t.is_finite() {
-            notes.push(format!(
-                "all term groups significant (min |t| = {min_t:.1})"
-            ));
-        }
-    } else {
-        notes.extend(weak);
-    }
-    trial.note = notes.join("; ");
+    let notes = [
+        held.map(|_| "B2 held at 0".to_string()),
+        fold.map(|px| fold_note(&px)),
+        Some(radial_note),
+        Some(terms.note),
+    ];
+    trial.note = notes.into_iter().flatten().collect::<Vec<_>>().join("; ");
     (trial, Some(fit))
 }
 

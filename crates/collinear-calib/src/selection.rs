@@ -18,6 +18,8 @@ use collinear_camera::Camera;
 use collinear_geom::distribution::{chi2_quantile, chi2_sf};
 use nalgebra::{DMatrix, DVector, Vector2};
 
+use crate::psc::RadialBin;
+
 /// The information criterion that ranks the acceptable candidates (module header).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum InformationCriterion {
@@ -317,6 +319,101 @@ pub fn group_significance(
         .collect()
 }
 
+/// (name, value / sigma) of `camera`'s parameters at `indices` (model order), 0 where the
+/// ratio is not finite (a zero sigma).
+pub fn t_values(camera: &Camera, sigmas: &[f64], indices: &[usize]) -> Vec<(String, f64)> {
+    let names = camera.model.param_names();
+    indices
+        .iter()
+        .map(|&i| {
+            let t = camera.params[i] / sigmas[i];
+            (names[i].to_string(), if t.is_finite() { t } else { 0.0 })
+        })
+        .collect()
+}
+
+/// The significance tests of a trial's term groups: [`group_significance`] with the terms'
+/// correlations (in the order of `t_values`), else [`term_groups`]; a group is significant
+/// beyond `t_critical`. The rational group is not tested (`calibrate_psc`'s module header).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TermTests {
+    /// (group, significance as an equivalent |t|), the rational group included.
+    pub groups: Vec<(String, f64)>,
+    /// Every tested group is significant.
+    pub significant: bool,
+    /// "all term groups significant (min |t| = ..)", the insignificant groups with their |t|,
+    /// or "no additional parameters".
+    pub note: String,
+}
+
+impl TermTests {
+    pub fn new(
+        t_values: &[(String, f64)],
+        correlations: Option<&DMatrix<f64>>,
+        t_critical: f64,
+    ) -> TermTests {
+        let groups = match correlations {
+            Some(rho) => group_significance(t_values, rho),
+            None => term_groups(t_values),
+        };
+        let tested = || groups.iter().filter(|(g, _)| g != RATIONAL_GROUP);
+        let weak: Vec<String> = tested()
+            .filter(|(_, t)| *t <= t_critical)
+            .map(|(g, t)| format!("{g} insignificant (|t| = {t:.1})"))
+            .collect();
+        let min_t = tested().map(|(_, t)| *t).fold(f64::INFINITY, f64::min);
+        let note = if !weak.is_empty() {
+            weak.join("; ")
+        } else if min_t.is_finite() {
+            format!("all term groups significant (min |t| = {min_t:.1})")
+        } else {
+            "no additional parameters".into()
+        };
+        TermTests {
+            significant: weak.is_empty(),
+            groups,
+            note,
+        }
+    }
+}
+
+/// The two intrinsics with the largest |correlation| in `correlations` (rows and columns in the
+/// order of `names`): (name, name, rho). Zero entries (parameters held fixed) and non-finite
+/// ones never win.
+pub fn strongest_correlation(
+    names: &[&str],
+    correlations: &DMatrix<f64>,
+) -> Option<(String, String, f64)> {
+    let mut best: Option<(usize, usize, f64)> = None;
+    for a in 0..names.len() {
+        for b in a + 1..names.len() {
+            let rho = correlations[(a, b)];
+            if rho.is_finite() && rho != 0.0 && best.is_none_or(|(_, _, r)| rho.abs() > r.abs()) {
+                best = Some((a, b, rho));
+            }
+        }
+    }
+    best.map(|(a, b, r)| (names[a].to_string(), names[b].to_string(), r))
+}
+
+/// The binned radial residual test on `bins` ([`radial_residual_bins`](crate::radial_residual_bins)):
+/// passed when no bin mean exceeds `factor` standard errors, and the worst bin in words.
+pub fn radial_verdict(bins: &[RadialBin], factor: f64) -> (bool, String) {
+    let Some(worst) = bins.iter().max_by(|a, b| a.ratio().total_cmp(&b.ratio())) else {
+        return (true, "radial test: too few residuals".into());
+    };
+    let passed = worst.ratio() <= factor;
+    let note = format!(
+        "radial test {}: worst bin {}-{} px mean {:+.3} px = {:.1} SE",
+        if passed { "passed" } else { "FAILED" },
+        worst.r_min_px.round(),
+        worst.r_max_px.round(),
+        worst.mean_px,
+        worst.ratio()
+    );
+    (passed, note)
+}
+
 /// The |t| of one parameter whose chi-square(1) statistic t^2 has the p-value of `wald` under
 /// chi-square(`dof`).
 fn equivalent_t(wald: f64, dof: usize) -> f64 {
@@ -445,14 +542,23 @@ mod tests {
     }
 
     #[test]
-    fn term_groups_pair_decentering() {
+    fn term_groups_pair_decentering_and_affinity() {
         let t = vec![
             ("K1".to_string(), 40.0),
             ("P1".to_string(), 3.0),
             ("P2".to_string(), -7.0),
+            ("B1".to_string(), 0.5),
+            ("B2".to_string(), -0.2),
         ];
         let g = term_groups(&t);
-        assert_eq!(g, vec![("K1".into(), 40.0), ("P1,P2".into(), 7.0)]);
+        assert_eq!(
+            g,
+            vec![
+                ("K1".into(), 40.0),
+                ("P1,P2".into(), 7.0),
+                ("B1,B2".into(), 0.5)
+            ]
+        );
     }
 
     /// B2's displacement is exactly B2 (v - cy) along u (checked against two projections), its
@@ -499,5 +605,62 @@ mod tests {
         };
         let unsheared = Camera::new(no_affinity, square.params[..7].to_vec(), size).unwrap();
         assert!(ShearTest::of(&unsheared, observations, 0.5).is_none());
+    }
+
+    /// The trial notes and verdicts both routes share: a weak group is named with its |t|, the
+    /// rational group is reported but not tested, no correlations fall back to the largest |t|,
+    /// held (zero) correlations never win, and the radial verdict names the worst bin.
+    #[test]
+    fn term_tests_and_verdicts_read_as_documented() {
+        let t = |pairs: &[(&str, f64)]| -> Vec<(String, f64)> {
+            pairs.iter().map(|(n, v)| (n.to_string(), *v)).collect()
+        };
+        let identity = |n: usize| DMatrix::<f64>::identity(n, n);
+        let weak = TermTests::new(&t(&[("K1", 40.0), ("K2", 1.5)]), Some(&identity(2)), 2.0);
+        assert!(!weak.significant);
+        assert_eq!(weak.note, "K2 insignificant (|t| = 1.5)");
+        let strong = TermTests::new(&t(&[("K1", 40.0), ("P1", 3.0)]), Some(&identity(2)), 2.0);
+        assert!(strong.significant);
+        assert_eq!(strong.note, "all term groups significant (min |t| = 3.0)");
+        let rational = t(&[("k1", 0.5), ("k4", 0.1)]);
+        let untested = TermTests::new(&rational, Some(&identity(2)), 2.0);
+        assert!(
+            untested.significant && untested.groups.len() == 1,
+            "{untested:?}"
+        );
+        assert_eq!(untested.note, "no additional parameters");
+        // Without correlations P1 P2 are judged by the larger |t| (term_groups): 2.3 passes.
+        let fallback = TermTests::new(&t(&[("P1", 2.3), ("P2", 0.1)]), None, 2.0);
+        assert!(fallback.significant, "{fallback:?}");
+        // With them, the Wald test of the pair: 2.3 and 0.1, independent, W = 5.3, p = 0.07,
+        // |t| = 1.8, fails.
+        let joint = TermTests::new(&t(&[("P1", 2.3), ("P2", 0.1)]), Some(&identity(2)), 2.0);
+        assert!(!joint.significant, "{joint:?}");
+
+        let rho = DMatrix::from_row_slice(3, 3, &[1.0, 0.0, 0.4, 0.0, 1.0, -0.9, 0.4, -0.9, 1.0]);
+        assert_eq!(
+            strongest_correlation(&["c", "K1", "K2"], &rho),
+            Some(("K1".into(), "K2".into(), -0.9))
+        );
+        assert_eq!(strongest_correlation(&["c", "B2"], &identity(2)), None);
+
+        assert_eq!(
+            radial_verdict(&[], 3.0),
+            (true, "radial test: too few residuals".into())
+        );
+        let bin = |mean_px: f64| RadialBin {
+            r_min_px: 100.0,
+            r_max_px: 200.4,
+            count: 50,
+            mean_px,
+            std_error_px: 0.01,
+        };
+        let (passed, note) = radial_verdict(&[bin(0.01), bin(-0.05)], 3.0);
+        assert!(!passed);
+        assert_eq!(
+            note,
+            "radial test FAILED: worst bin 100-200 px mean -0.050 px = 5.0 SE"
+        );
+        assert!(radial_verdict(&[bin(0.02)], 3.0).0);
     }
 }

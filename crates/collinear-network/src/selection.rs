@@ -23,8 +23,9 @@
 //! again with B2 held at 0 and tested without it.
 
 use collinear_calib::{
-    first_pixel_without_ray, fold_note, group_significance, pick_candidate, radial_residual_bins,
-    term_groups, InformationCriterion, ModelRule, Pick, PscOptions, RadialBin, ShearTest,
+    first_pixel_without_ray, fold_note, pick_candidate, radial_residual_bins, radial_verdict,
+    strongest_correlation, t_values, InformationCriterion, ModelRule, Pick, PscOptions, RadialBin,
+    ShearTest, TermTests,
 };
 use collinear_camera::{Camera, LensModel};
 use collinear_solve::Loss;
@@ -84,21 +85,7 @@ fn radial_test(result: &NetworkResult, input: &NetworkInput) -> (Vec<RadialBin>,
         .flatten()
         .map(|r| (r.observed_px, r.residual_px));
     let bins = radial_residual_bins(pp, samples, psc.radial_bins);
-    let worst = bins.iter().max_by(|a, b| a.ratio().total_cmp(&b.ratio()));
-    let passed = worst.is_none_or(|b| b.ratio() <= psc.radial_factor);
-    let note = worst.map_or_else(
-        || "radial test: too few residuals".to_string(),
-        |b| {
-            format!(
-                "radial test {}: worst bin {}-{} px mean {:+.3} px = {:.1} SE",
-                if passed { "passed" } else { "FAILED" },
-                b.r_min_px.round(),
-                b.r_max_px.round(),
-                b.mean_px,
-                b.ratio()
-            )
-        },
-    );
+    let (passed, note) = radial_verdict(&bins, psc.radial_factor);
     (bins, passed, note)
 }
 
@@ -133,54 +120,20 @@ fn trial_of(
         .into_iter()
         .filter(|&i| !fixed.iter().any(|f| f == names[i]))
         .collect();
-    let t_values: Vec<(String, f64)> = extra
-        .iter()
-        .map(|&i| {
-            let t = result.camera.params[i] / result.intrinsics_sigma[i];
-            (names[i].to_string(), if t.is_finite() { t } else { 0.0 })
-        })
-        .collect();
+    let t_values = t_values(&result.camera, &result.intrinsics_sigma, &extra);
     let correlations = result.intrinsics_correlations();
-    let groups = match &correlations {
-        Some(rho) => group_significance(
-            &t_values,
-            &DMatrix::from_fn(extra.len(), extra.len(), |a, b| rho[(extra[a], extra[b])]),
-        ),
-        None => term_groups(&t_values),
-    };
-    let weak: Vec<String> = groups
-        .iter()
-        .filter(|(_, t)| *t <= t_critical)
-        .map(|(g, t)| format!("{g} insignificant (|t| = {t:.1})"))
-        .collect();
-    let max_correlation = correlations.and_then(|rho| {
-        let mut best: Option<(usize, usize, f64)> = None;
-        for a in 0..names.len() {
-            for b in a + 1..names.len() {
-                let r = rho[(a, b)];
-                // Held parameters have 0: they never win.
-                if r != 0.0 && best.is_none_or(|(_, _, x)| r.abs() > x.abs()) {
-                    best = Some((a, b, r));
-                }
-            }
-        }
-        best.map(|(a, b, r)| (names[a].to_string(), names[b].to_string(), r))
-    });
-    let terms = if weak.is_empty() {
-        let min_t = groups.iter().map(|(_, t)| *t).fold(f64::INFINITY, f64::min);
-        if min_t.is_finite() {
-            format!("all term groups significant (min |t| = {min_t:.1})")
-        } else {
-            "no additional parameters".into()
-        }
-    } else {
-        weak.join("; ")
-    };
+    let term_correlations = correlations
+        .as_ref()
+        .map(|rho| DMatrix::from_fn(extra.len(), extra.len(), |a, b| rho[(extra[a], extra[b])]));
+    let terms = TermTests::new(&t_values, term_correlations.as_ref(), t_critical);
+    let max_correlation = correlations
+        .as_ref()
+        .and_then(|rho| strongest_correlation(&names, rho));
     let (radial_bins, radial_test_passed, radial_note) = radial_test(result, input);
     let fold = first_pixel_without_ray(&result.camera);
     let note = match fold {
-        Some(px) => format!("{}; {radial_note}; {terms}", fold_note(&px)),
-        None => format!("{radial_note}; {terms}"),
+        Some(px) => format!("{}; {radial_note}; {}", fold_note(&px), terms.note),
+        None => format!("{radial_note}; {}", terms.note),
     };
     NetworkTrial {
         model,
@@ -190,7 +143,7 @@ fn trial_of(
         aic: InformationCriterion::Aic.value(m, rss, n),
         bic: InformationCriterion::Bic.value(m, rss, n),
         t_values,
-        terms_significant: weak.is_empty(),
+        terms_significant: terms.significant,
         max_correlation,
         radial_bins,
         radial_test_passed,
@@ -635,32 +588,5 @@ impl NetworkResult {
                     .collect()
             })
             .collect()
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn term_groups_pair_decentering_and_affinity() {
-        let t = [
-            ("K1".to_string(), -40.0),
-            ("K2".to_string(), 2.0),
-            ("P1".to_string(), 1.0),
-            ("P2".to_string(), -5.0),
-            ("B1".to_string(), 0.5),
-            ("B2".to_string(), 0.2),
-        ];
-        let g = term_groups(&t);
-        assert_eq!(
-            g,
-            vec![
-                ("K1".to_string(), 40.0),
-                ("K2".to_string(), 2.0),
-                ("P1,P2".to_string(), 5.0),
-                ("B1,B2".to_string(), 0.5)
-            ]
-        );
     }
 }
