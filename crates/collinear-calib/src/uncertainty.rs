@@ -431,7 +431,10 @@ pub(crate) fn intrinsics_and_centre_covariance(
             }
         }
     }
-    if jacobian.iter().any(|v| !v.is_finite()) {
+    // A point that does not project has NaN residuals and zero Jacobian rows: it would drop
+    // out of J^T J silently.
+    let non_finite = |v: &f64| !v.is_finite();
+    if lin.residuals.iter().any(non_finite) || jacobian.iter().any(non_finite) {
         return Err(CalibError::Undetermined(
             "a target point does not project with the calibration: the uncertainty at a distance cannot be computed".into(),
         ));

@@ -605,3 +605,40 @@ fn uncertainty_at_a_distance_matches_monte_carlo_and_tends_to_infinity() {
     };
     assert!(analyse_calibration(&sim.observations, &sim.target, &cal, "joint", &bad).is_err());
 }
+
+/// A calibration whose pose puts a board behind the camera cannot give the uncertainty at a
+/// distance (those points would drop out of the normal matrix silently): the analysis says so
+/// in a warning instead of a map.
+#[test]
+fn the_uncertainty_at_a_distance_needs_every_point_to_project() {
+    let sim = simulate(brown_truth(), 8, 6);
+    let mut cal = calibrate_planar(
+        &sim.observations,
+        &sim.target,
+        brown(2, false),
+        &RefineOptions::default(),
+    )
+    .unwrap();
+    let pose = cal.cam_from_target[0].unwrap();
+    let mut behind = pose;
+    behind.translation.z = -pose.translation.z;
+    cal.cam_from_target[0] = Some(behind);
+    let options = AnalysisOptions {
+        uncertainty_distance: Some(1000.0),
+        cross_validation: false,
+        ..AnalysisOptions::default()
+    };
+    let result =
+        analyse_calibration(&sim.observations, &sim.target, &cal, "joint", &options).unwrap();
+    assert!(result.projection_uncertainty.is_none());
+    let warning = result
+        .warnings
+        .iter()
+        .find(|w| w.code == "projection-uncertainty-skipped")
+        .expect("a warning");
+    assert!(
+        warning.message.contains("does not project"),
+        "{}",
+        warning.message
+    );
+}
