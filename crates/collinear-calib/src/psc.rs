@@ -76,7 +76,8 @@
 //!    affinity and shear B1 B2 one group, with or without decentering, so that a lens with
 //!    non-square pixels but no decentering has a candidate that holds all its terms
 //!    significant) and OpenCV (fx and fy, no shear). A pixel affinity
-//!    without shear costs OpenCV one parameter (fx != fy) and Brown two, so the criterion picks
+//!    without shear costs OpenCV one parameter (fx != fy) and Brown two (one when the shear
+//!    is held, below), so the criterion picks
 //!    the family the data need; fx - fy is tested like a term group ("fx-fy": its value over
 //!    its sigma from the fit's covariance), as Brown's B1 B2 are, so that neither family's
 //!    affinity enters on the criterion alone (AIC's penalty admits a parameter from |t| ~ 1.4). Every trial starts from the cleaning solution carried
@@ -95,7 +96,8 @@
 //! Shear ([`ShearTest`]): Brown's B2 (u gains c B2 yd) has no counterpart in OpenCV, Kalibr,
 //! COLMAP or mrcal, and a digital sensor's axes are square to far below a pixel, so a fitted
 //! shear is mostly a stand-in for another small deformation. The trials estimate it only when
-//! the cleaning solution's B2 (the cleaning model contains every candidate) moves the
+//! the cleaning solution's B2 (the default cleaning model, the largest polynomial candidate,
+//! contains every polynomial one) moves the
 //! observations by at least the noise, [`MIN_EFFECT_SIGMAS`] (RMS of the displacement against
 //! B2 = 0 at the same camera and poses, over sigma0 times each a priori sigma: the rule of the
 //! board warp); otherwise every Brown candidate with B holds B2 at 0, its B1 alone carrying
@@ -103,7 +105,15 @@
 //! right stereo sample the cleaning shear moves the corners by 0.8 sigma, yet it is
 //! significant (|t| ~ 8) with the decentering: estimated, it chose brown-k2-p-b, which no
 //! exchange format holds, and the halves' calibrations disagreed on it (B2 -1.7e-3 against
-//! -0.7e-3); held, the model is opencv4 and the export exact.
+//! -0.7e-3); held, the model is opencv4 and the export exact. Holding a significant shear has
+//! a price: on that sample cy moves by 2.7 sigma and p1 by 2.4 sigma against the brown-k2-p-b
+//! fit, and the sigmas do not include it. The effect is taken over the observations, as the
+//! warp's is, so it depends on where the board was (the same B2 is 1.2 sigma RMS over a
+//! uniform image grid there); and a fixed effect size, unlike a t test, does not grow with the
+//! number of corners. When the cleaning model has no B2 (a rational cleaning on a wide-angle
+//! lens, or a [`PscOptions::cleaning_model`] without it) no decision is made and the trials
+//! estimate B2 as before. `--model brown-k2-p-b` in `--mode joint` adjusts the shear whatever
+//! its size.
 //!
 //! Board warp ([`PscOptions::board_warp`], on by default; not with `estimate_target`): a printed
 //! board on a stand sags, and a flat model cannot absorb even 1 mm of it (on 20 views of a
@@ -161,9 +171,10 @@ use crate::{initialise_planar, CalibError, Calibration, Result};
 pub struct PscOptions {
     /// Lens models to try, each family smallest first (the "added terms" of a trial are those
     /// not in the previous candidate of the same family). Default: Brown K1; K1 K2; K1..K3;
-    /// K1 K2 + P; K1 K2 + B; K1..K3 + P; K1..K3 + B; K1..K3 + P + B; then OpenCV opencv4 (fx fy, k1 k2 p1 p2) and
-    /// opencv5 (+ k3): an affinity without shear is OpenCV's fx != fy, one parameter fewer
-    /// than Brown's B1 B2, so the data choose between the families by the criterion; last opencv8
+    /// K1 K2 + P; K1 K2 + B; K1..K3 + P; K1..K3 + B; K1 K2 + P + B; K1..K3 + P + B; then OpenCV
+    /// opencv4 (fx fy, k1 k2 p1 p2) and opencv5 (+ k3): an affinity without shear is OpenCV's
+    /// fx != fy, one parameter fewer than Brown's B1 B2 (the same count when the shear is held,
+    /// module header "Shear"), so the data choose between the families by the criterion; last opencv8
     /// (+ the rational denominator k4 k5 k6), for wide-angle lenses whose distortion a
     /// polynomial in r^2 cannot follow to the image corners.
     pub candidates: Vec<LensModel>,
@@ -600,7 +611,7 @@ pub fn calibrate_psc(
     // A fold inside the image disqualifies a candidate only when the cleaning model, the
     // most flexible fit, has none: then the data do not ask for it (module header).
     let fold_disqualifies = first_pixel_without_ray(&cleaned.camera).is_none();
-    let shear_test = shear_test(&cleaned_set, &cleaned);
+    let shear_test = shear_test(&cleaned_set, target, &cleaned);
     let hold_shear = shear_test.is_some_and(|t| t.held);
     // The trials are independent adjustments from the same cleaned solution, and half of
     // psc's time (profiled): they run in parallel, in the candidates' order.
@@ -640,8 +651,11 @@ pub fn calibrate_psc(
         .ok_or_else(|| CalibError::Undetermined("no candidate model could be adjusted".into()))?;
     let mut final_target = None;
     if options.estimate_target {
-        let free: Vec<usize> = (0..calibration.camera.model.num_params()).collect();
-        let fit = estimate_target(&cleaned_set, target, &calibration, &free, lm)?;
+        let held = shear_index(&calibration.camera.model).filter(|_| hold_shear);
+        let free: Vec<usize> = (0..calibration.camera.model.num_params())
+            .filter(|&i| Some(i) != held)
+            .collect();
+        let fit = estimate_target(&cleaned_set, target, &calibration, &free, lm, true)?;
         calibration = fit.calibration;
         final_target = Some(fit.target);
     }
@@ -906,14 +920,16 @@ fn warp_effect(set: &ObservationSet, target: &TargetField, fit: &Calibration) ->
     }
 }
 
-/// [`ShearTest`] of the cleaning solution `fit` on the posed observations of `set`.
-fn shear_test(set: &ObservationSet, fit: &Calibration) -> Option<ShearTest> {
+/// [`ShearTest`] of the cleaning solution `fit` on the posed observations of `set` of points
+/// that `target` has.
+fn shear_test(set: &ObservationSet, target: &TargetField, fit: &Calibration) -> Option<ShearTest> {
     let samples = set
         .images
         .iter()
         .zip(&fit.cam_from_target)
         .filter(|(_, pose)| pose.is_some())
         .flat_map(|(image, _)| image.points.iter())
+        .filter(|p| target.point(p.id).is_some())
         .map(|p| (p.v, p.sigma_px.unwrap_or(1.0)));
     ShearTest::of(&fit.camera, samples, fit.sigma0)
 }
@@ -1050,7 +1066,7 @@ fn robust_stage(
                  tukey: bool|
      -> Result<(Calibration, Option<TargetField>)> {
         if options.estimate_target && tukey {
-            let fit = estimate_target(set, current, start, &free, &options.lm)?;
+            let fit = estimate_target(set, current, start, &free, &options.lm, false)?;
             Ok((fit.calibration, Some(fit.target)))
         } else {
             Ok((refine(set, current, start, &free, &options.lm)?, None))
@@ -1449,7 +1465,7 @@ fn reserve_rational_for_failed_polynomials(
 }
 
 /// t of fx - fy for a model with both (OpenCV's pixel affinity, one parameter where Brown has
-/// B1 B2): `(fx - fy) / sigma(fx - fy)` with the fit's covariance, as the term "fx-fy", so that
+/// B1 B2, or B1 alone with the shear held): `(fx - fy) / sigma(fx - fy)` with the fit's covariance, as the term "fx-fy", so that
 /// the affinity is tested in both families alike. Square pixels are Brown's candidates without
 /// B; the rational model is not tested on it (it is there for the radial function, and no
 /// square-pixel rational candidate exists).

@@ -314,7 +314,12 @@ pub fn group_significance(
                 Some(w) if indices.len() > 1 => equivalent_t(w, indices.len()),
                 _ => max_t,
             };
-            (group, significance)
+            // A group with one member present (B1 with the shear held) is named by it.
+            let label = match indices.as_slice() {
+                [only] if group != RATIONAL_GROUP => t_values[*only].0.clone(),
+                _ => group,
+            };
+            (label, significance)
         })
         .collect()
 }

@@ -6,6 +6,7 @@ mod common;
 use std::collections::HashSet;
 
 use collinear_calib::{calibrate_planar, calibrate_psc, CalibError, PscOptions, RefineOptions};
+use collinear_camera::convert::brown_to_opencv;
 use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_sim::Simulation;
 
@@ -315,6 +316,18 @@ fn a_shear_is_estimated_only_when_it_moves_the_corners_beyond_the_noise() {
             assert!(test.held && test.effect_sigmas < 0.5, "{test:?}");
             assert_eq!(estimated, 0.0, "{}", psc.chosen_reason);
             assert!(psc.chosen_reason.contains("B2 held at 0"));
+            // Every adjusted candidate with B2 held it; the chosen camera has an OpenCV form.
+            for trial in psc.model_table.iter().filter(|t| t.sigma0.is_some()) {
+                if trial.model.param_names().contains(&"B2") {
+                    assert!(trial.note.starts_with("B2 held at 0"), "{}", trial.note);
+                    assert!(trial.t_values.iter().all(|(n, _)| n != "B2"));
+                }
+            }
+            let exportable = match chosen.camera.model {
+                LensModel::Brown { .. } => brown_to_opencv(&chosen.camera).is_ok(),
+                _ => true,
+            };
+            assert!(exportable, "{}", chosen.camera.model.name());
         }
     }
 }

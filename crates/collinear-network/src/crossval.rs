@@ -84,16 +84,25 @@ pub fn cross_validate_network(
                     .map(|(_, pose)| *pose)
             })
             .collect();
-        // The chosen model's fixed parameters and the cleaned data's cost, as the model
-        // choice fitted it, from the full solution.
+        // The chosen model's fixed parameters (those the user held, and any the model choice
+        // held, such as a shear B2 below the noise: a zero sigma in the full solution) and the
+        // cleaned data's cost, as the model choice fitted it, from the full solution.
+        let chosen = candidate_options(options, full.camera.model)?;
+        let mut fixed_parameters = chosen.fixed_parameters.clone();
+        for (i, name) in full.camera.model.param_names().iter().enumerate() {
+            if full.intrinsics_sigma[i] == 0.0 && !fixed_parameters.iter().any(|f| f == name) {
+                fixed_parameters.push(name.to_string());
+            }
+        }
         let half_options = NetworkOptions {
+            fixed_parameters,
             initial_camera: Some(full.camera.clone()),
             initial_poses: Some(initial_poses),
             control: match options.control {
                 ControlUse::AsSurveyed => ControlUse::Fixed,
                 other => other,
             },
-            ..candidate_options(options, full.camera.model)?
+            ..chosen
         };
         let result = adjust_network(&half_input, &half_options).map_err(|e| {
             NetworkError::InvalidInput(format!(

@@ -20,7 +20,9 @@
 //! Brown's shear B2 is estimated only when, in the fit with the largest candidate (the
 //! cleaning one when the data are snooped), it moves the observations by at least the noise
 //! (`collinear_calib::ShearTest`, psc's rule); otherwise every candidate with B2 is adjusted
-//! again with B2 held at 0 and tested without it.
+//! again with B2 held at 0, from its own free solution, and tested without it. Parameters
+//! held fixed (`fixed_parameters`, or B2 so held) are not t-tested: a held term is no
+//! evidence against a candidate.
 
 use collinear_calib::{
     first_pixel_without_ray, fold_note, pick_candidate, radial_residual_bins, radial_verdict,
@@ -99,7 +101,8 @@ pub struct NetworkSelection {
     pub reason: String,
     /// The adjustment with the chosen model.
     pub result: NetworkResult,
-    /// Whether B2 was held at 0 (`None` when the largest candidate has no B2).
+    /// Whether B2 was held at 0 (`None` when the fit it is decided on, the cleaning one or
+    /// else the largest candidate's, has no B2, and when the camera or B2 is held anyway).
     pub shear_test: Option<ShearTest>,
 }
 
@@ -209,23 +212,41 @@ pub fn select_network_model(
     // the fit with the largest candidate, the cleaning one where the data were snooped; not
     // when the camera or B2 is held anyway.
     let shear_free = !options.hold_camera && !options.fixed_parameters.iter().any(|f| f == "B2");
-    let largest = trials
-        .iter()
-        .zip(&results)
-        .filter_map(|(t, r)| Some((t, r.as_ref()?)))
-        .max_by_key(|(t, _)| t.num_intrinsics);
-    let shear_test = largest
-        .filter(|_| shear_free)
-        .and_then(|(_, r)| shear_test(r, trial_input));
-    if shear_test.is_some_and(|t| t.held) {
-        let with_shear: Vec<LensModel> = candidates
+    let reference = match &cleaning {
+        Some(c) => Some(&c.result),
+        // The first of the largest, as `clean` picks it.
+        None => trials
             .iter()
-            .copied()
-            .filter(|m| m.param_names().contains(&"B2"))
-            .collect();
-        let held = adjust_candidates(trial_input, options, &with_shear, None, rule, true)?;
-        for ((trial, result), model) in held.trials.into_iter().zip(held.results).zip(with_shear) {
-            if let Some(i) = candidates.iter().position(|&c| c == model) {
+            .zip(&results)
+            .filter_map(|(t, r)| Some((t.num_intrinsics, r.as_ref()?)))
+            .rev()
+            .max_by_key(|(n, _)| *n)
+            .map(|(_, r)| r),
+    };
+    let shear_test = reference
+        .filter(|_| shear_free)
+        .and_then(|r| shear_test(r, trial_input));
+    if shear_test.is_some_and(|t| t.held) {
+        // Each candidate with B2 again, held at 0, from its own free solution: a start from
+        // the control alone can fail where the cleaning fit was reused (module notes).
+        for (i, &model) in candidates.iter().enumerate() {
+            if !model.param_names().contains(&"B2") {
+                continue;
+            }
+            let Some(free) = results[i].as_ref() else {
+                continue;
+            };
+            let mut held_options = NetworkOptions {
+                initial_camera: Some(free.camera.clone()),
+                initial_poses: Some(poses_in_input_order(free, trial_input)),
+                ..options.clone()
+            };
+            hold_at_zero(&mut held_options, "B2")?;
+            let held = adjust_candidates(trial_input, &held_options, &[model], None, rule, true)?;
+            if let (Some(trial), Some(result)) = (
+                held.trials.into_iter().next(),
+                held.results.into_iter().next(),
+            ) {
                 trials[i] = trial;
                 results[i] = result;
             }
@@ -381,6 +402,26 @@ fn adjust_candidates(
         results,
         first_error,
     })
+}
+
+/// The poses of `result` for the images of `input`, in its order (`None` for an image the
+/// result did not orient).
+fn poses_in_input_order(
+    result: &NetworkResult,
+    input: &NetworkInput,
+) -> Vec<Option<collinear_geom::Rigid3>> {
+    input
+        .observations
+        .images
+        .iter()
+        .map(|image| {
+            result
+                .images
+                .iter()
+                .find(|(name, _)| *name == image.name)
+                .map(|(_, pose)| *pose)
+        })
+        .collect()
 }
 
 /// `options` with the parameter `name` held at 0 (also in its initial camera).
