@@ -27,8 +27,8 @@ use collinear_io::{
     RadialBinRecord, RejectedRecord, ScaleBarReport, TargetField, TargetGeometry, Warning,
 };
 use collinear_network::{
-    cross_validate_network, select_network_model, ControlUse, NetworkError, NetworkInput,
-    NetworkOptions, NetworkResult, NetworkSelection, SnoopingTest, MIN_HALF_IMAGES,
+    cross_validate_network, poses_in_input_order, select_network_model, ControlUse, NetworkError,
+    NetworkInput, NetworkOptions, NetworkResult, NetworkSelection, SnoopingTest, MIN_HALF_IMAGES,
 };
 
 use crate::calibrate::{print_model_table, Inputs, Mode, ModelRow, Settings};
@@ -250,20 +250,8 @@ pub fn calibrate_field(
                 "the control alone gave no start ({why}); the adjustment started from {source}"
             ));
             // The export's orientations start the images, where it gives them.
-            let initial_poses = (!inputs.start_poses.is_empty()).then(|| {
-                input
-                    .observations
-                    .images
-                    .iter()
-                    .map(|image| {
-                        inputs
-                            .start_poses
-                            .iter()
-                            .find(|(name, _)| *name == image.name)
-                            .map(|(_, pose)| *pose)
-                    })
-                    .collect()
-            });
+            let initial_poses = (!inputs.start_poses.is_empty())
+                .then(|| poses_in_input_order(&inputs.start_poses, &input));
             let with_camera = NetworkOptions {
                 initial_camera: Some(camera.clone()),
                 ..options

@@ -24,7 +24,9 @@ use collinear_calib::compare_halves;
 use collinear_io::CrossValidation;
 
 use crate::error::{NetworkError, Result};
-use crate::network::{adjust_network, ControlUse, NetworkInput, NetworkOptions, NetworkResult};
+use crate::network::{
+    adjust_network, poses_in_input_order, ControlUse, NetworkInput, NetworkOptions, NetworkResult,
+};
 use crate::selection::candidate_options;
 
 /// Fewest oriented images per half: with fewer, a half's camera is too weak to compare.
@@ -73,17 +75,7 @@ pub fn cross_validate_network(
             .observations
             .images
             .retain(|image| names.contains(&image.name));
-        let initial_poses = half_input
-            .observations
-            .images
-            .iter()
-            .map(|image| {
-                full.images
-                    .iter()
-                    .find(|(name, _)| *name == image.name)
-                    .map(|(_, pose)| *pose)
-            })
-            .collect();
+        let initial_poses = poses_in_input_order(&full.images, &half_input);
         // The chosen model's fixed parameters (those the user held, and any the model choice
         // held, such as a shear B2 below the noise: a zero sigma in the full solution) and the
         // cleaned data's cost, as the model choice fitted it, from the full solution.

@@ -60,8 +60,8 @@ pub use crossval::{cross_validate_network, MIN_HALF_IMAGES};
 pub use dbat::{correction_bundle, CorrectionBundleOptions, CorrectionBundleResult};
 pub use error::{NetworkError, Result};
 pub use network::{
-    adjust_network, millimetre_view, AdjustedPoint, ControlUse, NetworkInput, NetworkOptions,
-    NetworkResult,
+    adjust_network, millimetre_view, poses_in_input_order, AdjustedPoint, ControlUse, NetworkInput,
+    NetworkOptions, NetworkResult,
 };
 pub use photomodeler::{network_from_pm, PmProject};
 pub use selection::{select_network_model, NetworkResidual, NetworkSelection, NetworkTrial};

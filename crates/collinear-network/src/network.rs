@@ -363,6 +363,25 @@ fn free_mask(options: &NetworkOptions, stage_one: bool) -> Vec<bool> {
         .collect()
 }
 
+/// The poses of `named` (image name, `cam_from_world`) in the order of `input`'s images, as
+/// [`NetworkOptions::initial_poses`] takes them (`None` for an image `named` lacks).
+pub fn poses_in_input_order(
+    named: &[(String, Rigid3)],
+    input: &NetworkInput,
+) -> Vec<Option<Rigid3>> {
+    input
+        .observations
+        .images
+        .iter()
+        .map(|image| {
+            named
+                .iter()
+                .find(|(name, _)| *name == image.name)
+                .map(|(_, pose)| *pose)
+        })
+        .collect()
+}
+
 pub(crate) fn solver_options(
     options: &NetworkOptions,
     loss: Loss,

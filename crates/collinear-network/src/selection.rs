@@ -34,7 +34,9 @@ use collinear_solve::Loss;
 use nalgebra::{DMatrix, Vector2};
 
 use crate::error::{camera as camera_err, NetworkError, Result};
-use crate::network::{adjust_network, NetworkInput, NetworkOptions, NetworkResult};
+use crate::network::{
+    adjust_network, poses_in_input_order, NetworkInput, NetworkOptions, NetworkResult,
+};
 use crate::snooping::{NetworkRejection, SnoopingReport};
 
 /// One candidate model of [`select_network_model`].
@@ -238,7 +240,7 @@ pub fn select_network_model(
             };
             let mut held_options = NetworkOptions {
                 initial_camera: Some(free.camera.clone()),
-                initial_poses: Some(poses_in_input_order(free, trial_input)),
+                initial_poses: Some(poses_in_input_order(&free.images, trial_input)),
                 ..options.clone()
             };
             hold_at_zero(&mut held_options, "B2")?;
@@ -402,26 +404,6 @@ fn adjust_candidates(
         results,
         first_error,
     })
-}
-
-/// The poses of `result` for the images of `input`, in its order (`None` for an image the
-/// result did not orient).
-fn poses_in_input_order(
-    result: &NetworkResult,
-    input: &NetworkInput,
-) -> Vec<Option<collinear_geom::Rigid3>> {
-    input
-        .observations
-        .images
-        .iter()
-        .map(|image| {
-            result
-                .images
-                .iter()
-                .find(|(name, _)| *name == image.name)
-                .map(|(_, pose)| *pose)
-        })
-        .collect()
 }
 
 /// `options` with the parameter `name` held at 0 (also in its initial camera).
