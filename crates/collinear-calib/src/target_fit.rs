@@ -1,8 +1,8 @@
 //! Joint estimation of the target points with the intrinsics and poses, for boards that are not
 //! flat or not printed exactly (OpenCV's calibrateCameraRO, the field correction of paper 003).
 //!
-//! State: [free intrinsics | 6 per posed image | free point coordinates]. The points and
-//! the poses together are determined only up to a similarity (7 dof: the board frame and its
+//! Unknowns: the free intrinsics, 6 per posed image, and the free point coordinates. The
+//! points and the poses together are determined only up to a similarity (7 dof: the board frame and its
 //! scale are arbitrary), so 7 coordinates are held at their nominal values, the minimal datum:
 //! point A (the target's first point) in x, y, z, point B (the one farthest from A) in x, y, z,
 //! and point C (the one farthest from the line AB) in z. A and B fix the origin, the direction of
@@ -11,12 +11,12 @@
 //! board whose printed x, y are right and only its shape (z) is off, the usual case; the
 //! standard deviations of the intrinsics do not depend on the datum.
 //!
-//! Every point must be seen in at least two posed images to be estimated; points seen fewer
-//! times keep their nominal coordinates.
+//! Every point must be observed at least twice (in the posed images) to be estimated; points
+//! observed fewer times keep their nominal coordinates.
 //!
 //! The adjustment is a bundle adjustment, so it runs on collinear-solve's engine: the points
 //! are eliminated by the Schur complement, leaving a reduced system of the intrinsics and the
-//! poses (9 + 6 x 20 unknowns for 20 images, where the dense state had 339 with a 10 x 7
+//! poses (9 + 6 x 20 unknowns for 20 images, where the dense state had 332 with a 10 x 7
 //! board), and the points' and intrinsics' covariances come from it without forming N^-1.
 
 use std::collections::HashMap;
@@ -24,8 +24,8 @@ use std::collections::HashMap;
 use collinear_geom::LmOptions;
 use collinear_io::{ObservationSet, TargetField};
 use collinear_solve::{
-    correlation, solve, CovarianceRequest, IntrinsicsBlock, Observation, PointBlock, PoseBlock,
-    Problem, SolverOptions,
+    correlation, solve, BlockId, CovarianceRequest, IntrinsicsBlock, Observation, PointBlock,
+    PoseBlock, Problem, SolveError, SolverOptions,
 };
 use nalgebra::{DMatrix, Vector2, Vector3};
 
@@ -38,7 +38,8 @@ pub(crate) struct TargetFit {
     pub calibration: Calibration,
     /// The target with the estimated coordinates (same ids, order and roles) and their
     /// standard deviations relative to the datum points (the datum's held coordinates: 0;
-    /// points seen in fewer than two images keep their nominal place and have none).
+    /// points observed fewer than twice keep their nominal place and have none; none at all
+    /// when [`estimate_target`] was asked for no point sigmas).
     pub target: TargetField,
 }
 
@@ -72,8 +73,6 @@ fn datum(points: &[Vector3<f64>], seen: &[usize]) -> Result<(usize, usize, usize
     Ok((a, b, c))
 }
 
-/// Adjusts the free intrinsics, the poses and the target points together, from `start`
-/// (observations weighted by their own sigma, 1 px where absent).
 /// Adjusts the intrinsics `free_intrinsics` (the others held), the posed images' poses and the
 /// target points (module notes) on `observations` from `start`, least squares weighted by the
 /// observations' sigmas (1 px without), with `lm`'s iteration limit and tolerances. Without
@@ -178,19 +177,40 @@ pub(crate) fn estimate_target(
             poses: Vec::new(),
             points: if point_sigmas { estimated } else { Vec::new() },
         },
+        // Inside a parallel caller the engine's own pool would oversubscribe the cores.
+        threads: usize::from(rayon::current_thread_index().is_some()),
         ..SolverOptions::default()
     };
-    let summary = solve(&mut problem, &options).map_err(|e| {
-        CalibError::Undetermined(format!("the adjustment with the target points free: {e}"))
+    let summary = solve(&mut problem, &options).map_err(|e| match e {
+        SolveError::RankDeficient { blocks, .. } if !blocks.is_empty() => {
+            let names: Vec<String> = blocks
+                .iter()
+                .map(|block| match *block {
+                    BlockId::Pose(k) => format!("the pose of {}", observations.images[image_of_pose[k]].name),
+                    BlockId::Point(k) => {
+                        let point = block_of.iter().position(|b| *b == Some(k)).unwrap_or(k);
+                        format!("target point {}", target.points[point].id)
+                    }
+                    BlockId::Intrinsics(_) => "the intrinsics".to_string(),
+                })
+                .collect();
+            CalibError::Undetermined(format!(
+                "with the target points free the data do not determine {}; add images that see them from other directions, or calibrate with the target as given (without --estimate-target)",
+                names.join(", ")
+            ))
+        }
+        e => CalibError::Undetermined(format!("the adjustment with the target points free: {e}")),
     })?;
-    let covariance = summary.covariance.clone().unwrap_or_default();
+    let no_covariance =
+        || CalibError::Undetermined("the target adjustment returned no covariance".into());
+    let covariance = summary.covariance.clone().ok_or_else(no_covariance)?;
     let sigma0 = summary.sigma0;
-    let intrinsics = covariance
-        .intrinsics
-        .first()
-        .cloned()
-        .flatten()
-        .unwrap_or_else(|| DMatrix::zeros(num_params, num_params));
+    let intrinsics = match covariance.intrinsics.first() {
+        Some(Some(c)) => c.clone(),
+        // Every intrinsic held: nothing to report.
+        Some(None) if free_intrinsics.is_empty() => DMatrix::zeros(num_params, num_params),
+        _ => return Err(no_covariance()),
+    };
     let param_sigmas: Vec<f64> = (0..num_params)
         .map(|i| sigma0 * intrinsics[(i, i)].max(0.0).sqrt())
         .collect();
@@ -223,8 +243,14 @@ pub(crate) fn estimate_target(
         };
         let xyz = problem.points[k].p_in_world;
         p.xyz = [xyz.x, xyz.y, xyz.z];
-        p.sigma = (point_sigmas && seen[point] >= 2)
-            .then(|| point_sigma.get(&k).copied().unwrap_or([0.0; 3]));
+        let held = problem.points[k].fixed.iter().all(|f| *f);
+        p.sigma = match (point_sigmas && seen[point] >= 2, point_sigma.get(&k)) {
+            (false, _) => None,
+            (true, Some(sigma)) => Some(*sigma),
+            // The datum's A and B: every coordinate held.
+            (true, None) if held => Some([0.0; 3]),
+            (true, None) => return Err(no_covariance()),
+        };
     }
     Ok(TargetFit {
         calibration: Calibration {

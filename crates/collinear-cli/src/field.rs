@@ -551,7 +551,14 @@ fn field_cross_validation(
     selection: &NetworkSelection,
 ) -> Result<CrossValidation, Warning> {
     let analysis = AnalysisOptions::default();
-    cross_validate_network(input, options, &selection.result, analysis.grid, analysis.alpha)
+    // The halves fit the chosen model as chosen: with its shear held when the choice held it.
+    let mut options = options.clone();
+    if selection.shear_test.is_some_and(|t| t.held)
+        && !options.fixed_parameters.iter().any(|f| f == "B2")
+    {
+        options.fixed_parameters.push("B2".into());
+    }
+    cross_validate_network(input, &options, &selection.result, analysis.grid, analysis.alpha)
         .map_err(|e| Warning {
             code: "cross-validation-skipped".into(),
             message: format!("no cross-validation: {e}"),

@@ -33,7 +33,9 @@ use crate::selection::candidate_options;
 pub const MIN_HALF_IMAGES: usize = 3;
 
 /// The cross-validation of `full`, the adjustment of `input` with `options` (its control use
-/// and weighting; the fixed parameters apply where `full`'s model has them). `grid` is the comparison grid (columns, rows) and
+/// and weighting; the fixed parameters apply where `full`'s model has them, and must include
+/// any the model choice held: B2 when [`crate::NetworkSelection::shear_test`] held it). `grid`
+/// is the comparison grid (columns, rows) and
 /// `alpha` the two-sided level of the expected range. Errors: fewer than
 /// [`MIN_HALF_IMAGES`] oriented images per half, a half that cannot be adjusted (it sees too
 /// little control, say), or a camera held fixed (nothing to compare).
@@ -76,18 +78,11 @@ pub fn cross_validate_network(
             .images
             .retain(|image| names.contains(&image.name));
         let initial_poses = poses_in_input_order(&full.images, &half_input);
-        // The chosen model's fixed parameters (those the user held, and any the model choice
-        // held, such as a shear B2 below the noise: a zero sigma in the full solution) and the
-        // cleaned data's cost, as the model choice fitted it, from the full solution.
+        // The chosen model's fixed parameters (the caller adds any the model choice held, such
+        // as a shear B2 below the noise) and the cleaned data's cost, as the model choice
+        // fitted it, from the full solution.
         let chosen = candidate_options(options, full.camera.model)?;
-        let mut fixed_parameters = chosen.fixed_parameters.clone();
-        for (i, name) in full.camera.model.param_names().iter().enumerate() {
-            if full.intrinsics_sigma[i] == 0.0 && !fixed_parameters.iter().any(|f| f == name) {
-                fixed_parameters.push(name.to_string());
-            }
-        }
         let half_options = NetworkOptions {
-            fixed_parameters,
             initial_camera: Some(full.camera.clone()),
             initial_poses: Some(initial_poses),
             control: match options.control {

@@ -201,7 +201,7 @@ pub fn select_network_model(
     let Trials {
         mut trials,
         mut results,
-        first_error,
+        mut first_error,
     } = adjust_candidates(
         trial_input,
         options,
@@ -238,12 +238,18 @@ pub fn select_network_model(
             let Some(free) = results[i].as_ref() else {
                 continue;
             };
-            let mut held_options = NetworkOptions {
+            // The free solution's poses, and the user's where it has none.
+            let user_poses = options.initial_poses.as_deref().unwrap_or(&[]);
+            let poses = poses_in_input_order(&free.images, trial_input)
+                .into_iter()
+                .enumerate()
+                .map(|(k, pose)| pose.or_else(|| user_poses.get(k).copied().flatten()))
+                .collect();
+            let held_options = NetworkOptions {
                 initial_camera: Some(free.camera.clone()),
-                initial_poses: Some(poses_in_input_order(&free.images, trial_input)),
+                initial_poses: Some(poses),
                 ..options.clone()
             };
-            hold_at_zero(&mut held_options, "B2")?;
             let held = adjust_candidates(trial_input, &held_options, &[model], None, rule, true)?;
             if let (Some(trial), Some(result)) = (
                 held.trials.into_iter().next(),
@@ -251,6 +257,9 @@ pub fn select_network_model(
             ) {
                 trials[i] = trial;
                 results[i] = result;
+            }
+            if let Some(e) = held.first_error {
+                first_error.get_or_insert(e);
             }
         }
     }
@@ -392,7 +401,10 @@ fn adjust_candidates(
                     radial_test_passed: false,
                     one_to_one: false,
                     acceptable: false,
-                    note: format!("adjustment failed: {e}"),
+                    note: format!(
+                        "{}adjustment failed: {e}",
+                        if hold_shear { "B2 held at 0; " } else { "" }
+                    ),
                 });
                 results.push(None);
                 first_error.get_or_insert(e);
