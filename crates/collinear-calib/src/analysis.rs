@@ -12,8 +12,8 @@
 
 use collinear_geom::LmOptions;
 use collinear_io::{
-    CalibrationResult, CorrelationMatrix, ImageGrid, ModelTrialRecord, ObservationSet,
-    PointResidual, ProjectionUncertainty, RadialBinRecord, RejectedRecord, TargetField, Warning,
+    CalibrationResult, CorrelationMatrix, ImageGrid, ObservationSet, PointResidual,
+    ProjectionUncertainty, RejectedRecord, TargetField, Warning,
 };
 
 use crate::compare::projection_difference_at_distance;
@@ -132,22 +132,7 @@ pub fn analyse_psc(
         .model_table
         .iter()
         .enumerate()
-        .map(|(i, t)| ModelTrialRecord {
-            model: t.model.name(),
-            num_intrinsics: t.num_intrinsics,
-            sigma0: t.sigma0,
-            rms_px: t.rms_px,
-            aic: t.aic,
-            bic: t.bic,
-            radial_test_passed: t.radial_test_passed,
-            terms_significant: t.terms_significant,
-            one_to_one: Some(t.one_to_one),
-            acceptable: Some(t.acceptable),
-            max_correlation: t.max_correlation.clone(),
-            radial_bins: t.radial_bins.iter().map(RadialBinRecord::from).collect(),
-            chosen: i == psc.chosen,
-            note: t.note.clone(),
-        })
+        .map(|(i, t)| t.to_record(i == psc.chosen))
         .collect();
     result.model_choice = psc.chosen_reason.clone();
     result.board_warp = psc

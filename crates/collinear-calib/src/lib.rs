@@ -54,15 +54,15 @@ pub use opencv::{
     calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,
 };
 pub use psc::{
-    calibrate_psc, radial_residual_bins, BoardWarpTest, ModelTrial, PscCalibration, PscOptions,
-    RadialBin, RejectedObservation, SnoopingTest, WarpHalvesTest,
+    calibrate_psc, radial_residual_bins, BoardWarpTest, PscCalibration, PscOptions, RadialBin,
+    RejectedObservation, SnoopingTest, WarpHalvesTest,
 };
 pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOptions};
 pub use rig::{calibrate_rig, RigCalibration, RigCamera, RigCameraStart, RigFrame, RigOptions};
 pub use selection::{
     first_pixel_without_ray, fold_note, group_significance, pick_candidate, radial_verdict,
-    strongest_correlation, t_values, term_groups, InformationCriterion, ModelRule, Pick, ShearTest,
-    TermTests, MIN_EFFECT_SIGMAS, RATIONAL_GROUP,
+    strongest_correlation, t_values, term_groups, InformationCriterion, ModelRule, ModelTrial,
+    Pick, ShearTest, TermTests, MIN_EFFECT_SIGMAS, RATIONAL_GROUP,
 };
 pub use stats::{chi_square_cdf, chi_square_quantile, sigma0_test};
 pub use uncertainty::{

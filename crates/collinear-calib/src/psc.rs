@@ -160,7 +160,8 @@ use crate::problem::WARP_DOF;
 use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
 use crate::selection::{
     first_pixel_without_ray, fold_note, pick_candidate, radial_verdict, strongest_correlation,
-    t_values, InformationCriterion, ModelRule, Pick, ShearTest, TermTests, MIN_EFFECT_SIGMAS,
+    t_values, InformationCriterion, ModelRule, ModelTrial, Pick, ShearTest, TermTests,
+    MIN_EFFECT_SIGMAS,
 };
 use crate::target_fit::estimate_target;
 use crate::warp::{BoardWarp, BoardWarpEstimate};
@@ -367,41 +368,6 @@ impl RadialBin {
             f64::INFINITY
         }
     }
-}
-
-/// The adjustment of one candidate model on the cleaned observations.
-#[derive(Clone, Debug)]
-pub struct ModelTrial {
-    pub model: LensModel,
-    /// Number of intrinsic parameters.
-    pub num_intrinsics: usize,
-    /// `None` when the adjustment failed (then `note` says why and the rest is empty).
-    pub sigma0: Option<f64>,
-    pub redundancy: usize,
-    pub rms_px: f64,
-    /// m ln(r^T r / m) + 2 n (see the module header); smaller is better.
-    pub aic: f64,
-    /// m ln(r^T r / m) + n ln m; smaller is better.
-    pub bic: f64,
-    /// (name, value / sigma) of every additional parameter (beyond focal length and principal
-    /// point), model order, then "fx-fy" for a model with fx and fy (the pixel affinity).
-    pub t_values: Vec<(String, f64)>,
-    /// Parameters not in the previous candidate.
-    pub added_terms: Vec<String>,
-    /// Whether every group of additional parameters is significant.
-    pub terms_significant: bool,
-    /// Largest |correlation| between two intrinsics: (name, name, rho).
-    pub max_correlation: Option<(String, String, f64)>,
-    pub radial_bins: Vec<RadialBin>,
-    pub radial_test_passed: bool,
-    /// Every pixel of the image has a ray ([`first_pixel_without_ray`]): the distortion does
-    /// not fold over inside the image.
-    pub one_to_one: bool,
-    /// Passes the radial test, all its term groups are significant, and it is one-to-one or
-    /// the cleaning model is not either (module header).
-    pub acceptable: bool,
-    /// Why it is (not) acceptable, in words.
-    pub note: String,
 }
 
 /// Result of [`calibrate_psc`].
@@ -1500,32 +1466,10 @@ fn opencv_twin(model: &LensModel, candidates: &[LensModel]) -> Option<LensModel>
 /// The table row of a candidate that was not adjusted because, with B2 held at 0, it is
 /// `twin`.
 fn not_tried(model: LensModel, twin: LensModel) -> ModelTrial {
-    blank_trial(
+    ModelTrial::unadjusted(
         model,
         format!("not adjusted: with B2 held at 0 it is {}", twin.name()),
     )
-}
-
-/// The table row of `model` before (or without) its adjustment.
-fn blank_trial(model: LensModel, note: String) -> ModelTrial {
-    ModelTrial {
-        model,
-        num_intrinsics: model.num_params(),
-        sigma0: None,
-        redundancy: 0,
-        rms_px: 0.0,
-        aic: f64::INFINITY,
-        bic: f64::INFINITY,
-        t_values: Vec::new(),
-        added_terms: Vec::new(),
-        terms_significant: false,
-        max_correlation: None,
-        radial_bins: Vec::new(),
-        radial_test_passed: false,
-        one_to_one: false,
-        acceptable: false,
-        note,
-    }
 }
 
 /// One model trial's model, the earlier candidate its added terms are counted against, and
@@ -1562,7 +1506,7 @@ fn try_model(
         .collect();
     let mut trial = ModelTrial {
         added_terms,
-        ..blank_trial(model, String::new())
+        ..ModelTrial::unadjusted(model, String::new())
     };
     let free: Vec<usize> = (0..names.len()).filter(|&i| Some(i) != held).collect();
     let adjust = |mut camera: Camera| {

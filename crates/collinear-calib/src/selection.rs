@@ -14,7 +14,7 @@
 //! is what a calibration is for. The t-test at `t_critical` (default 2, the 95% two-sided
 //! level) then keeps a term that is indistinguishable from zero out of the chosen model.
 
-use collinear_camera::Camera;
+use collinear_camera::{Camera, LensModel};
 use collinear_geom::distribution::{chi2_quantile, chi2_sf};
 use nalgebra::{DMatrix, DVector, Vector2};
 
@@ -108,6 +108,97 @@ pub enum Pick {
     /// No candidate is acceptable: the smallest criterion among the usable ones, or among all
     /// adjusted ones when none is usable.
     Fallback(usize),
+}
+
+/// One candidate model's adjustment and tests, a row of the table of models tried (psc's and
+/// the network route's).
+#[derive(Clone, Debug)]
+pub struct ModelTrial {
+    pub model: LensModel,
+    /// Number of intrinsic parameters.
+    pub num_intrinsics: usize,
+    /// `None` when the adjustment failed (then `note` says why and the rest is empty).
+    pub sigma0: Option<f64>,
+    pub redundancy: usize,
+    pub rms_px: f64,
+    /// m ln(r^T r / m) + 2 n (see the module header); smaller is better.
+    pub aic: f64,
+    /// m ln(r^T r / m) + n ln m; smaller is better.
+    pub bic: f64,
+    /// (name, value / sigma) of every additional parameter (beyond focal length and principal
+    /// point), model order, then "fx-fy" for a model with fx and fy (the pixel affinity).
+    pub t_values: Vec<(String, f64)>,
+    /// Parameters not in the previous candidate of its family (psc; empty in the network
+    /// route).
+    pub added_terms: Vec<String>,
+    /// Whether every group of additional parameters is significant.
+    pub terms_significant: bool,
+    /// Largest |correlation| between two intrinsics: (name, name, rho).
+    pub max_correlation: Option<(String, String, f64)>,
+    pub radial_bins: Vec<RadialBin>,
+    pub radial_test_passed: bool,
+    /// Every pixel of the image has a ray ([`first_pixel_without_ray`]): the distortion does
+    /// not fold over inside the image.
+    pub one_to_one: bool,
+    /// Passes the radial test, all its term groups are significant, and it is one-to-one or
+    /// the most flexible fit is not either (`calibrate_psc`'s module header).
+    pub acceptable: bool,
+    /// Why it is (not) acceptable, in words.
+    pub note: String,
+}
+
+impl ModelTrial {
+    /// The row of `model` before (or without) its adjustment: no sigma0, infinite criteria,
+    /// nothing passed, and `note`.
+    pub fn unadjusted(model: LensModel, note: String) -> ModelTrial {
+        ModelTrial {
+            model,
+            num_intrinsics: model.num_params(),
+            sigma0: None,
+            redundancy: 0,
+            rms_px: 0.0,
+            aic: f64::INFINITY,
+            bic: f64::INFINITY,
+            t_values: Vec::new(),
+            added_terms: Vec::new(),
+            terms_significant: false,
+            max_correlation: None,
+            radial_bins: Vec::new(),
+            radial_test_passed: false,
+            one_to_one: false,
+            acceptable: false,
+            note,
+        }
+    }
+
+    /// The value of `criterion` (smaller is better).
+    pub fn score(&self, criterion: InformationCriterion) -> f64 {
+        criterion.of(self.aic, self.bic)
+    }
+
+    /// The row as the result file records it; `chosen` marks the chosen model.
+    pub fn to_record(&self, chosen: bool) -> collinear_io::ModelTrialRecord {
+        collinear_io::ModelTrialRecord {
+            model: self.model.name(),
+            num_intrinsics: self.num_intrinsics,
+            sigma0: self.sigma0,
+            rms_px: self.rms_px,
+            aic: self.aic,
+            bic: self.bic,
+            radial_test_passed: self.radial_test_passed,
+            terms_significant: self.terms_significant,
+            one_to_one: Some(self.one_to_one),
+            acceptable: Some(self.acceptable),
+            max_correlation: self.max_correlation.clone(),
+            radial_bins: self
+                .radial_bins
+                .iter()
+                .map(collinear_io::RadialBinRecord::from)
+                .collect(),
+            chosen,
+            note: self.note.clone(),
+        }
+    }
 }
 
 /// The smallest RMS displacement of the observations, in units of the noise (a fit's sigma0

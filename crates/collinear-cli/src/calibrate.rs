@@ -15,8 +15,8 @@ use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use collinear_calib::{
     analyse_calibration, analyse_psc, calibrate_opencv, calibrate_planar, calibrate_psc,
-    AnalysisOptions, Calibration, InformationCriterion, ModelRule, OpenCvFlags, PscCalibration,
-    PscOptions, RefineOptions,
+    AnalysisOptions, Calibration, InformationCriterion, ModelRule, ModelTrial, OpenCvFlags,
+    PscCalibration, PscOptions, RefineOptions,
 };
 use collinear_camera::{ImageSize, LensModel};
 use collinear_export::read_opencv_points;
@@ -931,17 +931,7 @@ fn print_psc(result: &PscCalibration) {
         .model_table
         .iter()
         .enumerate()
-        .map(|(i, t)| ModelRow {
-            name: t.model.name(),
-            num_intrinsics: t.num_intrinsics,
-            sigma0: t.sigma0,
-            aic: t.aic,
-            bic: t.bic,
-            radial_test_passed: Some(t.radial_test_passed),
-            terms_significant: t.terms_significant,
-            max_correlation: t.max_correlation.as_ref(),
-            chosen: i == result.chosen,
-        });
+        .map(|(i, t)| ModelRow::of(t, i == result.chosen));
     print_model_table(rows);
     println!("chosen: {}", result.chosen_reason);
 }
@@ -953,11 +943,28 @@ pub(crate) struct ModelRow<'a> {
     pub sigma0: Option<f64>,
     pub aic: f64,
     pub bic: f64,
-    /// The binned radial test (psc only; the field route does not run it).
+    /// The binned radial test (`None`: not run).
     pub radial_test_passed: Option<bool>,
     pub terms_significant: bool,
     pub max_correlation: Option<&'a (String, String, f64)>,
     pub chosen: bool,
+}
+
+impl<'a> ModelRow<'a> {
+    /// The row of a trial; `chosen` marks the chosen model.
+    pub fn of(t: &'a ModelTrial, chosen: bool) -> Self {
+        ModelRow {
+            name: t.model.name(),
+            num_intrinsics: t.num_intrinsics,
+            sigma0: t.sigma0,
+            aic: t.aic,
+            bic: t.bic,
+            radial_test_passed: Some(t.radial_test_passed),
+            terms_significant: t.terms_significant,
+            max_correlation: t.max_correlation.as_ref(),
+            chosen,
+        }
+    }
 }
 
 /// Prints the table of lens models tried; the radial column only when some row has the test.

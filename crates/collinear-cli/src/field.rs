@@ -23,8 +23,8 @@ use collinear_calib::{
 use collinear_camera::LensModel;
 use collinear_io::{
     CalibratedImage, CalibrationResult, CameraRecord, CorrelationMatrix, CrossValidation,
-    ImageGrid, ModelTrialRecord, PointResidual, PointRole, PoseRecord, ProjectionUncertainty,
-    RadialBinRecord, RejectedRecord, ScaleBarReport, TargetField, TargetGeometry, Warning,
+    ImageGrid, PointResidual, PointRole, PoseRecord, ProjectionUncertainty, RejectedRecord,
+    ScaleBarReport, TargetField, TargetGeometry, Warning,
 };
 use collinear_network::{
     cross_validate_network, poses_in_input_order, select_network_model, ControlUse, NetworkError,
@@ -315,17 +315,11 @@ pub fn calibrate_field(
 
 fn print_selection(selection: &NetworkSelection) {
     println!("models tried:");
-    let rows = selection.trials.iter().enumerate().map(|(i, t)| ModelRow {
-        name: t.model.name(),
-        num_intrinsics: t.num_intrinsics,
-        sigma0: t.sigma0,
-        aic: t.aic,
-        bic: t.bic,
-        radial_test_passed: Some(t.radial_test_passed),
-        terms_significant: t.terms_significant,
-        max_correlation: t.max_correlation.as_ref(),
-        chosen: i == selection.chosen,
-    });
+    let rows = selection
+        .trials
+        .iter()
+        .enumerate()
+        .map(|(i, t)| ModelRow::of(t, i == selection.chosen));
     print_model_table(rows);
     println!("chosen: {}", selection.reason);
     let r = &selection.result;
@@ -692,22 +686,7 @@ fn field_result(
         .trials
         .iter()
         .enumerate()
-        .map(|(i, t)| ModelTrialRecord {
-            model: t.model.name(),
-            num_intrinsics: t.num_intrinsics,
-            sigma0: t.sigma0,
-            rms_px: 0.0,
-            aic: t.aic,
-            bic: t.bic,
-            radial_test_passed: t.radial_test_passed,
-            terms_significant: t.terms_significant,
-            one_to_one: Some(t.one_to_one),
-            acceptable: Some(t.acceptable),
-            max_correlation: t.max_correlation.clone(),
-            radial_bins: t.radial_bins.iter().map(RadialBinRecord::from).collect(),
-            chosen: i == selection.chosen,
-            note: t.note.clone(),
-        })
+        .map(|(i, t)| t.to_record(i == selection.chosen))
         .collect();
     Ok(CalibrationResult {
         units: inputs.target.units.clone(),

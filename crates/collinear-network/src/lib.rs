@@ -64,7 +64,7 @@ pub use network::{
     NetworkOptions, NetworkResult,
 };
 pub use photomodeler::{network_from_pm, PmProject};
-pub use selection::{select_network_model, NetworkResidual, NetworkSelection, NetworkTrial};
+pub use selection::{select_network_model, NetworkResidual, NetworkSelection};
 pub use snooping::{familywise_critical_value, NetworkRejection, SnoopingReport};
 // The test kind is psc's, so that both routes report it alike.
 pub use collinear_calib::SnoopingTest;

@@ -1,7 +1,7 @@
 //! Lens-model selection for a network, and the image residuals of an adjusted network.
 //!
 //! Every candidate Brown model is adjusted with [`adjust_network`] and reported
-//! ([`NetworkTrial`]): sigma0, redundancy, AIC = m ln(r^T r / m) + 2 n and
+//! ([`ModelTrial`]): sigma0, redundancy, AIC = m ln(r^T r / m) + 2 n and
 //! BIC = m ln(r^T r / m) + n ln m (m normalised residuals, including the control priors,
 //! r^T r = sigma0^2 * redundancy, n = m - redundancy unknowns), t = value / sigma of each additional parameter (beyond c, x0, y0), and the largest
 //! |correlation| of the intrinsics. The rule is the one `collinear_calib::calibrate_psc`
@@ -26,8 +26,8 @@
 
 use collinear_calib::{
     first_pixel_without_ray, fold_note, pick_candidate, radial_residual_bins, radial_verdict,
-    strongest_correlation, t_values, InformationCriterion, ModelRule, Pick, PscOptions, RadialBin,
-    ShearTest, TermTests,
+    strongest_correlation, t_values, InformationCriterion, ModelRule, ModelTrial, Pick, PscOptions,
+    RadialBin, ShearTest, TermTests,
 };
 use collinear_camera::{Camera, LensModel};
 use collinear_solve::Loss;
@@ -39,55 +39,19 @@ use crate::network::{
 };
 use crate::snooping::{NetworkRejection, SnoopingReport};
 
-/// One candidate model of [`select_network_model`].
-#[derive(Clone, Debug)]
-pub struct NetworkTrial {
-    pub model: LensModel,
-    pub num_intrinsics: usize,
-    /// `None` when the adjustment failed (`note` says why).
-    pub sigma0: Option<f64>,
-    pub redundancy: usize,
-    /// Smaller is better (see the module documentation).
-    pub aic: f64,
-    pub bic: f64,
-    /// (name, value / sigma) of every additional parameter, model order.
-    pub t_values: Vec<(String, f64)>,
-    /// Every group of additional parameters is significant.
-    pub terms_significant: bool,
-    /// Largest |correlation| between two intrinsics: (name, name, rho).
-    pub max_correlation: Option<(String, String, f64)>,
-    /// The binned radial residual test: its bins, and whether no bin mean exceeds psc's
-    /// factor of its standard error.
-    pub radial_bins: Vec<RadialBin>,
-    pub radial_test_passed: bool,
-    /// Every pixel of the image has a ray: the distortion does not fold over in the image.
-    pub one_to_one: bool,
-    /// Significant terms, no radial pattern left, and one-to-one where the largest candidate
-    /// is (see the module documentation).
-    pub acceptable: bool,
-    pub note: String,
-}
-
-impl NetworkTrial {
-    /// The value of `criterion` (smaller is better).
-    pub fn score(&self, criterion: InformationCriterion) -> f64 {
-        criterion.of(self.aic, self.bic)
-    }
-}
-
-/// The radial test of `result`: bins and whether it passed, with the worst bin in words.
-fn radial_test(result: &NetworkResult, input: &NetworkInput) -> (Vec<RadialBin>, bool, String) {
+/// The radial test of `result` on its image `residuals`: bins and whether it passed, with the
+/// worst bin in words.
+fn radial_test(
+    result: &NetworkResult,
+    residuals: &[NetworkResidual],
+) -> (Vec<RadialBin>, bool, String) {
     let psc = PscOptions::default();
     let pp_indices = result.camera.model.principal_point_indices();
     let pp = Vector2::new(
         result.camera.params[pp_indices[0]],
         result.camera.params[pp_indices[1]],
     );
-    let samples = result
-        .image_residuals(input)
-        .into_iter()
-        .flatten()
-        .map(|r| (r.observed_px, r.residual_px));
+    let samples = residuals.iter().map(|r| (r.observed_px, r.residual_px));
     let bins = radial_residual_bins(pp, samples, psc.radial_bins);
     let (passed, note) = radial_verdict(&bins, psc.radial_factor);
     (bins, passed, note)
@@ -96,7 +60,7 @@ fn radial_test(result: &NetworkResult, input: &NetworkInput) -> (Vec<RadialBin>,
 /// The result of [`select_network_model`]: every trial, the chosen one and its adjustment.
 #[derive(Clone, Debug)]
 pub struct NetworkSelection {
-    pub trials: Vec<NetworkTrial>,
+    pub trials: Vec<ModelTrial>,
     /// Index of the chosen trial.
     pub chosen: usize,
     /// Why it was chosen, in words.
@@ -115,7 +79,7 @@ fn trial_of(
     input: &NetworkInput,
     t_critical: f64,
     fixed: &[String],
-) -> NetworkTrial {
+) -> ModelTrial {
     let names = model.param_names();
     let m = result.summary.num_residuals;
     let rss = result.sigma0 * result.sigma0 * result.redundancy as f64;
@@ -134,20 +98,37 @@ fn trial_of(
     let max_correlation = correlations
         .as_ref()
         .and_then(|rho| strongest_correlation(&names, rho));
-    let (radial_bins, radial_test_passed, radial_note) = radial_test(result, input);
+    let residuals: Vec<NetworkResidual> = result
+        .image_residuals(input)
+        .into_iter()
+        .flatten()
+        .collect();
+    let rms_px = if residuals.is_empty() {
+        0.0
+    } else {
+        (residuals
+            .iter()
+            .map(|r| r.residual_px.norm_squared())
+            .sum::<f64>()
+            / residuals.len() as f64)
+            .sqrt()
+    };
+    let (radial_bins, radial_test_passed, radial_note) = radial_test(result, &residuals);
     let fold = first_pixel_without_ray(&result.camera);
     let note = match fold {
         Some(px) => format!("{}; {radial_note}; {}", fold_note(&px), terms.note),
         None => format!("{radial_note}; {}", terms.note),
     };
-    NetworkTrial {
+    ModelTrial {
         model,
         num_intrinsics: names.len(),
         sigma0: Some(result.sigma0),
         redundancy: result.redundancy,
+        rms_px,
         aic: InformationCriterion::Aic.value(m, rss, n),
         bic: InformationCriterion::Bic.value(m, rss, n),
         t_values,
+        added_terms: Vec::new(),
         terms_significant: terms.significant,
         max_correlation,
         radial_bins,
@@ -338,7 +319,7 @@ pub fn select_network_model(
 
 /// The trials of [`adjust_candidates`], in the candidates' order.
 struct Trials {
-    trials: Vec<NetworkTrial>,
+    trials: Vec<ModelTrial>,
     /// Each trial's adjustment; `None` where it failed.
     results: Vec<Option<NetworkResult>>,
     first_error: Option<NetworkError>,
@@ -387,25 +368,13 @@ fn adjust_candidates(
                 results.push(Some(result));
             }
             Err(e) => {
-                trials.push(NetworkTrial {
+                trials.push(ModelTrial::unadjusted(
                     model,
-                    num_intrinsics: model.num_params(),
-                    sigma0: None,
-                    redundancy: 0,
-                    aic: f64::INFINITY,
-                    bic: f64::INFINITY,
-                    t_values: Vec::new(),
-                    terms_significant: false,
-                    max_correlation: None,
-                    radial_bins: Vec::new(),
-                    radial_test_passed: false,
-                    one_to_one: false,
-                    acceptable: false,
-                    note: format!(
+                    format!(
                         "{}adjustment failed: {e}",
                         if hold_shear { "B2 held at 0; " } else { "" }
                     ),
-                });
+                ));
                 results.push(None);
                 first_error.get_or_insert(e);
             }

@@ -96,6 +96,13 @@ fn the_true_model_is_chosen_and_residuals_match_sigma0() {
         .flatten()
         .map(|p| p.residual_px.norm_squared())
         .sum();
+    // The trial's rms is that of these residuals, as OpenCV reports it.
+    let rms = (sum_sq / count as f64).sqrt();
+    assert!(
+        (chosen.rms_px - rms).abs() < 1e-12 * rms,
+        "{} vs {rms}",
+        chosen.rms_px
+    );
     let expected = r.sigma0 * r.sigma0 * 0.09 * r.redundancy as f64;
     assert!(
         (sum_sq / expected - 1.0).abs() < 0.05,
