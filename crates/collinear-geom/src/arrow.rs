@@ -186,39 +186,36 @@ impl ArrowLayout {
     }
 
     /// Solves `a x = rhs` for a symmetric `a` with this layout's zero pattern (a normal matrix,
-    /// damped or not), by eliminating the blocks. `None` when `a` is not positive definite
-    /// (a block or the Schur complement has no Cholesky factor) or the solution is not finite.
-    /// A nearly singular `a` can pass with a huge solution, as with any Cholesky.
+    /// damped or not), by eliminating the blocks of the Jacobi-scaled system (the elimination
+    /// [`ArrowLayout::inverse_blocks`] uses): with `E_b = V_b^-1 W_b'` and the Schur complement
+    /// `S`,
+    ///
+    /// ```text
+    /// x_s = S^-1 (rhs_s - sum_b E_b' rhs_b),   x_b = V_b^-1 rhs_b - E_b x_s.
+    /// ```
+    ///
+    /// `None` when `a` is not positive definite (a block or the Schur complement has no
+    /// Cholesky factor) or the solution is not finite. A nearly singular `a` can pass with a
+    /// huge solution, as with any Cholesky.
     pub fn solve(&self, a: &DMatrix<f64>, rhs: &DVector<f64>) -> Option<DVector<f64>> {
         let (k, size) = (self.shared, self.block_size);
-        let mut schur = a.view((0, 0), (k, k)).into_owned();
-        let mut reduced_rhs = rhs.rows(0, k).into_owned();
-        // Per block: V^-1 W' and V^-1 rhs_b, for the back-substitution.
-        let mut eliminated = Vec::with_capacity(self.block_rows.len());
-        for block in 0..self.block_rows.len() {
-            let first = self.offset(block);
-            let v = a
-                .view((first, first), (size, size))
-                .into_owned()
-                .cholesky()?;
-            let w = a.view((0, first), (k, size));
-            let v_inv_wt = v.solve(&w.transpose());
-            let v_inv_rhs = v.solve(&rhs.rows(first, size).into_owned());
-            schur -= w * &v_inv_wt;
-            reduced_rhs -= w * &v_inv_rhs;
-            eliminated.push((v_inv_wt, v_inv_rhs));
+        let elimination = self.scaled_elimination(a)?;
+        let d = &elimination.scales;
+        let g = DVector::from_fn(rhs.len(), |i, _| rhs[i] / d[i]);
+        let mut reduced = g.rows(0, k).into_owned();
+        for (block, (_, e)) in elimination.blocks.iter().enumerate() {
+            reduced -= e.transpose() * g.rows(self.offset(block), size);
         }
-        let shared = if k == 0 {
-            DVector::zeros(0)
-        } else {
-            schur.cholesky()?.solve(&reduced_rhs)
-        };
+        let shared = &elimination.schur_inverse * reduced;
         let mut x = DVector::zeros(a.nrows());
         x.rows_mut(0, k).copy_from(&shared);
-        for (block, (v_inv_wt, v_inv_rhs)) in eliminated.iter().enumerate() {
+        for (block, (v_inv, e)) in elimination.blocks.iter().enumerate() {
             let first = self.offset(block);
             x.rows_mut(first, size)
-                .copy_from(&(v_inv_rhs - v_inv_wt * &shared));
+                .copy_from(&(v_inv * g.rows(first, size) - e * &shared));
+        }
+        for (value, scale) in x.iter_mut().zip(d) {
+            *value /= scale;
         }
         x.iter().all(|v| v.is_finite()).then_some(x)
     }
