@@ -287,4 +287,64 @@ mod tests {
         let line: Vec<Vector3<f64>> = (0..4).map(|i| Vector3::new(i as f64, 0.0, 0.0)).collect();
         assert!(datum(&line, &[3; 4]).is_err());
     }
+
+    /// An image left with two points cannot be posed: the engine's undetermined pose comes back
+    /// naming the image, not the engine's block number.
+    #[test]
+    fn an_undetermined_pose_is_named_by_its_image() {
+        use collinear_camera::{Camera, ImageSize, LensModel};
+        use collinear_io::TargetGeometry;
+        use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec};
+        let model = LensModel::from_name("brown-k2").unwrap();
+        let size = ImageSize {
+            width: 1280,
+            height: 960,
+        };
+        let camera = Camera::new(model, vec![760.0, 652.0, 471.0, -0.2, 0.06], size).unwrap();
+        let sim = simulate_planar(&PlanarSpec {
+            camera,
+            board: TargetGeometry::Chessboard {
+                cols: 9,
+                rows: 6,
+                square: 30.0,
+            },
+            units: "mm".into(),
+            warp: BoardWarp::default(),
+            num_images: 6,
+            max_tilt_deg: 45.0,
+            rolls: true,
+            fill: (0.5, 0.8),
+            noise: NoiseSpec {
+                sigma_px: 0.3,
+                ..NoiseSpec::default()
+            },
+            seed: 4,
+        })
+        .unwrap();
+        let start = crate::calibrate_planar(
+            &sim.observations,
+            &sim.target,
+            model,
+            &crate::RefineOptions::default(),
+        )
+        .unwrap();
+        let mut observations = sim.observations.clone();
+        observations.images[2].points.truncate(2);
+        let free: Vec<usize> = (0..model.num_params()).collect();
+        let err = estimate_target(
+            &observations,
+            &sim.target,
+            &start,
+            &free,
+            &LmOptions::default(),
+            true,
+        )
+        .unwrap_err()
+        .to_string();
+        let name = &observations.images[2].name;
+        assert!(
+            err.contains(&format!("the pose of {name}")) && err.contains("--estimate-target"),
+            "{err}"
+        );
+    }
 }
