@@ -43,6 +43,10 @@ pub(crate) struct TargetFit {
     pub target: TargetField,
 }
 
+/// Largest sigma, relative to the median one, of an observation that counts towards a datum
+/// point's two images: Tukey's rejections (weight 1e-12, sigma x 1e6) do not.
+const DATUM_SIGMA_FACTOR: f64 = 1e3;
+
 /// The datum of the module header: indices of A, B, C.
 fn datum(points: &[Vector3<f64>], seen: &[usize]) -> Result<(usize, usize, usize)> {
     let candidates: Vec<usize> = (0..points.len()).filter(|&p| seen[p] >= 2).collect();
@@ -119,7 +123,19 @@ pub(crate) fn estimate_target(
             }
         }
     }
-    let (a, b, c) = datum(&nominal, &seen)?;
+    // The datum's points must carry weight: the robust stage gives a rejected observation a
+    // sigma ~1e6 times its own, and a datum point seen only through such rays leaves the
+    // similarity to the engine's gauge check, which then finds it free.
+    let mut sigmas: Vec<f64> = marks.iter().map(|m| m.3.unwrap_or(1.0)).collect();
+    sigmas.sort_by(f64::total_cmp);
+    let typical = sigmas.get(sigmas.len() / 2).copied().unwrap_or(1.0);
+    let mut weighted_seen = vec![0usize; nominal.len()];
+    for &(_, point, _, sigma) in &marks {
+        if sigma.unwrap_or(1.0) <= DATUM_SIGMA_FACTOR * typical {
+            weighted_seen[point] += 1;
+        }
+    }
+    let (a, b, c) = datum(&nominal, &weighted_seen)?;
     // Only observed points enter the problem; `block_of[point]` is its block.
     let mut block_of = vec![None; nominal.len()];
     for (point, xyz) in nominal.iter().enumerate().filter(|(p, _)| seen[*p] > 0) {
@@ -288,10 +304,8 @@ mod tests {
         assert!(datum(&line, &[3; 4]).is_err());
     }
 
-    /// An image left with two points cannot be posed: the engine's undetermined pose comes back
-    /// naming the image, not the engine's block number.
-    #[test]
-    fn an_undetermined_pose_is_named_by_its_image() {
+    /// Six simulated images of a 9 x 6 board (brown-k2, 0.3 px) and a calibration of them.
+    fn capture() -> (collinear_sim::Simulation, Calibration) {
         use collinear_camera::{Camera, ImageSize, LensModel};
         use collinear_io::TargetGeometry;
         use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec};
@@ -328,23 +342,57 @@ mod tests {
             &crate::RefineOptions::default(),
         )
         .unwrap();
-        let mut observations = sim.observations.clone();
-        observations.images[2].points.truncate(2);
-        let free: Vec<usize> = (0..model.num_params()).collect();
-        let err = estimate_target(
-            &observations,
-            &sim.target,
-            &start,
+        (sim, start)
+    }
+
+    /// [`estimate_target`] with every intrinsic free and the point sigmas.
+    fn fit_all(
+        observations: &ObservationSet,
+        target: &TargetField,
+        start: &Calibration,
+    ) -> Result<TargetFit> {
+        let free: Vec<usize> = (0..start.camera.params.len()).collect();
+        estimate_target(
+            observations,
+            target,
+            start,
             &free,
             &LmOptions::default(),
             true,
         )
-        .unwrap_err()
-        .to_string();
+    }
+
+    /// An image left with two points cannot be posed: the engine's undetermined pose comes back
+    /// naming the image, not the engine's block number.
+    #[test]
+    fn an_undetermined_pose_is_named_by_its_image() {
+        let (sim, start) = capture();
+        let mut observations = sim.observations.clone();
+        observations.images[2].points.truncate(2);
+        let err = fit_all(&observations, &sim.target, &start)
+            .unwrap_err()
+            .to_string();
         let name = &observations.images[2].name;
         assert!(
             err.contains(&format!("the pose of {name}")) && err.contains("--estimate-target"),
             "{err}"
         );
+    }
+
+    /// The robust stage gives a rejected observation a sigma a million times its own. When every
+    /// ray of the target's first point is so rejected, the datum moves to points the data see,
+    /// and the adjustment still runs.
+    #[test]
+    fn the_datum_avoids_points_whose_every_ray_is_rejected() {
+        let (sim, start) = capture();
+        let mut observations = sim.observations.clone();
+        let first = sim.target.points[0].id;
+        for image in &mut observations.images {
+            for p in &mut image.points {
+                p.sigma_px = Some(if p.id == first { 0.3e6 } else { 0.3 });
+            }
+        }
+        let fit = fit_all(&observations, &sim.target, &start).unwrap();
+        assert!(fit.calibration.sigma0 < 2.0, "{}", fit.calibration.sigma0);
     }
 }
