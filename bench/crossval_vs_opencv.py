@@ -213,18 +213,28 @@ def table(name, rows, reference):
         print("| " + " | ".join(cells) + " |")
 
 
-def one_set(exe, prefix, work, subpix_win):
-    paths = sorted(glob.glob(os.path.join(DATA, prefix + "*.jpg")))
-    if not paths:
-        print(f"note: no {prefix}*.jpg in {DATA}; skipped")
-        return
-    obs_path = os.path.join(work, f"{prefix}_obs.json")
-    target_path = os.path.join(work, f"{prefix}_target.json")
-    run([exe, "detect", "--target", TARGET, *paths, "-o", obs_path, "--write-target",
-         target_path], obs_path + ".log")
-    obs = json.load(open(obs_path))
-    # OpenCV's corners come in the same order (row-major, COLS per row), so one table serves both.
-    xyz = {p["id"]: p["xyz"] for p in json.load(open(target_path))["points"]}
+class Detected:
+    """One image set's corners, found once: collinear's (`obs`, written at `obs_path`), the
+    board's point coordinates by id (`xyz`), and OpenCV's own (`cv_obs`; None when skipped or
+    not found)."""
+
+    def __init__(self, exe, prefix, work, subpix_win):
+        self.prefix = prefix
+        self.paths = sorted(glob.glob(os.path.join(DATA, prefix + "*.jpg")))
+        self.obs_path = os.path.join(work, f"{prefix}_obs.json")
+        target_path = os.path.join(work, f"{prefix}_target.json")
+        run([exe, "detect", "--target", TARGET, *self.paths, "-o", self.obs_path,
+             "--write-target", target_path], self.obs_path + ".log")
+        self.obs = json.load(open(self.obs_path))
+        # OpenCV's corners come in the same order (row-major, COLS per row), so one table
+        # serves both.
+        self.xyz = {p["id"]: p["xyz"] for p in json.load(open(target_path))["points"]}
+        self.cv_obs = opencv_corners(self.paths, subpix_win) if subpix_win > 0 else None
+
+
+def one_set(exe, found, work, subpix_win):
+    prefix, paths, obs_path, obs, xyz = (found.prefix, found.paths, found.obs_path, found.obs,
+                                         found.xyz)
     names = sorted(im["name"] for im in obs["images"])
     print(f"\n{prefix}: collinear detect found the board in {len(names)} of {len(paths)} images")
     print(f"  half A: {' '.join(names[0::2])}\n  half B: {' '.join(names[1::2])}")
@@ -259,7 +269,7 @@ def one_set(exe, prefix, work, subpix_win):
         rows.append(("collinear joint, full-set psc model", "collinear", models, diff, ""))
 
     if subpix_win > 0:
-        cv_obs = opencv_corners(paths, subpix_win)
+        cv_obs = found.cv_obs
         if cv_obs is None:
             print("  note: OpenCV found no board; OpenCV-corner rows skipped")
         else:
@@ -278,26 +288,16 @@ def one_set(exe, prefix, work, subpix_win):
           "(`collinear compare --fit-rotation`)", rows, reference)
 
 
-def random_splits(exe, prefix, work, subpix_win, count, seed):
+def random_splits(exe, found, work, count, seed):
     """`count` random splits of the images into halves (sizes as the alternating split's):
     the two halves' difference (whole-image rms) for OpenCV and for psc, per split, and their
     medians. One split is one draw of the halves' noise: at the noise floor, which method
     comes out ahead on one split is a coin flip, so the medians and the count of splits each
     wins carry the comparison."""
-    paths = sorted(glob.glob(os.path.join(DATA, prefix + "*.jpg")))
-    if not paths:
-        return
-    obs_path = os.path.join(work, f"{prefix}_obs.json")
-    target_path = os.path.join(work, f"{prefix}_target.json")
-    run([exe, "detect", "--target", TARGET, *paths, "-o", obs_path, "--write-target",
-         target_path], obs_path + ".log")
-    obs = json.load(open(obs_path))
-    xyz = {p["id"]: p["xyz"] for p in json.load(open(target_path))["points"]}
+    prefix, obs, xyz = found.prefix, found.obs, found.xyz
     corner_sets = [("collinear", obs)]
-    if subpix_win > 0:
-        cv_obs = opencv_corners(paths, subpix_win)
-        if cv_obs is not None:
-            corner_sets.append(("OpenCV", cv_obs))
+    if found.cv_obs is not None:
+        corner_sets.append(("OpenCV", found.cv_obs))
     rng = np.random.default_rng(seed)
     print(f"\n### {prefix} set: {count} random splits (seed {seed}), whole-image rms px\n")
     print("| corners | images | OpenCV median | psc median | psc / OpenCV (median of ratios) "
@@ -352,10 +352,14 @@ def main():
         work_ctx = tempfile.TemporaryDirectory()
         work = work_ctx.name
     for prefix in args.sets.split(","):
-        one_set(exe, prefix.strip(), work, args.subpix_win)
+        prefix = prefix.strip()
+        if not glob.glob(os.path.join(DATA, prefix + "*.jpg")):
+            print(f"note: no {prefix}*.jpg in {DATA}; skipped")
+            continue
+        found = Detected(exe, prefix, work, args.subpix_win)
+        one_set(exe, found, work, args.subpix_win)
         if args.random_splits > 0:
-            random_splits(exe, prefix.strip(), work, args.subpix_win, args.random_splits,
-                          args.seed)
+            random_splits(exe, found, work, args.random_splits, args.seed)
     if work_ctx:
         work_ctx.cleanup()
 
