@@ -307,34 +307,18 @@ mod tests {
     /// Six simulated images of a 9 x 6 board (brown-k2, 0.3 px) and a calibration of them.
     fn capture() -> (collinear_sim::Simulation, Calibration) {
         use collinear_camera::{Camera, ImageSize, LensModel};
-        use collinear_io::TargetGeometry;
-        use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec};
+        use collinear_sim::{simulate_planar, NoiseSpec, PlanarSpec};
         let model = LensModel::from_name("brown-k2").unwrap();
         let size = ImageSize {
             width: 1280,
             height: 960,
         };
         let camera = Camera::new(model, vec![760.0, 652.0, 471.0, -0.2, 0.06], size).unwrap();
-        let sim = simulate_planar(&PlanarSpec {
-            camera,
-            board: TargetGeometry::Chessboard {
-                cols: 9,
-                rows: 6,
-                square: 30.0,
-            },
-            units: "mm".into(),
-            warp: BoardWarp::default(),
-            num_images: 6,
-            max_tilt_deg: 45.0,
-            rolls: true,
-            fill: (0.5, 0.8),
-            noise: NoiseSpec {
-                sigma_px: 0.3,
-                ..NoiseSpec::default()
-            },
-            seed: 4,
-        })
-        .unwrap();
+        let noise = NoiseSpec {
+            sigma_px: 0.3,
+            ..NoiseSpec::default()
+        };
+        let sim = simulate_planar(&PlanarSpec::chessboard_capture(camera, noise, 6, 4)).unwrap();
         let start = crate::calibrate_planar(
             &sim.observations,
             &sim.target,

@@ -11,7 +11,7 @@ use collinear_geom::transform::Rigid3;
 use collinear_io::{
     CameraInfo, ImageObservations, ObservationSet, PointObservation, TargetField, TargetGeometry,
 };
-use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec};
+use collinear_sim::{simulate_planar, NoiseSpec, PlanarSpec};
 use nalgebra::{Vector2, Vector3};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
@@ -69,24 +69,14 @@ fn simulate_rig(
     num_frames: usize,
     seed: u64,
 ) -> RigCapture {
+    let exact = NoiseSpec {
+        sigma_px: 0.0,
+        ..NoiseSpec::default()
+    };
     let sim = simulate_planar(&PlanarSpec {
-        camera: cameras[0].clone(),
-        board: TargetGeometry::Chessboard {
-            cols: 9,
-            rows: 6,
-            square: 30.0,
-        },
-        units: "mm".into(),
-        warp: BoardWarp::default(),
-        num_images: num_frames,
         max_tilt_deg: 40.0,
-        rolls: true,
         fill: (0.45, 0.7),
-        noise: NoiseSpec {
-            sigma_px: 0.0,
-            ..NoiseSpec::default()
-        },
-        seed,
+        ..PlanarSpec::chessboard_capture(cameras[0].clone(), exact, num_frames, seed)
     })
     .unwrap();
     let mut exact = ObservationSet {

@@ -6,7 +6,7 @@ use collinear_calib::{
     analyse_psc, calibrate_psc, projection_difference, AnalysisOptions, PscOptions,
 };
 use collinear_camera::{Camera, ImageSize, LensModel};
-use collinear_io::{ObservationSet, TargetGeometry};
+use collinear_io::ObservationSet;
 use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec, Simulation};
 
 fn truth() -> Camera {
@@ -27,24 +27,13 @@ fn truth() -> Camera {
 
 /// Exact observations of 20 views of a 9 x 6 board, 30 mm squares, warped by `warp`.
 fn exact(warp: BoardWarp) -> Simulation {
+    let exact = NoiseSpec {
+        sigma_px: 0.0,
+        ..NoiseSpec::default()
+    };
     simulate_planar(&PlanarSpec {
-        camera: truth(),
-        board: TargetGeometry::Chessboard {
-            cols: 9,
-            rows: 6,
-            square: 30.0,
-        },
-        units: "mm".into(),
         warp,
-        num_images: 20,
-        max_tilt_deg: 45.0,
-        rolls: true,
-        fill: (0.5, 0.8),
-        noise: NoiseSpec {
-            sigma_px: 0.0,
-            ..NoiseSpec::default()
-        },
-        seed: 21,
+        ..PlanarSpec::chessboard_capture(truth(), exact, 20, 21)
     })
     .unwrap()
 }

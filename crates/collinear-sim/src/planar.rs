@@ -41,6 +41,33 @@ pub struct PlanarSpec {
 }
 
 impl PlanarSpec {
+    /// The capture the tests share: `num_images` views of a flat 9 x 6 chessboard of 30 mm
+    /// squares ("mm"), tilted by up to 45 degrees, rolled, spanning 0.5 to 0.8 of the field of
+    /// view. Change a field with struct update syntax for a variant.
+    pub fn chessboard_capture(
+        camera: Camera,
+        noise: NoiseSpec,
+        num_images: usize,
+        seed: u64,
+    ) -> PlanarSpec {
+        PlanarSpec {
+            camera,
+            board: TargetGeometry::Chessboard {
+                cols: 9,
+                rows: 6,
+                square: 30.0,
+            },
+            units: "mm".into(),
+            warp: BoardWarp::default(),
+            num_images,
+            max_tilt_deg: 45.0,
+            rolls: true,
+            fill: (0.5, 0.8),
+            noise,
+            seed,
+        }
+    }
+
     fn validate(&self) -> Result<()> {
         board_grid(&self.board)?;
         self.noise.validate()?;

@@ -4,8 +4,7 @@
 
 use collinear_camera::{Camera, ImageSize, LensModel, OpenCvTerms};
 use collinear_io::ObservationSet;
-use collinear_io::TargetGeometry;
-use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec, Simulation};
+use collinear_sim::{simulate_planar, NoiseSpec, PlanarSpec, Simulation};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -55,26 +54,12 @@ pub fn capture_spec(
     num_images: usize,
     seed: u64,
 ) -> PlanarSpec {
-    PlanarSpec {
-        camera,
-        board: TargetGeometry::Chessboard {
-            cols: 9,
-            rows: 6,
-            square: 30.0,
-        },
-        units: "mm".into(),
-        warp: BoardWarp::default(),
-        num_images,
-        max_tilt_deg: 45.0,
-        rolls: true,
-        fill: (0.5, 0.8),
-        noise: NoiseSpec {
-            sigma_px: noise_px,
-            outlier_fraction,
-            ..NoiseSpec::default()
-        },
-        seed,
-    }
+    let noise = NoiseSpec {
+        sigma_px: noise_px,
+        outlier_fraction,
+        ..NoiseSpec::default()
+    };
+    PlanarSpec::chessboard_capture(camera, noise, num_images, seed)
 }
 
 /// [`capture_spec`] simulated.

@@ -5,8 +5,8 @@
 
 use collinear_calib::{analyse_psc, calibrate_psc, AnalysisOptions, PscOptions};
 use collinear_camera::{Camera, ImageSize, LensModel};
-use collinear_io::{CalibrationResult, TargetGeometry, Warning};
-use collinear_sim::{simulate_planar, BoardWarp, NoiseSpec, PlanarSpec, Simulation};
+use collinear_io::{CalibrationResult, Warning};
+use collinear_sim::{simulate_planar, NoiseSpec, PlanarSpec, Simulation};
 
 /// The simulated noise, px.
 pub const SIGMA_PX: f64 = 0.3;
@@ -29,27 +29,13 @@ pub fn true_camera() -> Camera {
 
 /// The capture; image 0 is renamed to `first_name` (user input the report must escape).
 pub fn simulate(first_name: &str) -> Simulation {
-    let mut sim = simulate_planar(&PlanarSpec {
-        camera: true_camera(),
-        board: TargetGeometry::Chessboard {
-            cols: 9,
-            rows: 6,
-            square: 30.0,
-        },
-        units: "mm".into(),
-        warp: BoardWarp::default(),
-        num_images: 12,
-        max_tilt_deg: 45.0,
-        rolls: true,
-        fill: (0.5, 0.8),
-        noise: NoiseSpec {
-            sigma_px: SIGMA_PX,
-            outlier_fraction: 0.01,
-            ..NoiseSpec::default()
-        },
-        seed: 6,
-    })
-    .unwrap();
+    let noise = NoiseSpec {
+        sigma_px: SIGMA_PX,
+        outlier_fraction: 0.01,
+        ..NoiseSpec::default()
+    };
+    let mut sim =
+        simulate_planar(&PlanarSpec::chessboard_capture(true_camera(), noise, 12, 6)).unwrap();
     sim.observations.images[0].name = first_name.to_string();
     sim
 }
