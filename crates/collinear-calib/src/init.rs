@@ -1,22 +1,41 @@
 //! Closed-form initialisation for planar targets, from nothing but the image size.
 //!
-//! Perspective lenses: a homography per image (robust to gross errors), the focal lengths with
-//! the principal point at the image centre (Zhang's constraints, reduced as OpenCV does), and a
-//! pose per image. Fisheye lenses: the images are too distorted for pixel homographies, so the
-//! focal length is found by a one-dimensional search: for each candidate, the observations are
-//! unprojected with the undistorted model (equidistant for Kannala-Brandt), and the focal length
-//! whose plane-to-ray homographies best satisfy Zhang's constraints with K = I wins.
+//! The start assumes no lens type (a field of view from a long lens to beyond 180 degrees):
+//!
+//! 1. The focal length of an equidistant camera (Kannala-Brandt with k = 0, principal point at the
+//!    image centre) by a one-dimensional search: for each candidate the observations are
+//!    unprojected to unit rays, and the focal length whose plane-to-ray homographies
+//!    ([`estimate_ray_homography`], valid for rays in any direction) best satisfy Zhang's
+//!    constraints with K = I wins. Equidistant is the middle of the lens families: within 10% of
+//!    a pinhole's radius up to 30 degrees off-axis, of a stereographic or equisolid fisheye's up
+//!    to 90.
+//! 2. A pose per image from its ray homography, the points whose rays it misses by more than
+//!    three times the median (gross errors) left out of the start.
+//! 3. Kannala-Brandt KB4 (`fx fy cx cy k1..k4`) refined on those points: the lens probe. KB4
+//!    follows perspective and fisheye lenses alike over the observed region.
+//! 4. The requested model fitted to the probe at the observed pixels
+//!    ([`collinear_camera::fit::fit_model_at_pixels`]), with the probe's poses: an exact warm
+//!    start wherever the model can follow the probe, so a wide lens does not start a
+//!    perspective model in a wrong minimum.
+//!
+//! When the probe fails (too few usable rays) a perspective model falls back on Zhang's start:
+//! a pixel homography per image (robust to gross errors), the focal lengths with the principal
+//! point at the image centre (reduced as OpenCV does) and a pose per image.
 
 use collinear_camera::{Camera, ImageSize, LensModel};
+use collinear_camera::fit::fit_model_at_pixels;
 use collinear_geom::homography::{
-    apply_homography, estimate_homography, ransac_homography, refine_homography,
+    apply_homography, estimate_ray_homography, ransac_homography, refine_homography,
 };
 use collinear_geom::ransac::RansacOptions;
 use collinear_geom::transform::Rigid3;
 use collinear_io::{ImageObservations, ObservationSet, TargetField};
-use nalgebra::{Matrix3, Vector2};
+use nalgebra::{Matrix3, Vector2, Vector3};
 
-use crate::{focal_from_homographies, pose_from_homography, CalibError, Result};
+use crate::refine::{refine_core, RefineSetup, Weighting};
+use crate::{
+    focal_from_homographies, pose_from_homography, pose_from_ray_homography, CalibError, Result,
+};
 
 /// Starting values for a planar calibration.
 #[derive(Clone, Debug)]
@@ -29,6 +48,12 @@ pub struct PlanarInit {
     pub cam_from_target: Vec<Option<Rigid3>>,
 }
 
+/// The focal search's check that the views determine the focal length: at a focal length this
+/// factor too short or too long, the constraints' misfit must be at least `MIN_MISFIT_RISE`
+/// times the best one (for views tilted by 20 degrees or more it is orders of magnitude; for
+/// views parallel to the image it stays at the noise level, a ratio near 1).
+const FOCAL_CHECK_FACTOR: f64 = 1.5;
+const MIN_MISFIT_RISE: f64 = 2.0;
 /// Minimum points for a homography that RANSAC can check.
 const MIN_POINTS_PER_IMAGE: usize = 6;
 /// Minimum initialised images: Zhang's constraints need three views for a unique answer.
@@ -58,15 +83,82 @@ pub fn initialise_planar(
         })
         .collect();
     let usable = pairs.iter().flatten().count();
+    let total = observations.images.len();
     if usable < MIN_IMAGES {
-        return Err(too_few(usable, observations.images.len()));
+        return Err(too_few(usable, total));
     }
-    if model.is_perspective() {
-        initialise_perspective(&pairs, size, model, observations.images.len())
-    } else {
-        initialise_by_focal_search(&pairs, size, model, observations.images.len())
+    match lens_probe(observations, target, camera, &pairs, size) {
+        Ok(probe) => start_from_probe(probe, model, &pairs),
+        Err(_) if model.is_perspective() => initialise_perspective(&pairs, size, model, total),
+        Err(e) => Err(e),
     }
 }
+
+/// The lens model of the probe (steps 1-3 of the module header): Kannala-Brandt KB4.
+pub const PROBE_MODEL: LensModel = LensModel::KannalaBrandt;
+
+/// Steps 1-3 of the module header: the equidistant focal search, the poses, and KB4 refined on
+/// the points the ray homographies keep.
+fn lens_probe(
+    observations: &ObservationSet,
+    target: &TargetField,
+    camera: usize,
+    pairs: &[Option<Correspondences>],
+    size: ImageSize,
+) -> Result<PlanarInit> {
+    let total = observations.images.len();
+    let (start, kept) = initialise_by_focal_search(pairs, size, PROBE_MODEL, total)?;
+    let mut inliers = observations.clone();
+    for (image, keep) in inliers.images.iter_mut().zip(&kept) {
+        if image.camera != camera {
+            continue;
+        }
+        match keep {
+            Some(ids) => image.points.retain(|p| ids.contains(&p.id)),
+            None => image.points.clear(),
+        }
+    }
+    let lm = collinear_geom::LmOptions::default();
+    let setup = RefineSetup {
+        free_intrinsics: (0..PROBE_MODEL.num_params()).collect(),
+        fx_from_fy: None,
+        board_warp: None,
+        weighting: Weighting::PerObservation {
+            default_sigma_px: 1.0,
+        },
+        lm: &lm,
+    };
+    let refined = refine_core(&inliers, target, start.camera, &start.cam_from_target, &setup)?;
+    Ok(PlanarInit {
+        camera: refined.calibration.camera,
+        cam_from_target: refined.calibration.cam_from_target,
+    })
+}
+
+/// Step 4 of the module header: `model` fitted to the probe at the observed pixels.
+fn start_from_probe(
+    probe: PlanarInit,
+    model: LensModel,
+    pairs: &[Option<Correspondences>],
+) -> Result<PlanarInit> {
+    if model == PROBE_MODEL {
+        return Ok(probe);
+    }
+    let pixels: Vec<Vector2<f64>> = pairs
+        .iter()
+        .flatten()
+        .flat_map(|c| c.pixels.iter().copied())
+        .collect();
+    let fit = fit_model_at_pixels(&probe.camera, model, &pixels, FIT_ITERATIONS)?;
+    Ok(PlanarInit {
+        camera: fit.camera,
+        cam_from_target: probe.cam_from_target,
+    })
+}
+
+/// Iterations of the warm start's fit (it converges in a few; a model that cannot follow the
+/// probe ends wherever it is, and the calibration's own adjustment goes on from there).
+const FIT_ITERATIONS: usize = 100;
 
 fn too_few(usable: usize, total: usize) -> CalibError {
     CalibError::TooFewImages {
@@ -83,18 +175,24 @@ fn too_few(usable: usize, total: usize) -> CalibError {
 struct Correspondences {
     plane: Vec<Vector2<f64>>,
     pixels: Vec<Vector2<f64>>,
+    ids: Vec<u32>,
 }
 
 fn correspondences(image: &ImageObservations, target: &TargetField) -> Option<Correspondences> {
-    let (plane, pixels): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) = image
-        .points
-        .iter()
-        .filter_map(|obs| {
-            let p = target.point(obs.id)?;
-            Some((Vector2::new(p.xyz[0], p.xyz[1]), Vector2::new(obs.u, obs.v)))
-        })
-        .unzip();
-    (plane.len() >= MIN_POINTS_PER_IMAGE).then_some(Correspondences { plane, pixels })
+    let mut c = Correspondences {
+        plane: Vec::new(),
+        pixels: Vec::new(),
+        ids: Vec::new(),
+    };
+    for obs in &image.points {
+        let Some(p) = target.point(obs.id) else {
+            continue;
+        };
+        c.plane.push(Vector2::new(p.xyz[0], p.xyz[1]));
+        c.pixels.push(Vector2::new(obs.u, obs.v));
+        c.ids.push(obs.id);
+    }
+    (c.plane.len() >= MIN_POINTS_PER_IMAGE).then_some(c)
 }
 
 fn image_centre(size: ImageSize) -> (f64, f64) {
@@ -138,12 +236,15 @@ fn initialise_perspective(
     })
 }
 
+/// Steps 1 and 2 of the module header with `model` (distortion zero) as the undistorted
+/// camera: the start, and per image the ids of the points its ray homography keeps (`None`
+/// where it has none).
 fn initialise_by_focal_search(
     pairs: &[Option<Correspondences>],
     size: ImageSize,
     model: LensModel,
     total: usize,
-) -> Result<PlanarInit> {
+) -> Result<(PlanarInit, Vec<Option<Vec<u32>>>)> {
     let (cx, cy) = image_centre(size);
     let width = f64::from(size.width);
     let camera_at = |f: f64| {
@@ -173,51 +274,109 @@ fn initialise_by_focal_search(
         camera_at(f).map_or(f64::INFINITY, |c| constraint_misfit(&c, pairs))
     });
     let camera = camera_at(f)?;
-    if !constraint_misfit(&camera, pairs).is_finite() {
+    let misfit = constraint_misfit(&camera, pairs);
+    if !misfit.is_finite() {
         return Err(CalibError::Undetermined(
             "no focal length makes the views of the plane consistent; check the target ids and the lens model".into(),
         ));
     }
-    let threshold = loose_threshold_px(size) / f;
-    let cam_from_target: Vec<Option<Rigid3>> = pairs
+    // Views that do not constrain the focal length (all nearly parallel to the image) leave the
+    // misfit flat: a focal length 1.5 times off must violate the constraints clearly more.
+    let rise = [f / FOCAL_CHECK_FACTOR, f * FOCAL_CHECK_FACTOR]
+        .iter()
+        .map(|&g| camera_at(g).map_or(f64::INFINITY, |c| constraint_misfit(&c, pairs)))
+        .fold(f64::INFINITY, f64::min);
+    eprintln!("DEBUG focal search f {f} misfit {misfit:e} rise {rise:e}");
+    if !(rise > MIN_MISFIT_RISE * misfit) {
+        return Err(CalibError::Undetermined(
+            "the views of the plane do not constrain the focal length (are they all parallel to the image? tilt the target by 20 degrees or more in different directions)".into(),
+        ));
+    }
+    // A gross error of 1% of the image width, as an angle; but at least half a pixel.
+    let floor = 0.5 / f;
+    let (cam_from_target, kept): (Vec<Option<Rigid3>>, Vec<Option<Vec<u32>>>) = pairs
         .iter()
         .map(|c| {
-            let (plane, rays) = normalised(&camera, c.as_ref()?);
-            let h = robust_homography(&plane, &rays, threshold, 0.5 / f)?;
-            pose_from_homography(&Matrix3::identity(), &h).ok()
+            let Some((pose, ids)) = c.as_ref().and_then(|c| trimmed_pose(&camera, c, floor))
+            else {
+                return (None, None);
+            };
+            (Some(pose), Some(ids))
         })
-        .collect();
+        .unzip();
     let initialised = cam_from_target.iter().flatten().count();
     if initialised < MIN_IMAGES {
         return Err(too_few(initialised, total));
     }
-    Ok(PlanarInit {
-        camera,
-        cam_from_target,
-    })
+    Ok((
+        PlanarInit {
+            camera,
+            cam_from_target,
+        },
+        kept,
+    ))
 }
 
-/// Plane points and the normalised coordinates of their rays (rays at or beyond 90 degrees
-/// have none and are dropped).
-fn normalised(camera: &Camera, c: &Correspondences) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>) {
-    c.plane
+/// Plane points, their unit rays through `camera` and their ids (points without a ray are
+/// dropped).
+fn rays(camera: &Camera, c: &Correspondences) -> (Vec<Vector2<f64>>, Vec<Vector3<f64>>, Vec<u32>) {
+    let mut out = (Vec::new(), Vec::new(), Vec::new());
+    for ((p, px), id) in c.plane.iter().zip(&c.pixels).zip(&c.ids) {
+        if let Ok(ray) = camera.unproject(px) {
+            out.0.push(*p);
+            out.1.push(ray.normalize());
+            out.2.push(*id);
+        }
+    }
+    out
+}
+
+/// Angle between `ray` (unit) and the direction `h` gives plane point `p`.
+fn ray_error(h: &Matrix3<f64>, p: &Vector2<f64>, ray: &Vector3<f64>) -> f64 {
+    let d = h * Vector3::new(p.x, p.y, 1.0);
+    d.angle(ray)
+}
+
+/// The pose of one image from its plane-to-ray homography, refitted without the points it
+/// misses by more than three times the median angle (at least `floor`), and the ids it kept.
+fn trimmed_pose(camera: &Camera, c: &Correspondences, floor: f64) -> Option<(Rigid3, Vec<u32>)> {
+    let (plane, rays, ids) = rays(camera, c);
+    if plane.len() < MIN_POINTS_PER_IMAGE {
+        return None;
+    }
+    let h = estimate_ray_homography(&plane, &rays).ok()?;
+    let errors: Vec<f64> = plane
         .iter()
-        .zip(&c.pixels)
-        .filter_map(|(p, px)| Some((*p, camera.unproject_normalized(px).ok()?)))
-        .unzip()
+        .zip(&rays)
+        .map(|(p, r)| ray_error(&h, p, r))
+        .collect();
+    let mut sorted = errors.clone();
+    sorted.sort_by(f64::total_cmp);
+    let tight = (3.0 * sorted[sorted.len() / 2]).max(floor);
+    let keep: Vec<usize> = (0..plane.len()).filter(|&i| errors[i] <= tight).collect();
+    let h = if keep.len() >= MIN_POINTS_PER_IMAGE && keep.len() < plane.len() {
+        let sub_plane: Vec<_> = keep.iter().map(|&i| plane[i]).collect();
+        let sub_rays: Vec<_> = keep.iter().map(|&i| rays[i]).collect();
+        estimate_ray_homography(&sub_plane, &sub_rays).unwrap_or(h)
+    } else {
+        h
+    };
+    let pose = pose_from_ray_homography(&h).ok()?;
+    Some((pose, keep.iter().map(|&i| ids[i]).collect()))
 }
 
 /// Mean squared violation of Zhang's constraints with K = I (h1 . h2 = 0, |h1| = |h2|, both
-/// scale-free) over the images: zero when the rays are those of the true focal length.
+/// scale-free) over the images, each from its plane-to-ray homography: zero when the rays are
+/// those of the true focal length.
 fn constraint_misfit(camera: &Camera, pairs: &[Option<Correspondences>]) -> f64 {
     let mut sum = 0.0;
     let mut count = 0usize;
     for c in pairs.iter().flatten() {
-        let (plane, rays) = normalised(camera, c);
+        let (plane, rays, _) = rays(camera, c);
         if plane.len() < MIN_POINTS_PER_IMAGE {
             continue;
         }
-        let Ok(h) = estimate_homography(&plane, &rays) else {
+        let Ok(h) = estimate_ray_homography(&plane, &rays) else {
             continue;
         };
         let (h1, h2) = (h.column(0), h.column(1));

@@ -70,7 +70,10 @@ pub use uncertainty::{
     projection_uncertainty_at_distance, ProjectionUncertaintyMap,
 };
 pub use warp::{BoardWarp, BoardWarpEstimate};
-pub use zhang::{focal_from_homographies, intrinsics_from_homographies, pose_from_homography};
+pub use zhang::{
+    focal_from_homographies, intrinsics_from_homographies, pose_from_homography,
+    pose_from_ray_homography,
+};
 
 use collinear_camera::LensModel;
 use collinear_io::{ObservationSet, TargetField};

@@ -195,28 +195,38 @@ fn effective_core(source: &Camera) -> Result<(f64, f64, f64, f64)> {
     ))
 }
 
-fn initial_params(source: &Camera, target: &LensModel) -> Result<Vec<f64>> {
+/// The start of a fit: the source's effective focal lengths and principal point, every other
+/// parameter zero, except that a non-perspective family whose zero member is a pinhole (the
+/// unified and double-sphere families) starts from its stereographic member when some sample
+/// ray is 90 degrees or more off the axis, where a pinhole has no projection: alpha = 0.5
+/// (beta = 1) for double sphere and EUCM, xi = 1 (with twice the focal length, so that the
+/// effective focal length on the axis stays the source's) for the unified model.
+fn initial_params(source: &Camera, target: &LensModel, samples: &[Sample]) -> Result<Vec<f64>> {
     let (fx, fy, cx, cy) = effective_core(source)?;
-    let mut params = vec![0.0; target.num_params()];
-    let focal = target.focal_indices();
-    let single = focal.len() == 1;
-    for (k, i) in focal.into_iter().enumerate() {
-        let value = if single {
-            fy
-        } else if k == 0 {
-            fx
-        } else {
-            fy
-        };
-        if let Some(p) = params.get_mut(i) {
-            *p = value;
-        }
-    }
-    for (i, value) in target.principal_point_indices().into_iter().zip([cx, cy]) {
-        if let Some(p) = params.get_mut(i) {
-            *p = value;
-        }
-    }
+    let names = target.param_names();
+    let has = |n: &str| names.contains(&n);
+    let wide = !target.is_perspective() && samples.iter().any(|s| s.ray.z <= 0.0);
+    let (alpha, beta, xi, focal_scale) = match (wide, has("alpha"), has("xi")) {
+        (true, true, _) => (0.5, 1.0, 0.0, 1.0),
+        (true, false, true) => (0.0, 1.0, 1.0, 2.0),
+        _ => (0.0, 1.0, 0.0, 1.0),
+    };
+    let single = target.focal_indices().len() == 1;
+    let params = names
+        .iter()
+        .enumerate()
+        .map(|(i, name)| match *name {
+            "fx" if !single => fx * focal_scale,
+            "fy" if !single => fy * focal_scale,
+            _ if target.focal_indices() == [i] => fy * focal_scale,
+            "cx" => cx,
+            "cy" => cy,
+            "alpha" => alpha,
+            "beta" => beta,
+            "xi" => xi,
+            _ => 0.0,
+        })
+        .collect();
     Ok(params)
 }
 
@@ -232,6 +242,39 @@ pub fn fit_model(
     source.validate()?;
     check_options(options)?;
     let samples = grid_samples(source, &target_model, options);
+    fit_samples(source, target_model, &samples, options.max_iterations)
+}
+
+/// Fit `target_model` to `source` at the given pixels (for example where a calibration's
+/// observations lie, the region its data constrain) instead of a grid over the whole image:
+/// each pixel is unprojected with `source` and the target must project the ray back to it.
+/// Pixels without a ray, and rays a perspective target cannot see (z <= 0), are left out.
+///
+/// Errors: as [`fit_model`].
+pub fn fit_model_at_pixels(
+    source: &Camera,
+    target_model: LensModel,
+    pixels: &[Vector2<f64>],
+    max_iterations: usize,
+) -> Result<FitReport> {
+    source.validate()?;
+    let samples: Vec<Sample> = pixels
+        .iter()
+        .filter_map(|px| {
+            let ray = source.unproject(px).ok()?;
+            let unreachable = target_model.is_perspective() && ray.z <= 0.0;
+            (!unreachable).then_some(Sample { ray, px: *px })
+        })
+        .collect();
+    fit_samples(source, target_model, &samples, max_iterations)
+}
+
+fn fit_samples(
+    source: &Camera,
+    target_model: LensModel,
+    samples: &[Sample],
+    max_iterations: usize,
+) -> Result<FitReport> {
     if 2 * samples.len() < target_model.num_params() {
         return Err(CameraError::FitFailed {
             reason: format!(
@@ -243,15 +286,12 @@ pub fn fit_model(
     }
     let target = Camera::new(
         target_model,
-        initial_params(source, &target_model)?,
+        initial_params(source, &target_model, samples)?,
         source.image_size,
     )?;
-    let problem = FitProblem {
-        target,
-        samples: &samples,
-    };
+    let problem = FitProblem { target, samples };
     let lm = LmOptions {
-        max_iterations: options.max_iterations,
+        max_iterations,
         ..LmOptions::default()
     };
     let x0 = DVector::from_vec(problem.target.params.clone());
@@ -260,7 +300,7 @@ pub fn fit_model(
     })?;
     let camera = problem.camera_at(&summary.x);
     camera.validate()?;
-    report(camera, &samples, summary.iterations)
+    report(camera, samples, summary.iterations)
 }
 
 fn report(camera: Camera, samples: &[Sample], iterations: usize) -> Result<FitReport> {

@@ -94,6 +94,63 @@ pub fn estimate_homography(src: &[Vector2<f64>], dst: &[Vector2<f64>]) -> Result
     Ok(normalize_homography(&h))
 }
 
+/// The homography from a plane to the rays of a central camera, `ray ~ H (x, y, 1)` with
+/// `H (x, y, 1)` pointing along each ray (not against it), by DLT on the cross-product
+/// constraints `ray x H (x, y, 1) = 0` (all three rows, so a ray in any direction, beyond 90
+/// degrees off the optical axis included, constrains it equally). The plane points are
+/// normalised as in [`estimate_homography`]; rays are used as unit vectors. Returned with unit
+/// Frobenius norm. For rays of a camera with K = I this is [r1 r2 t] of `cam_from_plane` up to
+/// a positive scale.
+///
+/// Errors: as [`estimate_homography`], and when the rays are zero or not finite.
+pub fn estimate_ray_homography(
+    plane: &[Vector2<f64>],
+    rays: &[Vector3<f64>],
+) -> Result<Matrix3<f64>> {
+    check_same_len(plane.len(), rays.len(), "plane points and rays")?;
+    check_count(plane.len(), 4)?;
+    check_finite_points2(plane, "plane points")?;
+    if !rays
+        .iter()
+        .all(|r| r.iter().all(|v| v.is_finite()) && r.norm() > 0.0)
+    {
+        return Err(non_finite("rays (each must be a finite, non-zero vector)"));
+    }
+    let (t_plane, np) = normalize_points2(plane)?;
+    let mut a = DMatrix::zeros(3 * np.len(), 9);
+    for (i, (p, ray)) in np.iter().zip(rays).enumerate() {
+        let d = ray.normalize();
+        let x = [p.x, p.y, 1.0];
+        for k in 0..3 {
+            // row 0: dy (h3 . x) - dz (h2 . x); row 1: dz (h1 . x) - dx (h3 . x);
+            // row 2: dx (h2 . x) - dy (h1 . x).
+            a[(3 * i, 6 + k)] = d.y * x[k];
+            a[(3 * i, 3 + k)] = -d.z * x[k];
+            a[(3 * i + 1, k)] = d.z * x[k];
+            a[(3 * i + 1, 6 + k)] = -d.x * x[k];
+            a[(3 * i + 2, 3 + k)] = d.x * x[k];
+            a[(3 * i + 2, k)] = -d.y * x[k];
+        }
+    }
+    let (h, singular_values) = null_vector(&a)?;
+    let second_smallest = singular_values.get(7).copied().unwrap_or(0.0);
+    let largest = singular_values.first().copied().unwrap_or(0.0);
+    if second_smallest <= 1e-10 * largest {
+        return Err(degenerate(
+            "plane-to-ray homography is not unique: the plane points are collinear",
+        ));
+    }
+    let h = Matrix3::from_row_slice(h.as_slice()) * t_plane;
+    check_nonsingular(&h)?;
+    let along: f64 = plane
+        .iter()
+        .zip(rays)
+        .map(|(p, r)| r.normalize().dot(&(h * Vector3::new(p.x, p.y, 1.0))))
+        .sum();
+    let sign = if along < 0.0 { -1.0 } else { 1.0 };
+    Ok(h * (sign / h.norm()))
+}
+
 fn check_nonsingular(h: &Matrix3<f64>) -> Result<()> {
     if !h.iter().all(|v| v.is_finite()) {
         return Err(non_finite("estimated homography"));
@@ -321,6 +378,49 @@ mod tests {
     use rand::rngs::StdRng;
     use rand::{Rng, SeedableRng};
     use rand_distr::{Distribution, Normal};
+
+    /// A plane beside the camera, its points from 40 to 130 degrees off the optical axis
+    /// (behind the image plane for some): the ray homography is [r1 r2 t] up to a positive
+    /// scale, exactly without noise and to the noise level with it.
+    #[test]
+    fn ray_homography_recovers_the_pose_beyond_90_degrees() {
+        let rotation = angle_axis_to_matrix(&Vector3::new(0.2, -1.4, 0.3));
+        let translation = Vector3::new(0.9, 0.1, 0.05);
+        let plane: Vec<Vector2<f64>> = (0..49)
+            .map(|i| Vector2::new(f64::from(i % 7) * 0.1 - 0.3, f64::from(i / 7) * 0.1 - 0.3))
+            .collect();
+        let rays: Vec<Vector3<f64>> = plane
+            .iter()
+            .map(|p| rotation * Vector3::new(p.x, p.y, 0.0) + translation)
+            .collect();
+        let max_angle = rays
+            .iter()
+            .map(|r| r.angle(&Vector3::z()))
+            .fold(0.0, f64::max);
+        assert!(max_angle > 100f64.to_radians(), "{max_angle}");
+        let expected = Matrix3::from_columns(&[
+            rotation.column(0).into_owned(),
+            rotation.column(1).into_owned(),
+            translation,
+        ]);
+        let expected = expected / expected.norm();
+        let h = estimate_ray_homography(&plane, &rays).unwrap();
+        assert!((h - expected).norm() < 1e-12, "{h} vs {expected}");
+        // 1 mrad of angular noise: the estimate moves by about that much.
+        let mut rng = StdRng::seed_from_u64(3);
+        let noise = Normal::new(0.0, 1e-3).unwrap();
+        let noisy: Vec<Vector3<f64>> = rays
+            .iter()
+            .map(|r| {
+                let n = r.normalize();
+                (n + Vector3::from_fn(|_, _| noise.sample(&mut rng))).normalize()
+            })
+            .collect();
+        let h = estimate_ray_homography(&plane, &noisy).unwrap();
+        assert!((h - expected).norm() < 1e-2, "{}", (h - expected).norm());
+        let err = estimate_ray_homography(&plane[..3], &rays[..3]).unwrap_err();
+        assert!(matches!(err, GeomError::TooFewPoints { .. }), "{err}");
+    }
 
     fn true_homography() -> Matrix3<f64> {
         Matrix3::new(1.1, 0.05, 30.0, -0.08, 0.95, 12.0, 2e-4, -1e-4, 1.0)
