@@ -251,7 +251,7 @@ fn fisheye_calibrates_from_nothing_but_the_image_size() {
         height: 768,
     };
     let truth = Camera::new(
-        LensModel::KannalaBrandt,
+        LensModel::KB4,
         vec![318.0, 317.4, 524.8, 376.6, 0.02, -0.01, 0.003, -0.0005],
         size,
     )
@@ -261,8 +261,7 @@ fn fisheye_calibrates_from_nothing_but_the_image_size() {
         ..spec(0.3, 0.0, 16, 13)
     };
     let sim = simulate_planar(&spec).unwrap();
-    let init =
-        initialise_planar(&sim.observations, &sim.target, 0, LensModel::KannalaBrandt).unwrap();
+    let init = initialise_planar(&sim.observations, &sim.target, 0, LensModel::KB4).unwrap();
     assert!(
         (init.camera.params[0] / 318.0 - 1.0).abs() < 0.1,
         "start {}",
@@ -271,11 +270,11 @@ fn fisheye_calibrates_from_nothing_but_the_image_size() {
     let calib = calibrate_planar(
         &sim.observations,
         &sim.target,
-        LensModel::KannalaBrandt,
+        LensModel::KB4,
         &RefineOptions::default(),
     )
     .unwrap();
-    for (i, name) in LensModel::KannalaBrandt.param_names().iter().enumerate() {
+    for (i, name) in LensModel::KB4.param_names().iter().enumerate() {
         let err = calib.camera.params[i] - truth.params[i];
         assert!(
             err.abs() < 4.0 * calib.param_sigmas[i],

@@ -635,7 +635,7 @@ mod tests {
     fn fisheye_outside_valid_region() {
         // k1 = -0.2: d theta_d / d theta = 1 - 0.6 theta^2 vanishes at theta = 1.29 rad.
         let cam = Camera::new(
-            LensModel::KannalaBrandt,
+            LensModel::KB4,
             vec![300.0, 300.0, 640.0, 480.0, -0.2, 0.0, 0.0, 0.0],
             crate::test_models::FISHEYE,
         )

@@ -37,5 +37,5 @@ mod test_models;
 
 pub use camera::{Camera, ImageSize, Projection, UNPROJECT_TOLERANCE_PX};
 pub use error::{CameraError, Result};
-pub use model::{LensModel, OpenCvTerms, BROWN_MAX_RADIAL};
+pub use model::{LensModel, OpenCvTerms, BROWN_MAX_RADIAL, KB_MAX_RADIAL};
 pub use projector::Projector;

@@ -150,13 +150,41 @@ pub enum LensModel {
         /// Whether affinity/shear B1 B2 are present.
         affinity: bool,
     },
-    /// Kannala-Brandt / OpenCV fisheye: `fx fy cx cy k1 k2 k3 k4`;
-    /// theta = atan2(sqrt(x^2+y^2), z), valid for theta < pi (beyond 90 degrees)
-    /// (see [`crate::kannala_brandt`]).
-    KannalaBrandt,
+    /// Kannala-Brandt: `fx fy cx cy k1..k{radial} [p1 p2]`, radial in 1..=6;
+    /// theta = atan2(sqrt(x^2+y^2), z), theta_d = theta (1 + k1 theta^2 + ...), optional
+    /// OpenCV-style decentering on (xd, yd); valid for theta < pi (beyond 90 degrees)
+    /// (see [`crate::kannala_brandt`]). [`LensModel::KB4`] (radial 4, no decentering) is
+    /// OpenCV's `cv::fisheye`.
+    KannalaBrandt {
+        /// Number of radial terms k1..k{radial}, 1..=6.
+        radial: u8,
+        /// Whether decentering p1 p2 are present.
+        decentering: bool,
+    },
+    /// Double Sphere (Usenko, Demmel, Cremers 2018): `fx fy cx cy xi alpha`
+    /// (see [`crate::double_sphere`]).
+    DoubleSphere,
+    /// Extended Unified Camera Model (Khomenko et al. 2016): `fx fy cx cy alpha beta`
+    /// (see [`crate::eucm`]).
+    Eucm,
+    /// Unified model with radial-tangential distortion (Mei, OpenCV's `cv::omnidir` without
+    /// skew): `fx fy cx cy xi k1 k2 p1 p2` (see [`crate::mei`]).
+    Mei,
 }
 
+/// Largest number of radial terms of the Kannala-Brandt model (k1..k6, theta^3 .. theta^13).
+pub const KB_MAX_RADIAL: u8 = 6;
+
+const KB_K_NAMES: [&str; 6] = ["k1", "k2", "k3", "k4", "k5", "k6"];
+
 impl LensModel {
+    /// OpenCV's `cv::fisheye` (Kannala-Brandt with k1..k4, no decentering), named
+    /// "kannala-brandt".
+    pub const KB4: LensModel = LensModel::KannalaBrandt {
+        radial: 4,
+        decentering: false,
+    };
+
     /// Every expressible lens model, in a fixed order (the table that tests and name parsing
     /// iterate over).
     pub fn all() -> Vec<LensModel> {
@@ -184,14 +212,24 @@ impl LensModel {
                 });
             }
         }
-        out.push(LensModel::KannalaBrandt);
+        for radial in 1..=KB_MAX_RADIAL {
+            for decentering in [false, true] {
+                out.push(LensModel::KannalaBrandt {
+                    radial,
+                    decentering,
+                });
+            }
+        }
+        out.extend([LensModel::DoubleSphere, LensModel::Eucm, LensModel::Mei]);
         out
     }
 
     /// Stable text name: "pinhole", "pinhole-skew", "pinhole-square", "opencv4", "opencv5",
     /// "opencv8", "opencv12", "opencv14", "opencv(k3,rational,tilt)"-style for other OpenCV
     /// combinations (groups in parameter order; "opencv()" cannot occur since that is opencv4),
-    /// "brown-k3", "brown-k3-p", "brown-k5-p-b", "brown-k0-b", ..., "kannala-brandt".
+    /// "brown-k3", "brown-k3-p", "brown-k5-p-b", "brown-k0-b", ..., "kannala-brandt" (KB4, as
+    /// `cv::fisheye`), "kb-k1" .. "kb-k6" and "kb-k1-p" .. "kb-k6-p" for the other
+    /// Kannala-Brandt variants, "double-sphere", "eucm", "mei".
     pub fn name(&self) -> String {
         match self {
             LensModel::Pinhole { skew: false } => "pinhole".to_string(),
@@ -212,12 +250,32 @@ impl LensModel {
                 }
                 s
             }
-            LensModel::KannalaBrandt => "kannala-brandt".to_string(),
+            LensModel::KannalaBrandt {
+                radial: 4,
+                decentering: false,
+            } => "kannala-brandt".to_string(),
+            LensModel::KannalaBrandt {
+                radial,
+                decentering,
+            } => {
+                let mut s = format!("kb-k{radial}");
+                if *decentering {
+                    s.push_str("-p");
+                }
+                s
+            }
+            LensModel::DoubleSphere => "double-sphere".to_string(),
+            LensModel::Eucm => "eucm".to_string(),
+            LensModel::Mei => "mei".to_string(),
         }
     }
 
-    /// Inverse of [`LensModel::name`]. The error lists the accepted names.
+    /// Inverse of [`LensModel::name`]; also accepts "kb-k4" as another name of
+    /// "kannala-brandt" (KB4). The error lists the accepted names.
     pub fn from_name(name: &str) -> Result<LensModel> {
+        if name == "kb-k4" {
+            return Ok(LensModel::KB4);
+        }
         LensModel::all()
             .into_iter()
             .find(|m| m.name() == name)
@@ -226,7 +284,8 @@ impl LensModel {
                 known: "pinhole, pinhole-skew, pinhole-square, opencv4, opencv5, opencv8, \
                         opencv12, opencv14, opencv(<groups>) with groups a comma-separated \
                         subset of k3,rational,thin_prism,tilt in that order, \
-                        brown-k<0..7>[-p][-b], kannala-brandt"
+                        brown-k<0..7>[-p][-b], kannala-brandt (= kb-k4), kb-k<1..6>[-p], \
+                        double-sphere, eucm, mei"
                     .to_string(),
             })
     }
@@ -246,7 +305,12 @@ impl LensModel {
                     + 2 * usize::from(*decentering)
                     + 2 * usize::from(*affinity)
             }
-            LensModel::KannalaBrandt => 8,
+            LensModel::KannalaBrandt {
+                radial,
+                decentering,
+            } => 4 + usize::from(*radial) + 2 * usize::from(*decentering),
+            LensModel::DoubleSphere | LensModel::Eucm => 6,
+            LensModel::Mei => 9,
         }
     }
 
@@ -294,14 +358,36 @@ impl LensModel {
                 }
                 v
             }
-            LensModel::KannalaBrandt => vec!["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"],
+            LensModel::KannalaBrandt {
+                radial,
+                decentering,
+            } => {
+                let mut v = vec!["fx", "fy", "cx", "cy"];
+                let n = usize::from(*radial).min(KB_K_NAMES.len());
+                v.extend(KB_K_NAMES.iter().take(n));
+                if *decentering {
+                    v.extend(["p1", "p2"]);
+                }
+                v
+            }
+            LensModel::DoubleSphere => vec!["fx", "fy", "cx", "cy", "xi", "alpha"],
+            LensModel::Eucm => vec!["fx", "fy", "cx", "cy", "alpha", "beta"],
+            LensModel::Mei => vec!["fx", "fy", "cx", "cy", "xi", "k1", "k2", "p1", "p2"],
         }
     }
 
-    /// Whether points with z <= 0 (camera frame, z forward) can be projected: true only for
-    /// Kannala-Brandt, which is valid up to theta < pi.
+    /// Whether points with z <= 0 (camera frame, z forward) can be projected, for suitable
+    /// parameters: true for the wide-angle models (Kannala-Brandt, valid up to theta < pi;
+    /// Double Sphere, EUCM and Mei, valid to a parameter-dependent angle that may exceed 90
+    /// degrees), which do not go through normalised coordinates (x/z, y/z).
     pub fn can_project_behind_camera(&self) -> bool {
-        matches!(self, LensModel::KannalaBrandt)
+        matches!(
+            self,
+            LensModel::KannalaBrandt { .. }
+                | LensModel::DoubleSphere
+                | LensModel::Eucm
+                | LensModel::Mei
+        )
     }
 
     /// Indices (into the parameters) of the focal length(s): fx, fy or c, in pixels.
@@ -367,7 +453,7 @@ mod tests {
     #[test]
     fn name_round_trip_for_every_model() {
         let all = LensModel::all();
-        assert_eq!(all.len(), 3 + 16 + 32 + 1);
+        assert_eq!(all.len(), 3 + 16 + 32 + 12 + 3);
         for m in &all {
             let name = m.name();
             assert_eq!(LensModel::from_name(&name).unwrap(), *m, "{name}");
@@ -409,7 +495,35 @@ mod tests {
             brown(7, true, true).param_names(),
             ["c", "cx", "cy", "K1", "K2", "K3", "K4", "K5", "K6", "K7", "P1", "P2", "B1", "B2"]
         );
-        assert_eq!(LensModel::KannalaBrandt.name(), "kannala-brandt");
+        assert_eq!(LensModel::KB4.name(), "kannala-brandt");
+        assert_eq!(
+            LensModel::KB4.param_names(),
+            ["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"]
+        );
+        assert_eq!(LensModel::from_name("kb-k4").unwrap(), LensModel::KB4);
+        let kb = |radial, decentering| LensModel::KannalaBrandt {
+            radial,
+            decentering,
+        };
+        assert_eq!(kb(4, true).name(), "kb-k4-p");
+        assert_eq!(kb(1, false).name(), "kb-k1");
+        assert_eq!(
+            kb(6, true).param_names(),
+            ["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2"]
+        );
+        assert!(LensModel::from_name("kb-k7").is_err());
+        assert!(LensModel::from_name("kb-k0").is_err());
+        assert_eq!(LensModel::DoubleSphere.name(), "double-sphere");
+        assert_eq!(LensModel::Eucm.name(), "eucm");
+        assert_eq!(LensModel::Mei.name(), "mei");
+        for m in [
+            LensModel::DoubleSphere,
+            LensModel::Eucm,
+            LensModel::Mei,
+            kb(2, true),
+        ] {
+            assert!(m.can_project_behind_camera() && !m.is_perspective(), "{m}");
+        }
         assert_eq!(LensModel::Pinhole { skew: true }.name(), "pinhole-skew");
     }
 
@@ -420,6 +534,7 @@ mod tests {
             CameraError::UnknownModel { name, known } => {
                 assert_eq!(name, "opencv6");
                 assert!(known.contains("kannala-brandt") && known.contains("opencv8"));
+                assert!(known.contains("double-sphere") && known.contains("kb-k<1..6>[-p]"));
             }
             other => panic!("wrong error {other:?}"),
         }

@@ -51,9 +51,12 @@ impl Perspective {
                 decentering,
                 affinity,
             } => Perspective::Brown(brown::prepare(*radial, *decentering, *affinity, params)?),
-            LensModel::KannalaBrandt => {
+            LensModel::KannalaBrandt { .. }
+            | LensModel::DoubleSphere
+            | LensModel::Eucm
+            | LensModel::Mei => {
                 return Err(CameraError::OutsideValidRegion {
-                    what: "kannala-brandt is not a perspective model".to_string(),
+                    what: format!("{model} is not a perspective model"),
                 })
             }
         })

@@ -30,12 +30,16 @@ pub(crate) enum PreparedModel {
 impl PreparedModel {
     #[inline(always)]
     pub(crate) fn new(model: &LensModel, params: &[f64]) -> Result<PreparedModel> {
-        if model.is_perspective() {
-            Ok(PreparedModel::Perspective(Perspective::new(model, params)?))
-        } else {
-            Ok(PreparedModel::KannalaBrandt(kannala_brandt::coeffs(
-                params,
-            )?))
+        match model {
+            LensModel::KannalaBrandt { .. } => Ok(PreparedModel::KannalaBrandt(
+                kannala_brandt::coeffs(model, params)?,
+            )),
+            LensModel::DoubleSphere | LensModel::Eucm | LensModel::Mei => {
+                Err(CameraError::OutsideValidRegion {
+                    what: format!("{model}: projection is not implemented yet"),
+                })
+            }
+            _ => Ok(PreparedModel::Perspective(Perspective::new(model, params)?)),
         }
     }
 
@@ -325,7 +329,7 @@ mod tests {
         );
         cams.push(
             Camera::new(
-                LensModel::KannalaBrandt,
+                LensModel::KB4,
                 vec![300.0, 300.0, 640.0, 480.0, -0.2, 0.0, 0.0, 0.0],
                 FISHEYE,
             )
@@ -456,7 +460,7 @@ mod tests {
         ];
         for (cam, (name, want)) in representative_cameras().iter().zip(golden) {
             assert_eq!(cam.model.name(), name);
-            let p = if cam.model == LensModel::KannalaBrandt {
+            let p = if cam.model == LensModel::KB4 {
                 Vector3::new(0.9, 0.4, -0.3)
             } else {
                 Vector3::new(0.3, -0.2, 1.7)

@@ -1,6 +1,7 @@
 //! Representative cameras for the tests: one per lens-model family member the acceptance tests
 //! name, with realistic parameters (a 4000 x 3000 sensor for the perspective models, a
-//! 1280 x 960 fisheye whose corners look about 106 degrees off-axis).
+//! 1280 x 960 fisheye whose corners look about 106 degrees off-axis for the Kannala-Brandt
+//! models).
 
 use crate::model::{LensModel, OpenCvTerms};
 use crate::{Camera, ImageSize};
@@ -28,6 +29,13 @@ pub(crate) fn brown(radial: u8, decentering: bool, affinity: bool) -> LensModel 
         radial,
         decentering,
         affinity,
+    }
+}
+
+pub(crate) fn kb(radial: u8, decentering: bool) -> LensModel {
+    LensModel::KannalaBrandt {
+        radial,
+        decentering,
     }
 }
 
@@ -81,8 +89,23 @@ pub(crate) fn representative_cameras() -> Vec<Camera> {
             ],
         ),
         Camera::new(
-            LensModel::KannalaBrandt,
+            LensModel::KB4,
             vec![401.3, 400.6, 639.2, 481.4, 0.021, -0.0032, 4.1e-4, -2.8e-5],
+            FISHEYE,
+        )
+        .unwrap(),
+        Camera::new(
+            kb(6, true),
+            vec![
+                401.3, 400.6, 639.2, 481.4, 0.021, -0.0032, 4.1e-4, -2.8e-5, 3.0e-6, -2.0e-7,
+                2.1e-4, -1.4e-4,
+            ],
+            FISHEYE,
+        )
+        .unwrap(),
+        Camera::new(
+            kb(2, false),
+            vec![401.3, 400.6, 639.2, 481.4, 0.019, -0.0021],
             FISHEYE,
         )
         .unwrap(),

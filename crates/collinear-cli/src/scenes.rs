@@ -11,7 +11,7 @@ use collinear_sim::{BoardWarp, NetworkSpec, NoiseSpec, PlanarSpec};
 /// image corners (a fisheye: about 190 degrees across the diagonal).
 pub fn default_camera(model: LensModel, size: ImageSize) -> anyhow::Result<Camera> {
     let (w, h) = (f64::from(size.width), f64::from(size.height));
-    let fisheye = model == LensModel::KannalaBrandt;
+    let fisheye = matches!(model, LensModel::KannalaBrandt { .. });
     let f = if fisheye { 0.31 * w } else { 0.6 * w };
     let params = model
         .param_names()

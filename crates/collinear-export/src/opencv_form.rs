@@ -38,7 +38,8 @@ fn not_representable(camera: &Camera, reason: String) -> ExportError {
 /// `camera` in OpenCV's terms, exactly: pinhole models get zero distortion (4 coefficients),
 /// Brown converts by [`collinear_camera::convert::brown_to_opencv`], an OpenCV coefficient
 /// combination that is not one of OpenCV's lengths is padded with zeros to the next one, and
-/// Kannala-Brandt is cv::fisheye. Errors: a non-zero skew, a Brown camera with K4.. or B2.
+/// Kannala-Brandt KB4 (`kannala-brandt`) is cv::fisheye. Errors: a non-zero skew, a Brown
+/// camera with K4.. or B2, any other Kannala-Brandt variant, Double Sphere, EUCM and Mei.
 pub fn opencv_form(camera: &Camera) -> Result<OpenCvForm> {
     camera.validate()?;
     let p = &camera.params;
@@ -72,12 +73,20 @@ pub fn opencv_form(camera: &Camera) -> Result<OpenCvForm> {
                 brown_to_opencv(camera).map_err(|e| not_representable(camera, e.to_string()))?;
             opencv_form(&converted)
         }
-        LensModel::KannalaBrandt => Ok(OpenCvForm {
+        LensModel::KB4 => Ok(OpenCvForm {
             fx_fy_cx_cy: [p[0], p[1], p[2], p[3]],
             distortion: p[4..8].to_vec(),
             fisheye: true,
             image_size,
         }),
+        LensModel::KannalaBrandt { .. } => Err(not_representable(
+            camera,
+            "cv::fisheye holds exactly k1..k4 and no decentering".to_string(),
+        )),
+        LensModel::DoubleSphere | LensModel::Eucm | LensModel::Mei => Err(not_representable(
+            camera,
+            "neither OpenCV's perspective model nor cv::fisheye holds this lens model".to_string(),
+        )),
     }
 }
 
@@ -128,7 +137,7 @@ pub fn from_opencv_form(form: &OpenCvForm) -> Result<Camera> {
                 ),
             });
         }
-        LensModel::KannalaBrandt
+        LensModel::KB4
     } else {
         let terms = OpenCvTerms::from_num_coeffs(n).ok_or_else(|| ExportError::Parse {
             format: "OpenCV",

@@ -34,9 +34,12 @@ fn as_brown(camera: &Camera) -> Result<Camera> {
         LensModel::PinholeSquare => square_to_pinhole(camera)
             .and_then(|c| pinhole_to_opencv(&c, NO_DISTORTION))
             .and_then(|c| opencv_to_brown(&c)),
-        LensModel::KannalaBrandt => {
+        LensModel::KannalaBrandt { .. }
+        | LensModel::DoubleSphere
+        | LensModel::Eucm
+        | LensModel::Mei => {
             return Err(refuse(
-                "a fisheye (Kannala-Brandt) camera has no Brown form; the summary describes perspective cameras".into(),
+                "a fisheye (Kannala-Brandt, Double Sphere, EUCM or Mei) camera has no Brown form; the summary describes perspective cameras".into(),
             ))
         }
     };

@@ -137,7 +137,7 @@ fn opencv_yaml_round_trips_every_opencv_family_model() {
         assert_eq!(yaml.image_names, ["img_000.png", "img_002.png"]);
         assert_eq!(yaml.extrinsics[1], [0.2, -0.2, 0.05, -100.0, 52.0, 800.0]);
         assert_eq!(yaml.per_view_reprojection_errors, vec![0.2, 0.22]);
-        assert_eq!(yaml.fisheye, cam.model == LensModel::KannalaBrandt);
+        assert_eq!(yaml.fisheye, cam.model == LensModel::KB4);
     }
 }
 

@@ -52,7 +52,7 @@ fn maps() -> Vec<(String, UndistortMap)> {
             size(640, 480),
         ),
         Camera::new(
-            LensModel::KannalaBrandt,
+            LensModel::KB4,
             vec![330.0, 331.0, 321.0, 238.0, 0.02, -0.004, 0.001, -0.0002],
             size(640, 480),
         )

@@ -66,7 +66,7 @@ fn cameras() -> Vec<Camera> {
         )
         .unwrap(),
         Camera::new(
-            LensModel::KannalaBrandt,
+            LensModel::KB4,
             vec![330.0, 331.0, 321.0, 238.0, 0.02, -0.004, 0.001, -0.0002],
             VGA,
         )
@@ -452,7 +452,7 @@ fn folding_distortion_is_reported_with_the_pixel() {
     assert!(err.to_string().contains("cannot unproject pixel"), "{err}");
     // A fisheye that sees beyond 90 degrees has no pinhole image of its corners.
     let wide = Camera::new(
-        LensModel::KannalaBrandt,
+        LensModel::KB4,
         vec![200.0, 200.0, 319.5, 239.5, 0.0, 0.0, 0.0, 0.0],
         VGA,
     )
