@@ -9,7 +9,7 @@ use nalgebra::{DMatrix, Matrix2x3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CameraError, Result};
-use crate::model::{BrownLayout, LensModel, OpenCvLayout};
+use crate::model::{BrownLayout, LensModel, OpenCvLayout, KB_MAX_RADIAL};
 use crate::projector::PreparedModel;
 
 /// Largest accepted reprojection residual of [`Camera::unproject`], in pixels: an unprojection
@@ -67,8 +67,10 @@ pub struct Projection {
 
 impl Camera {
     /// A validated camera. Errors: wrong parameter count, a non-finite parameter, a focal length
-    /// (fx, fy or c) <= 0, Brown 1 + B1 <= 0, an OpenCV tilt angle with |tau| >= pi/2, or a zero
-    /// image dimension.
+    /// (fx, fy or c) <= 0, Brown 1 + B1 <= 0, an OpenCV tilt angle with |tau| >= pi/2,
+    /// Kannala-Brandt radial terms outside 1..=6, Double Sphere xi outside (-1, 1) or alpha
+    /// outside [0, 1], EUCM alpha outside [0, 1] or beta <= 0, Mei xi <= -1, or a zero image
+    /// dimension.
     pub fn new(model: LensModel, params: Vec<f64>, image_size: ImageSize) -> Result<Camera> {
         let camera = Camera {
             model,
@@ -155,6 +157,39 @@ impl Camera {
                     }
                 }
             }
+            LensModel::KannalaBrandt { radial, .. } => {
+                if !(1..=KB_MAX_RADIAL).contains(&radial) {
+                    return Err(CameraError::UnknownModel {
+                        name: self.model.name(),
+                        known: format!("kannala-brandt radial terms 1..={KB_MAX_RADIAL}"),
+                    });
+                }
+            }
+            LensModel::DoubleSphere => {
+                if !(at(4) > -1.0 && at(4) < 1.0) {
+                    return Err(invalid(4, at(4), "double sphere xi must be in (-1, 1)"));
+                }
+                if !(0.0..=1.0).contains(&at(5)) {
+                    return Err(invalid(5, at(5), "double sphere alpha must be in [0, 1]"));
+                }
+            }
+            LensModel::Eucm => {
+                if !(0.0..=1.0).contains(&at(4)) {
+                    return Err(invalid(4, at(4), "eucm alpha must be in [0, 1]"));
+                }
+                if !(at(5) > 0.0) {
+                    return Err(invalid(5, at(5), "eucm beta must be > 0"));
+                }
+            }
+            LensModel::Mei => {
+                if !(at(4) > -1.0) {
+                    return Err(invalid(
+                        4,
+                        at(4),
+                        "mei xi must be > -1 (otherwise no direction is in the valid region)",
+                    ));
+                }
+            }
             _ => {}
         }
         Ok(())
@@ -170,10 +205,11 @@ impl Camera {
     /// Project a camera-frame point (x right, y down, z forward; any unit) to pixels
     /// ((0, 0) = centre of the top-left pixel).
     ///
-    /// Errors: `PointBehindCamera` when z <= 0 for a non-fisheye model; `NonFiniteInput` for a
-    /// non-finite point; `OutsideValidRegion` where the model is not one-to-one (fisheye
-    /// theta >= pi or non-monotonic distortion, perspective distortion that folds over, a pole of
-    /// the rational term); parameter errors as in [`Camera::new`].
+    /// Errors: `PointBehindCamera` when z <= 0 for a perspective model; `NonFiniteInput` for a
+    /// non-finite point; `OutsideValidRegion` where the model is not one-to-one (Kannala-Brandt
+    /// theta >= pi or non-monotonic distortion, beyond the valid angle of Double Sphere, EUCM or
+    /// Mei, distortion that folds over, a pole of the rational term); parameter errors as in
+    /// [`Camera::new`].
     pub fn project(&self, p_in_cam: &Vector3<f64>) -> Result<Vector2<f64>> {
         self.project_impl(p_in_cam, None).map(|(px, _)| px)
     }
@@ -218,7 +254,9 @@ impl Camera {
     /// ((0, 0) = centre of the top-left pixel).
     ///
     /// Distorted perspective models: Newton on the normalised coordinates with the analytic
-    /// Jacobian; fisheye: bracketed Newton on theta. The ray is accepted only if it reprojects to
+    /// Jacobian; Kannala-Brandt: 2-D Newton on the decentering (if any), then bracketed Newton
+    /// on theta; Double Sphere and EUCM: closed form; Mei: Newton on the radial-tangential
+    /// distortion, then the closed-form lift to the sphere. The ray is accepted only if it reprojects to
     /// within [`UNPROJECT_TOLERANCE_PX`] of `px` (normally it is ~1e-12 px); otherwise
     /// `UnprojectionDidNotConverge`, or `OutsideValidRegion` when the pixel has no preimage in
     /// the valid region.
@@ -576,7 +614,16 @@ mod tests {
             let behind = Vector3::new(0.1, 0.1, -1.0);
             let on_plane = Vector3::new(0.1, 0.1, 0.0);
             if cam.model.can_project_behind_camera() {
-                assert!(cam.project(&behind).is_ok());
+                // Kannala-Brandt sees to theta < pi (here 172 degrees); the representative
+                // Double Sphere, EUCM and Mei cameras to 124 degrees or more (here 100).
+                if matches!(cam.model, LensModel::KannalaBrandt { .. }) {
+                    assert!(cam.project(&behind).is_ok(), "{}", cam.model);
+                }
+                assert!(
+                    cam.project(&Vector3::new(0.8, 0.6, -0.176)).is_ok(),
+                    "{}",
+                    cam.model
+                );
                 let back_axis = Vector3::new(0.0, 0.0, -1.0);
                 assert!(matches!(
                     cam.project(&back_axis),

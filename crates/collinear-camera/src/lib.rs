@@ -8,7 +8,7 @@
 //! photogrammetric millimetre view is [`photogrammetric`].
 //!
 //! The lens-model table is [`LensModel`]; each model's mathematics is in its module:
-//! [`pinhole`], [`opencv`], [`brown`], [`kannala_brandt`].
+//! [`pinhole`], [`opencv`], [`brown`], [`kannala_brandt`], [`double_sphere`], [`eucm`], [`mei`].
 
 // Library code returns typed errors; a panic on user input is a bug.
 #![cfg_attr(
@@ -23,9 +23,12 @@
 pub mod brown;
 mod camera;
 pub mod convert;
+pub mod double_sphere;
 mod error;
+pub mod eucm;
 pub mod fit;
 pub mod kannala_brandt;
+pub mod mei;
 mod model;
 pub mod opencv;
 mod perspective;

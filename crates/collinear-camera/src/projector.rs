@@ -14,7 +14,7 @@ use crate::error::{CameraError, Result};
 use crate::model::LensModel;
 use crate::perspective::Perspective;
 use crate::Camera;
-use crate::{kannala_brandt, opencv};
+use crate::{double_sphere, eucm, kannala_brandt, mei, opencv};
 
 /// A lens model with its parameters unpacked into the model's coefficients (not
 /// range-checked: [`Camera::validate`] does that).
@@ -25,6 +25,9 @@ use crate::{kannala_brandt, opencv};
 pub(crate) enum PreparedModel {
     Perspective(Perspective),
     KannalaBrandt(kannala_brandt::Coeffs),
+    DoubleSphere(double_sphere::Coeffs),
+    Eucm(eucm::Coeffs),
+    Mei(mei::Coeffs),
 }
 
 impl PreparedModel {
@@ -34,11 +37,11 @@ impl PreparedModel {
             LensModel::KannalaBrandt { .. } => Ok(PreparedModel::KannalaBrandt(
                 kannala_brandt::coeffs(model, params)?,
             )),
-            LensModel::DoubleSphere | LensModel::Eucm | LensModel::Mei => {
-                Err(CameraError::OutsideValidRegion {
-                    what: format!("{model}: projection is not implemented yet"),
-                })
+            LensModel::DoubleSphere => {
+                Ok(PreparedModel::DoubleSphere(double_sphere::coeffs(params)?))
             }
+            LensModel::Eucm => Ok(PreparedModel::Eucm(eucm::coeffs(params)?)),
+            LensModel::Mei => Ok(PreparedModel::Mei(mei::coeffs(params)?)),
             _ => Ok(PreparedModel::Perspective(Perspective::new(model, params)?)),
         }
     }
@@ -59,6 +62,9 @@ impl PreparedModel {
         let (px, d_point) = match self {
             PreparedModel::Perspective(m) => project_perspective(m, p, d_params)?,
             PreparedModel::KannalaBrandt(c) => kannala_brandt::project(c, p, d_params)?,
+            PreparedModel::DoubleSphere(c) => double_sphere::project(c, p, d_params)?,
+            PreparedModel::Eucm(c) => eucm::project(c, p, d_params)?,
+            PreparedModel::Mei(c) => mei::project(c, p, d_params)?,
         };
         if !(px.iter().all(|v| v.is_finite()) && d_point.iter().all(|v| v.is_finite())) {
             return Err(CameraError::OutsideValidRegion {
@@ -77,19 +83,38 @@ impl PreparedModel {
             }
             PreparedModel::KannalaBrandt(c) => {
                 let (ray, iterations) = kannala_brandt::unproject(c, px)?;
-                let (back, _) = self.project(&ray, None)?;
-                let residual_px = (back - px).norm();
-                if !(residual_px <= UNPROJECT_TOLERANCE_PX) {
-                    return Err(CameraError::UnprojectionDidNotConverge {
-                        u: px.x,
-                        v: px.y,
-                        iterations,
-                        residual_px,
-                    });
-                }
-                Ok(ray)
+                self.verified(px, ray, iterations)
+            }
+            PreparedModel::DoubleSphere(c) => {
+                self.verified(px, double_sphere::unproject(c, px)?, 0)
+            }
+            PreparedModel::Eucm(c) => self.verified(px, eucm::unproject(c, px)?, 0),
+            PreparedModel::Mei(c) => {
+                let (ray, iterations) = mei::unproject(c, px)?;
+                self.verified(px, ray, iterations)
             }
         }
+    }
+
+    /// `ray`, unprojected from `px` (in `iterations`, 0 for a closed form), if it lies in the
+    /// valid region and projects back to within [`UNPROJECT_TOLERANCE_PX`] of `px`.
+    fn verified(
+        &self,
+        px: &Vector2<f64>,
+        ray: Vector3<f64>,
+        iterations: usize,
+    ) -> Result<Vector3<f64>> {
+        let (back, _) = self.project(&ray, None)?;
+        let residual_px = (back - px).norm();
+        if !(residual_px <= UNPROJECT_TOLERANCE_PX) {
+            return Err(CameraError::UnprojectionDidNotConverge {
+                u: px.x,
+                v: px.y,
+                iterations,
+                residual_px,
+            });
+        }
+        Ok(ray)
     }
 
     /// Normalised coordinates of the ray of pixel `px` (checked finite by the caller).

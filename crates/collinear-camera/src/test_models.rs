@@ -109,5 +109,27 @@ pub(crate) fn representative_cameras() -> Vec<Camera> {
             FISHEYE,
         )
         .unwrap(),
+        // ~95 degrees off-axis in the corners (~190 degrees across the diagonal); valid to
+        // about 125, 128 and 146 degrees
+        Camera::new(
+            LensModel::DoubleSphere,
+            vec![401.0, 400.6, 639.2, 481.4, -0.18, 0.59],
+            FISHEYE,
+        )
+        .unwrap(),
+        Camera::new(
+            LensModel::Eucm,
+            vec![483.5, 483.1, 639.2, 481.4, 0.62, 1.05],
+            FISHEYE,
+        )
+        .unwrap(),
+        Camera::new(
+            LensModel::Mei,
+            vec![
+                948.4, 947.9, 639.2, 481.4, 1.2, -0.08, 0.01, 2.1e-4, -1.4e-4,
+            ],
+            FISHEYE,
+        )
+        .unwrap(),
     ]
 }
