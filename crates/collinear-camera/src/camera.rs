@@ -157,13 +157,11 @@ impl Camera {
                     }
                 }
             }
-            LensModel::KannalaBrandt { radial, .. } => {
-                if !(1..=KB_MAX_RADIAL).contains(&radial) {
-                    return Err(CameraError::UnknownModel {
-                        name: self.model.name(),
-                        known: format!("kannala-brandt radial terms 1..={KB_MAX_RADIAL}"),
-                    });
-                }
+            LensModel::KannalaBrandt { radial, .. } if !(1..=KB_MAX_RADIAL).contains(&radial) => {
+                return Err(CameraError::UnknownModel {
+                    name: self.model.name(),
+                    known: format!("kannala-brandt radial terms 1..={KB_MAX_RADIAL}"),
+                });
             }
             LensModel::DoubleSphere => {
                 if !(at(4) > -1.0 && at(4) < 1.0) {
@@ -181,14 +179,12 @@ impl Camera {
                     return Err(invalid(5, at(5), "eucm beta must be > 0"));
                 }
             }
-            LensModel::Mei => {
-                if !(at(4) > -1.0) {
-                    return Err(invalid(
-                        4,
-                        at(4),
-                        "mei xi must be > -1 (otherwise no direction is in the valid region)",
-                    ));
-                }
+            LensModel::Mei if !(at(4) > -1.0) => {
+                return Err(invalid(
+                    4,
+                    at(4),
+                    "mei xi must be > -1 (otherwise no direction is in the valid region)",
+                ));
             }
             _ => {}
         }

@@ -13,7 +13,12 @@
 //! over all target parameters with `collinear_geom::lm`, using the analytic parameter
 //! Jacobian. The start copies the source's effective focal lengths and principal point (the
 //! projection of the optical axis and d px / d (x/z, y/z) there) and sets every other
-//! parameter to zero. The fit is exact (to rounding) when the target family contains the
+//! parameter to zero, except that a Double Sphere, EUCM or Mei target starts as the unified
+//! model (Mei without distortion, EUCM beta = 1, Double Sphere xi = 0) of the same effective
+//! focal length whose shape xi, among a few from the pinhole (0) through the stereographic
+//! projection (1) to 5, best matches the samples: their zero parameters would be a pinhole,
+//! which cannot see z <= 0, and one fixed shape can leave Mei's xi-k1 trade-off in a local
+//! minimum. The fit is exact (to rounding) when the target family contains the
 //! source; otherwise the report's RMS and maximum residual say how well the target can mimic it.
 
 use collinear_geom::lm::{levenberg_marquardt, LeastSquaresProblem, LmOptions};
@@ -220,6 +225,62 @@ fn initial_params(source: &Camera, target: &LensModel) -> Result<Vec<f64>> {
     Ok(params)
 }
 
+/// Unified-model shapes xi tried for the start of a Double Sphere, EUCM or Mei fit: from the
+/// pinhole (0) through the stereographic projection (1) to strongly wide-angle (5).
+const UNIFIED_STARTS: [f64; 8] = [0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0];
+
+/// `core` (focal lengths and principal point, the rest zero) turned into the unified camera
+/// of shape `xi` with the same effective focal length: Mei xi with fx, fy times (1 + xi);
+/// EUCM alpha = xi / (1 + xi), beta = 1; Double Sphere xi = 0, alpha = xi / (1 + xi). `None`
+/// for the other models, which start from `core`.
+fn unified_start(target: &LensModel, core: &[f64], xi: f64) -> Option<Vec<f64>> {
+    let mut p = core.to_vec();
+    let alpha = xi / (1.0 + xi);
+    match target {
+        LensModel::Mei => {
+            for i in target.focal_indices() {
+                *p.get_mut(i)? *= 1.0 + xi;
+            }
+            *p.get_mut(4)? = xi;
+        }
+        LensModel::Eucm => {
+            *p.get_mut(4)? = alpha;
+            *p.get_mut(5)? = 1.0;
+        }
+        LensModel::DoubleSphere => *p.get_mut(5)? = alpha,
+        _ => return None,
+    }
+    Some(p)
+}
+
+/// The start of the fit: [`initial_params`], and for Double Sphere, EUCM and Mei the unified
+/// shape of [`UNIFIED_STARTS`] with the lowest RMS over the samples among those that image
+/// every sample (the stereographic shape when none does).
+fn start_params(source: &Camera, target: &LensModel, samples: &[Sample]) -> Result<Vec<f64>> {
+    let core = initial_params(source, target)?;
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for xi in UNIFIED_STARTS {
+        let Some(params) = unified_start(target, &core, xi) else {
+            return Ok(core);
+        };
+        let cam = Camera {
+            model: *target,
+            params,
+            image_size: source.image_size,
+        };
+        let Ok(r) = report(cam, samples, 0) else {
+            continue;
+        };
+        if best.as_ref().is_none_or(|(rms, _)| r.rms_px < *rms) {
+            best = Some((r.rms_px, r.camera.params));
+        }
+    }
+    Ok(match best {
+        Some((_, params)) => params,
+        None => unified_start(target, &core, 1.0).unwrap_or(core),
+    })
+}
+
 /// Fit `target_model` to `source` over the image (see the module documentation).
 ///
 /// Errors: invalid options or source camera, too few usable samples (fewer residuals than
@@ -243,7 +304,7 @@ pub fn fit_model(
     }
     let target = Camera::new(
         target_model,
-        initial_params(source, &target_model)?,
+        start_params(source, &target_model, &samples)?,
         source.image_size,
     )?;
     let problem = FitProblem {
@@ -283,7 +344,10 @@ fn report(camera: Camera, samples: &[Sample], iterations: usize) -> Result<FitRe
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_models::{brown, opencv, representative_cameras, BIG};
+    use crate::convert::{
+        double_sphere_to_eucm, double_sphere_to_mei, eucm_to_mei, kannala_brandt_to, mei_to_eucm,
+    };
+    use crate::test_models::{brown, kb, opencv, representative_cameras, BIG, FISHEYE};
 
     fn named(name: &str) -> Camera {
         representative_cameras()
@@ -362,5 +426,118 @@ mod tests {
             fit_model(&cam, opencv(8), &narrow),
             Err(CameraError::FitFailed { .. })
         ));
+    }
+
+    /// The four wide-angle families over a 180-degree field (rays within 90 degrees of the
+    /// axis; the representative cameras see ~95-106 degrees in their corners).
+    const WIDE: [LensModel; 4] = [
+        LensModel::KB4,
+        LensModel::DoubleSphere,
+        LensModel::Eucm,
+        LensModel::Mei,
+    ];
+
+    fn half_sphere() -> FitOptions {
+        FitOptions {
+            max_angle_deg: 90.0,
+            ..FitOptions::default()
+        }
+    }
+
+    /// RMS of the start camera of the fit (the stereographic or equidistant start).
+    fn start_rms(source: &Camera, target: LensModel, options: &FitOptions) -> f64 {
+        let samples = grid_samples(source, &target, options);
+        let start = Camera::new(
+            target,
+            start_params(source, &target, &samples).unwrap(),
+            source.image_size,
+        )
+        .unwrap();
+        report(start, &samples, 0).unwrap().rms_px
+    }
+
+    /// Every family fitted to every other: the misfit is reported (with --nocapture); the fit
+    /// must run over nearly the whole image and improve on its start, which LM guarantees only
+    /// when it works (each accepted step lowers the cost).
+    #[test]
+    fn wide_angle_families_fit_each_other() {
+        let options = half_sphere();
+        for source in WIDE.map(|m| named(&m.name())) {
+            for target in WIDE.into_iter().filter(|t| *t != source.model) {
+                let start = start_rms(&source, target, &options);
+                let r = fit_model(&source, target, &options).unwrap();
+                println!(
+                    "{} -> {}: rms {:.3e} px, max {:.3e} px (start rms {:.3e} px), {} samples, \
+                     {} iterations",
+                    source.model, target, r.rms_px, r.max_px, start, r.num_samples, r.iterations
+                );
+                assert!(r.num_samples > 500, "{}", r.num_samples);
+                assert!(r.rms_px.is_finite() && r.rms_px <= r.max_px);
+                assert!(
+                    r.rms_px < start,
+                    "{} -> {target}: no progress",
+                    source.model
+                );
+            }
+        }
+    }
+
+    /// Where the target family contains the source (EUCM beta = 1 = Mei without distortion,
+    /// Double Sphere xi = 0 = EUCM beta = 1, Double Sphere alpha = 0 = Mei without distortion,
+    /// fewer Kannala-Brandt terms in more), the fit is exact: the misfit is at the level of
+    /// LM's convergence (the projections agree to ~1e-12 px at the exact parameters), and the
+    /// parameters are those of the exact conversion.
+    #[test]
+    fn wide_angle_containments_are_fitted_exactly() {
+        let cam = |m: LensModel, p: &[f64]| Camera::new(m, p.to_vec(), FISHEYE).unwrap();
+        let eucm = cam(LensModel::Eucm, &[483.5, 483.1, 639.2, 481.4, 0.62, 1.0]);
+        let mei = cam(
+            LensModel::Mei,
+            &[948.4, 947.9, 639.2, 481.4, 1.2, 0.0, 0.0, 0.0, 0.0],
+        );
+        let ds_xi0 = cam(
+            LensModel::DoubleSphere,
+            &[401.0, 400.6, 639.2, 481.4, 0.0, 0.59],
+        );
+        let ds_alpha0 = cam(
+            LensModel::DoubleSphere,
+            &[401.0, 400.6, 639.2, 481.4, 0.6, 0.0],
+        );
+        let kb2 = named("kb-k2");
+        let kb4 = named("kannala-brandt");
+        let cases = [
+            (&eucm, eucm_to_mei(&eucm).unwrap()),
+            (&mei, mei_to_eucm(&mei).unwrap()),
+            (&ds_xi0, double_sphere_to_eucm(&ds_xi0).unwrap()),
+            (&ds_alpha0, double_sphere_to_mei(&ds_alpha0).unwrap()),
+            (&kb2, kannala_brandt_to(&kb2, LensModel::KB4).unwrap()),
+            (&kb4, kannala_brandt_to(&kb4, kb(6, true)).unwrap()),
+        ];
+        for (source, exact) in cases {
+            let r = fit_model(source, exact.model, &half_sphere()).unwrap();
+            println!(
+                "{} -> {}: rms {:.3e} px, max {:.3e} px, {} iterations; params {:?}",
+                source.model, exact.model, r.rms_px, r.max_px, r.iterations, r.camera.params
+            );
+            // the exact parameters reproject to ~1e-12 px and LM stops at a 1e-12 relative cost
+            // decrease; 1e-8 px is still 1e4 below the closest inexact family pair above
+            assert!(
+                r.max_px < 1e-8,
+                "{} -> {}: {}",
+                source.model,
+                exact.model,
+                r.max_px
+            );
+            for (i, (got, want)) in r.camera.params.iter().zip(&exact.params).enumerate() {
+                // pixel scale: a parameter error that moves no sample by 1e-6 px
+                assert!(
+                    (got - want).abs() < 1e-6 * want.abs().max(1e-3),
+                    "{} -> {}: {} = {got}, exact {want}",
+                    source.model,
+                    exact.model,
+                    exact.model.param_names()[i]
+                );
+            }
+        }
     }
 }

@@ -436,4 +436,40 @@ mod tests {
         let deg = ray.z.acos().to_degrees();
         assert!(deg > 100.0 && deg < 112.0, "{deg}");
     }
+
+    /// Decentering folds where det d(xd', yd')/d(xd, yd) <= 0: with p1 = 0.5, p2 = 0 on the
+    /// -y axis, det = (1 + 2 p1 yd)(1 + 6 p1 yd) vanishes at yd = -1 / (6 p1) = -1/3
+    /// (equidistant, k1 = 0: theta = 1/3 rad). Beyond it projection is refused.
+    #[test]
+    fn folding_decentering_is_outside_the_valid_region() {
+        let cam = Camera::new(
+            LensModel::KannalaBrandt {
+                radial: 1,
+                decentering: true,
+            },
+            vec![300.0, 300.0, 640.0, 480.0, 0.0, 0.5, 0.0],
+            crate::test_models::FISHEYE,
+        )
+        .unwrap();
+        let at = |t: f64| Vector3::new(0.0, -t.sin(), t.cos());
+        assert!(cam.project(&at(1.0 / 3.0 - 1e-6)).is_ok());
+        assert!(matches!(
+            cam.project(&at(1.0 / 3.0 + 1e-6)),
+            Err(CameraError::OutsideValidRegion { .. })
+        ));
+        let ray = cam.unproject(&cam.project(&at(0.3)).unwrap()).unwrap();
+        assert!((ray - at(0.3)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn radial_terms_outside_one_to_six_are_refused() {
+        for radial in [0, 7] {
+            let model = LensModel::KannalaBrandt {
+                radial,
+                decentering: false,
+            };
+            let params = vec![300.0; model.num_params()];
+            assert!(Camera::new(model, params, crate::test_models::FISHEYE).is_err());
+        }
+    }
 }
