@@ -95,7 +95,7 @@ pub fn initialise_planar(
 }
 
 /// The lens model of the probe (steps 1-3 of the module header): Kannala-Brandt KB4.
-pub const PROBE_MODEL: LensModel = LensModel::KannalaBrandt;
+pub const PROBE_MODEL: LensModel = LensModel::KB4;
 
 /// Steps 1-3 of the module header: the equidistant focal search, the poses, and KB4 refined on
 /// the points the ray homographies keep.
@@ -477,6 +477,8 @@ pub fn camera_from_pinhole(model: LensModel, k: &Matrix3<f64>, size: ImageSize) 
             "cx" => k[(0, 2)],
             "cy" => k[(1, 2)],
             "skew" => k[(0, 1)],
+            // EUCM's beta = 1 with alpha = 0 is the pinhole, as zero is for every other term.
+            "beta" => 1.0,
             _ => 0.0,
         })
         .collect();

@@ -14,7 +14,7 @@ use crate::error::{CameraError, Result};
 use crate::model::LensModel;
 use crate::perspective::Perspective;
 use crate::Camera;
-use crate::{kannala_brandt, opencv};
+use crate::{double_sphere, eucm, kannala_brandt, mei, opencv};
 
 /// A lens model with its parameters unpacked into the model's coefficients (not
 /// range-checked: [`Camera::validate`] does that).
@@ -25,17 +25,24 @@ use crate::{kannala_brandt, opencv};
 pub(crate) enum PreparedModel {
     Perspective(Perspective),
     KannalaBrandt(kannala_brandt::Coeffs),
+    DoubleSphere(double_sphere::Coeffs),
+    Eucm(eucm::Coeffs),
+    Mei(mei::Coeffs),
 }
 
 impl PreparedModel {
     #[inline(always)]
     pub(crate) fn new(model: &LensModel, params: &[f64]) -> Result<PreparedModel> {
-        if model.is_perspective() {
-            Ok(PreparedModel::Perspective(Perspective::new(model, params)?))
-        } else {
-            Ok(PreparedModel::KannalaBrandt(kannala_brandt::coeffs(
-                params,
-            )?))
+        match model {
+            LensModel::KannalaBrandt { .. } => Ok(PreparedModel::KannalaBrandt(
+                kannala_brandt::coeffs(model, params)?,
+            )),
+            LensModel::DoubleSphere => {
+                Ok(PreparedModel::DoubleSphere(double_sphere::coeffs(params)?))
+            }
+            LensModel::Eucm => Ok(PreparedModel::Eucm(eucm::coeffs(params)?)),
+            LensModel::Mei => Ok(PreparedModel::Mei(mei::coeffs(params)?)),
+            _ => Ok(PreparedModel::Perspective(Perspective::new(model, params)?)),
         }
     }
 
@@ -55,6 +62,9 @@ impl PreparedModel {
         let (px, d_point) = match self {
             PreparedModel::Perspective(m) => project_perspective(m, p, d_params)?,
             PreparedModel::KannalaBrandt(c) => kannala_brandt::project(c, p, d_params)?,
+            PreparedModel::DoubleSphere(c) => double_sphere::project(c, p, d_params)?,
+            PreparedModel::Eucm(c) => eucm::project(c, p, d_params)?,
+            PreparedModel::Mei(c) => mei::project(c, p, d_params)?,
         };
         if !(px.iter().all(|v| v.is_finite()) && d_point.iter().all(|v| v.is_finite())) {
             return Err(CameraError::OutsideValidRegion {
@@ -73,19 +83,38 @@ impl PreparedModel {
             }
             PreparedModel::KannalaBrandt(c) => {
                 let (ray, iterations) = kannala_brandt::unproject(c, px)?;
-                let (back, _) = self.project(&ray, None)?;
-                let residual_px = (back - px).norm();
-                if !(residual_px <= UNPROJECT_TOLERANCE_PX) {
-                    return Err(CameraError::UnprojectionDidNotConverge {
-                        u: px.x,
-                        v: px.y,
-                        iterations,
-                        residual_px,
-                    });
-                }
-                Ok(ray)
+                self.verified(px, ray, iterations)
+            }
+            PreparedModel::DoubleSphere(c) => {
+                self.verified(px, double_sphere::unproject(c, px)?, 0)
+            }
+            PreparedModel::Eucm(c) => self.verified(px, eucm::unproject(c, px)?, 0),
+            PreparedModel::Mei(c) => {
+                let (ray, iterations) = mei::unproject(c, px)?;
+                self.verified(px, ray, iterations)
             }
         }
+    }
+
+    /// `ray`, unprojected from `px` (in `iterations`, 0 for a closed form), if it lies in the
+    /// valid region and projects back to within [`UNPROJECT_TOLERANCE_PX`] of `px`.
+    fn verified(
+        &self,
+        px: &Vector2<f64>,
+        ray: Vector3<f64>,
+        iterations: usize,
+    ) -> Result<Vector3<f64>> {
+        let (back, _) = self.project(&ray, None)?;
+        let residual_px = (back - px).norm();
+        if !(residual_px <= UNPROJECT_TOLERANCE_PX) {
+            return Err(CameraError::UnprojectionDidNotConverge {
+                u: px.x,
+                v: px.y,
+                iterations,
+                residual_px,
+            });
+        }
+        Ok(ray)
     }
 
     /// Normalised coordinates of the ray of pixel `px` (checked finite by the caller).
@@ -325,7 +354,7 @@ mod tests {
         );
         cams.push(
             Camera::new(
-                LensModel::KannalaBrandt,
+                LensModel::KB4,
                 vec![300.0, 300.0, 640.0, 480.0, -0.2, 0.0, 0.0, 0.0],
                 FISHEYE,
             )
@@ -456,7 +485,7 @@ mod tests {
         ];
         for (cam, (name, want)) in representative_cameras().iter().zip(golden) {
             assert_eq!(cam.model.name(), name);
-            let p = if cam.model == LensModel::KannalaBrandt {
+            let p = if cam.model == LensModel::KB4 {
                 Vector3::new(0.9, 0.4, -0.3)
             } else {
                 Vector3::new(0.3, -0.2, 1.7)

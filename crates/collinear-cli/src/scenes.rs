@@ -11,16 +11,29 @@ use collinear_sim::{BoardWarp, NetworkSpec, NoiseSpec, PlanarSpec};
 /// image corners (a fisheye: about 190 degrees across the diagonal).
 pub fn default_camera(model: LensModel, size: ImageSize) -> anyhow::Result<Camera> {
     let (w, h) = (f64::from(size.width), f64::from(size.height));
-    let fisheye = model == LensModel::KannalaBrandt;
+    let fisheye = !model.is_perspective();
     let f = if fisheye { 0.31 * w } else { 0.6 * w };
+    // The unified families' focal parameters are the on-axis focal length times (1 + xi).
+    let xi = match model {
+        LensModel::DoubleSphere => -0.18,
+        LensModel::Mei => 1.1,
+        _ => 0.0,
+    };
+    let f_unified = f * (1.0 + xi);
     let params = model
         .param_names()
         .iter()
         .map(|name| match (*name, fisheye) {
-            ("fx", _) => f * 1.002,
-            ("fy" | "c", _) => f,
+            ("fx", _) => f_unified * 1.002,
+            ("fy" | "c", _) => f_unified,
             ("cx", _) => 0.5 * (w - 1.0) + 0.013 * w,
             ("cy", _) => 0.5 * (h - 1.0) - 0.009 * h,
+            ("xi", _) => xi,
+            ("alpha", _) if model == LensModel::DoubleSphere => 0.59,
+            ("alpha", _) => 0.62,
+            ("beta", _) => 1.05,
+            ("k1", true) if model == LensModel::Mei => -0.08,
+            ("k2", true) if model == LensModel::Mei => 0.01,
             ("k1", true) => 0.02,
             ("k2", true) => -0.01,
             ("k3", true) => 0.003,
