@@ -48,25 +48,71 @@ pub struct PlanarInit {
     pub cam_from_target: Vec<Option<Rigid3>>,
 }
 
-/// The focal search's check that the views determine the focal length: at a focal length this
-/// factor too short or too long, the constraints' misfit must be at least `MIN_MISFIT_RISE`
-/// times the best one (for views tilted by 20 degrees or more it is orders of magnitude; for
-/// views parallel to the image it stays at the noise level, a ratio near 1).
-const FOCAL_CHECK_FACTOR: f64 = 1.5;
-const MIN_MISFIT_RISE: f64 = 2.0;
+/// Largest relative standard deviation of the probe's focal length: beyond it the views do not
+/// determine the focal length (views parallel to the image give 50% and more; a capture with
+/// tilted views well under 1%).
+const MAX_PROBE_FOCAL_SIGMA: f64 = 0.2;
 /// Minimum points for a homography that RANSAC can check.
 const MIN_POINTS_PER_IMAGE: usize = 6;
 /// Minimum initialised images: Zhang's constraints need three views for a unique answer.
 const MIN_IMAGES: usize = 3;
 
 /// Initialises camera `camera` of `observations`, of lens model `model`, from its images of
-/// the planar `target` (all points at z = 0).
+/// the planar `target` (all points at z = 0), for any lens (module header).
 pub fn initialise_planar(
     observations: &ObservationSet,
     target: &TargetField,
     camera: usize,
     model: LensModel,
 ) -> Result<PlanarInit> {
+    initialise_planar_holding(observations, target, camera, model, &[])
+}
+
+/// [`initialise_planar`] with the parameters at indices `held` kept at their undistorted
+/// values ([`camera_from_pinhole`]'s: zero, EUCM's beta one) in the warm start, as a
+/// calibration that holds them fixed needs.
+pub fn initialise_planar_holding(
+    observations: &ObservationSet,
+    target: &TargetField,
+    camera: usize,
+    model: LensModel,
+    held: &[usize],
+) -> Result<PlanarInit> {
+    let (pairs, size) = planar_correspondences(observations, target, camera)?;
+    match lens_probe(observations, target, camera, &pairs, size) {
+        Ok(probe) => start_from_probe(probe, model, &pairs, held),
+        Err(_) if model.is_perspective() => {
+            initialise_perspective(&pairs, size, model, observations.images.len())
+        }
+        Err(e) => Err(e),
+    }
+}
+
+/// OpenCV's initialisation of a perspective model (its `calibrateCamera`'s, for parity):
+/// Zhang's closed form on pixel homographies, principal point at the image centre, distortion
+/// zero. Not for wide lenses, whose pixel homographies it cannot fit.
+pub fn initialise_planar_closed_form(
+    observations: &ObservationSet,
+    target: &TargetField,
+    camera: usize,
+    model: LensModel,
+) -> Result<PlanarInit> {
+    if !model.is_perspective() {
+        return Err(CalibError::InvalidInput(format!(
+            "the closed-form initialisation is for perspective models; {model} is not one"
+        )));
+    }
+    let (pairs, size) = planar_correspondences(observations, target, camera)?;
+    initialise_perspective(&pairs, size, model, observations.images.len())
+}
+
+/// The correspondences of every image of camera `camera` (`None` for other cameras and images
+/// with too few points) and the camera's image size.
+fn planar_correspondences(
+    observations: &ObservationSet,
+    target: &TargetField,
+    camera: usize,
+) -> Result<(Vec<Option<Correspondences>>, ImageSize)> {
     check_planar(target)?;
     let size = observations
         .cameras
@@ -83,15 +129,10 @@ pub fn initialise_planar(
         })
         .collect();
     let usable = pairs.iter().flatten().count();
-    let total = observations.images.len();
     if usable < MIN_IMAGES {
-        return Err(too_few(usable, total));
+        return Err(too_few(usable, observations.images.len()));
     }
-    match lens_probe(observations, target, camera, &pairs, size) {
-        Ok(probe) => start_from_probe(probe, model, &pairs),
-        Err(_) if model.is_perspective() => initialise_perspective(&pairs, size, model, total),
-        Err(e) => Err(e),
-    }
+    Ok((pairs, size))
 }
 
 /// The lens model of the probe (steps 1-3 of the module header): Kannala-Brandt KB4.
@@ -129,6 +170,15 @@ fn lens_probe(
         lm: &lm,
     };
     let refined = refine_core(&inliers, target, start.camera, &start.cam_from_target, &setup)?;
+    let (f, sigma_f) = (
+        refined.calibration.camera.params[0],
+        refined.calibration.param_sigmas[0],
+    );
+    if !(sigma_f < MAX_PROBE_FOCAL_SIGMA * f) {
+        return Err(CalibError::Undetermined(format!(
+            "the views of the plane do not constrain the focal length ({f:.1} +- {sigma_f:.1} px; are they all parallel to the image? tilt the target by 20 degrees or more in different directions)"
+        )));
+    }
     Ok(PlanarInit {
         camera: refined.calibration.camera,
         cam_from_target: refined.calibration.cam_from_target,
@@ -140,16 +190,23 @@ fn start_from_probe(
     probe: PlanarInit,
     model: LensModel,
     pairs: &[Option<Correspondences>],
+    held: &[usize],
 ) -> Result<PlanarInit> {
-    if model == PROBE_MODEL {
+    if model == PROBE_MODEL && held.is_empty() {
         return Ok(probe);
     }
+    let size = probe.camera.image_size;
+    let undistorted = camera_from_pinhole(model, &Matrix3::identity(), size)?;
+    let held: Vec<(usize, f64)> = held
+        .iter()
+        .filter_map(|&i| Some((i, *undistorted.params.get(i)?)))
+        .collect();
     let pixels: Vec<Vector2<f64>> = pairs
         .iter()
         .flatten()
         .flat_map(|c| c.pixels.iter().copied())
         .collect();
-    let fit = fit_model_at_pixels(&probe.camera, model, &pixels, FIT_ITERATIONS)?;
+    let fit = fit_model_at_pixels(&probe.camera, model, &pixels, &held, FIT_ITERATIONS)?;
     Ok(PlanarInit {
         camera: fit.camera,
         cam_from_target: probe.cam_from_target,
@@ -274,22 +331,9 @@ fn initialise_by_focal_search(
         camera_at(f).map_or(f64::INFINITY, |c| constraint_misfit(&c, pairs))
     });
     let camera = camera_at(f)?;
-    let misfit = constraint_misfit(&camera, pairs);
-    if !misfit.is_finite() {
+    if !constraint_misfit(&camera, pairs).is_finite() {
         return Err(CalibError::Undetermined(
             "no focal length makes the views of the plane consistent; check the target ids and the lens model".into(),
-        ));
-    }
-    // Views that do not constrain the focal length (all nearly parallel to the image) leave the
-    // misfit flat: a focal length 1.5 times off must violate the constraints clearly more.
-    let rise = [f / FOCAL_CHECK_FACTOR, f * FOCAL_CHECK_FACTOR]
-        .iter()
-        .map(|&g| camera_at(g).map_or(f64::INFINITY, |c| constraint_misfit(&c, pairs)))
-        .fold(f64::INFINITY, f64::min);
-    eprintln!("DEBUG focal search f {f} misfit {misfit:e} rise {rise:e}");
-    if !(rise > MIN_MISFIT_RISE * misfit) {
-        return Err(CalibError::Undetermined(
-            "the views of the plane do not constrain the focal length (are they all parallel to the image? tilt the target by 20 degrees or more in different directions)".into(),
         ));
     }
     // A gross error of 1% of the image width, as an angle; but at least half a pixel.

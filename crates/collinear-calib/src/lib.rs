@@ -1,8 +1,8 @@
 //! Calibration workflows built on the geometry and lens-model crates.
 //!
 //! Today: the planar-target path of the main job,
-//! observations + target -> [`initialise_planar`] (per-image homographies, Zhang's closed-form
-//! constraints, per-image poses) -> [`refine_calibration`] (joint Levenberg-Marquardt over intrinsics and poses,
+//! observations + target -> [`initialise_planar`] (a start for any lens: equidistant focal
+//! search on plane-to-ray homographies, a Kannala-Brandt probe, the model fitted to it) -> [`refine_calibration`] (joint Levenberg-Marquardt over intrinsics and poses,
 //! with a posteriori sigma0 and parameter standard deviations) -> [`Calibration`].
 //! [`calibrate_planar`] runs the two in a line. Each stage takes and returns plain data.
 //! [`calibrate_opencv`] is the drop-in for `cv::calibrateCamera`: OpenCV's model, flags
@@ -49,7 +49,10 @@ pub use diagnostics::{
     capture_diagnostics, capture_diagnostics_of, tilt_roll_deg, DiagnosedCamera, DiagnosticsOptions,
 };
 pub use error::{CalibError, Result};
-pub use init::{camera_from_pinhole, initialise_planar, PlanarInit};
+pub use init::{
+    camera_from_pinhole, initialise_planar, initialise_planar_closed_form,
+    initialise_planar_holding, PlanarInit, PROBE_MODEL,
+};
 pub use opencv::{
     calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,
 };
@@ -86,7 +89,11 @@ pub fn calibrate_planar(
     model: LensModel,
     options: &RefineOptions,
 ) -> Result<Calibration> {
-    let init = initialise_planar(observations, target, 0, model)?;
+    let names = model.param_names();
+    let held: Vec<usize> = (0..names.len())
+        .filter(|&i| options.fixed.iter().any(|f| f == names[i]))
+        .collect();
+    let init = initialise_planar_holding(observations, target, 0, model, &held)?;
     refine_calibration(
         observations,
         target,

@@ -32,7 +32,7 @@ use collinear_geom::LmOptions;
 use collinear_io::{ObservationSet, TargetField};
 
 use crate::refine::{refine_core, RefineSetup, Weighting};
-use crate::{initialise_planar, CalibError, Calibration, Result};
+use crate::{initialise_planar_closed_form, CalibError, Calibration, Result};
 
 /// OpenCV's intrinsic parameter order (`CALIB_NINTRINSIC` = 18), that of
 /// [`OpenCvCalibration::std_deviations_intrinsics`].
@@ -331,7 +331,7 @@ pub fn calibrate_opencv_with(
     } else {
         None
     };
-    let init = initialise_planar(observations, target, 0, model)?;
+    let init = initialise_planar_closed_form(observations, target, 0, model)?;
     let mut params = if flags.use_intrinsic_guess {
         let guess = initial.as_ref().ok_or_else(|| {
             CalibError::InvalidInput(

@@ -75,15 +75,22 @@ struct Sample {
 }
 
 struct FitProblem<'a> {
+    /// The start; its held parameters keep their values.
     target: Camera,
+    /// Indices of the parameters the fit moves (all but the held ones), increasing.
+    free: Vec<usize>,
     samples: &'a [Sample],
 }
 
 impl FitProblem<'_> {
     fn camera_at(&self, x: &DVector<f64>) -> Camera {
+        let mut params = self.target.params.clone();
+        for (&i, &value) in self.free.iter().zip(x.iter()) {
+            params[i] = value;
+        }
         Camera {
             model: self.target.model,
-            params: x.iter().copied().collect(),
+            params,
             image_size: self.target.image_size,
         }
     }
@@ -97,7 +104,7 @@ fn to_geom(e: CameraError) -> GeomError {
 
 impl LeastSquaresProblem for FitProblem<'_> {
     fn num_params(&self) -> usize {
-        self.target.model.num_params()
+        self.free.len()
     }
 
     fn num_residuals(&self) -> usize {
@@ -132,7 +139,10 @@ impl LeastSquaresProblem for FitProblem<'_> {
             residuals[2 * i] = r.x;
             residuals[2 * i + 1] = r.y;
             if let (Some(jac), Some(d)) = (jacobian.as_deref_mut(), d_params) {
-                jac.rows_mut(2 * i, 2).copy_from(&d);
+                for (col, &p) in self.free.iter().enumerate() {
+                    jac[(2 * i, col)] = d[(0, p)];
+                    jac[(2 * i + 1, col)] = d[(1, p)];
+                }
             }
         }
         Ok(())
@@ -293,19 +303,22 @@ pub fn fit_model(
     source.validate()?;
     check_options(options)?;
     let samples = grid_samples(source, &target_model, options);
-    fit_samples(source, target_model, &samples, options.max_iterations)
+    fit_samples(source, target_model, &samples, &[], options.max_iterations)
 }
 
 /// Fit `target_model` to `source` at the given pixels (for example where a calibration's
 /// observations lie, the region its data constrain) instead of a grid over the whole image:
 /// each pixel is unprojected with `source` and the target must project the ray back to it.
 /// Pixels without a ray, and rays a perspective target cannot see (z <= 0), are left out.
+/// `held` lists (parameter index, value) pairs the fit keeps at those values (a calibration's
+/// fixed parameters).
 ///
-/// Errors: as [`fit_model`].
+/// Errors: as [`fit_model`], and a held index beyond the model's parameters.
 pub fn fit_model_at_pixels(
     source: &Camera,
     target_model: LensModel,
     pixels: &[Vector2<f64>],
+    held: &[(usize, f64)],
     max_iterations: usize,
 ) -> Result<FitReport> {
     source.validate()?;
@@ -317,15 +330,22 @@ pub fn fit_model_at_pixels(
             (!unreachable).then_some(Sample { ray, px: *px })
         })
         .collect();
-    fit_samples(source, target_model, &samples, max_iterations)
+    fit_samples(source, target_model, &samples, held, max_iterations)
 }
 
 fn fit_samples(
     source: &Camera,
     target_model: LensModel,
     samples: &[Sample],
+    held: &[(usize, f64)],
     max_iterations: usize,
 ) -> Result<FitReport> {
+    let n = target_model.num_params();
+    if let Some(&(i, _)) = held.iter().find(|(i, _)| *i >= n) {
+        return Err(CameraError::FitFailed {
+            reason: format!("held parameter {i} is beyond the {n} parameters of {target_model}"),
+        });
+    }
     if 2 * samples.len() < target_model.num_params() {
         return Err(CameraError::FitFailed {
             reason: format!(
@@ -335,17 +355,25 @@ fn fit_samples(
             ),
         });
     }
-    let target = Camera::new(
-        target_model,
-        start_params(source, &target_model, samples)?,
-        source.image_size,
-    )?;
-    let problem = FitProblem { target, samples };
+    let mut start = start_params(source, &target_model, samples)?;
+    for &(i, value) in held {
+        start[i] = value;
+    }
+    let target = Camera::new(target_model, start, source.image_size)?;
+    let free: Vec<usize> = (0..n).filter(|i| !held.iter().any(|(h, _)| h == i)).collect();
+    let problem = FitProblem {
+        target,
+        free,
+        samples,
+    };
     let lm = LmOptions {
         max_iterations,
         ..LmOptions::default()
     };
-    let x0 = DVector::from_vec(problem.target.params.clone());
+    let x0 = DVector::from_iterator(
+        problem.free.len(),
+        problem.free.iter().map(|&i| problem.target.params[i]),
+    );
     let summary = levenberg_marquardt(&problem, x0, &lm).map_err(|e| CameraError::FitFailed {
         reason: format!("Levenberg-Marquardt failed: {e}"),
     })?;
