@@ -142,6 +142,16 @@
 //! model-choice text). A warp not kept leaves the flat result exactly as it was: the test fit is
 //! the only extra work.
 //!
+//! Fisheye families (Kannala-Brandt kb-k2 .. kb-k6-p, double sphere, EUCM, Mei) are adjusted, and
+//! may be chosen, only when no perspective candidate (polynomial or rational) is acceptable: a
+//! perspective model that passes every test leaves no systematic error the data can show, and
+//! every exchange format holds it, while the fisheye families' many terms would otherwise win
+//! the criterion by chance (kb-k6-p's 12 parameters over the true brown-k3-p's 8 on a simulated
+//! capture). Their trials start from the cleaning camera fitted into the family at the observed
+//! pixels. The cleaning model is tried as a ladder: the largest perspective polynomial, then the
+//! rational candidate, then the largest fisheye candidate, the first whose solution passes the
+//! radial test cleaning (a perspective model cannot even see rays beyond 90 degrees).
+//!
 //! Snooping uses the largest candidate without the rational denominator (or
 //! [`PscOptions::cleaning_model`]): a too small model leaves systematic residuals at the image
 //! corners, which the test would take for gross errors. When that cleaning solution fails the
@@ -235,6 +245,10 @@ impl Default for PscOptions {
             decentering,
             affinity,
         };
+        let kb = |radial, decentering| LensModel::KannalaBrandt {
+            radial,
+            decentering,
+        };
         let opencv = |k3, rational| {
             LensModel::OpenCv(OpenCvTerms {
                 k3,
@@ -257,6 +271,14 @@ impl Default for PscOptions {
                 opencv(false, false),
                 opencv(true, false),
                 opencv(true, true),
+                kb(2, false),
+                kb(3, false),
+                LensModel::KB4,
+                kb(4, true),
+                kb(6, true),
+                LensModel::DoubleSphere,
+                LensModel::Eucm,
+                LensModel::Mei,
             ],
             cleaning_model: None,
             sigma_px: None,
@@ -531,30 +553,12 @@ pub fn calibrate_psc(
             .ok_or_else(|| CalibError::InvalidInput("no candidate lens models".into()))?,
     };
     let base = with_explicit_sigmas(observations, options.sigma_px.unwrap_or(1.0));
-    let first = clean(&base, target, cleaning_model, options);
-    // The default cleaning model leaves systematic radial residuals on a lens only the
-    // rational model follows (a wide angle): snooping then takes good corner points for gross
-    // errors, or gives up. Clean again with the rational candidate when it is offered.
-    let rational = options
-        .candidates
-        .iter()
-        .copied()
-        .filter(is_rational)
-        .max_by_key(LensModel::num_params);
-    let retry = match (&first, options.cleaning_model, rational) {
-        (Ok(stage), None, Some(rational)) if !is_rational(&cleaning_model) => {
-            (!passes_radial_test(&stage.0, target, options)?).then_some(rational)
-        }
-        (Err(_), None, Some(rational)) if !is_rational(&cleaning_model) => Some(rational),
-        _ => None,
-    };
-    let again = retry.and_then(|model| Some((model, clean(&base, target, model, options).ok()?)));
-    let stage = match (again, first) {
-        (Some((model, again)), _) => {
-            cleaning_model = model;
-            again
-        }
-        (None, first) => first?,
+    let stage = if options.cleaning_model.is_some() {
+        clean(&base, target, cleaning_model, options)?
+    } else {
+        let (model, stage) = clean_by_ladder(&base, target, &options.candidates, options)?;
+        cleaning_model = model;
+        stage
     };
     let (
         Cleaning {
@@ -580,29 +584,62 @@ pub fn calibrate_psc(
     let shear_test = shear_test(&cleaned_set, target, &cleaned);
     let hold_shear = shear_test.is_some_and(|t| t.held);
     // The trials are independent adjustments from the same cleaned solution, and half of
-    // psc's time (profiled): they run in parallel, in the candidates' order.
-    let (mut model_table, mut fits): (Vec<ModelTrial>, Vec<Option<Calibration>>) = options
+    // psc's time (profiled): they run in parallel, in the candidates' order. Fisheye
+    // candidates are adjusted only when no perspective one is acceptable (module header,
+    // "Fisheye families").
+    let trial = |i: usize| {
+        let model = options.candidates[i];
+        let twin = hold_shear
+            .then(|| opencv_twin(&model, &options.candidates))
+            .flatten();
+        if let Some(twin) = twin {
+            return (not_tried(model, twin), None);
+        }
+        let candidate = Candidate {
+            model,
+            previous: previous_candidate(&options.candidates[..i], &model),
+            fold_disqualifies,
+            hold_shear,
+        };
+        try_model(&cleaned_set, target, &cleaned, candidate, options)
+    };
+    let run = |perspective: bool| -> Vec<(usize, (ModelTrial, Option<Calibration>))> {
+        (0..options.candidates.len())
+            .filter(|&i| options.candidates[i].is_perspective() == perspective)
+            .collect::<Vec<_>>()
+            .into_par_iter()
+            .map(|i| (i, trial(i)))
+            .collect()
+    };
+    let mut rows: Vec<(ModelTrial, Option<Calibration>)> = options
         .candidates
-        .par_iter()
-        .enumerate()
-        .map(|(i, &model)| {
-            let twin = hold_shear
-                .then(|| opencv_twin(&model, &options.candidates))
-                .flatten();
-            if let Some(twin) = twin {
-                return (not_tried(model, twin), None);
-            }
-            let candidate = Candidate {
-                model,
-                previous: previous_candidate(&options.candidates[..i], &model),
-                fold_disqualifies,
-                hold_shear,
-            };
-            try_model(&cleaned_set, target, &cleaned, candidate, options)
-        })
-        .unzip();
+        .iter()
+        .map(|&m| (ModelTrial::unadjusted(m, String::new()), None))
+        .collect();
+    for (i, row) in run(true) {
+        rows[i] = row;
+    }
+    let (mut model_table, mut fits): (Vec<ModelTrial>, Vec<Option<Calibration>>) =
+        rows.into_iter().unzip();
     let rational_ruled_out =
         reserve_rational_for_failed_polynomials(&mut model_table, fold_disqualifies);
+    let accepted_perspective = model_table
+        .iter()
+        .find(|t| t.acceptable && t.model.is_perspective())
+        .map(|t| t.model.name());
+    match accepted_perspective {
+        Some(name) => {
+            for t in model_table.iter_mut().filter(|t| !t.model.is_perspective()) {
+                t.note = format!("not adjusted: {name}, a perspective model, passes every test");
+            }
+        }
+        None => {
+            for (i, (trial, fit)) in run(false) {
+                model_table[i] = trial;
+                fits[i] = fit;
+            }
+        }
+    }
     let (chosen, mut chosen_reason) =
         choose(&model_table, options, fold_disqualifies, rational_ruled_out)?;
     if let Some(test) = &board_warp_test {
@@ -642,6 +679,62 @@ pub fn calibrate_psc(
         board_warp_test,
         shear_test,
     })
+}
+
+/// The cleaning models tried in turn when none is named ([`PscOptions::cleaning_model`]): the
+/// default (the largest perspective polynomial candidate), then the largest rational
+/// candidate (a wide angle whose distortion no polynomial in r^2 follows to the corners), then
+/// the largest fisheye candidate (a lens whose field of view no perspective model holds). The
+/// first whose solution passes the radial test cleans; when none does, the one with the
+/// smallest robust sigma0; a cleaning that fails (a perspective model cannot see a ray
+/// beyond 90 degrees) is passed over, and the first error is returned when all fail.
+fn clean_by_ladder(
+    base: &ObservationSet,
+    target: &TargetField,
+    candidates: &[LensModel],
+    options: &PscOptions,
+) -> Result<(LensModel, (Cleaning, Option<BoardWarpTest>))> {
+    let largest = |keep: &dyn Fn(&LensModel) -> bool| {
+        candidates
+            .iter()
+            .copied()
+            .filter(|m| keep(m))
+            .max_by_key(LensModel::num_params)
+    };
+    let mut ladder: Vec<LensModel> = [
+        default_cleaning_model(candidates),
+        largest(&|m| is_rational(m)),
+        largest(&|m| !m.is_perspective()),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    ladder.dedup();
+    let mut first_error = None;
+    let mut best: Option<(LensModel, (Cleaning, Option<BoardWarpTest>))> = None;
+    for model in ladder {
+        let stage = match clean(base, target, model, options) {
+            Ok(stage) => stage,
+            Err(e) => {
+                first_error.get_or_insert(e);
+                continue;
+            }
+        };
+        if passes_radial_test(&stage.0, target, options)? {
+            return Ok((model, stage));
+        }
+        let better = best
+            .as_ref()
+            .is_none_or(|(_, b)| stage.0.robust_sigma0 < b.0.robust_sigma0);
+        if better {
+            best = Some((model, stage));
+        }
+    }
+    match (best, first_error) {
+        (Some(best), _) => Ok(best),
+        (None, Some(e)) => Err(e),
+        (None, None) => Err(CalibError::InvalidInput("no candidate lens models".into())),
+    }
 }
 
 /// The outcome of the robust stage and data snooping with one cleaning model.
@@ -1297,15 +1390,15 @@ fn test_values(lin: &Linearisation, s0: f64) -> Result<Vec<Option<f64>>> {
         .collect())
 }
 
-/// The default cleaning model of [`PscOptions::cleaning_model`]: the candidate with the most
-/// parameters among those without OpenCV's rational denominator, or the largest of all when
-/// every candidate has it. On an ordinary lens the rational model is nearly singular (at zero
+/// The default cleaning model of [`PscOptions::cleaning_model`]: the perspective candidate with
+/// the most parameters among those without OpenCV's rational denominator, or the largest of
+/// all when there is none. On an ordinary lens the rational model is nearly singular (at zero
 /// distortion d/dk4 = -d/dk1), which would leave the snooping test's Qvv to round-off.
 fn default_cleaning_model(candidates: &[LensModel]) -> Option<LensModel> {
     candidates
         .iter()
         .copied()
-        .filter(|m| !is_rational(m))
+        .filter(|m| !is_rational(m) && m.is_perspective())
         .max_by_key(LensModel::num_params)
         .or_else(|| candidates.iter().copied().max_by_key(LensModel::num_params))
 }
@@ -1337,6 +1430,27 @@ fn previous_candidate(earlier: &[LensModel], model: &LensModel) -> Option<LensMo
         .find(|p| p.param_names().iter().all(|n| names.contains(n)))
         .or_else(|| family().next())
 }
+
+/// The start of a trial of `model` from the cleaning camera `from`: [`transfer`] within a
+/// family and between perspective families (their parameters correspond by name), otherwise
+/// `model` fitted to `from` at the observed pixels (a fisheye family from a perspective
+/// cleaning, or the reverse, where same-named terms mean different things).
+fn start_camera(set: &ObservationSet, from: &Camera, model: LensModel) -> Result<Camera> {
+    if same_family(&from.model, &model) || (from.model.is_perspective() && model.is_perspective())
+    {
+        return transfer(from, model);
+    }
+    let pixels: Vec<Vector2<f64>> = set
+        .images
+        .iter()
+        .filter(|image| image.camera == 0)
+        .flat_map(|image| image.points.iter().map(|p| Vector2::new(p.u, p.v)))
+        .collect();
+    Ok(collinear_camera::fit::fit_model_at_pixels(from, model, &pixels, &[], WARM_START_ITERATIONS)?.camera)
+}
+
+/// Iterations of a cross-family warm start's fit (the trial's adjustment goes on from it).
+const WARM_START_ITERATIONS: usize = 100;
 
 /// Starting camera of `model` from a calibration of another model: same-named parameters,
 /// Brown's K_i for OpenCV's k_i and P1 = p2, P2 = p1, and the focal lengths through the affinity
@@ -1523,7 +1637,7 @@ fn try_model(
             &options.lm,
         )
     };
-    let fit = transfer(&cleaned.camera, model).and_then(adjust);
+    let fit = start_camera(cleaned_set, &cleaned.camera, model).and_then(adjust);
     let fit = match fit {
         Ok(f) => f,
         Err(e) => {

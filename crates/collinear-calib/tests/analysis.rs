@@ -226,14 +226,21 @@ fn a_good_capture_triggers_no_warning_and_fills_every_section() {
     assert_eq!(r.models_tried.len(), psc.model_table.len());
     assert_eq!(r.models_tried.iter().filter(|m| m.chosen).count(), 1);
     // Every adjusted trial has its radial bins (the shear is held on this capture, so
-    // brown-k2-p-b and brown-k3-p-b are opencv4 and opencv5 and not adjusted again).
+    // brown-k2-p-b and brown-k3-p-b are opencv4 and opencv5 and not adjusted again; a
+    // perspective model passes every test, so no fisheye candidate is adjusted).
     assert!(r
         .models_tried
         .iter()
         .all(|m| m.sigma0.is_none() || !m.radial_bins.is_empty()));
+    let fisheye = psc
+        .model_table
+        .iter()
+        .filter(|t| !t.model.is_perspective())
+        .count();
+    assert!(fisheye >= 4, "the default candidates include the fisheye families");
     assert_eq!(
         r.models_tried.iter().filter(|m| m.sigma0.is_none()).count(),
-        2
+        2 + fisheye
     );
     assert!(!r.model_choice.is_empty());
     let pu = r.projection_uncertainty.as_ref().unwrap();
