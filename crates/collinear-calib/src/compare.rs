@@ -37,7 +37,7 @@ pub fn projection_difference(
     rows: usize,
     fit_rotation: bool,
 ) -> Result<ProjectionDifference> {
-    difference_core(a, b, cols, rows, fit_rotation, None, false)
+    difference_core(a, b, grid_pixels(a, cols, rows)?, (cols, rows), fit_rotation, None, false)
 }
 
 /// [`projection_difference`] over the pixels both cameras can map: a pixel whose ray `b` cannot
@@ -51,7 +51,7 @@ pub fn projection_difference_where_valid(
     rows: usize,
     fit_rotation: bool,
 ) -> Result<ProjectionDifference> {
-    difference_core(a, b, cols, rows, fit_rotation, None, true)
+    difference_core(a, b, grid_pixels(a, cols, rows)?, (cols, rows), fit_rotation, None, true)
 }
 
 /// [`projection_difference`] of points at range `distance` (a's units) along a's rays, each
@@ -67,43 +67,71 @@ pub(crate) fn projection_difference_at_distance(
     distance: f64,
     offset: Vector3<f64>,
 ) -> Result<ProjectionDifference> {
-    difference_core(a, b, cols, rows, true, Some((distance, offset)), false)
+    difference_core(
+        a,
+        b,
+        grid_pixels(a, cols, rows)?,
+        (cols, rows),
+        true,
+        Some((distance, offset)),
+        false,
+    )
 }
 
-fn difference_core(
+/// [`projection_difference_where_valid`] at the given pixels of `a` instead of a grid (for
+/// example the observed pixels of a calibration: the region its data constrain); the result's
+/// `grid` is (number of pixels, 1).
+pub fn projection_difference_at_pixels(
     a: &Camera,
     b: &Camera,
-    cols: usize,
-    rows: usize,
+    pixels: &[Vector2<f64>],
     fit_rotation: bool,
-    at: Option<(f64, Vector3<f64>)>,
-    skip_invalid: bool,
 ) -> Result<ProjectionDifference> {
+    difference_core(a, b, pixels.to_vec(), (pixels.len(), 1), fit_rotation, None, true)
+}
+
+/// The cell centres of a `cols` x `rows` grid over the image.
+fn grid_pixels(camera: &Camera, cols: usize, rows: usize) -> Result<Vec<Vector2<f64>>> {
     if cols < 2 || rows < 2 {
         return Err(CalibError::InvalidInput(
             "the comparison grid needs at least 2 x 2 pixels".into(),
         ));
     }
     let (w, h) = (
-        f64::from(a.image_size.width),
-        f64::from(a.image_size.height),
+        f64::from(camera.image_size.width),
+        f64::from(camera.image_size.height),
     );
-    let mut pixels = Vec::with_capacity(cols * rows);
-    let mut rays = Vec::with_capacity(cols * rows);
-    for r in 0..rows {
-        for c in 0..cols {
-            let px = Vector2::new(
-                (c as f64 + 0.5) / cols as f64 * w - 0.5,
-                (r as f64 + 0.5) / rows as f64 * h - 0.5,
-            );
-            // Pixels outside a's valid region have no ray to compare.
-            if let Ok(ray) = a.unproject(&px) {
-                pixels.push(px);
-                rays.push(match at {
-                    Some((distance, _)) => ray * (distance / ray.norm()),
-                    None => ray,
-                });
-            }
+    Ok((0..rows)
+        .flat_map(|r| {
+            (0..cols).map(move |c| {
+                Vector2::new(
+                    (c as f64 + 0.5) / cols as f64 * w - 0.5,
+                    (r as f64 + 0.5) / rows as f64 * h - 0.5,
+                )
+            })
+        })
+        .collect())
+}
+
+fn difference_core(
+    a: &Camera,
+    b: &Camera,
+    candidates: Vec<Vector2<f64>>,
+    (cols, rows): (usize, usize),
+    fit_rotation: bool,
+    at: Option<(f64, Vector3<f64>)>,
+    skip_invalid: bool,
+) -> Result<ProjectionDifference> {
+    let mut pixels = Vec::with_capacity(candidates.len());
+    let mut rays = Vec::with_capacity(candidates.len());
+    for px in candidates {
+        // Pixels outside a's valid region have no ray to compare.
+        if let Ok(ray) = a.unproject(&px) {
+            pixels.push(px);
+            rays.push(match at {
+                Some((distance, _)) => ray * (distance / ray.norm()),
+                None => ray,
+            });
         }
     }
     if pixels.len() < 3 {

@@ -43,7 +43,10 @@ mod warp;
 mod zhang;
 
 pub use analysis::{analyse_calibration, analyse_psc, AnalysisOptions};
-pub use compare::{projection_difference, projection_difference_where_valid, ProjectionDifference};
+pub use compare::{
+    projection_difference, projection_difference_at_pixels, projection_difference_where_valid,
+    ProjectionDifference,
+};
 pub use crossval::compare_halves;
 pub use diagnostics::{
     capture_diagnostics, capture_diagnostics_of, tilt_roll_deg, DiagnosedCamera, DiagnosticsOptions,
