@@ -21,6 +21,7 @@ use crate::crossval::cross_validate;
 use crate::diagnostics::{capture_diagnostics, DiagnosticsOptions};
 use crate::refine::{linearise, refine_core, RefineSetup, Weighting};
 use crate::stats::sigma0_test;
+use crate::verdict::verdict;
 use crate::uncertainty::{
     calibration_uncertainty, calibration_uncertainty_at_distance, centre_displacement,
 };
@@ -355,6 +356,7 @@ fn analyse(
         }
     }
     result.warnings = warnings;
+    result.verdict = Some(verdict(used, target, calibration, &result));
     Ok(result)
 }
 

@@ -39,6 +39,7 @@ mod selection;
 mod stats;
 mod target_fit;
 mod uncertainty;
+mod verdict;
 mod warp;
 mod zhang;
 
@@ -74,6 +75,9 @@ pub use stats::{chi_square_cdf, chi_square_quantile, sigma0_test};
 pub use uncertainty::{
     calibration_uncertainty, intrinsic_covariance, projection_uncertainty,
     projection_uncertainty_at_distance, ProjectionUncertaintyMap,
+};
+pub use verdict::{
+    first_fold_in_observed_region, local_noise_px, verdict, FAR_FACTOR, MAX_PROJECTION_SIGMA_PX,
 };
 pub use warp::{BoardWarp, BoardWarpEstimate};
 pub use zhang::{

@@ -528,6 +528,7 @@ impl Calibration {
             })
             .collect();
         collinear_io::CalibrationResult {
+            verdict: None,
             units: units.to_string(),
             camera: collinear_io::CameraRecord::from(&self.camera),
             sigmas,

@@ -357,7 +357,31 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
     write_outputs(&args.output, &outputs.files)?;
     print_written(&args.output, &outputs);
     eprintln!("done in {:.2} s", start.elapsed().as_secs_f64());
-    Ok(ExitCode::SUCCESS)
+    Ok(verdict_exit_code(&result))
+}
+
+/// Exit code 1, with the reasons on stderr, when the result's own checks call it unusable (its
+/// files are written for inspection); 0 otherwise.
+pub(crate) fn verdict_exit_code(result: &CalibrationResult) -> ExitCode {
+    match &result.verdict {
+        Some(v) if !v.usable => {
+            eprintln!("{}", verdict_text(v));
+            ExitCode::from(1)
+        }
+        _ => ExitCode::SUCCESS,
+    }
+}
+
+/// The verdict in words: "RESULT UNUSABLE" and each reason with its remedy.
+pub(crate) fn verdict_text(verdict: &collinear_io::Verdict) -> String {
+    if verdict.usable {
+        return format!("verdict: usable ({})", verdict.rules);
+    }
+    let mut text = String::from("RESULT UNUSABLE: the calibration's own checks reject it");
+    for r in &verdict.reasons {
+        text.push_str(&format!("\n  - {}\n    what to do: {}", r.message, r.remedy));
+    }
+    text
 }
 
 /// The observation formats `--observations` accepts, for the error that lists them.
@@ -877,8 +901,12 @@ pub fn calibrate_with(
     Ok(result)
 }
 
-/// The analysis in a few lines: the sigma0 test, uncertainty, cross-validation, warnings.
+/// The analysis in a few lines: the verdict first, the sigma0 test, uncertainty,
+/// cross-validation, warnings.
 fn print_analysis(result: &CalibrationResult) {
+    if let Some(v) = &result.verdict {
+        println!("{}", verdict_text(v));
+    }
     if let Some(t) = &result.sigma0_test {
         println!(
             "sigma0 test: sigma0 {:.4} against {} ({} at {:.0}%: accepted range {:.4}..{:.4})",

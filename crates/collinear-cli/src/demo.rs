@@ -154,7 +154,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
     println!();
     print_written(&dir, &outputs);
     println!("done in {:.2} s", start.elapsed().as_secs_f64());
-    Ok(ExitCode::SUCCESS)
+    Ok(crate::calibrate::verdict_exit_code(&result))
 }
 
 /// RMS and maximum distance of detected corners from their exact projections.

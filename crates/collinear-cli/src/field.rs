@@ -689,6 +689,7 @@ fn field_result(
         .map(|(i, t)| t.to_record(i == selection.chosen))
         .collect();
     Ok(CalibrationResult {
+        verdict: None,
         units: inputs.target.units.clone(),
         camera: CameraRecord::from(&r.camera),
         sigmas: names

@@ -84,6 +84,7 @@ fn result_of(camera: &Camera) -> CalibrationResult {
         })
         .collect();
     CalibrationResult {
+        verdict: None,
         units: "mm".into(),
         camera: CameraRecord::from(camera),
         sigmas,

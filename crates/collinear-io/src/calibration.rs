@@ -14,6 +14,10 @@ use crate::{CameraRecord, JsonDocument, PoseRecord};
 /// every image, and the analysis that says how far to trust it.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CalibrationResult {
+    /// Whether the program's own checks find the result usable, and why not (absent in files
+    /// written before the verdict existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub verdict: Option<Verdict>,
     /// Units of object space (the target's).
     pub units: String,
     pub camera: CameraRecord,
@@ -245,6 +249,18 @@ pub struct CaptureDiagnostics {
     pub roll_deg: Vec<f64>,
 }
 
+/// The verdict on a result: usable, or unusable with each failed check as a reason (a
+/// [`Warning`]: what is wrong and what to do). An unusable result is still written whole, for
+/// inspection; the command that made it exits with code 1.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Verdict {
+    pub usable: bool,
+    /// The failed checks, most important first (empty when usable).
+    pub reasons: Vec<Warning>,
+    /// The rules in words, with their limits.
+    pub rules: String,
+}
+
 /// A warning for the user: what is wrong and what to do about it.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Warning {
@@ -449,6 +465,7 @@ mod tests {
     #[test]
     fn an_infinite_bic_reads_back() {
         let result = CalibrationResult {
+            verdict: None,
             models_tried: vec![
                 ModelTrialRecord {
                     bic: f64::INFINITY,

@@ -31,7 +31,8 @@ pub use calibration::{
     BoardWarpRecord, CalibratedImage, CalibrationResult, CaptureDiagnostics, CheckPointReport,
     CheckPointResidual, CorrelationMatrix, CrossValidation, DistanceCheck, ImageGrid,
     ModelTrialRecord, PointResidual, ProjectionUncertainty, RadialBinRecord, RejectedRecord,
-    SagEstimate, ScaleBarCheck, ScaleBarReport, ScaleFactor, Sigma0Test, Warning, WarpHalvesRecord,
+    SagEstimate, ScaleBarCheck, ScaleBarReport, ScaleFactor, Sigma0Test, Verdict, Warning,
+    WarpHalvesRecord,
 };
 pub use camera_record::{camera_as_record, CameraRecord};
 pub use csv::{observation_csv_text, parse_observation_csv, read_observation_csv};
