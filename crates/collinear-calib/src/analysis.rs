@@ -21,10 +21,10 @@ use crate::crossval::cross_validate;
 use crate::diagnostics::{capture_diagnostics, DiagnosticsOptions};
 use crate::refine::{linearise, refine_core, RefineSetup, Weighting};
 use crate::stats::sigma0_test;
-use crate::verdict::verdict;
 use crate::uncertainty::{
     calibration_uncertainty, calibration_uncertainty_at_distance, centre_displacement,
 };
+use crate::verdict::verdict;
 use crate::{projection_difference, CalibError, Calibration, PscCalibration, Result};
 
 /// What to analyse and how.

@@ -37,7 +37,15 @@ pub fn projection_difference(
     rows: usize,
     fit_rotation: bool,
 ) -> Result<ProjectionDifference> {
-    difference_core(a, b, grid_pixels(a, cols, rows)?, (cols, rows), fit_rotation, None, false)
+    difference_core(
+        a,
+        b,
+        grid_pixels(a, cols, rows)?,
+        (cols, rows),
+        fit_rotation,
+        None,
+        false,
+    )
 }
 
 /// [`projection_difference`] over the pixels both cameras can map: a pixel whose ray `b` cannot
@@ -51,7 +59,15 @@ pub fn projection_difference_where_valid(
     rows: usize,
     fit_rotation: bool,
 ) -> Result<ProjectionDifference> {
-    difference_core(a, b, grid_pixels(a, cols, rows)?, (cols, rows), fit_rotation, None, true)
+    difference_core(
+        a,
+        b,
+        grid_pixels(a, cols, rows)?,
+        (cols, rows),
+        fit_rotation,
+        None,
+        true,
+    )
 }
 
 /// [`projection_difference`] of points at range `distance` (a's units) along a's rays, each
@@ -87,7 +103,15 @@ pub fn projection_difference_at_pixels(
     pixels: &[Vector2<f64>],
     fit_rotation: bool,
 ) -> Result<ProjectionDifference> {
-    difference_core(a, b, pixels.to_vec(), (pixels.len(), 1), fit_rotation, None, true)
+    difference_core(
+        a,
+        b,
+        pixels.to_vec(),
+        (pixels.len(), 1),
+        fit_rotation,
+        None,
+        true,
+    )
 }
 
 /// The cell centres of a `cols` x `rows` grid over the image.

@@ -22,8 +22,8 @@
 //! a pixel homography per image (robust to gross errors), the focal lengths with the principal
 //! point at the image centre (reduced as OpenCV does) and a pose per image.
 
-use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_camera::fit::fit_model_at_pixels;
+use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_geom::homography::{
     apply_homography, estimate_ray_homography, ransac_homography, refine_homography,
 };
@@ -169,7 +169,13 @@ fn lens_probe(
         },
         lm: &lm,
     };
-    let refined = refine_core(&inliers, target, start.camera, &start.cam_from_target, &setup)?;
+    let refined = refine_core(
+        &inliers,
+        target,
+        start.camera,
+        &start.cam_from_target,
+        &setup,
+    )?;
     let (f, sigma_f) = (
         refined.calibration.camera.params[0],
         refined.calibration.param_sigmas[0],
@@ -341,8 +347,7 @@ fn initialise_by_focal_search(
     let (cam_from_target, kept): (Vec<Option<Rigid3>>, Vec<Option<Vec<u32>>>) = pairs
         .iter()
         .map(|c| {
-            let Some((pose, ids)) = c.as_ref().and_then(|c| trimmed_pose(&camera, c, floor))
-            else {
+            let Some((pose, ids)) = c.as_ref().and_then(|c| trimmed_pose(&camera, c, floor)) else {
                 return (None, None);
             };
             (Some(pose), Some(ids))

@@ -77,7 +77,8 @@ pub use uncertainty::{
     projection_uncertainty_at_distance, ProjectionUncertaintyMap,
 };
 pub use verdict::{
-    first_fold_in_observed_region, local_noise_px, verdict, FAR_FACTOR, MAX_PROJECTION_SIGMA_PX,
+    first_fold_in_observed_region, local_noise_px, observed_projection_sigma_px, verdict,
+    FAR_FACTOR, MAX_PROJECTION_SIGMA_PX,
 };
 pub use warp::{BoardWarp, BoardWarpEstimate};
 pub use zhang::{

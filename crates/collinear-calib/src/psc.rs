@@ -1436,8 +1436,7 @@ fn previous_candidate(earlier: &[LensModel], model: &LensModel) -> Option<LensMo
 /// `model` fitted to `from` at the observed pixels (a fisheye family from a perspective
 /// cleaning, or the reverse, where same-named terms mean different things).
 fn start_camera(set: &ObservationSet, from: &Camera, model: LensModel) -> Result<Camera> {
-    if same_family(&from.model, &model) || (from.model.is_perspective() && model.is_perspective())
-    {
+    if same_family(&from.model, &model) || (from.model.is_perspective() && model.is_perspective()) {
         return transfer(from, model);
     }
     let pixels: Vec<Vector2<f64>> = set
@@ -1446,7 +1445,14 @@ fn start_camera(set: &ObservationSet, from: &Camera, model: LensModel) -> Result
         .filter(|image| image.camera == 0)
         .flat_map(|image| image.points.iter().map(|p| Vector2::new(p.u, p.v)))
         .collect();
-    Ok(collinear_camera::fit::fit_model_at_pixels(from, model, &pixels, &[], WARM_START_ITERATIONS)?.camera)
+    Ok(collinear_camera::fit::fit_model_at_pixels(
+        from,
+        model,
+        &pixels,
+        &[],
+        WARM_START_ITERATIONS,
+    )?
+    .camera)
 }
 
 /// Iterations of a cross-family warm start's fit (the trial's adjustment goes on from it).

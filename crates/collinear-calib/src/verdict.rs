@@ -9,18 +9,18 @@
 //!    upper end of the range their own covariances predict (at the analysis's alpha): the
 //!    precision claimed is not what the data reproduce;
 //! 3. *lack of fit*: the per-coordinate rms residual exceeds [`FAR_FACTOR`] times the corner
-//!    noise measured without any lens model, by local homographies on the nine nearest target
-//!    points of each point (a 3 x 3 neighbourhood of a grid, over which a lens is a projective
-//!    map to far below the noise): the model leaves systematic errors many times the noise;
-//! 4. *precision*: the rms projection standard deviation over the image exceeds
+//!    noise measured without any lens model, by local quadratics on the nine nearest target
+//!    points of each point (a 3 x 3 neighbourhood of a grid, over which lens and perspective are
+//!    second-order to well below the noise): the model leaves systematic errors many times it;
+//! 4. *precision*: the rms projection standard deviation over the observed region (the cells of
+//!    the uncertainty grid that hold an observation) exceeds
 //!    [`MAX_PROJECTION_SIGMA_PX`]: the capture does not determine the camera.
 //!
 //! Under a correct model with thousands of residuals, statistics 2 and 3 are within 10-30% of
 //! 1 (of the prediction and of the noise); a factor 3 in rms (9 in variance) is no chance event.
 
-use collinear_geom::homography::{apply_homography, estimate_homography};
 use collinear_io::{CalibrationResult, ObservationSet, TargetField, Verdict, Warning};
-use nalgebra::Vector2;
+use nalgebra::{DMatrix, DVector, Vector2};
 
 use crate::Calibration;
 
@@ -30,9 +30,11 @@ pub const FAR_FACTOR: f64 = 3.0;
 pub const MAX_PROJECTION_SIGMA_PX: f64 = 2.0;
 /// Points of a local neighbourhood of the noise estimate (the point and its 8 nearest).
 const NEIGHBOURHOOD: usize = 9;
-/// Median of chi-square(10) / 10: a neighbourhood's homography leaves 2 * 9 - 8 = 10 degrees of
+/// Terms of the local model of each pixel coordinate: 1, x, y, x^2, x y, y^2.
+const LOCAL_TERMS: usize = 6;
+/// Median of chi-square(6) / 6: a neighbourhood's quadratic leaves 2 (9 - 6) = 6 degrees of
 /// freedom, and the median of their variance estimates is this fraction of the variance.
-const MEDIAN_CHI2_10_OVER_10: f64 = 0.9342;
+const MEDIAN_CHI2_6_OVER_6: f64 = 0.8914;
 /// Angular sectors of the fold check.
 const FOLD_SECTORS: usize = 72;
 /// Samples along each segment of the fold check.
@@ -49,7 +51,7 @@ pub fn verdict(
         fold_reason(used, calibration),
         cross_validation_reason(result),
         lack_of_fit_reason(used, target, result),
-        precision_reason(result),
+        precision_reason(used, result),
     ]
     .into_iter()
     .flatten()
@@ -58,7 +60,7 @@ pub fn verdict(
         usable: reasons.is_empty(),
         reasons,
         rules: format!(
-            "unusable when the model folds inside the observed region, the cross-validation difference exceeds {FAR_FACTOR} times the upper end of its predicted range, the rms residual exceeds {FAR_FACTOR} times the corner noise measured by local homographies, or the rms projection sigma over the image exceeds {MAX_PROJECTION_SIGMA_PX} px"
+            "unusable when the model folds inside the observed region, the cross-validation difference exceeds {FAR_FACTOR} times the upper end of its predicted range, the rms residual exceeds {FAR_FACTOR} times the corner noise measured by local quadratic fits, or the rms projection sigma over the observed region exceeds {MAX_PROJECTION_SIGMA_PX} px"
         ),
     }
 }
@@ -78,10 +80,7 @@ pub fn first_fold_in_observed_region(
 ) -> Option<Vector2<f64>> {
     let camera = &calibration.camera;
     let pp = camera.model.principal_point_indices();
-    let centre = Vector2::new(
-        *camera.params.get(pp[0])?,
-        *camera.params.get(pp[1])?,
-    );
+    let centre = Vector2::new(*camera.params.get(pp[0])?, *camera.params.get(pp[1])?);
     let pixels = observed_pixels(used);
     let mut outermost: Vec<Option<Vector2<f64>>> = vec![None; FOLD_SECTORS];
     for px in &pixels {
@@ -138,28 +137,60 @@ fn lack_of_fit_reason(
     (per_coordinate > FAR_FACTOR * noise).then(|| Warning {
         code: "unusable-lack-of-fit".into(),
         message: format!(
-            "the residuals (rms {per_coordinate:.3} px per coordinate) are more than {FAR_FACTOR} times the corner noise ({noise:.3} px, measured by local homographies without any lens model): the lens model leaves systematic errors"
+            "the residuals (rms {per_coordinate:.3} px per coordinate) are more than {FAR_FACTOR} times the corner noise ({noise:.3} px, measured by local quadratic fits without any lens model): the lens model leaves systematic errors"
         ),
         remedy: "use a lens model with more terms or another family (psc chooses among them), check that the target file matches the printed target, and estimate the target points if the board is not flat".into(),
     })
 }
 
-fn precision_reason(result: &CalibrationResult) -> Option<Warning> {
-    let u = result.projection_uncertainty.as_ref()?;
-    (u.rms_px > MAX_PROJECTION_SIGMA_PX).then(|| Warning {
+/// The rms projection standard deviation over the cells of the result's uncertainty grid that
+/// hold an observation (the observed region; beyond it a model extrapolates, and a small board
+/// in the image centre leaves the corners unknown without making the calibration unusable
+/// where it was measured).
+pub fn observed_projection_sigma_px(
+    used: &ObservationSet,
+    result: &CalibrationResult,
+) -> Option<f64> {
+    let grid = &result.projection_uncertainty.as_ref()?.grid;
+    let size = result.camera.image_size;
+    let (w, h) = (f64::from(size.width), f64::from(size.height));
+    let mut observed = vec![false; grid.cols * grid.rows];
+    for px in observed_pixels(used) {
+        let col = ((px.x + 0.5) / w * grid.cols as f64).floor();
+        let row = ((px.y + 0.5) / h * grid.rows as f64).floor();
+        if col >= 0.0 && row >= 0.0 && (col as usize) < grid.cols && (row as usize) < grid.rows {
+            observed[row as usize * grid.cols + col as usize] = true;
+        }
+    }
+    let values: Vec<f64> = grid
+        .values
+        .iter()
+        .zip(&observed)
+        .filter(|(_, o)| **o)
+        .map(|(v, _)| v.unwrap_or(f64::INFINITY))
+        .collect();
+    if values.is_empty() {
+        return None;
+    }
+    Some((values.iter().map(|v| v * v).sum::<f64>() / values.len() as f64).sqrt())
+}
+
+fn precision_reason(used: &ObservationSet, result: &CalibrationResult) -> Option<Warning> {
+    let sigma = observed_projection_sigma_px(used, result)?;
+    (sigma > MAX_PROJECTION_SIGMA_PX).then(|| Warning {
         code: "unusable-precision".into(),
         message: format!(
-            "the calibration is not determined by the capture: the rms projection standard deviation over the image is {:.2} px (limit {MAX_PROJECTION_SIGMA_PX} px)",
-            u.rms_px
+            "the calibration is not determined by the capture: the rms projection standard deviation over the observed region is {sigma:.2} px (limit {MAX_PROJECTION_SIGMA_PX} px)"
         ),
         remedy: "add views: the target tilted by 20-45 degrees in different directions, and covering the whole image, corners included".into(),
     })
 }
 
 /// The corner noise per coordinate in pixels, without any lens model: for each point with at
-/// least [`NEIGHBOURHOOD`] - 1 other points of its image, the homography from its nine nearest
-/// target-plane points to their pixels, and its residual variance over 10 degrees of freedom;
-/// the median over all neighbourhoods, divided by the median of chi-square(10)/10. `None` for a
+/// least [`NEIGHBOURHOOD`] - 1 other points of its image, the quadratic from its nine nearest
+/// target-plane points to their pixels (each coordinate, 6 terms: a lens and perspective to
+/// second order), and its residual variance over 6 degrees of freedom; the median over all
+/// neighbourhoods, divided by the median of chi-square(6)/6. `None` for a
 /// target that is not planar or a capture without such neighbourhoods.
 pub fn local_noise_px(used: &ObservationSet, target: &TargetField) -> Option<f64> {
     if target.points.iter().any(|p| p.xyz[2] != 0.0) {
@@ -182,18 +213,8 @@ pub fn local_noise_px(used: &ObservationSet, target: &TargetField) -> Option<f64
             let mut nearest: Vec<&(Vector2<f64>, Vector2<f64>)> = pairs.iter().collect();
             nearest.sort_by(|a, b| (a.0 - plane).norm().total_cmp(&(b.0 - plane).norm()));
             nearest.truncate(NEIGHBOURHOOD);
-            let src: Vec<Vector2<f64>> = nearest.iter().map(|p| p.0).collect();
-            let dst: Vec<Vector2<f64>> = nearest.iter().map(|p| p.1).collect();
-            let Ok(h) = estimate_homography(&src, &dst) else {
-                continue;
-            };
-            let rss: Option<f64> = src
-                .iter()
-                .zip(&dst)
-                .map(|(s, d)| apply_homography(&h, s).ok().map(|m| (m - d).norm_squared()))
-                .sum();
-            if let Some(rss) = rss {
-                variances.push(rss / (2 * NEIGHBOURHOOD - 8) as f64);
+            if let Some(rss) = quadratic_rss(&nearest, plane) {
+                variances.push(rss / (2 * (NEIGHBOURHOOD - LOCAL_TERMS)) as f64);
             }
         }
     }
@@ -202,5 +223,31 @@ pub fn local_noise_px(used: &ObservationSet, target: &TargetField) -> Option<f64
     }
     variances.sort_by(f64::total_cmp);
     let median = variances[variances.len() / 2];
-    Some((median / MEDIAN_CHI2_10_OVER_10).sqrt())
+    Some((median / MEDIAN_CHI2_6_OVER_6).sqrt())
+}
+
+/// The residual sum of squares (both coordinates) of the least-squares quadratic from target
+/// plane to pixels over one neighbourhood, centred at `centre`; `None` when it is singular
+/// (collinear points).
+fn quadratic_rss(points: &[&(Vector2<f64>, Vector2<f64>)], centre: &Vector2<f64>) -> Option<f64> {
+    let scale = points
+        .iter()
+        .map(|p| (p.0 - centre).norm())
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
+    let a = DMatrix::from_fn(points.len(), LOCAL_TERMS, |i, j| {
+        let d = (points[i].0 - centre) / scale;
+        [1.0, d.x, d.y, d.x * d.x, d.x * d.y, d.y * d.y][j]
+    });
+    let svd = a.clone().svd(true, true);
+    if svd.singular_values.min() < 1e-9 * svd.singular_values.max() {
+        return None;
+    }
+    let mut rss = 0.0;
+    for axis in 0..2 {
+        let b = DVector::from_fn(points.len(), |i, _| points[i].1[axis]);
+        let x = svd.solve(&b, 1e-12).ok()?;
+        rss += (&a * x - b).norm_squared();
+    }
+    Some(rss)
 }

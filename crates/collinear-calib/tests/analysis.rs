@@ -237,7 +237,10 @@ fn a_good_capture_triggers_no_warning_and_fills_every_section() {
         .iter()
         .filter(|t| !t.model.is_perspective())
         .count();
-    assert!(fisheye >= 4, "the default candidates include the fisheye families");
+    assert!(
+        fisheye >= 4,
+        "the default candidates include the fisheye families"
+    );
     assert_eq!(
         r.models_tried.iter().filter(|m| m.sigma0.is_none()).count(),
         2 + fisheye

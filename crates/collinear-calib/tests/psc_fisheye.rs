@@ -8,8 +8,8 @@ use collinear_calib::{
     calibrate_psc, calibration_uncertainty, projection_difference_at_pixels, PscCalibration,
     PscOptions,
 };
-use nalgebra::Vector2;
 use collinear_camera::{Camera, ImageSize, LensModel};
+use nalgebra::Vector2;
 
 const SIZE: ImageSize = ImageSize {
     width: 1280,

@@ -360,7 +360,9 @@ fn fit_samples(
         start[i] = value;
     }
     let target = Camera::new(target_model, start, source.image_size)?;
-    let free: Vec<usize> = (0..n).filter(|i| !held.iter().any(|(h, _)| h == i)).collect();
+    let free: Vec<usize> = (0..n)
+        .filter(|i| !held.iter().any(|(h, _)| h == i))
+        .collect();
     let problem = FitProblem {
         target,
         free,

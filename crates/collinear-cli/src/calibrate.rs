@@ -379,7 +379,10 @@ pub(crate) fn verdict_text(verdict: &collinear_io::Verdict) -> String {
     }
     let mut text = String::from("RESULT UNUSABLE: the calibration's own checks reject it");
     for r in &verdict.reasons {
-        text.push_str(&format!("\n  - {}\n    what to do: {}", r.message, r.remedy));
+        text.push_str(&format!(
+            "\n  - {}\n    what to do: {}",
+            r.message, r.remedy
+        ));
     }
     text
 }
