@@ -199,8 +199,17 @@ fn opencv_extra_corner_lists_calibrate_and_mixed_sizes_are_refused() {
         "-o",
         s(&out_dir),
     ]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    // 17 views of a 4 x 5 board leave the projection far less determined than its 0.235 px
+    // residuals suggest: the verdict calls it unusable for precision (exit 1), and the files
+    // are written all the same.
     let result: CalibrationResult = read_json(&out_dir.join("calibration.json")).unwrap();
+    let verdict = result.verdict.as_ref().unwrap();
+    let codes: Vec<&str> = verdict.reasons.iter().map(|r| r.code.as_str()).collect();
+    match out.status.code() {
+        Some(0) => assert!(verdict.usable),
+        Some(1) => assert_eq!(codes, ["unusable-precision"], "{}", stderr(&out)),
+        other => panic!("exit {other:?}: {}", stderr(&out)),
+    }
     assert_eq!(result.images.len(), 17);
     assert_eq!(result.camera.image_size.width, 640);
     assert!(
