@@ -180,7 +180,9 @@ fn lens_probe(
         refined.calibration.camera.params[0],
         refined.calibration.param_sigmas[0],
     );
-    if !(sigma_f < MAX_PROBE_FOCAL_SIGMA * f) {
+    // NaN sigmas (a singular probe) fail too.
+    let determined = sigma_f < MAX_PROBE_FOCAL_SIGMA * f;
+    if !determined {
         return Err(CalibError::Undetermined(format!(
             "the views of the plane do not constrain the focal length ({f:.1} +- {sigma_f:.1} px; are they all parallel to the image? tilt the target by 20 degrees or more in different directions)"
         )));
