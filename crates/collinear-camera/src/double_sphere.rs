@@ -57,15 +57,6 @@ pub(crate) fn coeffs(params: &[f64]) -> Result<Coeffs> {
     }
 }
 
-/// w1 of the valid region zeta > -w1 d2.
-fn w1(c: &Coeffs) -> f64 {
-    if c.alpha <= 0.5 {
-        c.alpha / (1.0 - c.alpha)
-    } else {
-        (1.0 - c.alpha) / c.alpha
-    }
-}
-
 /// Pixel and d px / d p of a camera-frame point; `d_params` (zeroed, 2 x 6) receives
 /// d px / d params.
 #[inline]
@@ -76,13 +67,12 @@ pub(crate) fn project(
 ) -> Result<(Vector2<f64>, Matrix2x3<f64>)> {
     let d1 = p.norm();
     if !(d1 > 0.0) {
-        return Err(CameraError::OutsideValidRegion {
-            what: "the camera centre (0, 0, 0) has no direction".to_string(),
-        });
+        return Err(CameraError::centre_has_no_direction());
     }
     let zeta = c.xi * d1 + p.z;
     let d2 = (p.x * p.x + p.y * p.y + zeta * zeta).sqrt();
-    let w1 = w1(c);
+    // w1 of the valid region zeta > -w1 d2.
+    let w1 = crate::eucm::valid_bound(c.alpha);
     if !(zeta > -w1 * d2) {
         return Err(CameraError::OutsideValidRegion {
             what: format!(

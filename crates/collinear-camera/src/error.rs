@@ -112,3 +112,12 @@ pub enum CameraError {
         out: usize,
     },
 }
+
+impl CameraError {
+    /// The camera centre itself, which no central model can project.
+    pub(crate) fn centre_has_no_direction() -> CameraError {
+        CameraError::OutsideValidRegion {
+            what: "the camera centre (0, 0, 0) has no direction".to_string(),
+        }
+    }
+}

@@ -51,12 +51,12 @@ pub(crate) fn coeffs(params: &[f64]) -> Result<Coeffs> {
     }
 }
 
-/// w of the valid region z > -w d.
-fn w(c: &Coeffs) -> f64 {
-    if c.alpha <= 0.5 {
-        c.alpha / (1.0 - c.alpha)
+/// w of the valid region z > -w d; the same bound of alpha is double sphere's w1.
+pub(crate) fn valid_bound(alpha: f64) -> f64 {
+    if alpha <= 0.5 {
+        alpha / (1.0 - alpha)
     } else {
-        (1.0 - c.alpha) / c.alpha
+        (1.0 - alpha) / alpha
     }
 }
 
@@ -71,11 +71,9 @@ pub(crate) fn project(
     let r2 = p.x * p.x + p.y * p.y;
     let d = (c.beta * r2 + p.z * p.z).sqrt();
     if !(d > 0.0) {
-        return Err(CameraError::OutsideValidRegion {
-            what: "the camera centre (0, 0, 0) has no direction".to_string(),
-        });
+        return Err(CameraError::centre_has_no_direction());
     }
-    let w = w(c);
+    let w = valid_bound(c.alpha);
     if !(p.z > -w * d) {
         return Err(CameraError::OutsideValidRegion {
             what: format!(

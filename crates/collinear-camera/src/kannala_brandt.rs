@@ -149,9 +149,7 @@ fn angle(p: &Vector3<f64>) -> Result<(f64, f64, f64)> {
     let r = p.x.hypot(p.y);
     let rho = r.hypot(p.z);
     if !(rho > 0.0) {
-        return Err(CameraError::OutsideValidRegion {
-            what: "the camera centre (0, 0, 0) has no direction".to_string(),
-        });
+        return Err(CameraError::centre_has_no_direction());
     }
     let theta = r.atan2(p.z);
     if theta >= std::f64::consts::PI {

@@ -95,9 +95,7 @@ pub(crate) fn project(
 ) -> Result<(Vector2<f64>, Matrix2x3<f64>)> {
     let d = p.norm();
     if !(d > 0.0) {
-        return Err(CameraError::OutsideValidRegion {
-            what: "the camera centre (0, 0, 0) has no direction".to_string(),
-        });
+        return Err(CameraError::centre_has_no_direction());
     }
     let w = if c.xi <= 1.0 { c.xi } else { 1.0 / c.xi };
     if !(p.z > -w * d) {
