@@ -159,7 +159,7 @@ fn snooping_removes_gross_errors_and_lists_them() {
         let err = chosen.camera.params[i] - param(&truth, name);
         assert!(err.abs() < 4.0 * chosen.param_sigmas[i], "{name}: {err}");
     }
-    print_table(&psc);
+    common::print_table(&psc);
 }
 
 /// Clean captures (no gross errors): the familywise level (default) loses no good point, the
@@ -194,31 +194,6 @@ fn snooping_on_clean_captures_rejects_at_the_documented_rate() {
     );
 }
 
-fn print_table(psc: &collinear_calib::PscCalibration) {
-    eprintln!("model           n  sigma0  redund     BIC    radial  signif  max|rho|");
-    for t in &psc.model_table {
-        eprintln!(
-            "{:14} {:2} {:7.4} {:7} {:9.1} {:>7} {:>7}  {}  | {}",
-            t.model.name(),
-            t.num_intrinsics,
-            t.sigma0.unwrap_or(f64::NAN),
-            t.redundancy,
-            t.bic,
-            if t.radial_test_passed { "pass" } else { "FAIL" },
-            if t.terms_significant { "yes" } else { "no" },
-            t.max_correlation
-                .as_ref()
-                .map_or(String::new(), |(a, b, r)| format!("{a}-{b} {r:+.3}")),
-            t.t_values
-                .iter()
-                .map(|(n, v)| format!("{n} {v:.1}"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-    }
-    eprintln!("chosen: {}", psc.chosen_reason);
-}
-
 /// Truth with K1 K2 only: the selection stops at brown-k2 (K3 and the decentering pair are
 /// insignificant), and the radial test fails brown-k1. Over 12 seeds the t of the (zero) K3 of
 /// a brown-k3 fit spread like N(0, 1) (|t| <= 2.1); the seed is not one of the 0.3% whose |t|
@@ -228,7 +203,7 @@ fn model_selection_does_not_add_k3_to_a_k1_k2_lens() {
     let truth = camera(brown(2, false, false), K3_TRUTH, P_TRUTH);
     let sim = simulate(truth, 0.0, 12, 108);
     let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
-    print_table(&psc);
+    common::print_table(&psc);
     assert_eq!(
         psc.calibration.camera.model,
         brown(2, false, false),
@@ -250,7 +225,7 @@ fn model_selection_finds_decentering_and_the_radial_test_flags_a_small_model() {
     let truth = camera(brown(3, true, false), K3_TRUTH, P_TRUTH);
     let sim = simulate(truth, 0.0, 12, 17);
     let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
-    print_table(&psc);
+    common::print_table(&psc);
     let LensModel::Brown { decentering, .. } = psc.calibration.camera.model else {
         panic!("Brown candidates only")
     };
@@ -295,7 +270,7 @@ fn a_shear_is_estimated_only_when_it_moves_the_corners_beyond_the_noise() {
         truth.params[b2] = shear;
         let sim = simulate(truth.clone(), 0.0, 12, seed);
         let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
-        print_table(&psc);
+        common::print_table(&psc);
         let test = psc.shear_test.expect("the cleaning model has B2");
         let chosen = &psc.calibration;
         let estimated = param(&chosen.camera, "B2");
@@ -354,7 +329,7 @@ fn model_selection_chooses_opencv_for_non_square_pixels() {
     .unwrap();
     let sim = simulate(truth.clone(), 0.0, 12, 17);
     let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
-    print_table(&psc);
+    common::print_table(&psc);
     let chosen = &psc.calibration;
     assert_eq!(chosen.camera.model, opencv5, "{}", psc.chosen_reason);
     for (i, name) in opencv5.param_names().iter().enumerate() {

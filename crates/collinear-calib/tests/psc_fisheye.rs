@@ -5,8 +5,7 @@
 mod common;
 
 use collinear_calib::{
-    calibrate_psc, calibration_uncertainty, projection_difference_at_pixels, PscCalibration,
-    PscOptions,
+    calibrate_psc, calibration_uncertainty, projection_difference_at_pixels, PscOptions,
 };
 use collinear_camera::{Camera, ImageSize, LensModel};
 use nalgebra::Vector2;
@@ -15,21 +14,6 @@ const SIZE: ImageSize = ImageSize {
     width: 1280,
     height: 960,
 };
-
-fn print_table(psc: &PscCalibration) {
-    for t in &psc.model_table {
-        eprintln!(
-            "{:16} sigma0 {:7.4} AIC {:9.1} radial {} signif {} | {}",
-            t.model.name(),
-            t.sigma0.unwrap_or(f64::NAN),
-            t.aic,
-            t.radial_test_passed,
-            t.terms_significant,
-            t.note
-        );
-    }
-    eprintln!("chosen: {}", psc.model_table[psc.chosen].model.name());
-}
 
 /// psc with the defaults on 20 simulated views (0.3 px noise, no outliers) of `truth`: the
 /// chosen model, and its projection difference to the truth over the observed pixels (rotation
@@ -44,7 +28,7 @@ fn calibrate(truth: &Camera, seed: u64) -> (LensModel, f64, f64) {
     }
     let sim = collinear_sim::simulate_planar(&spec).unwrap();
     let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
-    print_table(&psc);
+    common::print_table(&psc);
     let chosen = &psc.calibration;
     let observed: Vec<Vector2<f64>> = sim
         .observations

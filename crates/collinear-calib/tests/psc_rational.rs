@@ -4,7 +4,7 @@
 
 mod common;
 
-use collinear_calib::{calibrate_psc, PscCalibration, PscOptions};
+use collinear_calib::{calibrate_psc, PscOptions};
 use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_geom::rotation::angle_axis_to_matrix;
 use collinear_sim::Simulation;
@@ -12,21 +12,6 @@ use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 
 fn simulate(truth: Camera, num_images: usize, seed: u64) -> Simulation {
     common::simulate_capture(truth, 0.3, 0.0, num_images, seed)
-}
-
-fn print_table(psc: &PscCalibration) {
-    for t in &psc.model_table {
-        eprintln!(
-            "{:16} sigma0 {:7.4} BIC {:9.1} radial {} signif {} | {}",
-            t.model.name(),
-            t.sigma0.unwrap_or(f64::NAN),
-            t.bic,
-            t.radial_test_passed,
-            t.terms_significant,
-            t.note
-        );
-    }
-    eprintln!("chosen: {}", psc.model_table[psc.chosen].model.name());
 }
 
 /// A wide-angle lens (1280 x 960, fx = 650, corners 63 degrees off axis, diagonal field of view
@@ -50,7 +35,7 @@ fn psc_chooses_opencv8_for_a_wide_rational_lens() {
     .unwrap();
     let sim = simulate(truth.clone(), 20, 5);
     let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
-    print_table(&psc);
+    common::print_table(&psc);
     assert_eq!(
         psc.calibration.camera.model, opencv8,
         "{}",
@@ -136,7 +121,7 @@ fn psc_chooses_opencv8_for_a_wide_rational_lens() {
 fn psc_does_not_choose_opencv8_for_an_opencv5_lens() {
     let sim = simulate(common::true_camera(), 12, 17);
     let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
-    print_table(&psc);
+    common::print_table(&psc);
     let opencv8 = LensModel::from_name("opencv8").unwrap();
     let row8 = psc.model_table.iter().find(|t| t.model == opencv8).unwrap();
     assert!(!row8.acceptable, "{}", row8.note);

@@ -4,10 +4,11 @@
 mod common;
 
 use collinear_calib::{
-    analyse_calibration, calibrate_planar, local_noise_px, verdict, AnalysisOptions, RefineOptions,
-    MAX_PROJECTION_SIGMA_PX,
+    analyse_calibration, calibrate_planar, local_noise_px, verdict, AnalysisOptions, Calibration,
+    RefineOptions, MAX_PROJECTION_SIGMA_PX,
 };
 use collinear_camera::{Camera, ImageSize, LensModel};
+use collinear_io::CalibrationResult;
 
 fn codes(v: &collinear_io::Verdict) -> Vec<String> {
     v.reasons.iter().map(|r| r.code.clone()).collect()
@@ -38,25 +39,33 @@ fn local_noise_measures_the_corner_noise_without_a_lens_model() {
     }
 }
 
-/// A good capture calibrated with its true model: usable, no reason.
-#[test]
-fn a_good_capture_is_usable() {
-    let sim = common::simulate_capture(common::true_camera(), 0.3, 0.0, 15, 8);
+/// 15 simulated views (0.3 px) of the tests' true camera, calibrated with `model` from the image
+/// size alone, and analysed (with cross-validation when asked).
+fn calibrated(
+    model: LensModel,
+    seed: u64,
+    cross_validation: bool,
+) -> (collinear_sim::Simulation, Calibration, CalibrationResult) {
+    let sim = common::simulate_capture(common::true_camera(), 0.3, 0.0, 15, seed);
     let cal = calibrate_planar(
         &sim.observations,
         &sim.target,
-        common::OPENCV5,
+        model,
         &RefineOptions::default(),
     )
     .unwrap();
-    let r = analyse_calibration(
-        &sim.observations,
-        &sim.target,
-        &cal,
-        "joint",
-        &AnalysisOptions::default(),
-    )
-    .unwrap();
+    let options = AnalysisOptions {
+        cross_validation,
+        ..AnalysisOptions::default()
+    };
+    let r = analyse_calibration(&sim.observations, &sim.target, &cal, "joint", &options).unwrap();
+    (sim, cal, r)
+}
+
+/// A good capture calibrated with its true model: usable, no reason.
+#[test]
+fn a_good_capture_is_usable() {
+    let (_, _, r) = calibrated(common::OPENCV5, 8, true);
     let v = r.verdict.as_ref().unwrap();
     assert!(v.usable, "{:?}", codes(v));
 }
@@ -66,25 +75,7 @@ fn a_good_capture_is_usable() {
 /// well.
 #[test]
 fn a_model_without_the_lens_distortion_is_unusable() {
-    let sim = common::simulate_capture(common::true_camera(), 0.3, 0.0, 15, 9);
-    let cal = calibrate_planar(
-        &sim.observations,
-        &sim.target,
-        LensModel::Pinhole { skew: false },
-        &RefineOptions::default(),
-    )
-    .unwrap();
-    let r = analyse_calibration(
-        &sim.observations,
-        &sim.target,
-        &cal,
-        "joint",
-        &AnalysisOptions {
-            cross_validation: false,
-            ..AnalysisOptions::default()
-        },
-    )
-    .unwrap();
+    let (_, _, r) = calibrated(LensModel::Pinhole { skew: false }, 9, false);
     let v = r.verdict.as_ref().unwrap();
     assert!(!v.usable);
     // The model error also inflates sigma0 and with it the predicted uncertainty.
@@ -99,14 +90,7 @@ fn a_model_without_the_lens_distortion_is_unusable() {
 /// radius): the fold check fires, naming a pixel.
 #[test]
 fn a_model_that_folds_where_the_data_are_is_unusable() {
-    let sim = common::simulate_capture(common::true_camera(), 0.3, 0.0, 15, 10);
-    let mut cal = calibrate_planar(
-        &sim.observations,
-        &sim.target,
-        common::OPENCV5,
-        &RefineOptions::default(),
-    )
-    .unwrap();
+    let (sim, mut cal, _) = calibrated(common::OPENCV5, 10, false);
     let k3 = cal
         .camera
         .model
@@ -125,22 +109,7 @@ fn a_model_that_folds_where_the_data_are_is_unusable() {
 /// moved past their limits (and only just within them: no reason).
 #[test]
 fn precision_and_cross_validation_limits() {
-    let sim = common::simulate_capture(common::true_camera(), 0.3, 0.0, 15, 8);
-    let cal = calibrate_planar(
-        &sim.observations,
-        &sim.target,
-        common::OPENCV5,
-        &RefineOptions::default(),
-    )
-    .unwrap();
-    let r = analyse_calibration(
-        &sim.observations,
-        &sim.target,
-        &cal,
-        "joint",
-        &AnalysisOptions::default(),
-    )
-    .unwrap();
+    let (sim, cal, r) = calibrated(common::OPENCV5, 8, true);
     let hi = r
         .cross_validation
         .as_ref()
@@ -148,7 +117,7 @@ fn precision_and_cross_validation_limits() {
         .expected_range_px
         .unwrap()[1];
     let mut near = r.clone();
-    let set_sigma = |r: &mut collinear_io::CalibrationResult, value: f64| {
+    let set_sigma = |r: &mut CalibrationResult, value: f64| {
         let grid = &mut r.projection_uncertainty.as_mut().unwrap().grid;
         for v in &mut grid.values {
             *v = Some(value);

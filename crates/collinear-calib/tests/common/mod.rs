@@ -79,3 +79,29 @@ pub fn simulate_capture(
     ))
     .unwrap()
 }
+
+/// The model table of a psc run, for the test log.
+pub fn print_table(psc: &collinear_calib::PscCalibration) {
+    eprintln!("model           n  sigma0  redund     BIC    radial  signif  max|rho|");
+    for t in &psc.model_table {
+        eprintln!(
+            "{:14} {:2} {:7.4} {:7} {:9.1} {:>7} {:>7}  {}  | {}",
+            t.model.name(),
+            t.num_intrinsics,
+            t.sigma0.unwrap_or(f64::NAN),
+            t.redundancy,
+            t.bic,
+            if t.radial_test_passed { "pass" } else { "FAIL" },
+            if t.terms_significant { "yes" } else { "no" },
+            t.max_correlation
+                .as_ref()
+                .map_or(String::new(), |(a, b, r)| format!("{a}-{b} {r:+.3}")),
+            t.t_values
+                .iter()
+                .map(|(n, v)| format!("{n} {v:.1}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    eprintln!("chosen: {}", psc.chosen_reason);
+}
