@@ -88,7 +88,7 @@ impl<'a> From<&'a Calibration> for DiagnosedCamera<'a> {
 }
 
 /// Observed pixels of the observations that resolve against the target in posed images.
-fn used_pixels(
+pub(crate) fn used_pixels(
     observations: &ObservationSet,
     target: &TargetField,
     calibration: &DiagnosedCamera,

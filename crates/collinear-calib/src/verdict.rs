@@ -22,7 +22,9 @@
 use collinear_io::{CalibrationResult, ObservationSet, TargetField, Verdict, Warning};
 use nalgebra::{DMatrix, DVector, Vector2};
 
+use crate::diagnostics::used_pixels;
 use crate::Calibration;
+use collinear_camera::Camera;
 
 /// How far beyond its prediction (rms ratio) a cross-validation difference or a residual may be.
 pub const FAR_FACTOR: f64 = 3.0;
@@ -47,11 +49,12 @@ pub fn verdict(
     calibration: &Calibration,
     result: &CalibrationResult,
 ) -> Verdict {
+    let observed = used_pixels(used, target, &calibration.into());
     let reasons: Vec<Warning> = [
-        fold_reason(used, calibration),
+        fold_reason(&calibration.camera, &observed),
         cross_validation_reason(result),
         lack_of_fit_reason(used, target, result),
-        precision_reason(used, result),
+        precision_reason(&observed, result),
     ]
     .into_iter()
     .flatten()
@@ -65,25 +68,16 @@ pub fn verdict(
     }
 }
 
-fn observed_pixels(used: &ObservationSet) -> Vec<Vector2<f64>> {
-    used.images
-        .iter()
-        .filter(|image| image.camera == 0)
-        .flat_map(|image| image.points.iter().map(|p| Vector2::new(p.u, p.v)))
-        .collect()
-}
-
-/// The first pixel of the observed region without a ray (check 1 of the module header).
+/// The first pixel without a ray of the region `observed` (the observed pixels) covers: check 1
+/// of the module header.
 pub fn first_fold_in_observed_region(
-    used: &ObservationSet,
-    calibration: &Calibration,
+    camera: &Camera,
+    observed: &[Vector2<f64>],
 ) -> Option<Vector2<f64>> {
-    let camera = &calibration.camera;
     let pp = camera.model.principal_point_indices();
     let centre = Vector2::new(*camera.params.get(pp[0])?, *camera.params.get(pp[1])?);
-    let pixels = observed_pixels(used);
     let mut outermost: Vec<Option<Vector2<f64>>> = vec![None; FOLD_SECTORS];
-    for px in &pixels {
+    for px in observed {
         if camera.unproject(px).is_err() {
             return Some(*px);
         }
@@ -102,13 +96,13 @@ pub fn first_fold_in_observed_region(
     })
 }
 
-fn fold_reason(used: &ObservationSet, calibration: &Calibration) -> Option<Warning> {
-    let px = first_fold_in_observed_region(used, calibration)?;
+fn fold_reason(camera: &Camera, observed: &[Vector2<f64>]) -> Option<Warning> {
+    let px = first_fold_in_observed_region(camera, observed)?;
     Some(Warning {
         code: "unusable-fold".into(),
         message: format!(
             "the lens model {} folds over inside the observed region: pixel ({:.1}, {:.1}) has no ray",
-            calibration.camera.model, px.x, px.y
+            camera.model, px.x, px.y
         ),
         remedy: "use a lens model that stays one-to-one there: psc's default candidates include fisheye families (kannala-brandt, double-sphere, eucm, mei); with --mode joint name one with --model".into(),
     })
@@ -144,28 +138,28 @@ fn lack_of_fit_reason(
 }
 
 /// The rms projection standard deviation over the cells of the result's uncertainty grid that
-/// hold an observation (the observed region; beyond it a model extrapolates, and a small board
-/// in the image centre leaves the corners unknown without making the calibration unusable
-/// where it was measured).
+/// hold one of the `observed` pixels (the observed region; beyond it a model extrapolates, and
+/// a small board in the image centre leaves the corners unknown without making the calibration
+/// unusable where it was measured).
 pub fn observed_projection_sigma_px(
-    used: &ObservationSet,
+    observed: &[Vector2<f64>],
     result: &CalibrationResult,
 ) -> Option<f64> {
     let grid = &result.projection_uncertainty.as_ref()?.grid;
     let size = result.camera.image_size;
     let (w, h) = (f64::from(size.width), f64::from(size.height));
-    let mut observed = vec![false; grid.cols * grid.rows];
-    for px in observed_pixels(used) {
+    let mut covered = vec![false; grid.cols * grid.rows];
+    for px in observed {
         let col = ((px.x + 0.5) / w * grid.cols as f64).floor();
         let row = ((px.y + 0.5) / h * grid.rows as f64).floor();
         if col >= 0.0 && row >= 0.0 && (col as usize) < grid.cols && (row as usize) < grid.rows {
-            observed[row as usize * grid.cols + col as usize] = true;
+            covered[row as usize * grid.cols + col as usize] = true;
         }
     }
     let values: Vec<f64> = grid
         .values
         .iter()
-        .zip(&observed)
+        .zip(&covered)
         .filter(|(_, o)| **o)
         .map(|(v, _)| v.unwrap_or(f64::INFINITY))
         .collect();
@@ -175,8 +169,8 @@ pub fn observed_projection_sigma_px(
     Some((values.iter().map(|v| v * v).sum::<f64>() / values.len() as f64).sqrt())
 }
 
-fn precision_reason(used: &ObservationSet, result: &CalibrationResult) -> Option<Warning> {
-    let sigma = observed_projection_sigma_px(used, result)?;
+fn precision_reason(observed: &[Vector2<f64>], result: &CalibrationResult) -> Option<Warning> {
+    let sigma = observed_projection_sigma_px(observed, result)?;
     (sigma > MAX_PROJECTION_SIGMA_PX).then(|| Warning {
         code: "unusable-precision".into(),
         message: format!(
