@@ -1,5 +1,5 @@
 /// Errors of calibration workflows; each says what was wrong with the data and what to do.
-#[derive(Debug, thiserror::Error)]
+#[derive(Clone, Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum CalibError {
     #[error("too few usable images: {usable} of {total} (need at least {needed}); {hint}")]

@@ -78,13 +78,44 @@ pub fn initialise_planar_holding(
     model: LensModel,
     held: &[usize],
 ) -> Result<PlanarInit> {
-    let (pairs, size) = planar_correspondences(observations, target, camera)?;
-    match lens_probe(observations, target, camera, &pairs, size) {
-        Ok(probe) => start_from_probe(probe, model, &pairs, held),
-        Err(_) if model.is_perspective() => {
-            initialise_perspective(&pairs, size, model, observations.images.len())
+    PlanarStarts::new(observations, target, camera)?.start(model, held)
+}
+
+/// What every start of one camera's planar capture shares: the correspondences and the lens
+/// probe (steps 1-3 of the module header), computed once, so that starting several models
+/// (psc's cleaning ladder) does not repeat the probe.
+pub struct PlanarStarts {
+    pairs: Vec<Option<Correspondences>>,
+    size: ImageSize,
+    total: usize,
+    probe: Result<PlanarInit>,
+}
+
+impl PlanarStarts {
+    /// The correspondences of camera `camera` and its lens probe. Errors: a target that is not
+    /// planar, an unknown camera, too few usable images; a probe that fails is kept as its
+    /// error (a perspective model then starts from Zhang's closed form).
+    pub fn new(observations: &ObservationSet, target: &TargetField, camera: usize) -> Result<Self> {
+        let (pairs, size) = planar_correspondences(observations, target, camera)?;
+        let probe = lens_probe(observations, target, camera, &pairs, size);
+        Ok(PlanarStarts {
+            pairs,
+            size,
+            total: observations.images.len(),
+            probe,
+        })
+    }
+
+    /// The start of `model` (step 4 of the module header) with the parameters at `held` kept
+    /// undistorted; Zhang's for a perspective model when the probe failed.
+    pub fn start(&self, model: LensModel, held: &[usize]) -> Result<PlanarInit> {
+        match &self.probe {
+            Ok(probe) => start_from_probe(probe, model, &self.pairs, held),
+            Err(_) if model.is_perspective() => {
+                initialise_perspective(&self.pairs, self.size, model, self.total)
+            }
+            Err(e) => Err(e.clone()),
         }
-        Err(e) => Err(e),
     }
 }
 
@@ -195,13 +226,13 @@ fn lens_probe(
 
 /// Step 4 of the module header: `model` fitted to the probe at the observed pixels.
 fn start_from_probe(
-    probe: PlanarInit,
+    probe: &PlanarInit,
     model: LensModel,
     pairs: &[Option<Correspondences>],
     held: &[usize],
 ) -> Result<PlanarInit> {
     if model == PROBE_MODEL && held.is_empty() {
-        return Ok(probe);
+        return Ok(probe.clone());
     }
     let size = probe.camera.image_size;
     let undistorted = camera_from_pinhole(model, &Matrix3::identity(), size)?;
@@ -217,7 +248,7 @@ fn start_from_probe(
     let fit = fit_model_at_pixels(&probe.camera, model, &pixels, &held, FIT_ITERATIONS)?;
     Ok(PlanarInit {
         camera: fit.camera,
-        cam_from_target: probe.cam_from_target,
+        cam_from_target: probe.cam_from_target.clone(),
     })
 }
 
@@ -344,7 +375,7 @@ fn initialise_by_focal_search(
             "no focal length makes the views of the plane consistent; check the target ids and the lens model".into(),
         ));
     }
-    // A gross error of 1% of the image width, as an angle; but at least half a pixel.
+    // Trimming never cuts below half a pixel, as an angle.
     let floor = 0.5 / f;
     let (cam_from_target, kept): (Vec<Option<Rigid3>>, Vec<Option<Vec<u32>>>) = pairs
         .iter()
@@ -401,10 +432,7 @@ fn trimmed_pose(camera: &Camera, c: &Correspondences, floor: f64) -> Option<(Rig
         .zip(&rays)
         .map(|(p, r)| ray_error(&h, p, r))
         .collect();
-    let mut sorted = errors.clone();
-    sorted.sort_by(f64::total_cmp);
-    let tight = (3.0 * sorted[sorted.len() / 2]).max(floor);
-    let keep: Vec<usize> = (0..plane.len()).filter(|&i| errors[i] <= tight).collect();
+    let keep = within_three_medians(&errors, floor)?;
     let h = if keep.len() >= MIN_POINTS_PER_IMAGE && keep.len() < plane.len() {
         let sub_plane: Vec<_> = keep.iter().map(|&i| plane[i]).collect();
         let sub_rays: Vec<_> = keep.iter().map(|&i| rays[i]).collect();
@@ -497,22 +525,26 @@ fn robust_homography(
         .zip(dst)
         .map(|(p, q)| apply_homography(&h, p).map_or(f64::INFINITY, |m| (m - q).norm()))
         .collect();
-    let mut sorted = errors.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted.get(sorted.len() / 2).copied()?;
-    let tight = (3.0 * median).max(floor);
-    let (kept_plane, kept_dst): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) = errors
-        .iter()
-        .zip(plane.iter().zip(dst))
-        .filter(|(e, _)| **e <= tight)
-        .map(|(_, (p, q))| (*p, *q))
-        .unzip();
+    let (kept_plane, kept_dst): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) =
+        within_three_medians(&errors, floor)?
+            .into_iter()
+            .map(|i| (plane[i], dst[i]))
+            .unzip();
     if kept_plane.len() < MIN_POINTS_PER_IMAGE {
         return Some(h);
     }
     refine_homography(&kept_plane, &kept_dst, &h)
         .ok()
         .or(Some(h))
+}
+
+/// Indices of the `errors` within three times their median (the 99% point of a Rayleigh
+/// distribution is 2.6 medians), but at least `floor`; `None` when there are none.
+fn within_three_medians(errors: &[f64], floor: f64) -> Option<Vec<usize>> {
+    let mut sorted = errors.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let tight = (3.0 * sorted.get(sorted.len() / 2)?).max(floor);
+    Some((0..errors.len()).filter(|&i| errors[i] <= tight).collect())
 }
 
 /// A camera of `model` whose focal lengths and principal point come from K and whose other

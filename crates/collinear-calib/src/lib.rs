@@ -55,7 +55,7 @@ pub use diagnostics::{
 pub use error::{CalibError, Result};
 pub use init::{
     camera_from_pinhole, initialise_planar, initialise_planar_closed_form,
-    initialise_planar_holding, PlanarInit, PROBE_MODEL,
+    initialise_planar_holding, PlanarInit, PlanarStarts, PROBE_MODEL,
 };
 pub use opencv::{
     calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,

@@ -166,6 +166,7 @@ use collinear_io::{ObservationSet, TargetField};
 use nalgebra::{DMatrix, Matrix2, Vector2, Vector3};
 use rayon::prelude::*;
 
+use crate::diagnostics::used_pixels;
 use crate::problem::WARP_DOF;
 use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
 use crate::selection::{
@@ -175,7 +176,7 @@ use crate::selection::{
 };
 use crate::target_fit::estimate_target;
 use crate::warp::{BoardWarp, BoardWarpEstimate};
-use crate::{initialise_planar, CalibError, Calibration, Result};
+use crate::{CalibError, Calibration, PlanarStarts, Result};
 
 /// Settings of [`calibrate_psc`].
 #[derive(Clone, Debug)]
@@ -547,18 +548,11 @@ pub fn calibrate_psc(
     options: &PscOptions,
 ) -> Result<PscCalibration> {
     options.validate()?;
-    let mut cleaning_model = match options.cleaning_model {
-        Some(m) => m,
-        None => default_cleaning_model(&options.candidates)
-            .ok_or_else(|| CalibError::InvalidInput("no candidate lens models".into()))?,
-    };
     let base = with_explicit_sigmas(observations, options.sigma_px.unwrap_or(1.0));
-    let stage = if options.cleaning_model.is_some() {
-        clean(&base, target, cleaning_model, options)?
-    } else {
-        let (model, stage) = clean_by_ladder(&base, target, &options.candidates, options)?;
-        cleaning_model = model;
-        stage
+    let starts = PlanarStarts::new(&base, target, 0)?;
+    let (cleaning_model, stage) = match options.cleaning_model {
+        Some(model) => (model, clean(&base, target, &starts, model, options)?),
+        None => clean_by_ladder(&base, target, &starts, &options.candidates, options)?,
     };
     let (
         Cleaning {
@@ -691,6 +685,7 @@ pub fn calibrate_psc(
 fn clean_by_ladder(
     base: &ObservationSet,
     target: &TargetField,
+    starts: &PlanarStarts,
     candidates: &[LensModel],
     options: &PscOptions,
 ) -> Result<(LensModel, (Cleaning, Option<BoardWarpTest>))> {
@@ -713,7 +708,7 @@ fn clean_by_ladder(
     let mut first_error = None;
     let mut best: Option<(LensModel, (Cleaning, Option<BoardWarpTest>))> = None;
     for model in ladder {
-        let stage = match clean(base, target, model, options) {
+        let stage = match clean(base, target, starts, model, options) {
             Ok(stage) => stage,
             Err(e) => {
                 first_error.get_or_insert(e);
@@ -757,10 +752,11 @@ struct Cleaning {
 fn clean(
     base: &ObservationSet,
     target: &TargetField,
+    starts: &PlanarStarts,
     model: LensModel,
     options: &PscOptions,
 ) -> Result<(Cleaning, Option<BoardWarpTest>)> {
-    let init = initialise_planar(base, target, 0, model)?;
+    let init = starts.start(model, &[])?;
     let all_free: Vec<usize> = (0..model.num_params()).collect();
     let start = refine_from(
         base,
@@ -1431,20 +1427,21 @@ fn previous_candidate(earlier: &[LensModel], model: &LensModel) -> Option<LensMo
         .or_else(|| family().next())
 }
 
-/// The start of a trial of `model` from the cleaning camera `from`: [`transfer`] within a
+/// The start of a trial of `model` from the cleaning camera: [`transfer`] within a
 /// family and between perspective families (their parameters correspond by name), otherwise
 /// `model` fitted to `from` at the observed pixels (a fisheye family from a perspective
 /// cleaning, or the reverse, where same-named terms mean different things).
-fn start_camera(set: &ObservationSet, from: &Camera, model: LensModel) -> Result<Camera> {
+fn start_camera(
+    set: &ObservationSet,
+    target: &TargetField,
+    cleaned: &Calibration,
+    model: LensModel,
+) -> Result<Camera> {
+    let from = &cleaned.camera;
     if same_family(&from.model, &model) || (from.model.is_perspective() && model.is_perspective()) {
         return transfer(from, model);
     }
-    let pixels: Vec<Vector2<f64>> = set
-        .images
-        .iter()
-        .filter(|image| image.camera == 0)
-        .flat_map(|image| image.points.iter().map(|p| Vector2::new(p.u, p.v)))
-        .collect();
+    let pixels = used_pixels(set, target, &cleaned.into());
     Ok(collinear_camera::fit::fit_model_at_pixels(
         from,
         model,
@@ -1643,7 +1640,7 @@ fn try_model(
             &options.lm,
         )
     };
-    let fit = start_camera(cleaned_set, &cleaned.camera, model).and_then(adjust);
+    let fit = start_camera(cleaned_set, target, cleaned, model).and_then(adjust);
     let fit = match fit {
         Ok(f) => f,
         Err(e) => {

@@ -103,19 +103,15 @@ pub fn pose_from_homography(k: &Matrix3<f64>, h: &Matrix3<f64>) -> Result<Rigid3
     let m = k_inv * h;
     // The target must lie in front of the camera (t_z > 0); pick the sign of the scale for that.
     let sign = if m[(2, 2)] < 0.0 { -1.0 } else { 1.0 };
-    pose_from_scaled_homography(&(m * sign))
+    pose_from_ray_homography(&(m * sign))
 }
 
-/// `cam_from_target` from a plane-to-ray homography whose sign is already that of the rays
-/// ([`collinear_geom::homography::estimate_ray_homography`]): M = s [r1 r2 t] with s > 0, so the
-/// plane may lie anywhere around the camera, behind its image plane included.
-pub fn pose_from_ray_homography(h: &Matrix3<f64>) -> Result<Rigid3> {
-    pose_from_scaled_homography(h)
-}
-
-/// The pose from M = s [r1 r2 t], s > 0: s from the mean length of the first two columns, the
-/// rotation the nearest orthonormal matrix to [r1 r2 r1 x r2].
-fn pose_from_scaled_homography(m: &Matrix3<f64>) -> Result<Rigid3> {
+/// `cam_from_target` from M = s [r1 r2 t] with s > 0, such as a plane-to-ray homography whose
+/// sign is that of the rays ([`collinear_geom::homography::estimate_ray_homography`]), so the
+/// plane may lie anywhere around the camera, behind its image plane included: s from the mean
+/// length of the first two columns, the rotation the nearest orthonormal matrix to
+/// [r1 r2 r1 x r2].
+pub fn pose_from_ray_homography(m: &Matrix3<f64>) -> Result<Rigid3> {
     let scale = 2.0 / (m.column(0).norm() + m.column(1).norm());
     if !scale.is_finite() {
         return Err(CalibError::Undetermined("degenerate homography".into()));
