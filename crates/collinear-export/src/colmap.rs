@@ -16,7 +16,7 @@ use crate::{result_camera, ExportError, Result};
 const HALF_PIXEL: f64 = 0.5;
 
 /// The model name and parameters (COLMAP's pixel origin) COLMAP uses for `camera`.
-fn colmap_model(camera: &Camera) -> Result<(&'static str, Vec<f64>)> {
+pub(crate) fn colmap_model(camera: &Camera) -> Result<(&'static str, Vec<f64>)> {
     let p = &camera.params;
     match camera.model {
         LensModel::PinholeSquare => {

@@ -1,8 +1,15 @@
-//! Kalibr's camchain YAML (`cam0: camera_model, intrinsics [fu fv pu pv], distortion_model,
-//! distortion_coeffs, resolution`). Kalibr's pinhole uses OpenCV's pixel origin (collinear's);
-//! its `radtan` distortion is OpenCV's k1 k2 p1 p2 and `equidistant` is cv::fisheye's k1..k4.
+//! Kalibr's camchain YAML (`cam0: camera_model, intrinsics, distortion_model,
+//! distortion_coeffs, resolution`). Kalibr's models use OpenCV's pixel origin (collinear's).
+//!
+//! | collinear | camera_model | intrinsics | distortion_model | distortion_coeffs |
+//! | --- | --- | --- | --- | --- |
+//! | pinhole, opencv4 (and Brown, opencv5.. with the extra terms zero) | `pinhole` | fu fv pu pv | `radtan` | k1 k2 p1 p2 |
+//! | kannala-brandt (KB4, cv::fisheye) | `pinhole` | fu fv pu pv | `equidistant` | k1 k2 k3 k4 |
+//! | mei | `omni` | xi fu fv pu pv | `radtan` | k1 k2 p1 p2 |
+//! | double-sphere | `ds` | xi alpha fu fv pu pv | `none` | (empty) |
+//! | eucm | `eucm` | alpha beta fu fv pu pv | `none` | (empty) |
 
-use collinear_camera::Camera;
+use collinear_camera::{Camera, LensModel};
 use collinear_io::CalibrationResult;
 
 use crate::numbers::float_list;
@@ -28,6 +35,71 @@ pub(crate) fn kalibr_camera_block(
     t_cn_cnm1: Option<&[f64; 16]>,
     overlaps: &[usize],
 ) -> Result<String> {
+    let (camera_model, intrinsics, distortion_model, coeffs) = kalibr_model(camera)?;
+    let overlaps: Vec<String> = overlaps.iter().map(usize::to_string).collect();
+    let mut out = format!("cam{n}:\n");
+    if let Some(t) = t_cn_cnm1 {
+        out.push_str("  T_cn_cnm1:\n");
+        for row in t.chunks(4) {
+            out.push_str(&format!("  - {}\n", float_list(row)));
+        }
+    }
+    let coeffs = if coeffs.is_empty() {
+        "[]".to_string()
+    } else {
+        float_list(&coeffs)
+    };
+    out.push_str(&format!(
+        "  camera_model: {camera_model}\n  intrinsics: {}\n  distortion_model: {distortion_model}\n  \
+         distortion_coeffs: {coeffs}\n  resolution: [{}, {}]\n  cam_overlaps: [{}]\n  rostopic: /cam{n}/image_raw\n",
+        float_list(&intrinsics),
+        camera.image_size.width,
+        camera.image_size.height,
+        overlaps.join(", ")
+    ));
+    Ok(out)
+}
+
+/// camera_model, intrinsics, distortion_model, distortion_coeffs.
+pub(crate) type KalibrModel = (&'static str, Vec<f64>, &'static str, Vec<f64>);
+
+/// Kalibr's camera model, intrinsics, distortion model and coefficients for `camera` (see the
+/// table above). Errors name what Kalibr cannot hold.
+pub(crate) fn kalibr_model(camera: &Camera) -> Result<KalibrModel> {
+    camera.validate()?;
+    let p = &camera.params;
+    match camera.model {
+        LensModel::Mei => {
+            return Ok((
+                "omni",
+                vec![p[4], p[0], p[1], p[2], p[3]],
+                "radtan",
+                p[5..9].to_vec(),
+            ))
+        }
+        LensModel::DoubleSphere => {
+            return Ok((
+                "ds",
+                vec![p[4], p[5], p[0], p[1], p[2], p[3]],
+                "none",
+                Vec::new(),
+            ))
+        }
+        LensModel::Eucm => {
+            return Ok((
+                "eucm",
+                vec![p[4], p[5], p[0], p[1], p[2], p[3]],
+                "none",
+                Vec::new(),
+            ))
+        }
+        _ => {}
+    }
+    pinhole_model(camera)
+}
+
+/// A camera of OpenCV's family as Kalibr's pinhole with radtan or equidistant distortion.
+fn pinhole_model(camera: &Camera) -> Result<KalibrModel> {
     let form = opencv_form(camera).map_err(|e| match e {
         ExportError::NotRepresentable { model, reason, .. } => ExportError::NotRepresentable {
             format: "Kalibr",
@@ -54,29 +126,17 @@ pub(crate) fn kalibr_camera_block(
                 format: "Kalibr",
                 model: camera.model.name(),
                 reason: format!(
-                    "{} = {v}: Kalibr's radtan model has only k1 k2 p1 p2 (calibrate with --mode joint --model opencv4 for a Kalibr camera)",
+                    "{} = {v}: Kalibr's radtan model has only k1 k2 p1 p2",
                     NAMES[i]
                 ),
             });
         }
         ("radtan", form.distortion[..4].to_vec())
     };
-    let overlaps: Vec<String> = overlaps.iter().map(usize::to_string).collect();
-    let mut out = format!("cam{n}:\n");
-    if let Some(t) = t_cn_cnm1 {
-        out.push_str("  T_cn_cnm1:\n");
-        for row in t.chunks(4) {
-            out.push_str(&format!("  - {}\n", float_list(row)));
-        }
-    }
-    out.push_str(&format!(
-        "  camera_model: pinhole\n  intrinsics: {}\n  distortion_model: {distortion_model}\n  \
-         distortion_coeffs: {}\n  resolution: [{}, {}]\n  cam_overlaps: [{}]\n  rostopic: /cam{n}/image_raw\n",
-        float_list(&form.fx_fy_cx_cy),
-        float_list(&coeffs),
-        form.image_size.width,
-        form.image_size.height,
-        overlaps.join(", ")
-    ));
-    Ok(out)
+    Ok((
+        "pinhole",
+        form.fx_fy_cx_cy.to_vec(),
+        distortion_model,
+        coeffs,
+    ))
 }

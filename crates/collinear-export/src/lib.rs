@@ -3,11 +3,12 @@
 //!
 //! | format | writer | reader |
 //! | --- | --- | --- |
-//! | OpenCV YAML (`cv::FileStorage`, as OpenCV's calibration sample saves it) | [`opencv_yaml`] | [`parse_opencv_yaml`] |
+//! | OpenCV YAML (`cv::FileStorage`, as OpenCV's calibration sample saves it; cv::fisheye for KB4, cv::omnidir for Mei) | [`opencv_yaml`] | [`parse_opencv_yaml`] |
 //! | COLMAP `cameras.txt` line | [`colmap_cameras_txt`], [`colmap_camera_line`] | [`parse_colmap_camera_line`] |
 //! | mrcal `.cameramodel` | [`mrcal_cameramodel`] | [`parse_mrcal_cameramodel`] |
 //! | OpenCV image points (FileStorage YAML or XML: the calibration sample's `image_points`, OpenCV's test corner files and lists, one matrix per image) | [`opencv_points_yaml`] | [`read_opencv_points`], [`parse_opencv_points`] |
 //! | Kalibr camchain YAML | [`kalibr_camchain`], [`kalibr_rig_camchain`] (rigs) | - |
+//! | Basalt `calibration.json` | [`basalt_calibration`] | [`parse_basalt_calibration`] |
 //! | OpenCV stereo YAML (stereo_calib.cpp's M1 D1 M2 D2 R T E F R1 R2 P1 P2 Q) | [`opencv_stereo_yaml`] | [`parse_opencv_yaml`] (the left camera) |
 //! | rig summary | [`rig_summary`] | - |
 //! | photogrammetric summary (mm, with sigmas) | [`photogrammetric_summary`] | - |
@@ -15,10 +16,12 @@
 //! Every writer is exact or refuses: a camera another tool cannot represent (a Brown shear B2,
 //! radial terms beyond k3 for OpenCV's numerator, a Kannala-Brandt camera in mrcal, ...) is an
 //! [`ExportError::NotRepresentable`] that names the parameter, never a silently changed camera.
+//! [`ExportFormat`] says which lens models each format holds and which to fit when it holds
+//! none of a camera's (the fitting itself is the caller's).
 //! Numbers are written with the shortest decimal form that reads back to the same `f64`, so a
 //! written camera reads back bit for bit (COLMAP's half-pixel shift aside).
 //!
-//! Pixel conventions: collinear, OpenCV, mrcal and Kalibr put (0, 0) at the centre of the
+//! Pixel conventions: collinear, OpenCV, mrcal, Kalibr and Basalt put (0, 0) at the centre of the
 //! top-left pixel; COLMAP puts it at that pixel's top-left corner, so its principal point is
 //! collinear's + 0.5 px in both coordinates.
 
@@ -28,8 +31,10 @@
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+mod basalt;
 mod colmap;
 mod error;
+mod format;
 mod kalibr;
 mod mrcal;
 mod numbers;
@@ -41,8 +46,10 @@ mod summary;
 mod xml_subset;
 mod yaml_subset;
 
+pub use basalt::{basalt_calibration, parse_basalt_calibration};
 pub use colmap::{colmap_camera_line, colmap_cameras_txt, parse_colmap_camera_line};
 pub use error::{ExportError, Result};
+pub use format::ExportFormat;
 pub use kalibr::kalibr_camchain;
 pub use mrcal::{mrcal_cameramodel, parse_mrcal_cameramodel};
 pub use opencv_form::{from_opencv_form, opencv_form, OpenCvForm};

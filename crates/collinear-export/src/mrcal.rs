@@ -17,9 +17,16 @@ fn not_representable(camera: &Camera, reason: String) -> ExportError {
 }
 
 /// mrcal's lens model and intrinsics for `camera`: LENSMODEL_PINHOLE for pinhole models,
-/// LENSMODEL_OPENCV4/5/8/12 for OpenCV and Brown (converted exactly). Errors: Kannala-Brandt
-/// (mrcal has no such model), a non-zero tilt, skew, or what OpenCV cannot hold.
-fn mrcal_model(camera: &Camera) -> Result<(String, Vec<f64>)> {
+/// LENSMODEL_OPENCV4/5/8/12 for OpenCV and Brown (converted exactly). Errors: Kannala-Brandt,
+/// Double Sphere, EUCM and Mei (mrcal has no such models), a non-zero tilt, skew, or what
+/// OpenCV cannot hold.
+pub(crate) fn mrcal_model(camera: &Camera) -> Result<(String, Vec<f64>)> {
+    if camera.model.can_project_behind_camera() {
+        return Err(not_representable(
+            camera,
+            "mrcal has no Kannala-Brandt, Double Sphere, EUCM or Mei lens model; fit one of mrcal's models (opencv8 over the valid region, or a splined model) instead".into(),
+        ));
+    }
     let form = opencv_form(camera).map_err(|e| match e {
         ExportError::NotRepresentable { reason, .. } => not_representable(camera, reason),
         other => other,

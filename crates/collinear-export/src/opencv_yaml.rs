@@ -3,8 +3,13 @@
 //! `image_height`, `camera_matrix` and `distortion_coefficients` as `!!opencv-matrix`,
 //! `avg_reprojection_error`, `per_view_reprojection_errors` and the N x 6 `extrinsic_parameters`
 //! (rvec | tvec, `cam_from_world` of each view, translations in the target's units).
+//!
+//! A Kannala-Brandt KB4 camera is written for cv::fisheye (`fisheye_model: 1`, a 4 x 1
+//! `distortion_coefficients` k1..k4); a Mei camera for cv::omnidir, in the layout of
+//! opencv_contrib's `omni_calibration` sample: `camera_matrix` (skew 0), a 1 x 4
+//! `distortion_coefficients` k1 k2 p1 p2 and `xi` as its own scalar node.
 
-use collinear_camera::{Camera, ImageSize};
+use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_io::CalibrationResult;
 
 use crate::numbers::float_text;
@@ -14,11 +19,14 @@ use crate::{result_camera, Result};
 
 /// The OpenCV YAML of a calibration result. Views without a pose are left out of
 /// `per_view_reprojection_errors` and `extrinsic_parameters`; `image_names` lists the views
-/// that are in, in the same order. A Kannala-Brandt camera is written as cv::fisheye
-/// (`fisheye_model: 1`, 4 coefficients).
+/// that are in, in the same order. A Kannala-Brandt KB4 camera is written as cv::fisheye
+/// (`fisheye_model: 1`, 4 coefficients), a Mei camera as cv::omnidir (`xi`, 4 coefficients).
 pub fn opencv_yaml(result: &CalibrationResult) -> Result<String> {
     let camera = result_camera(result)?;
-    let form = opencv_form(&camera)?;
+    let (form, xi) = match camera.model {
+        LensModel::Mei => omnidir_form(&camera)?,
+        _ => (opencv_form(&camera)?, None),
+    };
     let posed: Vec<_> = result
         .images
         .iter()
@@ -34,15 +42,26 @@ pub fn opencv_yaml(result: &CalibrationResult) -> Result<String> {
     out.push_str(&format!("nr_of_frames: {}\n", posed.len()));
     out.push_str(&format!("image_width: {}\n", form.image_size.width));
     out.push_str(&format!("image_height: {}\n", form.image_size.height));
-    out.push_str(&format!("fisheye_model: {}\n", u8::from(form.fisheye)));
+    if xi.is_none() {
+        out.push_str(&format!("fisheye_model: {}\n", u8::from(form.fisheye)));
+    }
     push_matrix(&mut out, "camera_matrix", 3, 3, &form.camera_matrix());
+    // cv::omnidir's D is a 1 x 4 row, the others' a column.
+    let (rows, cols) = match xi {
+        Some(_) => (1, form.distortion.len()),
+        None => (form.distortion.len(), 1),
+    };
     push_matrix(
         &mut out,
         "distortion_coefficients",
-        form.distortion.len(),
-        1,
+        rows,
+        cols,
         &form.distortion,
     );
+    if let Some(xi) = xi {
+        out.push_str("# cv::omnidir (Mei): the unified model's xi\n");
+        out.push_str(&format!("xi: {}\n", float_text(xi)));
+    }
     out.push_str(&format!(
         "avg_reprojection_error: {}\n",
         float_text(result.rms_px)
@@ -76,6 +95,21 @@ pub fn opencv_yaml(result: &CalibrationResult) -> Result<String> {
     Ok(out)
 }
 
+/// A Mei camera as cv::omnidir states it: K without skew, D = k1 k2 p1 p2 and xi.
+fn omnidir_form(camera: &Camera) -> Result<(OpenCvForm, Option<f64>)> {
+    camera.validate()?;
+    let p = &camera.params;
+    Ok((
+        OpenCvForm {
+            fx_fy_cx_cy: [p[0], p[1], p[2], p[3]],
+            distortion: p[5..9].to_vec(),
+            fisheye: false,
+            image_size: camera.image_size,
+        },
+        Some(p[4]),
+    ))
+}
+
 fn quoted(s: &str) -> String {
     format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\""))
 }
@@ -104,13 +138,15 @@ pub(crate) fn push_matrix(out: &mut String, key: &str, rows: usize, cols: usize,
 
 /// What an OpenCV calibration YAML holds. Besides the calibration sample's names it accepts the
 /// keys OpenCV's other tools use: `cameraMatrix`/`K`/`M1`, `dist_coeffs`/`distCoeffs`/`D`/`D1`,
-/// `image_size`/`imageSize` as `[w, h]`.
+/// `image_size`/`imageSize` as `[w, h]`. A file with an `xi` node is cv::omnidir's (Mei).
 #[derive(Clone, Debug, PartialEq)]
 pub struct OpenCvYaml {
     /// fx, fy, cx, cy in pixels.
     pub fx_fy_cx_cy: [f64; 4],
     pub distortion: Vec<f64>,
     pub fisheye: bool,
+    /// cv::omnidir's xi (the file is a Mei camera, `distortion` k1 k2 p1 p2).
+    pub xi: Option<f64>,
     /// Absent in files that store only the matrices.
     pub image_size: Option<ImageSize>,
     pub avg_reprojection_error: Option<f64>,
@@ -131,6 +167,22 @@ impl OpenCvYaml {
                     .into(),
             )
         })?;
+        if let Some(xi) = self.xi {
+            let n = self.distortion.len();
+            if n != 4 || self.fisheye {
+                return Err(parse_error(
+                    0,
+                    format!(
+                        "a cv::omnidir file (with xi) takes 4 distortion coefficients k1 k2 p1 p2 and no fisheye_model, the file has {n}{}",
+                        if self.fisheye { " and fisheye_model: 1" } else { "" }
+                    ),
+                ));
+            }
+            let [fx, fy, cx, cy] = self.fx_fy_cx_cy;
+            let mut params = vec![fx, fy, cx, cy, xi];
+            params.extend(&self.distortion);
+            return Ok(Camera::new(LensModel::Mei, params, image_size)?);
+        }
         from_opencv_form(&OpenCvForm {
             fx_fy_cx_cy: self.fx_fy_cx_cy,
             distortion: self.distortion.clone(),
@@ -288,6 +340,7 @@ pub fn parse_opencv_yaml(text: &str) -> Result<OpenCvYaml> {
         fx_fy_cx_cy: [k[0], k[4], k[2], k[5]],
         distortion,
         fisheye,
+        xi: doc.get("xi").map(Node::as_f64).transpose()?,
         image_size: image_size(&doc)?,
         avg_reprojection_error: doc
             .get("avg_reprojection_error")
