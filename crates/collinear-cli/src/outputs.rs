@@ -2,22 +2,26 @@
 //! written all or nothing.
 //!
 //! calibration.json (the result), camera.yml (OpenCV), cameras.txt (COLMAP),
-//! camera.cameramodel (mrcal), camchain.yaml (Kalibr), summary.txt (photogrammetric, mm) and
-//! report.html.
+//! camera.cameramodel (mrcal), camchain.yaml (Kalibr), basalt.json (Basalt), summary.txt
+//! (photogrammetric, mm) and report.html.
 //!
-//! The exports to other tools need a camera of OpenCV's family. When the chosen model has no
-//! exact OpenCV form (a Brown shear B2, radial terms beyond K3), they hold the OpenCV model
-//! fitted to it over the image, and a warning in the result says so with the fit's residual.
-//! An export whose format still cannot hold the camera (Kalibr has no k3, mrcal no
-//! Kannala-Brandt, ...) is left out with a note that says why; every other failure stops the
-//! run before anything is written.
+//! Each export asks [`ExportFormat`] whether it holds the calibrated camera exactly. When it
+//! does not (a Brown shear B2 in OpenCV, a Double Sphere camera in COLMAP, ...), the export
+//! holds the closest model the format has, fitted to the camera over the valid region (the
+//! image pixels whose rays the fitted model can represent), and a warning in the result says
+//! which model and how close (RMS and max px). An export is left out, with a warning that says
+//! why, when no model of the format comes within [`ACCEPT_MAX_PX`] or the image has rays its
+//! models cannot represent (a perspective model cannot see at or beyond 90 degrees); every
+//! other failure stops the run before anything is written. [`ExportCameras`] is the one piece
+//! of code that makes this choice, for every format.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use collinear_camera::fit::{fit_model, FitOptions};
+use collinear_camera::fit::{fit_model, FitOptions, FitReport};
 use collinear_camera::{Camera, LensModel};
-use collinear_export::{opencv_form, ExportError};
+use collinear_export::{ExportError, ExportFormat};
 use collinear_io::{to_json_string, write_atomic, CalibrationResult, CameraRecord, Warning};
 use collinear_report::{render_report, ReportOptions};
 
@@ -41,64 +45,301 @@ pub struct OutputOptions {
     pub images: Vec<PathBuf>,
 }
 
-/// Largest projection difference (pixels, over the image) accepted for the fitted OpenCV
-/// camera of the exports before a larger model is tried.
+/// Largest projection difference (pixels, over the image) at which a fitted model is taken
+/// without trying the format's next model.
 const FIT_TOLERANCE_PX: f64 = 0.01;
 
-/// The camera the exports hold: `camera` itself when OpenCV's family represents it exactly,
-/// otherwise the closest of opencv5 and opencv8 fitted over the image, with the warning that
-/// says so.
-pub(crate) fn export_camera(camera: &Camera) -> anyhow::Result<(Camera, Option<Warning>)> {
-    let reason = match opencv_form(camera) {
-        Ok(_) => return Ok((camera.clone(), None)),
-        Err(ExportError::NotRepresentable { reason, .. }) => reason,
-        Err(e) => return Err(e.into()),
-    };
-    let mut best: Option<collinear_camera::fit::FitReport> = None;
-    for name in ["opencv5", "opencv8"] {
-        let fit = fit_model(camera, LensModel::from_name(name)?, &FitOptions::default())
-            .with_context(|| {
-                format!("fitting {name} to {} for the exports", camera.model.name())
-            })?;
-        let better = best.as_ref().is_none_or(|b| fit.max_px < b.max_px);
-        if better {
-            best = Some(fit);
-        }
-        if best.as_ref().is_some_and(|b| b.max_px <= FIT_TOLERANCE_PX) {
-            break;
-        }
-    }
-    let Some(fit) = best else {
-        bail!("no OpenCV model could be fitted to {}", camera.model.name());
-    };
-    let warning = Warning {
-        code: "exports-fitted".into(),
-        message: format!(
-            "{} has no exact OpenCV form ({reason}); camera.yml, cameras.txt, camera.cameramodel and camchain.yaml hold {} fitted to it over the image, which projects within rms {:.5} px, max {:.5} px of it.",
-            camera.model.name(),
-            fit.camera.model.name(),
-            fit.rms_px,
-            fit.max_px
-        ),
-        remedy: "Use calibration.json where collinear reads it, or calibrate with --mode joint --model opencv5 for an exact OpenCV camera.".into(),
-    };
-    Ok((fit.camera, Some(warning)))
+/// Largest projection difference (pixels, the maximum over the valid region) of a fitted model
+/// that an export still holds; a worse fit leaves the file out.
+pub(crate) const ACCEPT_MAX_PX: f64 = 0.3;
+
+/// What one export holds.
+#[derive(Clone, Debug)]
+pub(crate) enum ExportChoice {
+    /// The camera itself.
+    Exact(Camera),
+    /// A model the format holds, fitted to the camera: `reason` why the camera itself is not
+    /// held, the fit's residual over the valid region.
+    Fitted {
+        camera: Camera,
+        reason: String,
+        rms_px: f64,
+        max_px: f64,
+    },
+    /// Nothing the format holds is close enough: why.
+    LeftOut(String),
 }
 
-/// Builds every output of `result` in memory (adding the warning of a fitted export camera to
-/// the result).
+/// Chooses the camera of each export for one calibrated camera, fitting each model once
+/// however many formats ask for it.
+pub(crate) struct ExportCameras<'a> {
+    source: &'a Camera,
+    fits: HashMap<LensModel, Result<FitReport, String>>,
+    /// Sample pixels (of the fit's grid) whose rays point at or behind the image plane, and
+    /// the samples the source unprojects.
+    behind: Option<(usize, usize)>,
+}
+
+impl<'a> ExportCameras<'a> {
+    pub(crate) fn new(source: &'a Camera) -> Self {
+        ExportCameras {
+            source,
+            fits: HashMap::new(),
+            behind: None,
+        }
+    }
+
+    /// The fit of `model` to the source over the image (its valid region), cached.
+    fn fit(&mut self, model: LensModel) -> Result<FitReport, String> {
+        let source = self.source;
+        self.fits
+            .entry(model)
+            .or_insert_with(|| {
+                fit_model(source, model, &FitOptions::default()).map_err(|e| e.to_string())
+            })
+            .clone()
+    }
+
+    /// (pixels with rays at or beyond 90 degrees, pixels with a ray) over the fit's grid.
+    fn rays_behind(&mut self) -> (usize, usize) {
+        let source = self.source;
+        *self.behind.get_or_insert_with(|| {
+            let options = FitOptions::default();
+            let (w, h) = (
+                f64::from(source.image_size.width) - 1.0,
+                f64::from(source.image_size.height) - 1.0,
+            );
+            let (mut behind, mut seen) = (0, 0);
+            for row in 0..options.grid_rows {
+                for col in 0..options.grid_cols {
+                    let px = nalgebra::Vector2::new(
+                        w * col as f64 / (options.grid_cols - 1) as f64,
+                        h * row as f64 / (options.grid_rows - 1) as f64,
+                    );
+                    if let Ok(ray) = source.unproject(&px) {
+                        seen += 1;
+                        behind += usize::from(ray.z <= 0.0);
+                    }
+                }
+            }
+            (behind, seen)
+        })
+    }
+
+    /// The camera `format` holds: the source when it holds it exactly, else the best of its
+    /// [`ExportFormat::fit_models`] (the first within [`FIT_TOLERANCE_PX`], or the smallest
+    /// maximum), kept when its maximum is within `accept_max_px`.
+    pub(crate) fn choose(
+        &mut self,
+        format: ExportFormat,
+        accept_max_px: f64,
+    ) -> anyhow::Result<ExportChoice> {
+        let reason = match format.holds(self.source) {
+            Ok(()) => return Ok(ExportChoice::Exact(self.source.clone())),
+            Err(ExportError::NotRepresentable { reason, .. }) => reason,
+            Err(e) => return Err(e.into()),
+        };
+        let mut best: Option<FitReport> = None;
+        let mut notes = Vec::new();
+        for model in format.fit_models(self.source) {
+            if model.is_perspective() {
+                let (behind, seen) = self.rays_behind();
+                if behind > 0 {
+                    notes.push(format!(
+                        "{behind} of {seen} sample pixels see rays at or beyond 90 degrees, which {} (a perspective model) cannot represent",
+                        model.name()
+                    ));
+                    continue;
+                }
+            }
+            let fit = match self.fit(model) {
+                Ok(fit) => fit,
+                Err(e) => {
+                    notes.push(format!("fitting {}: {e}", model.name()));
+                    continue;
+                }
+            };
+            if let Err(e) = format.holds(&fit.camera) {
+                notes.push(format!("the fitted {}: {e}", model.name()));
+                continue;
+            }
+            if best.as_ref().is_none_or(|b| fit.max_px < b.max_px) {
+                best = Some(fit);
+            }
+            if best.as_ref().is_some_and(|b| b.max_px <= FIT_TOLERANCE_PX) {
+                break;
+            }
+        }
+        Ok(match best {
+            Some(fit) if fit.max_px <= accept_max_px => ExportChoice::Fitted {
+                camera: fit.camera,
+                reason,
+                rms_px: fit.rms_px,
+                max_px: fit.max_px,
+            },
+            Some(fit) => {
+                notes.insert(
+                    0,
+                    format!(
+                        "the closest model it holds, {} fitted over the valid region, is off by rms {:.5} px, max {:.5} px (more than {accept_max_px} px)",
+                        fit.camera.model.name(),
+                        fit.rms_px,
+                        fit.max_px
+                    ),
+                );
+                ExportChoice::LeftOut(format!("{reason}; {}", notes.join("; ")))
+            }
+            None => ExportChoice::LeftOut(format!(
+                "{reason}; no model {} holds fits it: {}",
+                format.name(),
+                notes.join("; ")
+            )),
+        })
+    }
+}
+
+/// The "exports-fitted" warning of the files `files` holding `fitted` instead of `source`.
+fn fitted_warning(
+    source: &Camera,
+    fitted: &Camera,
+    files: &[&str],
+    reason: &str,
+    rms_px: f64,
+    max_px: f64,
+) -> Warning {
+    let (verb, pronoun) = if files.len() == 1 {
+        ("holds", "it")
+    } else {
+        ("hold", "them")
+    };
+    Warning {
+        code: "exports-fitted".into(),
+        message: format!(
+            "{} has no exact form in {} ({reason}); {} {verb} {} fitted to it over the valid region, which projects within rms {rms_px:.5} px, max {max_px:.5} px of it.",
+            source.model.name(),
+            files.join(", "),
+            files.join(", "),
+            fitted.model.name(),
+        ),
+        remedy: format!(
+            "Use calibration.json where collinear reads it, or calibrate with a --model that {pronoun} {verb} exactly (opencv4 for every format but Basalt, kannala-brandt for all but mrcal)."
+        ),
+    }
+}
+
+/// The camera the OpenCV exports of a rig hold (stereo.yml, and camchain.yaml after it):
+/// `camera` itself when OpenCV's perspective models or cv::fisheye hold it exactly, otherwise
+/// the closest of them fitted over the valid region, with the warning that says so.
+pub(crate) fn export_camera(camera: &Camera) -> anyhow::Result<(Camera, Option<Warning>)> {
+    match ExportCameras::new(camera).choose(ExportFormat::OpenCvStereo, f64::INFINITY)? {
+        ExportChoice::Exact(camera) => Ok((camera, None)),
+        ExportChoice::Fitted {
+            camera: fitted,
+            reason,
+            rms_px,
+            max_px,
+        } => {
+            let warning = fitted_warning(
+                camera,
+                &fitted,
+                &["the OpenCV exports"],
+                &reason,
+                rms_px,
+                max_px,
+            );
+            Ok((fitted, Some(warning)))
+        }
+        ExportChoice::LeftOut(why) => bail!(
+            "no OpenCV model can stand for {}: {why}",
+            camera.model.name()
+        ),
+    }
+}
+
+/// The single-camera exports: file name and format.
+const EXPORTS: [(&str, ExportFormat); 5] = [
+    ("camera.yml", ExportFormat::OpenCvYaml),
+    ("cameras.txt", ExportFormat::Colmap),
+    ("camera.cameramodel", ExportFormat::Mrcal),
+    ("camchain.yaml", ExportFormat::Kalibr),
+    ("basalt.json", ExportFormat::Basalt),
+];
+
+/// The text of one export of `camera` (the result's camera replaced by it).
+fn write_export(
+    format: ExportFormat,
+    result: &CalibrationResult,
+    camera: &Camera,
+) -> collinear_export::Result<String> {
+    let mut result = result.clone();
+    result.camera = CameraRecord::from(camera);
+    match format {
+        ExportFormat::OpenCvYaml | ExportFormat::OpenCvStereo => {
+            collinear_export::opencv_yaml(&result)
+        }
+        ExportFormat::Colmap => collinear_export::colmap_cameras_txt(&result),
+        ExportFormat::Mrcal => collinear_export::mrcal_cameramodel(camera),
+        ExportFormat::Kalibr => collinear_export::kalibr_camchain(&result),
+        ExportFormat::Basalt => collinear_export::basalt_calibration(camera),
+    }
+}
+
+/// Builds every output of `result` in memory, adding to the result a warning for each fitted
+/// export camera and for each export left out.
 pub fn build_outputs(
     result: &CalibrationResult,
     options: &OutputOptions,
 ) -> anyhow::Result<Outputs> {
     let camera = collinear_export::result_camera(result)?;
-    let (exported, warning) = export_camera(&camera)?;
+    let mut chooser = ExportCameras::new(&camera);
+    let mut exports = Vec::new();
+    let mut skipped: Vec<(&'static str, String)> = Vec::new();
+    // Fitted cameras by model, with the files that hold them, for one warning each.
+    let mut fitted: Vec<(Camera, Vec<&'static str>, String, f64, f64)> = Vec::new();
+    for (name, format) in EXPORTS {
+        let held = match chooser
+            .choose(format, ACCEPT_MAX_PX)
+            .with_context(|| format!("choosing the camera of {name}"))?
+        {
+            ExportChoice::Exact(camera) => camera,
+            ExportChoice::Fitted {
+                camera,
+                reason,
+                rms_px,
+                max_px,
+            } => {
+                match fitted.iter_mut().find(|f| f.0 == camera) {
+                    Some(entry) => entry.1.push(name),
+                    None => fitted.push((camera.clone(), vec![name], reason, rms_px, max_px)),
+                }
+                camera
+            }
+            ExportChoice::LeftOut(why) => {
+                skipped.push((name, why));
+                continue;
+            }
+        };
+        match write_export(format, result, &held) {
+            Ok(text) => exports.push(OutputFile {
+                name,
+                bytes: text.into_bytes(),
+            }),
+            Err(e @ ExportError::NotRepresentable { .. }) => skipped.push((name, e.to_string())),
+            Err(e) => return Err(e).with_context(|| format!("making {name}")),
+        }
+    }
     let mut result = result.clone();
-    let mut for_exports = result.clone();
-    if let Some(w) = warning {
+    for (fit, files, reason, rms_px, max_px) in &fitted {
+        let w = fitted_warning(&camera, fit, files, reason, *rms_px, *max_px);
         println!("note: {}\n    what to do: {}", w.message, w.remedy);
         result.warnings.push(w);
-        for_exports.camera = CameraRecord::from(&exported);
+    }
+    for (name, why) in &skipped {
+        result.warnings.push(Warning {
+            code: "export-left-out".into(),
+            message: format!("{name} was not written: {why}"),
+            remedy: "Calibrate with a lens model that the format holds, or use calibration.json where collinear reads it.".into(),
+        });
     }
     let result = &result;
     let mut outputs = Outputs {
@@ -106,38 +347,18 @@ pub fn build_outputs(
             name: "calibration.json",
             bytes: to_json_string(result).into_bytes(),
         }],
-        skipped: Vec::new(),
+        skipped,
     };
-    let exports: [(&'static str, collinear_export::Result<String>); 5] = [
-        ("camera.yml", collinear_export::opencv_yaml(&for_exports)),
-        (
-            "cameras.txt",
-            collinear_export::colmap_cameras_txt(&for_exports),
-        ),
-        (
-            "camera.cameramodel",
-            collinear_export::mrcal_cameramodel(&exported),
-        ),
-        (
-            "camchain.yaml",
-            collinear_export::kalibr_camchain(&for_exports),
-        ),
-        (
-            "summary.txt",
-            collinear_export::photogrammetric_summary(result, options.pixel_pitch_mm),
-        ),
-    ];
-    for (name, made) in exports {
-        match made {
-            Ok(text) => outputs.files.push(OutputFile {
-                name,
-                bytes: text.into_bytes(),
-            }),
-            Err(e @ ExportError::NotRepresentable { .. }) => {
-                outputs.skipped.push((name, e.to_string()))
-            }
-            Err(e) => return Err(e).with_context(|| format!("making {name}")),
+    outputs.files.extend(exports);
+    match collinear_export::photogrammetric_summary(result, options.pixel_pitch_mm) {
+        Ok(text) => outputs.files.push(OutputFile {
+            name: "summary.txt",
+            bytes: text.into_bytes(),
+        }),
+        Err(e @ ExportError::NotRepresentable { .. }) => {
+            outputs.skipped.push(("summary.txt", e.to_string()))
         }
+        Err(e) => return Err(e).context("making summary.txt"),
     }
     let report = render_report(
         result,
@@ -300,7 +521,7 @@ mod tests {
         )
         .unwrap();
         let (exported, warning) = export_camera(&brown).unwrap();
-        assert!(opencv_form(&exported).is_ok());
+        assert!(collinear_export::opencv_form(&exported).is_ok());
         let warning = warning.unwrap();
         assert!(warning.message.contains("B2") && warning.message.contains(&exported.model.name()));
         let d = collinear_calib::projection_difference(&brown, &exported, 32, 24, false).unwrap();

@@ -454,3 +454,290 @@ fn read_camera_file_knows_each_format_by_its_content() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+fn mei() -> Camera {
+    camera(
+        "mei",
+        &[1105.5, 1104.25, 641.3, 478.9, 1.35, -0.18, 0.042, 2.5e-4, -1.5e-4],
+    )
+}
+
+fn double_sphere() -> Camera {
+    camera("double-sphere", &[352.5, 351.75, 640.7, 480.2, -0.21, 0.585])
+}
+
+fn eucm() -> Camera {
+    camera("eucm", &[455.25, 454.5, 639.6, 479.3, 0.625, 1.07])
+}
+
+/// Rays over the whole sphere (up to 175 degrees off the axis): every ray `a` projects is
+/// projected by `b` too, to within 1e-9 px, and the other way round; returns how many rays
+/// both projected.
+fn assert_same_projection(a: &Camera, b: &Camera) -> usize {
+    let mut both = 0;
+    for i in 0..36 {
+        let theta = (175.0_f64 * i as f64 / 35.0).to_radians();
+        for j in 0..24 {
+            let phi = std::f64::consts::TAU * j as f64 / 24.0;
+            let ray = nalgebra::Vector3::new(
+                theta.sin() * phi.cos(),
+                theta.sin() * phi.sin(),
+                theta.cos(),
+            );
+            match (a.project(&ray), b.project(&ray)) {
+                (Ok(pa), Ok(pb)) => {
+                    assert!(
+                        (pa - pb).norm() <= 1e-9,
+                        "{} vs {}: {pa} vs {pb} at theta {theta}",
+                        a.model,
+                        b.model
+                    );
+                    both += 1;
+                }
+                (Err(_), Err(_)) => {}
+                (pa, pb) => panic!("{} vs {}: {pa:?} vs {pb:?}", a.model, b.model),
+            }
+        }
+    }
+    assert!(both > 100, "only {both} rays projected");
+    both
+}
+
+/// The numbers of a `key: [ a, b ]` line of a camchain block (empty for `[]`).
+fn kalibr_list(text: &str, key: &str) -> Vec<f64> {
+    let line = text
+        .lines()
+        .find_map(|l| l.trim().strip_prefix(&format!("{key}: ")))
+        .unwrap_or_else(|| panic!("no {key} in\n{text}"));
+    line.trim_matches(|c| c == '[' || c == ']' || c == ' ')
+        .split(',')
+        .filter(|s| !s.trim().is_empty())
+        .map(|s| s.trim().parse().unwrap())
+        .collect()
+}
+
+fn kalibr_value<'a>(text: &'a str, key: &str) -> &'a str {
+    text.lines()
+        .find_map(|l| l.trim().strip_prefix(&format!("{key}: ")))
+        .unwrap_or_else(|| panic!("no {key} in\n{text}"))
+}
+
+/// A camchain's cam0 read back as Kalibr reads it, into collinear's parameter order.
+fn camera_from_camchain(text: &str) -> Camera {
+    let i = kalibr_list(text, "intrinsics");
+    let d = kalibr_list(text, "distortion_coeffs");
+    let (model, params) = match (
+        kalibr_value(text, "camera_model"),
+        kalibr_value(text, "distortion_model"),
+    ) {
+        ("pinhole", "radtan") => ("opencv4", [&i[..], &d[..]].concat()),
+        ("pinhole", "equidistant") => ("kannala-brandt", [&i[..], &d[..]].concat()),
+        // Kalibr's omni: [xi, fu, fv, pu, pv]; radtan k1 k2 p1 p2.
+        ("omni", "radtan") => ("mei", [&i[1..5], &i[..1], &d[..]].concat()),
+        // [xi, alpha, fu, fv, pu, pv] and [alpha, beta, fu, fv, pu, pv]
+        ("ds", "none") => ("double-sphere", [&i[2..6], &i[..2]].concat()),
+        ("eucm", "none") => ("eucm", [&i[2..6], &i[..2]].concat()),
+        other => panic!("unexpected {other:?}"),
+    };
+    let size = kalibr_list(
+        &text.replace("resolution: [", "resolution: [ ").replace(']', " ]"),
+        "resolution",
+    );
+    assert_eq!(size, [1280.0, 960.0]);
+    camera(model, &params)
+}
+
+/// cv::omnidir's layout for Mei (camera_matrix, a 1 x 4 distortion_coefficients, xi),
+/// cv::fisheye's for KB4; both read back to the same camera.
+#[test]
+fn opencv_yaml_writes_mei_as_omnidir_and_kb4_as_fisheye() {
+    let text = opencv_yaml(&result_of(&mei())).unwrap();
+    for key in [
+        "\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1105.5, 0.0, 641.3, 0.0, 1104.25, 478.9,",
+        "\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 4\n   dt: d\n   data: [ -0.18, 0.042, 0.00025, -0.00015 ]\n",
+        "\nxi: 1.35\n",
+    ] {
+        assert!(text.contains(key), "missing {key:?} in\n{text}");
+    }
+    assert!(!text.contains("fisheye_model"), "{text}");
+    let yaml = parse_opencv_yaml(&text).unwrap();
+    assert_eq!(yaml.xi, Some(1.35));
+    let back = yaml.camera(None).unwrap();
+    assert_same(&back, &mei());
+    assert_same_projection(&back, &mei());
+
+    let text = opencv_yaml(&result_of(&fisheye())).unwrap();
+    for key in [
+        "\nfisheye_model: 1\n",
+        "\ndistortion_coefficients: !!opencv-matrix\n   rows: 4\n   cols: 1\n   dt: d\n   data: [ 0.012, 0.0026, -0.0058, 0.0012 ]\n",
+    ] {
+        assert!(text.contains(key), "missing {key:?} in\n{text}");
+    }
+    let back = parse_opencv_yaml(&text).unwrap().camera(None).unwrap();
+    assert_same_projection(&back, &fisheye());
+    // A broken omnidir file is an error that says what it needs.
+    let broken = text.replace("fisheye_model: 1\n", "fisheye_model: 1\nxi: 0.5\n");
+    let err = parse_opencv_yaml(&broken)
+        .unwrap()
+        .camera(None)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("omnidir"), "{err}");
+    // Double Sphere and EUCM have no OpenCV form.
+    for cam in [double_sphere(), eucm()] {
+        let err = opencv_yaml(&result_of(&cam)).unwrap_err().to_string();
+        assert!(err.contains("OpenCV"), "{err}");
+    }
+}
+
+/// Each wide-angle model as its Kalibr camera: the camchain read back in Kalibr's parameter
+/// order projects as the camera does.
+#[test]
+fn kalibr_camchain_of_the_wide_angle_models() {
+    for (cam, camera_model, distortion_model) in [
+        (fisheye(), "pinhole", "equidistant"),
+        (mei(), "omni", "radtan"),
+        (double_sphere(), "ds", "none"),
+        (eucm(), "eucm", "none"),
+    ] {
+        let text = kalibr_camchain(&result_of(&cam)).unwrap();
+        assert_eq!(kalibr_value(&text, "camera_model"), camera_model, "{text}");
+        assert_eq!(
+            kalibr_value(&text, "distortion_model"),
+            distortion_model,
+            "{text}"
+        );
+        if distortion_model == "none" {
+            assert!(text.contains("  distortion_coeffs: []\n"), "{text}");
+        }
+        let back = camera_from_camchain(&text);
+        assert_same(&back, &cam);
+        assert_same_projection(&back, &cam);
+    }
+    let text = kalibr_camchain(&result_of(&mei())).unwrap();
+    assert!(
+        text.contains("  intrinsics: [ 1.35, 1105.5, 1104.25, 641.3, 478.9 ]\n"),
+        "{text}"
+    );
+    let text = kalibr_camchain(&result_of(&double_sphere())).unwrap();
+    assert!(
+        text.contains("  intrinsics: [ -0.21, 0.585, 352.5, 351.75, 640.7, 480.2 ]\n"),
+        "{text}"
+    );
+    let kb6 = camera(
+        "kb-k6",
+        &[420.5, 421.0, 640.1, 479.2, 0.012, 0.0026, -0.0058, 0.0012, 1e-4, 0.0],
+    );
+    let err = kalibr_camchain(&result_of(&kb6)).unwrap_err().to_string();
+    assert!(err.contains("Kalibr") && err.contains("k1..k4"), "{err}");
+}
+
+/// Basalt's layout, and each model read back from it projecting as the camera does; a Mei
+/// camera without distortion is the equal EUCM (beta 1), a distortion-free OpenCV camera the
+/// pinhole.
+#[test]
+fn basalt_calibration_round_trips_each_model() {
+    let opencv0 = camera("opencv4", &[900.0, 901.0, 640.0, 480.0, 0.0, 0.0, 0.0, 0.0]);
+    let mut unified = mei();
+    unified.params[5..].fill(0.0);
+    for (cam, camera_type) in [
+        (camera("pinhole", &[900.0, 901.0, 640.0, 480.0]), "pinhole"),
+        (opencv0, "pinhole"),
+        (fisheye(), "kb4"),
+        (double_sphere(), "ds"),
+        (eucm(), "eucm"),
+        (unified, "eucm"),
+    ] {
+        let text = basalt_calibration(&cam).unwrap();
+        let doc: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let v = &doc["value0"];
+        assert_eq!(v["intrinsics"][0]["camera_type"], camera_type, "{text}");
+        assert_eq!(v["resolution"], serde_json::json!([[1280, 960]]));
+        assert_eq!(v["T_imu_cam"][0]["qw"], 1.0);
+        assert_eq!(v["calib_gyro_bias"].as_array().unwrap().len(), 12);
+        for key in [
+            "calib_accel_bias",
+            "imu_update_rate",
+            "accel_noise_std",
+            "gyro_noise_std",
+            "accel_bias_std",
+            "gyro_bias_std",
+            "cam_time_offset_ns",
+            "vignette",
+        ] {
+            assert!(v.get(key).is_some(), "no {key} in\n{text}");
+        }
+        let back = parse_basalt_calibration(&text).unwrap();
+        assert_eq!(back.len(), 1);
+        assert_same_projection(&back[0], &cam);
+    }
+    let text = basalt_calibration(&double_sphere()).unwrap();
+    assert!(
+        text.contains("\"intrinsics\": {\n          \"fx\": 352.5,\n          \"fy\": 351.75,\n          \"cx\": 640.7,\n          \"cy\": 480.2,\n          \"xi\": -0.21,\n          \"alpha\": 0.585\n        }"),
+        "{text}"
+    );
+    for (cam, word) in [(opencv5(), "k1"), (mei(), "radial-tangential")] {
+        let err = basalt_calibration(&cam).unwrap_err().to_string();
+        assert!(err.contains("Basalt") && err.contains(word), "{err}");
+    }
+    let err = parse_basalt_calibration(
+        r#"{"value0": {"intrinsics": [{"camera_type": "fov", "intrinsics": {"fx": 1}}], "resolution": [[10, 10]]}}"#,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("fov"), "{err}");
+}
+
+/// What each format holds exactly: COLMAP and mrcal have no Double Sphere, EUCM or Mei, and
+/// mrcal no Kannala-Brandt; the models to fit instead are ones the format holds.
+#[test]
+fn export_formats_say_what_they_hold() {
+    let opencv4 = camera(
+        "opencv4",
+        &[900.0, 901.0, 640.0, 480.0, -0.2, 0.05, 1e-4, -3e-4],
+    );
+    let cams = [opencv4, opencv5(), fisheye(), mei(), double_sphere(), eucm()];
+    let expected = [
+        // opencv4 opencv5 KB4 Mei DS EUCM
+        (ExportFormat::OpenCvYaml, [true, true, true, true, false, false]),
+        (ExportFormat::OpenCvStereo, [true, true, true, false, false, false]),
+        (ExportFormat::Colmap, [true, true, true, false, false, false]),
+        (ExportFormat::Mrcal, [true, true, false, false, false, false]),
+        (ExportFormat::Kalibr, [true, false, true, true, true, true]),
+        (ExportFormat::Basalt, [false, false, true, false, true, true]),
+    ];
+    for (format, holds) in expected {
+        for (cam, held) in cams.iter().zip(holds) {
+            let answer = format.holds(cam);
+            assert_eq!(answer.is_ok(), held, "{format:?} {}: {answer:?}", cam.model);
+            if let Err(e) = answer {
+                assert!(
+                    matches!(&e, ExportError::NotRepresentable { format: f, .. } if *f == format.name()),
+                    "{format:?}: {e}"
+                );
+            }
+            for model in format.fit_models(cam) {
+                let mut stand_in = fisheye();
+                stand_in.model = model;
+                stand_in.params = vec![0.0; model.num_params()];
+                let names = model.param_names();
+                for (i, v) in [900.0, 901.0, 640.0, 480.0].into_iter().enumerate() {
+                    stand_in.params[i] = v;
+                }
+                if let Some(i) = names.iter().position(|n| *n == "beta") {
+                    stand_in.params[i] = 1.0;
+                }
+                assert!(
+                    format.holds(&stand_in).is_ok(),
+                    "{format:?} does not hold its own fit model {model}"
+                );
+            }
+        }
+    }
+    for cam in [mei(), double_sphere(), eucm()] {
+        let err = colmap_camera_line(&cam, 1).unwrap_err().to_string();
+        assert!(err.contains("COLMAP"), "{err}");
+        let err = mrcal_cameramodel(&cam).unwrap_err().to_string();
+        assert!(err.contains("mrcal") && err.contains("Double Sphere"), "{err}");
+    }
+}
