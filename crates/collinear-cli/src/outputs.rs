@@ -207,22 +207,21 @@ fn fitted_warning(
     rms_px: f64,
     max_px: f64,
 ) -> Warning {
-    let (verb, pronoun) = if files.len() == 1 {
-        ("holds", "it")
+    let (holds, files_hold) = if files.len() == 1 {
+        ("it holds", "the file holds")
     } else {
-        ("hold", "them")
+        ("they hold", "the files hold")
     };
     Warning {
         code: "exports-fitted".into(),
         message: format!(
-            "{} has no exact form in {} ({reason}); {} {verb} {} fitted to it over the valid region, which projects within rms {rms_px:.5} px, max {max_px:.5} px of it.",
+            "{} has no exact form in {} ({reason}); {holds} {} fitted to it over the valid region, which projects within rms {rms_px:.5} px, max {max_px:.5} px of it.",
             source.model.name(),
-            files.join(", "),
             files.join(", "),
             fitted.model.name(),
         ),
         remedy: format!(
-            "Use calibration.json where collinear reads it, or calibrate with a --model that {pronoun} {verb} exactly (opencv4 for every format but Basalt, kannala-brandt for all but mrcal)."
+            "Use calibration.json where collinear reads it, or calibrate with a --model that {files_hold} exactly (opencv4 suits every format but Basalt, kannala-brandt every format but mrcal)."
         ),
     }
 }
@@ -529,6 +528,199 @@ mod tests {
         let (same, none) = export_camera(&exported).unwrap();
         assert_eq!(same, exported);
         assert!(none.is_none());
+    }
+
+    fn wide(model: &str, params: &[f64]) -> Camera {
+        Camera::new(
+            LensModel::from_name(model).unwrap(),
+            params.to_vec(),
+            collinear_camera::ImageSize {
+                width: 1280,
+                height: 960,
+            },
+        )
+        .unwrap()
+    }
+
+    fn file<'a>(outputs: &'a Outputs, name: &str) -> Option<&'a str> {
+        outputs
+            .files
+            .iter()
+            .find(|f| f.name == name)
+            .map(|f| std::str::from_utf8(&f.bytes).unwrap())
+    }
+
+    /// The rms and max of a warning's "rms X px, max Y px".
+    fn rms_max(message: &str) -> (f64, f64) {
+        let after = |key: &str| -> f64 {
+            let rest = &message[message.find(key).unwrap() + key.len()..];
+            rest.split(' ').next().unwrap().parse().unwrap()
+        };
+        (after("rms "), after("max "))
+    }
+
+    /// RMS and max projection difference between `source` and `fitted` over the fit's grid:
+    /// the pixels the source unprojects (and, for a perspective `fitted`, whose rays are in
+    /// front of the camera), each ray projected by `fitted`.
+    fn recompute(source: &Camera, fitted: &Camera) -> (f64, f64) {
+        let options = FitOptions::default();
+        let (mut sum, mut max, mut n) = (0.0, 0.0_f64, 0);
+        for row in 0..options.grid_rows {
+            for col in 0..options.grid_cols {
+                let px = nalgebra::Vector2::new(
+                    1279.0 * col as f64 / (options.grid_cols - 1) as f64,
+                    959.0 * row as f64 / (options.grid_rows - 1) as f64,
+                );
+                let Ok(ray) = source.unproject(&px) else {
+                    continue;
+                };
+                if fitted.model.is_perspective() && ray.z <= 0.0 {
+                    continue;
+                }
+                let d = (fitted.project(&ray).unwrap() - px).norm();
+                sum += d * d;
+                max = max.max(d);
+                n += 1;
+            }
+        }
+        ((sum / n as f64).sqrt(), max)
+    }
+
+    /// Every output of a camera of each new model: the files that hold it exactly read back to
+    /// it; a fitted file reads back to a camera whose difference from it, recomputed, is the
+    /// warning's RMS and max; a file left out has a warning that says why.
+    #[test]
+    fn the_wide_angle_models_are_exported_exactly_fitted_or_left_out_with_why() {
+        let kb4 = wide(
+            "kannala-brandt",
+            &[420.5, 421.0, 640.1, 479.2, 0.012, 0.0026, -0.0058, 0.0012],
+        );
+        let ds = wide("double-sphere", &[352.5, 351.75, 640.7, 480.2, -0.21, 0.585]);
+        let eucm = wide("eucm", &[455.25, 454.5, 639.6, 479.3, 0.625, 1.07]);
+        let mei = wide(
+            "mei",
+            &[1105.5, 1104.25, 641.3, 478.9, 1.35, -0.18, 0.042, 2.5e-4, -1.5e-4],
+        );
+        for source in [kb4, ds, eucm, mei] {
+            let name = source.model.name();
+            let result = CalibrationResult {
+                camera: CameraRecord::from(&source),
+                ..Default::default()
+            };
+            let outputs = build_outputs(&result, &OutputOptions::default()).unwrap();
+            let back: CalibrationResult =
+                serde_json::from_str(file(&outputs, "calibration.json").unwrap()).unwrap();
+            let fitted_warnings: Vec<&Warning> = back
+                .warnings
+                .iter()
+                .filter(|w| w.code == "exports-fitted")
+                .collect();
+            let read_back = |file_name: &str, text: &str| -> Camera {
+                match file_name {
+                    "camera.yml" => collinear_export::parse_opencv_yaml(text)
+                        .unwrap()
+                        .camera(None)
+                        .unwrap(),
+                    "camera.cameramodel" => {
+                        collinear_export::parse_mrcal_cameramodel(text).unwrap()
+                    }
+                    "basalt.json" => {
+                        collinear_export::parse_basalt_calibration(text).unwrap()[0].clone()
+                    }
+                    "cameras.txt" => {
+                        collinear_export::parse_colmap_camera_line(text.lines().last().unwrap())
+                            .unwrap()
+                            .1
+                    }
+                    _ => unreachable!(),
+                }
+            };
+            for export in ["camera.yml", "cameras.txt", "camera.cameramodel", "basalt.json"] {
+                let warning = fitted_warnings
+                    .iter()
+                    .find(|w| w.message.contains(&format!(" {export}")));
+                let Some(text) = file(&outputs, export) else {
+                    let why = back
+                        .warnings
+                        .iter()
+                        .find(|w| w.code == "export-left-out" && w.message.starts_with(export))
+                        .unwrap_or_else(|| panic!("{name}: {export} left out without a warning"));
+                    assert!(outputs.skipped.iter().any(|(n, _)| *n == export));
+                    println!("{name}: {}", why.message);
+                    continue;
+                };
+                let camera = read_back(export, text);
+                match warning {
+                    None => {
+                        // Exact: the same projection everywhere (the COLMAP camera is in
+                        // collinear's pixel origin again after reading).
+                        let d = collinear_calib::projection_difference(
+                            &source, &camera, 32, 24, false,
+                        )
+                        .unwrap();
+                        assert!(d.max_px < 1e-9, "{name} {export}: {}", d.max_px);
+                        println!("{name}: {export} exact as {}", camera.model.name());
+                    }
+                    Some(w) => {
+                        assert!(w.message.contains(&camera.model.name()), "{}", w.message);
+                        let (rms, max) = rms_max(&w.message);
+                        let (rms2, max2) = recompute(&source, &camera);
+                        assert!(
+                            (rms - rms2).abs() <= 1e-5 && (max - max2).abs() <= 1e-5,
+                            "{name} {export}: warning {rms} {max}, recomputed {rms2} {max2}"
+                        );
+                        assert!(max <= ACCEPT_MAX_PX, "{}", w.message);
+                        println!("{name}: {export}: {}", w.message);
+                    }
+                }
+            }
+            // Kalibr holds every one of these models exactly.
+            assert!(file(&outputs, "camchain.yaml").is_some(), "{name}");
+            assert!(!fitted_warnings
+                .iter()
+                .any(|w| w.message.contains("camchain.yaml")));
+        }
+    }
+
+    /// A lens that sees beyond 90 degrees inside the image cannot be an OPENCV8 camera: no
+    /// camera.cameramodel, and the reason says so.
+    #[test]
+    fn a_lens_seeing_beyond_90_degrees_has_no_mrcal_file() {
+        // KB4 with f = 300 px: the image corner (800 px off the centre) is ~150 degrees.
+        let source = wide(
+            "kannala-brandt",
+            &[300.0, 300.0, 640.0, 480.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        let mut chooser = ExportCameras::new(&source);
+        let ExportChoice::LeftOut(why) = chooser.choose(ExportFormat::Mrcal, ACCEPT_MAX_PX).unwrap()
+        else {
+            panic!("an mrcal camera for a 150-degree lens");
+        };
+        assert!(why.contains("90 degrees") && why.contains("opencv8"), "{why}");
+        assert!(matches!(
+            chooser.choose(ExportFormat::Basalt, ACCEPT_MAX_PX).unwrap(),
+            ExportChoice::Exact(_)
+        ));
+        // A 48-degree (half-angle) KB4 lens: mrcal gets opencv8 fitted over the image.
+        let narrow = wide(
+            "kannala-brandt",
+            &[900.0, 901.0, 640.0, 480.0, 0.01, -0.002, 0.001, 0.0],
+        );
+        let ExportChoice::Fitted {
+            camera,
+            rms_px,
+            max_px,
+            ..
+        } = ExportCameras::new(&narrow)
+            .choose(ExportFormat::Mrcal, ACCEPT_MAX_PX)
+            .unwrap()
+        else {
+            panic!("no mrcal camera for a 48-degree lens");
+        };
+        assert_eq!(camera.model.name(), "opencv8");
+        let (rms, max) = recompute(&narrow, &camera);
+        assert!((rms - rms_px).abs() < 1e-12 && (max - max_px).abs() < 1e-12);
+        assert!(max_px <= ACCEPT_MAX_PX, "{max_px}");
     }
 
     #[test]
