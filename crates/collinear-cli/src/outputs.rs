@@ -10,8 +10,9 @@
 //! holds the closest model the format has, fitted to the camera over the valid region (the
 //! image pixels whose rays the fitted model can represent), and a warning in the result says
 //! which model and how close (RMS and max px). An export is left out, with a warning that says
-//! why, when no model of the format comes within [`ACCEPT_MAX_PX`] or the image has rays its
-//! models cannot represent (a perspective model cannot see at or beyond 90 degrees); every
+//! why, when no model of the format can be fitted: the image has rays its models cannot
+//! represent (a perspective model cannot see at or beyond 90 degrees), or (mrcal's OPENCV8)
+//! the fit is off by more than [`ACCEPT_MAX_PX`]; every
 //! other failure stops the run before anything is written. [`ExportCameras`] is the one piece
 //! of code that makes this choice, for every format.
 
@@ -49,9 +50,18 @@ pub struct OutputOptions {
 /// without trying the format's next model.
 const FIT_TOLERANCE_PX: f64 = 0.01;
 
-/// Largest projection difference (pixels, the maximum over the valid region) of a fitted model
-/// that an export still holds; a worse fit leaves the file out.
+/// Largest projection difference (pixels, the maximum over the valid region) of a fitted
+/// OPENCV8 model that the mrcal export still holds; a worse fit leaves camera.cameramodel out.
+/// The other exports hold their closest model however close it is, with the warning.
 pub(crate) const ACCEPT_MAX_PX: f64 = 0.3;
+
+/// The largest maximum difference of a fitted camera that `format`'s file holds.
+fn accept_max_px(format: ExportFormat) -> f64 {
+    match format {
+        ExportFormat::Mrcal => ACCEPT_MAX_PX,
+        _ => f64::INFINITY,
+    }
+}
 
 /// What one export holds.
 #[derive(Clone, Debug)]
@@ -297,7 +307,7 @@ pub fn build_outputs(
     let mut fitted: Vec<(Camera, Vec<&'static str>, String, f64, f64)> = Vec::new();
     for (name, format) in EXPORTS {
         let held = match chooser
-            .choose(format, ACCEPT_MAX_PX)
+            .choose(format, accept_max_px(format))
             .with_context(|| format!("choosing the camera of {name}"))?
         {
             ExportChoice::Exact(camera) => camera,
@@ -669,7 +679,9 @@ mod tests {
                             (rms - rms2).abs() <= 1e-5 && (max - max2).abs() <= 1e-5,
                             "{name} {export}: warning {rms} {max}, recomputed {rms2} {max2}"
                         );
-                        assert!(max <= ACCEPT_MAX_PX, "{}", w.message);
+                        if export == "camera.cameramodel" {
+                            assert!(max <= ACCEPT_MAX_PX, "{}", w.message);
+                        }
                         println!("{name}: {export}: {}", w.message);
                     }
                 }

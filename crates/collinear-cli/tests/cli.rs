@@ -25,8 +25,11 @@ fn demo_calibrates_and_compares_with_the_truth() {
     }
     let files = files_in(&dir);
     assert_eq!(files.iter().filter(|f| f.ends_with(".png")).count(), 20);
-    // The same outputs as `collinear calibrate` with images (opencv5 has k3: no Kalibr file).
+    // The same outputs as `collinear calibrate` with images (opencv5 has k3, which Kalibr's
+    // radtan lacks: camchain.yaml holds a fitted camera, and a note says so).
     for name in [
+        "basalt.json",
+        "camchain.yaml",
         "calibration.json",
         "camera.yml",
         "cameras.txt",
@@ -44,7 +47,8 @@ fn demo_calibrates_and_compares_with_the_truth() {
         "{text}"
     );
     assert!(
-        text.contains("not written: camchain.yaml") && text.contains("k3"),
+        text.lines()
+            .any(|l| l.starts_with("note: ") && l.contains("camchain.yaml") && l.contains("k3")),
         "{text}"
     );
     let result: CalibrationResult = read_json(&dir.join("calibration.json")).unwrap();
@@ -544,7 +548,8 @@ fn detect_aprilgrid_and_write_vnl() {
     std::fs::remove_dir_all(dir).unwrap();
 }
 
-const ALL_OUTPUTS: [&str; 7] = [
+const ALL_OUTPUTS: [&str; 8] = [
+    "basalt.json",
     "calibration.json",
     "camchain.yaml",
     "camera.cameramodel",

@@ -346,11 +346,14 @@ fn calibrate_a_simulated_field_recovers_the_truth() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     files.sort();
-    // brown-k3-p has K3, which Kalibr's radtan cannot hold: no camchain.yaml.
+    // brown-k3-p has K3, which Kalibr's radtan cannot hold, and distortion, which Basalt's
+    // pinhole cannot: camchain.yaml and basalt.json hold fitted cameras.
     assert_eq!(
         files,
         [
+            "basalt.json",
             "calibration.json",
+            "camchain.yaml",
             "camera.cameramodel",
             "camera.yml",
             "cameras.txt",

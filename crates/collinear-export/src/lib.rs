@@ -70,7 +70,7 @@ pub fn result_camera(result: &CalibrationResult) -> Result<Camera> {
 
 /// Reads a camera from any file `compare` accepts, by its content: a collinear result JSON
 /// (`"format": "collinear-calibration"`), an mrcal `.cameramodel` (a Python dict with
-/// `'lensmodel'`), or OpenCV YAML (`%YAML` header or `camera_matrix`). `image_size` fills in
+/// `'lensmodel'`), a Basalt `calibration.json` (its camera 0), or OpenCV YAML (`%YAML` header or `camera_matrix`). `image_size` fills in
 /// the size when the file has none (OpenCV's plain `camera_matrix`/`dist_coeffs` files).
 pub fn read_camera_file(
     path: &std::path::Path,
@@ -86,6 +86,17 @@ pub fn read_camera_file(
         let result: CalibrationResult = collinear_io::from_json_str(&text, path)
             .map_err(|e| ExportError::Collinear(e.to_string()))?;
         return result_camera(&result).map_err(with_path);
+    }
+    if trimmed.starts_with('{') && text.contains("\"camera_type\"") {
+        let cameras = parse_basalt_calibration(&text).map_err(with_path)?;
+        return cameras.into_iter().next().ok_or_else(|| {
+            ExportError::Parse {
+                format: "Basalt calibration.json",
+                line: 0,
+                message: "the file has no camera".into(),
+            }
+            .in_file(path)
+        });
     }
     if text.contains("lensmodel") {
         return parse_mrcal_cameramodel(&text).map_err(with_path);

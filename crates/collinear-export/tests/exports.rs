@@ -439,6 +439,12 @@ fn read_camera_file_knows_each_format_by_its_content() {
         ("c.yml", opencv_yaml(&result).unwrap()),
         ("c.cameramodel", mrcal_cameramodel(&opencv5()).unwrap()),
     ];
+    let path = dir.join("basalt.json");
+    std::fs::write(&path, basalt_calibration(&double_sphere()).unwrap()).unwrap();
+    assert_same(&read_camera_file(&path, None).unwrap(), &double_sphere());
+    let path = dir.join("omni.yml");
+    std::fs::write(&path, opencv_yaml(&result_of(&mei())).unwrap()).unwrap();
+    assert_same(&read_camera_file(&path, None).unwrap(), &mei());
     for (name, text) in files {
         let path = dir.join(name);
         std::fs::write(&path, text).unwrap();
