@@ -605,11 +605,16 @@ mod tests {
             "kannala-brandt",
             &[420.5, 421.0, 640.1, 479.2, 0.012, 0.0026, -0.0058, 0.0012],
         );
-        let ds = wide("double-sphere", &[352.5, 351.75, 640.7, 480.2, -0.21, 0.585]);
+        let ds = wide(
+            "double-sphere",
+            &[352.5, 351.75, 640.7, 480.2, -0.21, 0.585],
+        );
         let eucm = wide("eucm", &[455.25, 454.5, 639.6, 479.3, 0.625, 1.07]);
         let mei = wide(
             "mei",
-            &[1105.5, 1104.25, 641.3, 478.9, 1.35, -0.18, 0.042, 2.5e-4, -1.5e-4],
+            &[
+                1105.5, 1104.25, 641.3, 478.9, 1.35, -0.18, 0.042, 2.5e-4, -1.5e-4,
+            ],
         );
         for source in [kb4, ds, eucm, mei] {
             let name = source.model.name();
@@ -645,7 +650,12 @@ mod tests {
                     _ => unreachable!(),
                 }
             };
-            for export in ["camera.yml", "cameras.txt", "camera.cameramodel", "basalt.json"] {
+            for export in [
+                "camera.yml",
+                "cameras.txt",
+                "camera.cameramodel",
+                "basalt.json",
+            ] {
                 let warning = fitted_warnings
                     .iter()
                     .find(|w| w.message.contains(&format!(" {export}")));
@@ -664,10 +674,9 @@ mod tests {
                     None => {
                         // Exact: the same projection everywhere (the COLMAP camera is in
                         // collinear's pixel origin again after reading).
-                        let d = collinear_calib::projection_difference(
-                            &source, &camera, 32, 24, false,
-                        )
-                        .unwrap();
+                        let d =
+                            collinear_calib::projection_difference(&source, &camera, 32, 24, false)
+                                .unwrap();
                         assert!(d.max_px < 1e-9, "{name} {export}: {}", d.max_px);
                         println!("{name}: {export} exact as {}", camera.model.name());
                     }
@@ -704,11 +713,15 @@ mod tests {
             &[300.0, 300.0, 640.0, 480.0, 0.0, 0.0, 0.0, 0.0],
         );
         let mut chooser = ExportCameras::new(&source);
-        let ExportChoice::LeftOut(why) = chooser.choose(ExportFormat::Mrcal, ACCEPT_MAX_PX).unwrap()
+        let ExportChoice::LeftOut(why) =
+            chooser.choose(ExportFormat::Mrcal, ACCEPT_MAX_PX).unwrap()
         else {
             panic!("an mrcal camera for a 150-degree lens");
         };
-        assert!(why.contains("90 degrees") && why.contains("opencv8"), "{why}");
+        assert!(
+            why.contains("90 degrees") && why.contains("opencv8"),
+            "{why}"
+        );
         assert!(matches!(
             chooser.choose(ExportFormat::Basalt, ACCEPT_MAX_PX).unwrap(),
             ExportChoice::Exact(_)

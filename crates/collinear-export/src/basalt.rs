@@ -39,11 +39,15 @@ pub(crate) fn basalt_model(camera: &Camera) -> Result<(&'static str, Vec<(&'stat
     };
     match camera.model {
         LensModel::KannalaBrandt { .. } => {
-            let kb4 = kannala_brandt_to(camera, LensModel::KB4)
-                .map_err(|e| not_representable(camera, format!("Basalt's kb4 has k1..k4 only: {e}")))?;
+            let kb4 = kannala_brandt_to(camera, LensModel::KB4).map_err(|e| {
+                not_representable(camera, format!("Basalt's kb4 has k1..k4 only: {e}"))
+            })?;
             Ok((
                 "kb4",
-                named(&["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"], &kb4.params),
+                named(
+                    &["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"],
+                    &kb4.params,
+                ),
             ))
         }
         LensModel::DoubleSphere => Ok((
@@ -72,8 +76,8 @@ pub(crate) fn basalt_model(camera: &Camera) -> Result<(&'static str, Vec<(&'stat
                 other => other,
             })?;
             const NAMES: [&str; 14] = [
-                "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4",
-                "tau_x", "tau_y",
+                "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4", "tau_x",
+                "tau_y",
             ];
             if let Some((i, v)) = form.distortion.iter().enumerate().find(|(_, v)| **v != 0.0) {
                 return Err(not_representable(
@@ -84,7 +88,10 @@ pub(crate) fn basalt_model(camera: &Camera) -> Result<(&'static str, Vec<(&'stat
                     ),
                 ));
             }
-            Ok(("pinhole", named(&["fx", "fy", "cx", "cy"], &form.fx_fy_cx_cy)))
+            Ok((
+                "pinhole",
+                named(&["fx", "fy", "cx", "cy"], &form.fx_fy_cx_cy),
+            ))
         }
     }
 }
@@ -123,9 +130,8 @@ pub fn basalt_calibration(camera: &Camera) -> Result<String> {
             "vignette": []
         }
     });
-    let mut text = serde_json::to_string_pretty(&calibration).map_err(|e| {
-        not_representable(camera, format!("the JSON could not be made: {e}"))
-    })?;
+    let mut text = serde_json::to_string_pretty(&calibration)
+        .map_err(|e| not_representable(camera, format!("the JSON could not be made: {e}")))?;
     text.push('\n');
     Ok(text)
 }
@@ -142,8 +148,8 @@ fn basalt_error(message: String) -> ExportError {
 /// kannala-brandt, `ds` -> double-sphere, `eucm` -> eucm, `ucm` -> eucm with beta = 1. Other
 /// camera types (`fov`, `bal`, ...) are an error that names them; the poses are not returned.
 pub fn parse_basalt_calibration(text: &str) -> Result<Vec<Camera>> {
-    let doc: Value = serde_json::from_str(text)
-        .map_err(|e| basalt_error(format!("not JSON: {e}")))?;
+    let doc: Value =
+        serde_json::from_str(text).map_err(|e| basalt_error(format!("not JSON: {e}")))?;
     let root = doc.get("value0").unwrap_or(&doc);
     let list = |key: &str| -> Result<&Vec<Value>> {
         root.get(key)
@@ -172,11 +178,16 @@ pub fn parse_basalt_calibration(text: &str) -> Result<Vec<Camera>> {
                 .ok_or_else(|| basalt_error(format!("camera {i} has no intrinsics")))?;
             let get = |name: &str| {
                 values.get(name).and_then(Value::as_f64).ok_or_else(|| {
-                    basalt_error(format!("camera {i} ({camera_type}) has no number \"{name}\""))
+                    basalt_error(format!(
+                        "camera {i} ({camera_type}) has no number \"{name}\""
+                    ))
                 })
             };
             let (model, names): (LensModel, &[&str]) = match camera_type {
-                "pinhole" => (LensModel::Pinhole { skew: false }, &["fx", "fy", "cx", "cy"]),
+                "pinhole" => (
+                    LensModel::Pinhole { skew: false },
+                    &["fx", "fy", "cx", "cy"],
+                ),
                 "kb4" => (
                     LensModel::KB4,
                     &["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"],

@@ -58,9 +58,7 @@ impl ExportFormat {
     /// why.
     pub fn holds(&self, camera: &Camera) -> Result<()> {
         match self {
-            ExportFormat::OpenCvYaml if camera.model == LensModel::Mei => {
-                Ok(camera.validate()?)
-            }
+            ExportFormat::OpenCvYaml if camera.model == LensModel::Mei => Ok(camera.validate()?),
             ExportFormat::OpenCvYaml | ExportFormat::OpenCvStereo => {
                 opencv_form(camera).map(|_| ())
             }
@@ -82,7 +80,10 @@ impl ExportFormat {
         match (self, wide) {
             (ExportFormat::OpenCvYaml, true) => vec![LensModel::KB4, LensModel::Mei],
             (ExportFormat::OpenCvStereo | ExportFormat::Colmap, true) => vec![LensModel::KB4],
-            (ExportFormat::OpenCvYaml | ExportFormat::OpenCvStereo | ExportFormat::Colmap, false) => {
+            (
+                ExportFormat::OpenCvYaml | ExportFormat::OpenCvStereo | ExportFormat::Colmap,
+                false,
+            ) => {
                 vec![opencv(5), opencv(8)]
             }
             (ExportFormat::Mrcal, true) => vec![opencv(8)],

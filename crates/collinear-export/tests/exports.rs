@@ -464,12 +464,17 @@ fn read_camera_file_knows_each_format_by_its_content() {
 fn mei() -> Camera {
     camera(
         "mei",
-        &[1105.5, 1104.25, 641.3, 478.9, 1.35, -0.18, 0.042, 2.5e-4, -1.5e-4],
+        &[
+            1105.5, 1104.25, 641.3, 478.9, 1.35, -0.18, 0.042, 2.5e-4, -1.5e-4,
+        ],
     )
 }
 
 fn double_sphere() -> Camera {
-    camera("double-sphere", &[352.5, 351.75, 640.7, 480.2, -0.21, 0.585])
+    camera(
+        "double-sphere",
+        &[352.5, 351.75, 640.7, 480.2, -0.21, 0.585],
+    )
 }
 
 fn eucm() -> Camera {
@@ -546,7 +551,9 @@ fn camera_from_camchain(text: &str) -> Camera {
         other => panic!("unexpected {other:?}"),
     };
     let size = kalibr_list(
-        &text.replace("resolution: [", "resolution: [ ").replace(']', " ]"),
+        &text
+            .replace("resolution: [", "resolution: [ ")
+            .replace(']', " ]"),
         "resolution",
     );
     assert_eq!(size, [1280.0, 960.0]);
@@ -632,7 +639,9 @@ fn kalibr_camchain_of_the_wide_angle_models() {
     );
     let kb6 = camera(
         "kb-k6",
-        &[420.5, 421.0, 640.1, 479.2, 0.012, 0.0026, -0.0058, 0.0012, 1e-4, 0.0],
+        &[
+            420.5, 421.0, 640.1, 479.2, 0.012, 0.0026, -0.0058, 0.0012, 1e-4, 0.0,
+        ],
     );
     let err = kalibr_camchain(&result_of(&kb6)).unwrap_err().to_string();
     assert!(err.contains("Kalibr") && err.contains("k1..k4"), "{err}");
@@ -702,15 +711,37 @@ fn export_formats_say_what_they_hold() {
         "opencv4",
         &[900.0, 901.0, 640.0, 480.0, -0.2, 0.05, 1e-4, -3e-4],
     );
-    let cams = [opencv4, opencv5(), fisheye(), mei(), double_sphere(), eucm()];
+    let cams = [
+        opencv4,
+        opencv5(),
+        fisheye(),
+        mei(),
+        double_sphere(),
+        eucm(),
+    ];
     let expected = [
         // opencv4 opencv5 KB4 Mei DS EUCM
-        (ExportFormat::OpenCvYaml, [true, true, true, true, false, false]),
-        (ExportFormat::OpenCvStereo, [true, true, true, false, false, false]),
-        (ExportFormat::Colmap, [true, true, true, false, false, false]),
-        (ExportFormat::Mrcal, [true, true, false, false, false, false]),
+        (
+            ExportFormat::OpenCvYaml,
+            [true, true, true, true, false, false],
+        ),
+        (
+            ExportFormat::OpenCvStereo,
+            [true, true, true, false, false, false],
+        ),
+        (
+            ExportFormat::Colmap,
+            [true, true, true, false, false, false],
+        ),
+        (
+            ExportFormat::Mrcal,
+            [true, true, false, false, false, false],
+        ),
         (ExportFormat::Kalibr, [true, false, true, true, true, true]),
-        (ExportFormat::Basalt, [false, false, true, false, true, true]),
+        (
+            ExportFormat::Basalt,
+            [false, false, true, false, true, true],
+        ),
     ];
     for (format, holds) in expected {
         for (cam, held) in cams.iter().zip(holds) {
@@ -744,6 +775,9 @@ fn export_formats_say_what_they_hold() {
         let err = colmap_camera_line(&cam, 1).unwrap_err().to_string();
         assert!(err.contains("COLMAP"), "{err}");
         let err = mrcal_cameramodel(&cam).unwrap_err().to_string();
-        assert!(err.contains("mrcal") && err.contains("Double Sphere"), "{err}");
+        assert!(
+            err.contains("mrcal") && err.contains("Double Sphere"),
+            "{err}"
+        );
     }
 }
