@@ -27,7 +27,7 @@ use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 
 use crate::error::{CameraError, Result};
 use crate::model::LensModel;
-use crate::Camera;
+use crate::{Camera, ImageSize};
 
 /// Settings of [`fit_model`].
 #[derive(Clone, Debug, PartialEq)]
@@ -173,29 +173,34 @@ fn check_options(options: &FitOptions) -> Result<()> {
     Ok(())
 }
 
+/// The pixels a fit over the image samples: a `grid_cols` x `grid_rows` grid whose first and
+/// last rows and columns lie on the outermost pixel centres (module header).
+pub fn grid_pixels(size: ImageSize, options: &FitOptions) -> Vec<Vector2<f64>> {
+    let (w, h) = (f64::from(size.width), f64::from(size.height));
+    let (cols, rows) = (options.grid_cols, options.grid_rows);
+    (0..rows)
+        .flat_map(|row| {
+            (0..cols).map(move |col| {
+                Vector2::new(
+                    (w - 1.0) * col as f64 / (cols - 1) as f64,
+                    (h - 1.0) * row as f64 / (rows - 1) as f64,
+                )
+            })
+        })
+        .collect()
+}
+
 fn grid_samples(source: &Camera, target: &LensModel, options: &FitOptions) -> Vec<Sample> {
-    let (w, h) = (
-        f64::from(source.image_size.width),
-        f64::from(source.image_size.height),
-    );
     let cos_max = options.max_angle_deg.to_radians().cos();
-    let mut out = Vec::with_capacity(options.grid_cols * options.grid_rows);
-    for row in 0..options.grid_rows {
-        for col in 0..options.grid_cols {
-            let u = (w - 1.0) * col as f64 / (options.grid_cols - 1) as f64;
-            let v = (h - 1.0) * row as f64 / (options.grid_rows - 1) as f64;
-            let px = Vector2::new(u, v);
-            let Ok(ray) = source.unproject(&px) else {
-                continue;
-            };
+    grid_pixels(source.image_size, options)
+        .into_iter()
+        .filter_map(|px| {
+            let ray = source.unproject(&px).ok()?;
             let too_wide = ray.z < cos_max;
             let unreachable = target.is_perspective() && ray.z <= 0.0;
-            if !(too_wide || unreachable) {
-                out.push(Sample { ray, px });
-            }
-        }
-    }
-    out
+            (!(too_wide || unreachable)).then_some(Sample { ray, px })
+        })
+        .collect()
 }
 
 /// Source focal lengths and principal point as seen on the optical axis.

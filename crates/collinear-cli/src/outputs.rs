@@ -20,7 +20,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use collinear_camera::fit::{fit_model, FitOptions, FitReport};
+use collinear_camera::fit::{fit_model, grid_pixels, FitOptions, FitReport};
 use collinear_camera::{Camera, LensModel};
 use collinear_export::{ExportError, ExportFormat};
 use collinear_io::{to_json_string, write_atomic, CalibrationResult, CameraRecord, Warning};
@@ -114,25 +114,12 @@ impl<'a> ExportCameras<'a> {
     fn rays_behind(&mut self) -> (usize, usize) {
         let source = self.source;
         *self.behind.get_or_insert_with(|| {
-            let options = FitOptions::default();
-            let (w, h) = (
-                f64::from(source.image_size.width) - 1.0,
-                f64::from(source.image_size.height) - 1.0,
-            );
-            let (mut behind, mut seen) = (0, 0);
-            for row in 0..options.grid_rows {
-                for col in 0..options.grid_cols {
-                    let px = nalgebra::Vector2::new(
-                        w * col as f64 / (options.grid_cols - 1) as f64,
-                        h * row as f64 / (options.grid_rows - 1) as f64,
-                    );
-                    if let Ok(ray) = source.unproject(&px) {
-                        seen += 1;
-                        behind += usize::from(ray.z <= 0.0);
-                    }
-                }
-            }
-            (behind, seen)
+            let rays: Vec<_> = grid_pixels(source.image_size, &FitOptions::default())
+                .iter()
+                .filter_map(|px| source.unproject(px).ok())
+                .collect();
+            let behind = rays.iter().filter(|ray| ray.z <= 0.0).count();
+            (behind, rays.len())
         })
     }
 
