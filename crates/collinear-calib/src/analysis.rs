@@ -19,6 +19,7 @@ use collinear_io::{
 use crate::compare::projection_difference_at_distance;
 use crate::crossval::cross_validate;
 use crate::diagnostics::{capture_diagnostics, DiagnosticsOptions};
+use crate::random::SplitMix64;
 use crate::refine::{linearise, refine_core, RefineSetup, Weighting};
 use crate::stats::sigma0_test;
 use crate::uncertainty::{
@@ -121,6 +122,7 @@ pub fn analyse_psc(
     let default_sigma_px = psc.sigma_px.unwrap_or(1.0);
     let stated = psc.sigma_px.is_some() || has_point_sigmas(observations);
     let mut result = analyse(
+        observations,
         &used,
         psc.target.as_ref().unwrap_or(target),
         &psc.calibration,
@@ -221,6 +223,7 @@ pub fn analyse_calibration(
     let stated = options.sigma_px.is_some() || (mode != "opencv" && has_point_sigmas(observations));
     analyse(
         observations,
+        observations,
         target,
         calibration,
         weighting,
@@ -246,7 +249,10 @@ fn default_sigma(weighting: Weighting) -> f64 {
     }
 }
 
+/// The result of `calibration` on the observations `used`, of the `measured` ones (those
+/// before psc's rejections).
 fn analyse(
+    measured: &ObservationSet,
     used: &ObservationSet,
     target: &TargetField,
     calibration: &Calibration,
@@ -356,33 +362,23 @@ fn analyse(
         }
     }
     result.warnings = warnings;
-    result.verdict = Some(verdict(used, target, calibration, &result));
+    result.verdict = Some(verdict(measured, used, target, calibration, &result));
     Ok(result)
 }
 
 /// A small deterministic normal generator (splitmix64 and Box-Muller) for the Monte Carlo
 /// check, so that the library needs no random-number dependency.
 struct Normal {
-    state: u64,
+    random: SplitMix64,
     spare: Option<f64>,
 }
 
 impl Normal {
-    fn uniform(&mut self) -> f64 {
-        self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^= z >> 31;
-        // (0, 1]: never 0, so the logarithm below is finite.
-        ((z >> 11) as f64 + 1.0) / (1u64 << 53) as f64
-    }
-
     fn sample(&mut self) -> f64 {
         if let Some(s) = self.spare.take() {
             return s;
         }
-        let (u1, u2) = (self.uniform(), self.uniform());
+        let (u1, u2) = (self.random.uniform(), self.random.uniform());
         let r = (-2.0 * u1.ln()).sqrt();
         let (sin, cos) = (std::f64::consts::TAU * u2).sin_cos();
         self.spare = Some(r * sin);
@@ -425,7 +421,7 @@ fn monte_carlo_rms(
         index.insert(*key, k);
     }
     let mut normal = Normal {
-        state: options.monte_carlo_seed,
+        random: SplitMix64::new(options.monte_carlo_seed),
         spare: None,
     };
     let (cols, rows) = options.grid;

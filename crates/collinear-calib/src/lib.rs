@@ -27,12 +27,15 @@
 mod analysis;
 mod compare;
 mod crossval;
+mod degenerate;
 mod diagnostics;
 mod error;
 mod init;
+mod local_noise;
 mod opencv;
 mod problem;
 mod psc;
+mod random;
 mod refine;
 mod rig;
 mod selection;
@@ -49,6 +52,7 @@ pub use compare::{
     ProjectionDifference,
 };
 pub use crossval::compare_halves;
+pub use degenerate::{copied_images, distinct_views, MIN_DISTINCT_VIEWS};
 pub use diagnostics::{
     capture_diagnostics, capture_diagnostics_of, tilt_roll_deg, DiagnosedCamera, DiagnosticsOptions,
 };
@@ -57,6 +61,7 @@ pub use init::{
     camera_from_pinhole, initialise_planar, initialise_planar_closed_form,
     initialise_planar_holding, PlanarInit, PlanarStarts, PROBE_MODEL,
 };
+pub use local_noise::{measure_local_noise, LocalNoise, GROSS_ERROR_SIGMAS};
 pub use opencv::{
     calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,
 };
@@ -77,8 +82,8 @@ pub use uncertainty::{
     projection_uncertainty_at_distance, ProjectionUncertaintyMap,
 };
 pub use verdict::{
-    first_fold_in_observed_region, local_noise_px, observed_projection_sigma_px, verdict,
-    FAR_FACTOR, MAX_PROJECTION_SIGMA_PX,
+    first_fold_in_observed_region, observed_projection_sigma_px, verdict, FAR_FACTOR,
+    MAX_CORNER_NOISE_PX, MAX_GROSS_ERROR_FRACTION, MAX_PROJECTION_SIGMA_PX,
 };
 pub use warp::{BoardWarp, BoardWarpEstimate};
 pub use zhang::{

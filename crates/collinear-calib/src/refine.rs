@@ -68,6 +68,9 @@ pub struct Calibration {
     pub initial_cost: f64,
     pub final_cost: f64,
     pub iterations: usize,
+    /// Whether the adjustment converged (stopped by a tolerance, not by its iteration limit
+    /// or for want of a cost-reducing step).
+    pub converged: bool,
 }
 
 /// Refines `camera` and the initial poses (one per image, `None` to leave an image out) on the
@@ -254,6 +257,7 @@ pub(crate) fn refine_core(
             initial_cost: summary.initial_cost,
             final_cost: summary.final_cost,
             iterations: summary.iterations,
+            converged: summary.termination != collinear_geom::Termination::MaxIterations,
         },
         normal_matrix: summary.normal_matrix,
         image_of_pose,

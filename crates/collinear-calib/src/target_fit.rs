@@ -282,6 +282,7 @@ pub(crate) fn estimate_target(
             initial_cost: summary.initial_cost,
             final_cost: summary.final_cost,
             iterations: summary.iterations.len(),
+            converged: summary.termination.converged(),
         },
         target: fitted,
     })

@@ -1,59 +1,77 @@
 //! The verdict on a calibration: usable, or unusable with the reasons, from the program's own
-//! checks (docs/verdict.md gives the derivation of each limit). A result is unusable when
+//! checks (docs/verdict.md gives the derivation of each limit). First the data, then the
+//! result. A result is unusable when
 //!
-//! 1. *fold*: the lens model has no ray at some pixel of the observed region (the observed
+//! 1. *copies*: images repeat one another's measurements exactly;
+//! 2. *identical views*: fewer than [`MIN_DISTINCT_VIEWS`] poses differ;
+//! 3. *noise*: the corner noise measured without any lens model (crate::local_noise: trimmed
+//!    local quadratics on each point's nearest target points) exceeds [`MAX_CORNER_NOISE_PX`];
+//! 4. *gross errors*: more than [`MAX_GROSS_ERROR_FRACTION`] of the points adjusted lie beyond
+//!    5 noise sigmas from their neighbours' fit, a count that no fitted camera can hide;
+//! 5. *not converged*: the adjustment stopped at its iteration limit;
+//! 6. *fold*: the lens model has no ray at some pixel of the observed region (the observed
 //!    pixels and the segments from the principal point to the outermost of them in every
-//!    5-degree sector): the model folds over where the data are, so it maps two directions to
-//!    one pixel there;
-//! 2. *cross-validation*: the halves' calibrations differ by more than [`FAR_FACTOR`] times the
-//!    upper end of the range their own covariances predict (at the analysis's alpha): the
-//!    precision claimed is not what the data reproduce;
-//! 3. *lack of fit*: the per-coordinate rms residual exceeds [`FAR_FACTOR`] times the corner
-//!    noise measured without any lens model, by local quadratics on the nine nearest target
-//!    points of each point (a 3 x 3 neighbourhood of a grid, over which lens and perspective are
-//!    second-order to well below the noise): the model leaves systematic errors many times it;
-//! 4. *precision*: the rms projection standard deviation over the observed region (the cells of
-//!    the uncertainty grid that hold an observation) exceeds
-//!    [`MAX_PROJECTION_SIGMA_PX`]: the capture does not determine the camera.
+//!    5-degree sector);
+//! 7. *cross-validation*: the halves' calibrations differ by more than [`FAR_FACTOR`] times the
+//!    upper end of the range their own covariances predict;
+//! 8. *lack of fit*: the per-coordinate rms residual exceeds [`FAR_FACTOR`] times the measured
+//!    corner noise;
+//! 9. *precision*: the rms projection standard deviation over the observed region (the cells of
+//!    the uncertainty grid that hold an observation) exceeds [`MAX_PROJECTION_SIGMA_PX`].
 //!
-//! Under a correct model with thousands of residuals, statistics 2 and 3 are within 10-30% of
+//! Under a correct model with thousands of residuals, statistics 7 and 8 are within 10-30% of
 //! 1 (of the prediction and of the noise); a factor 3 in rms (9 in variance) is no chance event.
 
-use collinear_io::{CalibrationResult, ObservationSet, TargetField, Verdict, Warning};
-use nalgebra::{DMatrix, DVector, Vector2};
-
-use crate::diagnostics::used_pixels;
-use crate::Calibration;
 use collinear_camera::Camera;
+use collinear_io::{CalibrationResult, ObservationSet, TargetField, Verdict, Warning};
+use nalgebra::Vector2;
+
+use crate::degenerate::{copied_images, distinct_views, MIN_DISTINCT_VIEWS};
+use crate::diagnostics::used_pixels;
+use crate::local_noise::{measure_local_noise, LocalNoise, GROSS_ERROR_SIGMAS};
+use crate::Calibration;
 
 /// How far beyond its prediction (rms ratio) a cross-validation difference or a residual may be.
 pub const FAR_FACTOR: f64 = 3.0;
 /// Largest rms projection standard deviation over the image of a usable calibration, pixels.
 pub const MAX_PROJECTION_SIGMA_PX: f64 = 2.0;
-/// Points of a local neighbourhood of the noise estimate (the point and its 8 nearest).
-const NEIGHBOURHOOD: usize = 9;
-/// Terms of the local model of each pixel coordinate: 1, x, y, x^2, x y, y^2.
-const LOCAL_TERMS: usize = 6;
-/// Median of chi-square(6) / 6: a neighbourhood's quadratic leaves 2 (9 - 6) = 6 degrees of
-/// freedom, and the median of their variance estimates is this fraction of the variance.
-const MEDIAN_CHI2_6_OVER_6: f64 = 0.8914;
+/// Largest corner noise of usable observations, pixels per coordinate: corner and dot
+/// detectors measure to 0.02-0.5 px, and a few pixels mean blur, the wrong points or gross
+/// errors everywhere.
+pub const MAX_CORNER_NOISE_PX: f64 = 3.0;
+/// Largest fraction of gross errors among the observations an adjustment kept: psc's snooping
+/// leaves none it can find, the least-squares modes (joint, opencv) reject none and each pulls
+/// the solution, and clean points at a board's edge count as gross in up to 1% of cases.
+pub const MAX_GROSS_ERROR_FRACTION: f64 = 0.02;
 /// Angular sectors of the fold check.
 const FOLD_SECTORS: usize = 72;
 /// Samples along each segment of the fold check.
 const FOLD_SAMPLES: usize = 32;
 
-/// The verdict on `result`, the analysis of `calibration` on the observations `used`.
+/// The verdict on `result`, the analysis of `calibration` on the observations `used` (those
+/// adjusted); `measured` holds every observation, those psc rejected included.
 pub fn verdict(
+    measured: &ObservationSet,
     used: &ObservationSet,
     target: &TargetField,
     calibration: &Calibration,
     result: &CalibrationResult,
 ) -> Verdict {
     let observed = used_pixels(used, target, &calibration.into());
+    let noise = measure_local_noise(used, target);
     let reasons: Vec<Warning> = [
+        copies_reason(measured),
+        distinct_views_reason(calibration),
+        noise.as_ref().and_then(noise_reason),
+        noise
+            .as_ref()
+            .and_then(|n| gross_error_reason(n, &result.mode)),
+        convergence_reason(calibration),
         fold_reason(&calibration.camera, &observed),
         cross_validation_reason(result),
-        lack_of_fit_reason(used, target, result),
+        noise
+            .as_ref()
+            .and_then(|n| lack_of_fit_reason(n.noise_px, result)),
         precision_reason(&observed, result),
     ]
     .into_iter()
@@ -63,9 +81,90 @@ pub fn verdict(
         usable: reasons.is_empty(),
         reasons,
         rules: format!(
-            "unusable when the model folds inside the observed region, the cross-validation difference exceeds {FAR_FACTOR} times the upper end of its predicted range, the rms residual exceeds {FAR_FACTOR} times the corner noise measured by local quadratic fits, or the rms projection sigma over the observed region exceeds {MAX_PROJECTION_SIGMA_PX} px"
+            "unusable when images are copies of one another, fewer than {MIN_DISTINCT_VIEWS} views differ in pose, the corner noise measured without a lens model exceeds {MAX_CORNER_NOISE_PX} px, more than {:.0}% of the points kept are gross errors by that measure, the adjustment did not converge, the model folds inside the observed region, the cross-validation difference exceeds {FAR_FACTOR} times the upper end of its predicted range, the rms residual exceeds {FAR_FACTOR} times the measured corner noise, or the rms projection sigma over the observed region exceeds {MAX_PROJECTION_SIGMA_PX} px",
+            100.0 * MAX_GROSS_ERROR_FRACTION
         ),
     }
+}
+
+fn copies_reason(measured: &ObservationSet) -> Option<Warning> {
+    let copies = copied_images(measured);
+    let (copy, original) = copies.first()?;
+    let name = |i: usize| {
+        measured
+            .images
+            .get(i)
+            .map_or("?", |image| image.name.as_str())
+    };
+    Some(Warning {
+        code: "unusable-copies".into(),
+        message: format!(
+            "{} image(s) repeat the measurements of another exactly (first: {} = {}): copies are not independent views, so the uncertainties would be too small and the copied view would weigh several times",
+            copies.len(),
+            name(*copy),
+            name(*original)
+        ),
+        remedy: "remove the repeated images (the same file given twice, or under two names) and calibrate again".into(),
+    })
+}
+
+fn distinct_views_reason(calibration: &Calibration) -> Option<Warning> {
+    let posed = calibration.cam_from_target.iter().flatten().count();
+    let distinct = distinct_views(&calibration.cam_from_target);
+    (distinct < MIN_DISTINCT_VIEWS).then(|| Warning {
+        code: "unusable-identical-views".into(),
+        message: format!(
+            "the {posed} images show the target from only {distinct} distinct pose(s): views that repeat one pose do not determine the focal length and principal point, whatever their number"
+        ),
+        remedy: "move or tilt the target (or the camera) between images: at least three poses, tilted by 20-45 degrees in different directions".into(),
+    })
+}
+
+fn noise_reason(noise: &LocalNoise) -> Option<Warning> {
+    (noise.noise_px > MAX_CORNER_NOISE_PX).then(|| Warning {
+        code: "unusable-noise".into(),
+        message: format!(
+            "the corner noise, measured from neighbouring points without any lens model, is {:.2} px, far above the 0.02-0.5 px a detector gives (limit {MAX_CORNER_NOISE_PX} px): the observations are not clean measurements of this target's points",
+            noise.noise_px
+        ),
+        remedy: "check that the point ids and the target file belong together (rows and columns, the origin corner), that the images are in focus, and that most observations are not gross errors".into(),
+    })
+}
+
+fn gross_error_reason(noise: &LocalNoise, mode: &str) -> Option<Warning> {
+    let fraction = noise.gross_error_fraction();
+    let (what, remedy) = if mode == "psc" {
+        (
+            "data snooping did not find them",
+            "check the point ids against the target (a mirrored or shifted numbering makes most points wrong) and the detection: psc removes gross errors only while they are a minority",
+        )
+    } else {
+        (
+            "this mode rejects none",
+            "use psc mode (the default), which finds and removes gross errors, or clean the observations",
+        )
+    };
+    (fraction > MAX_GROSS_ERROR_FRACTION).then(|| Warning {
+        code: "unusable-gross-errors".into(),
+        message: format!(
+            "{:.1}% of the observations adjusted are gross errors (more than {GROSS_ERROR_SIGMAS} times the {:.3} px corner noise from their neighbours, measured without any lens model; limit {:.0}%): {what}",
+            100.0 * fraction,
+            noise.noise_px,
+            100.0 * MAX_GROSS_ERROR_FRACTION
+        ),
+        remedy: remedy.into(),
+    })
+}
+
+fn convergence_reason(calibration: &Calibration) -> Option<Warning> {
+    (!calibration.converged).then(|| Warning {
+        code: "unusable-not-converged".into(),
+        message: format!(
+            "the adjustment stopped at its iteration limit ({} iterations) without converging: the result is not a minimum of the cost",
+            calibration.iterations
+        ),
+        remedy: "the start was far from the solution or the problem is ill-posed: try psc's default candidates, fewer lens parameters, or more varied views".into(),
+    })
 }
 
 /// The first pixel without a ray of the region `observed` (the observed pixels) covers: check 1
@@ -121,17 +220,12 @@ fn cross_validation_reason(result: &CalibrationResult) -> Option<Warning> {
     })
 }
 
-fn lack_of_fit_reason(
-    used: &ObservationSet,
-    target: &TargetField,
-    result: &CalibrationResult,
-) -> Option<Warning> {
-    let noise = local_noise_px(used, target)?;
+fn lack_of_fit_reason(noise_px: f64, result: &CalibrationResult) -> Option<Warning> {
     let per_coordinate = result.rms_px / std::f64::consts::SQRT_2;
-    (per_coordinate > FAR_FACTOR * noise).then(|| Warning {
+    (per_coordinate > FAR_FACTOR * noise_px).then(|| Warning {
         code: "unusable-lack-of-fit".into(),
         message: format!(
-            "the residuals (rms {per_coordinate:.3} px per coordinate) are more than {FAR_FACTOR} times the corner noise ({noise:.3} px, measured by local quadratic fits without any lens model): the lens model leaves systematic errors"
+            "the residuals (rms {per_coordinate:.3} px per coordinate) are more than {FAR_FACTOR} times the corner noise ({noise_px:.3} px, measured from neighbouring points without any lens model): the lens model leaves systematic errors"
         ),
         remedy: "use a lens model with more terms or another family (psc chooses among them), check that the target file matches the printed target, and estimate the target points if the board is not flat".into(),
     })
@@ -178,70 +272,4 @@ fn precision_reason(observed: &[Vector2<f64>], result: &CalibrationResult) -> Op
         ),
         remedy: "add views: the target tilted by 20-45 degrees in different directions, and covering the whole image, corners included".into(),
     })
-}
-
-/// The corner noise per coordinate in pixels, without any lens model: for each point with at
-/// least [`NEIGHBOURHOOD`] - 1 other points of its image, the quadratic from its nine nearest
-/// target-plane points to their pixels (each coordinate, 6 terms: a lens and perspective to
-/// second order), and its residual variance over 6 degrees of freedom; the median over all
-/// neighbourhoods, divided by the median of chi-square(6)/6. `None` for a
-/// target that is not planar or a capture without such neighbourhoods.
-pub fn local_noise_px(used: &ObservationSet, target: &TargetField) -> Option<f64> {
-    if target.points.iter().any(|p| p.xyz[2] != 0.0) {
-        return None;
-    }
-    let mut variances = Vec::new();
-    for image in used.images.iter().filter(|image| image.camera == 0) {
-        let pairs: Vec<(Vector2<f64>, Vector2<f64>)> = image
-            .points
-            .iter()
-            .filter_map(|p| {
-                let t = target.point(p.id)?;
-                Some((Vector2::new(t.xyz[0], t.xyz[1]), Vector2::new(p.u, p.v)))
-            })
-            .collect();
-        if pairs.len() < NEIGHBOURHOOD {
-            continue;
-        }
-        for (plane, _) in &pairs {
-            let mut nearest: Vec<&(Vector2<f64>, Vector2<f64>)> = pairs.iter().collect();
-            nearest.sort_by(|a, b| (a.0 - plane).norm().total_cmp(&(b.0 - plane).norm()));
-            nearest.truncate(NEIGHBOURHOOD);
-            if let Some(rss) = quadratic_rss(&nearest, plane) {
-                variances.push(rss / (2 * (NEIGHBOURHOOD - LOCAL_TERMS)) as f64);
-            }
-        }
-    }
-    if variances.is_empty() {
-        return None;
-    }
-    variances.sort_by(f64::total_cmp);
-    let median = variances[variances.len() / 2];
-    Some((median / MEDIAN_CHI2_6_OVER_6).sqrt())
-}
-
-/// The residual sum of squares (both coordinates) of the least-squares quadratic from target
-/// plane to pixels over one neighbourhood, centred at `centre`; `None` when it is singular
-/// (collinear points).
-fn quadratic_rss(points: &[&(Vector2<f64>, Vector2<f64>)], centre: &Vector2<f64>) -> Option<f64> {
-    let scale = points
-        .iter()
-        .map(|p| (p.0 - centre).norm())
-        .fold(0.0, f64::max)
-        .max(f64::MIN_POSITIVE);
-    let a = DMatrix::from_fn(points.len(), LOCAL_TERMS, |i, j| {
-        let d = (points[i].0 - centre) / scale;
-        [1.0, d.x, d.y, d.x * d.x, d.x * d.y, d.y * d.y][j]
-    });
-    let svd = a.clone().svd(true, true);
-    if svd.singular_values.min() < 1e-9 * svd.singular_values.max() {
-        return None;
-    }
-    let mut rss = 0.0;
-    for axis in 0..2 {
-        let b = DVector::from_fn(points.len(), |i, _| points[i].1[axis]);
-        let x = svd.solve(&b, 1e-12).ok()?;
-        rss += (&a * x - b).norm_squared();
-    }
-    Some(rss)
 }

@@ -4,8 +4,8 @@
 mod common;
 
 use collinear_calib::{
-    analyse_calibration, calibrate_planar, local_noise_px, verdict, AnalysisOptions, Calibration,
-    RefineOptions, MAX_PROJECTION_SIGMA_PX,
+    analyse_calibration, analyse_psc, calibrate_planar, calibrate_psc, measure_local_noise,
+    verdict, AnalysisOptions, Calibration, PscOptions, RefineOptions, MAX_PROJECTION_SIGMA_PX,
 };
 use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_io::CalibrationResult;
@@ -15,11 +15,13 @@ fn codes(v: &collinear_io::Verdict) -> Vec<String> {
 }
 
 /// The model-free corner noise: 0.3 px simulated, on a perspective lens and on a 200-degree
-/// fisheye. Each of ~1000 neighbourhoods has 6 degrees of freedom, so the median's own scatter
-/// is a few percent; 15% allows for what a quadratic cannot follow of a fisheye inside a
-/// neighbourhood (measured: 0.304 and 0.315 px).
+/// fisheye, with 0 to 30% gross errors of 5-30 px. The median over ~1000 trimmed patch fits
+/// scatters by a few percent; 15% allows for what a quadratic cannot follow of a fisheye inside
+/// a patch. The gross errors counted are the planted ones: within 4 binomial standard
+/// deviations of the planted fraction, plus 1% for clean points at the board's edge, whose
+/// patch lies on one side of them so that the quadratic extrapolates (measured: 0.3%).
 #[test]
-fn local_noise_measures_the_corner_noise_without_a_lens_model() {
+fn local_noise_measures_the_corner_noise_and_gross_errors_without_a_lens_model() {
     let fisheye = Camera::new(
         LensModel::KB4,
         vec![401.3, 400.6, 639.2, 481.4, 0.021, -0.0032, 4.1e-4, -2.8e-5],
@@ -30,12 +32,20 @@ fn local_noise_measures_the_corner_noise_without_a_lens_model() {
     )
     .unwrap();
     for (truth, fill) in [(common::true_camera(), (0.5, 0.8)), (fisheye, (0.25, 0.45))] {
-        let mut spec = common::capture_spec(truth.clone(), 0.3, 0.0, 20, 4);
-        spec.fill = fill;
-        let sim = collinear_sim::simulate_planar(&spec).unwrap();
-        let noise = local_noise_px(&sim.observations, &sim.target).unwrap();
-        eprintln!("{}: local noise {noise:.4} px (0.3 simulated)", truth.model);
-        assert!((noise / 0.3 - 1.0).abs() < 0.15, "{}: {noise}", truth.model);
+        for planted in [0.0, 0.1, 0.3] {
+            let mut spec = common::capture_spec(truth.clone(), 0.3, planted, 20, 4);
+            spec.fill = fill;
+            let sim = collinear_sim::simulate_planar(&spec).unwrap();
+            let local = measure_local_noise(&sim.observations, &sim.target).unwrap();
+            let fraction = local.gross_error_fraction();
+            eprintln!(
+                "{} {planted}: noise {:.4} px (0.3 simulated), gross errors {fraction:.4} of {} patches",
+                truth.model, local.noise_px, local.patches
+            );
+            assert!((local.noise_px / 0.3 - 1.0).abs() < 0.15, "{local:?}");
+            let sd = (planted * (1.0 - planted) / local.patches as f64).sqrt();
+            assert!((fraction - planted).abs() <= 4.0 * sd + 0.01, "{local:?}");
+        }
     }
 }
 
@@ -99,7 +109,7 @@ fn a_model_that_folds_where_the_data_are_is_unusable() {
         .position(|n| *n == "k3");
     cal.camera.params[k3.unwrap()] = -0.6;
     let r = cal.to_result(&sim.observations, "mm");
-    let v = verdict(&sim.observations, &sim.target, &cal, &r);
+    let v = verdict(&sim.observations, &sim.observations, &sim.target, &cal, &r);
     assert!(!v.usable);
     assert_eq!(codes(&v), ["unusable-fold"], "{v:?}");
     assert!(v.reasons[0].message.contains("pixel ("));
@@ -125,14 +135,158 @@ fn precision_and_cross_validation_limits() {
     };
     set_sigma(&mut near, 0.99 * MAX_PROJECTION_SIGMA_PX);
     near.cross_validation.as_mut().unwrap().rms_px = 2.9 * hi;
-    let v = verdict(&sim.observations, &sim.target, &cal, &near);
+    let v = verdict(
+        &sim.observations,
+        &sim.observations,
+        &sim.target,
+        &cal,
+        &near,
+    );
     assert!(v.usable, "{:?}", codes(&v));
     let mut far = near.clone();
     set_sigma(&mut far, 1.01 * MAX_PROJECTION_SIGMA_PX);
     far.cross_validation.as_mut().unwrap().rms_px = 3.1 * hi;
-    let v = verdict(&sim.observations, &sim.target, &cal, &far);
+    let v = verdict(
+        &sim.observations,
+        &sim.observations,
+        &sim.target,
+        &cal,
+        &far,
+    );
     assert_eq!(
         codes(&v),
         ["unusable-cross-validation", "unusable-precision"]
+    );
+}
+
+fn psc_verdict(
+    sim: &collinear_sim::Simulation,
+) -> Result<Vec<String>, collinear_calib::CalibError> {
+    let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default())?;
+    let options = AnalysisOptions {
+        cross_validation: false,
+        ..AnalysisOptions::default()
+    };
+    let r = analyse_psc(&sim.observations, &sim.target, &psc, &options)?;
+    Ok(codes(r.verdict.as_ref().unwrap()))
+}
+
+/// Planted gross errors of 5-30 px, 0 to 90% of the observations. Up to 20% psc removes them
+/// and the result is usable; from 30% to 50% psc refuses (more than 20% rejected); beyond, its
+/// own robust scale is inflated and snooping passes everything, and the verdict refuses by the
+/// model-free measure: the noise and the gross errors left in the observations adjusted.
+#[test]
+fn planted_gross_errors_from_0_to_90_percent() {
+    for planted in [0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9] {
+        let sim = common::simulate_capture(common::true_camera(), 0.2, planted, 14, 3);
+        let verdict = psc_verdict(&sim);
+        eprintln!("planted {planted}: {verdict:?}");
+        match verdict {
+            Ok(reasons) if planted <= 0.2 => assert!(reasons.is_empty(), "{planted}: {reasons:?}"),
+            Ok(reasons) => assert!(
+                reasons
+                    .iter()
+                    .any(|c| c == "unusable-noise" || c == "unusable-gross-errors"),
+                "{planted}: {reasons:?}"
+            ),
+            Err(collinear_calib::CalibError::TooManyOutliers { .. }) => {
+                assert!(planted > 0.2, "{planted}")
+            }
+            Err(e) => panic!("{planted}: {e}"),
+        }
+    }
+}
+
+/// Least squares keeps every gross error: 5% of them make a joint calibration unusable, by
+/// name.
+#[test]
+fn gross_errors_in_a_least_squares_mode_are_unusable() {
+    let sim = common::simulate_capture(common::true_camera(), 0.3, 0.05, 15, 11);
+    let cal = calibrate_planar(
+        &sim.observations,
+        &sim.target,
+        common::OPENCV5,
+        &RefineOptions::default(),
+    )
+    .unwrap();
+    let options = AnalysisOptions {
+        cross_validation: false,
+        ..AnalysisOptions::default()
+    };
+    let r = analyse_calibration(&sim.observations, &sim.target, &cal, "joint", &options).unwrap();
+    let reasons = codes(r.verdict.as_ref().unwrap());
+    assert!(
+        reasons.contains(&"unusable-gross-errors".to_string()),
+        "{reasons:?}"
+    );
+}
+
+/// Corner noise of 5 px is far above any detector's: unusable whatever the fit; 1 px (a blurred
+/// capture) is not refused for its noise.
+#[test]
+fn noise_far_above_detection_is_unusable() {
+    for (sigma, refused) in [(5.0, true), (1.0, false)] {
+        let sim = common::simulate_capture(common::true_camera(), sigma, 0.0, 15, 12);
+        let reasons = psc_verdict(&sim).unwrap();
+        assert_eq!(
+            reasons.contains(&"unusable-noise".to_string()),
+            refused,
+            "{sigma} px: {reasons:?}"
+        );
+    }
+}
+
+/// Two images repeated under other names among 12: the copies are named.
+#[test]
+fn copied_images_are_unusable() {
+    let mut sim = common::simulate_capture(common::true_camera(), 0.3, 0.0, 12, 13);
+    for k in 0..2 {
+        let mut copy = sim.observations.images[k].clone();
+        copy.name = format!("copy_of_{}", copy.name);
+        sim.observations.images.push(copy);
+    }
+    let reasons = psc_verdict(&sim).unwrap();
+    assert_eq!(
+        reasons.first().map(String::as_str),
+        Some("unusable-copies"),
+        "{reasons:?}"
+    );
+}
+
+/// Twenty images of one pose (new noise in each): refused, by the start (the views do not
+/// determine the focal length) or by the verdict (one distinct pose).
+#[test]
+fn views_that_repeat_one_pose_are_refused() {
+    let one = common::simulate_capture(common::true_camera(), 0.0, 0.0, 1, 14);
+    let mut sim = one.clone();
+    sim.observations.images.clear();
+    for k in 0..20 {
+        let noisy = common::with_noise(&one, 0.3, 100 + k);
+        let mut image = noisy.images[0].clone();
+        image.name = format!("view_{k:02}");
+        sim.observations.images.push(image);
+    }
+    match psc_verdict(&sim) {
+        Ok(reasons) => assert!(
+            reasons.contains(&"unusable-identical-views".to_string()),
+            "{reasons:?}"
+        ),
+        Err(e) => eprintln!("refused by the start: {e}"),
+    }
+}
+
+/// An adjustment cut off after two iterations has not converged: unusable.
+#[test]
+fn an_adjustment_that_did_not_converge_is_unusable() {
+    let sim = common::simulate_capture(common::true_camera(), 0.3, 0.0, 15, 15);
+    let mut options = RefineOptions::default();
+    options.lm.max_iterations = 2;
+    let cal = calibrate_planar(&sim.observations, &sim.target, common::OPENCV5, &options).unwrap();
+    assert!(!cal.converged);
+    let r = cal.to_result(&sim.observations, "mm");
+    let v = verdict(&sim.observations, &sim.observations, &sim.target, &cal, &r);
+    assert!(
+        codes(&v).contains(&"unusable-not-converged".to_string()),
+        "{v:?}"
     );
 }
