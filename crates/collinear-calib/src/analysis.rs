@@ -122,8 +122,10 @@ pub fn analyse_psc(
     let default_sigma_px = psc.sigma_px.unwrap_or(1.0);
     let stated = psc.sigma_px.is_some() || has_point_sigmas(observations);
     let mut result = analyse(
-        observations,
-        &used,
+        Observed {
+            measured: observations,
+            used: &used,
+        },
         psc.target.as_ref().unwrap_or(target),
         &psc.calibration,
         Weighting::PerObservation { default_sigma_px },
@@ -222,8 +224,10 @@ pub fn analyse_calibration(
     // OpenCV's unit weights ignore per-point sigmas: only an explicit sigma is its a priori.
     let stated = options.sigma_px.is_some() || (mode != "opencv" && has_point_sigmas(observations));
     analyse(
-        observations,
-        observations,
+        Observed {
+            measured: observations,
+            used: observations,
+        },
         target,
         calibration,
         weighting,
@@ -249,11 +253,17 @@ fn default_sigma(weighting: Weighting) -> f64 {
     }
 }
 
-/// The result of `calibration` on the observations `used`, of the `measured` ones (those
-/// before psc's rejections).
+/// The observations of an adjustment: those `measured`, and those `used` after psc's
+/// rejections (the same set in the least-squares modes).
+#[derive(Clone, Copy)]
+struct Observed<'a> {
+    measured: &'a ObservationSet,
+    used: &'a ObservationSet,
+}
+
+/// The result of `calibration` on the observations it used.
 fn analyse(
-    measured: &ObservationSet,
-    used: &ObservationSet,
+    observed: Observed,
     target: &TargetField,
     calibration: &Calibration,
     weighting: Weighting,
@@ -261,6 +271,7 @@ fn analyse(
     a_priori: Option<f64>,
     options: &AnalysisOptions,
 ) -> Result<CalibrationResult> {
+    let Observed { measured, used } = observed;
     let mut result = calibration.to_result(used, &target.units);
     result.mode = mode.to_string();
     fill_residuals(used, target, calibration, weighting, &mut result)?;
