@@ -9,13 +9,18 @@
 //! - without: `image,u,v[,sigma]`, the points of each image in board order, so the k-th row of
 //!   an image is point id k (the order of OpenCV's `findChessboardCorners`).
 //!
-//! Images appear in the order of their first row. Lines that are empty or start with `#` are
-//! skipped. The file has no image size; the caller supplies it. Errors name the line.
+//! Cells follow RFC 4180: a cell in double quotes may hold commas, line breaks and doubled
+//! quotes (`"a ""b"", c.png"`); the quotes are not part of the name. A leading byte-order mark
+//! is skipped. Images appear in the order of their first row. Lines that are empty or start
+//! with `#` are skipped. The file has no image size; the caller supplies it. Errors name the line.
 
+use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
 use collinear_camera::ImageSize;
 
+use crate::csv_text::{quote, records, Record};
+use crate::text::{read_utf8, strip_bom};
 use crate::{CameraInfo, ImageObservations, IoError, ObservationSet, PointObservation, Result};
 
 fn invalid(path: &Path, line: usize, what: String) -> IoError {
@@ -34,11 +39,8 @@ struct Columns {
     count: usize,
 }
 
-fn columns(header: &str, path: &Path, line: usize) -> Result<Columns> {
-    let names: Vec<String> = header
-        .split(',')
-        .map(|c| c.trim().to_ascii_lowercase())
-        .collect();
+fn columns(header: &[String], path: &Path, line: usize) -> Result<Columns> {
+    let names: Vec<String> = header.iter().map(|c| c.to_ascii_lowercase()).collect();
     let find = |options: &[&str]| names.iter().position(|n| options.contains(&n.as_str()));
     let required = |options: &[&str]| {
         find(options).ok_or_else(|| {
@@ -46,7 +48,8 @@ fn columns(header: &str, path: &Path, line: usize) -> Result<Columns> {
                 path,
                 line,
                 format!(
-                    "the header {header:?} has no {:?} column; the header must name image, u, v and optionally id and sigma (e.g. `image,id,u,v,sigma`)",
+                    "the header {:?} has no {:?} column; the header must name image, u, v and optionally id and sigma (e.g. `image,id,u,v,sigma`)",
+                    header.join(","),
                     options[0]
                 ),
             )
@@ -63,41 +66,42 @@ fn columns(header: &str, path: &Path, line: usize) -> Result<Columns> {
 }
 
 /// Parses a CSV observation table (see the module documentation); `path` names the file in
-/// errors. The camera's image size is `image_size` (0 x 0 when unknown).
+/// errors. The camera's image size is `image_size` (0 x 0 when unknown); with a size, the
+/// table is checked as [`ObservationSet::validate`] checks (no image wholly outside it).
 pub fn parse_observation_csv(
     text: &str,
     path: &Path,
     image_size: Option<ImageSize>,
 ) -> Result<ObservationSet> {
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.trim()))
-        .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
-    let Some((header_line, header)) = lines.next() else {
+    let records =
+        records(strip_bom(text), true).map_err(|(line, what)| invalid(path, line, what))?;
+    let mut records = records.into_iter();
+    let Some(header) = records.next() else {
         return Err(invalid(
             path,
             1,
             "the file holds no header and no rows".into(),
         ));
     };
-    let cols = columns(header, path, header_line)?;
+    let cols = columns(&header.cells, path, header.line)?;
     let mut images: Vec<ImageObservations> = Vec::new();
-    for (line, row) in lines {
-        let cells: Vec<&str> = row.split(',').map(str::trim).collect();
+    let mut index_of: HashMap<String, usize> = HashMap::new();
+    let mut measured: HashSet<(usize, u32)> = HashSet::new();
+    for Record { line, cells } in records {
         if cells.len() != cols.count {
             return Err(invalid(
                 path,
                 line,
                 format!(
-                    "{} cells, the header has {} columns",
+                    "{} cells, the header has {} columns (quote a cell that holds a comma: \"a,b.png\")",
                     cells.len(),
                     cols.count
                 ),
             ));
         }
+        let cell = |i: usize| cells.get(i).map_or("", String::as_str);
         let number = |i: usize, what: &str| -> Result<f64> {
-            cells[i]
+            cell(i)
                 .parse::<f64>()
                 .ok()
                 .filter(|v| v.is_finite())
@@ -105,45 +109,45 @@ pub fn parse_observation_csv(
                     invalid(
                         path,
                         line,
-                        format!("{what} {:?} is not a finite number", cells[i]),
+                        format!("{what} {:?} is not a finite number", cell(i)),
                     )
                 })
         };
-        let name = cells[cols.image];
+        let name = cell(cols.image);
         if name.is_empty() {
             return Err(invalid(path, line, "the image name is empty".into()));
         }
-        let index = match images.iter().position(|i| i.name == name) {
-            Some(i) => i,
-            None => {
-                images.push(ImageObservations {
-                    name: name.to_string(),
-                    camera: 0,
-                    points: Vec::new(),
-                });
-                images.len() - 1
-            }
+        let index = *index_of.entry(name.to_string()).or_insert_with(|| {
+            images.push(ImageObservations {
+                name: name.to_string(),
+                camera: 0,
+                points: Vec::new(),
+            });
+            images.len() - 1
+        });
+        let Some(image) = images.get_mut(index) else {
+            continue;
         };
-        let image = &mut images[index];
         let id = match cols.id {
-            Some(i) => cells[i].parse::<u32>().map_err(|_| {
+            Some(i) => cell(i).parse::<u32>().map_err(|_| {
                 invalid(
                     path,
                     line,
-                    format!("id {:?} is not a whole number >= 0", cells[i]),
+                    format!("id {:?} is not a whole number >= 0", cell(i)),
                 )
             })?,
-            None => image.points.len() as u32,
+            None => u32::try_from(image.points.len())
+                .map_err(|_| invalid(path, line, format!("image {name:?} has too many rows")))?,
         };
-        if image.points.iter().any(|p| p.id == id) {
+        if !measured.insert((index, id)) {
             return Err(invalid(
                 path,
                 line,
-                format!("image \"{name}\" already has point {id}"),
+                format!("image {name:?} already has point {id}"),
             ));
         }
         let sigma_px = match cols.sigma {
-            Some(i) if !cells[i].is_empty() => {
+            Some(i) if !cell(i).is_empty() => {
                 let s = number(i, "sigma")?;
                 if s <= 0.0 {
                     return Err(invalid(
@@ -162,11 +166,11 @@ pub fn parse_observation_csv(
     if images.is_empty() {
         return Err(invalid(
             path,
-            header_line,
+            header.line,
             "the header is followed by no rows".into(),
         ));
     }
-    Ok(ObservationSet {
+    let set = ObservationSet {
         cameras: vec![CameraInfo {
             name: "camera".into(),
             image_size: image_size.unwrap_or(ImageSize {
@@ -175,28 +179,30 @@ pub fn parse_observation_csv(
             }),
         }],
         images,
-    })
+    };
+    set.validate().map_err(|what| IoError::Invalid {
+        path: path.to_path_buf(),
+        what,
+    })?;
+    Ok(set)
 }
 
 /// Reads a CSV observation table (see [`parse_observation_csv`]).
 pub fn read_observation_csv(path: &Path, image_size: Option<ImageSize>) -> Result<ObservationSet> {
-    let text = std::fs::read_to_string(path).map_err(|source| IoError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    parse_observation_csv(&text, path, image_size)
+    parse_observation_csv(&read_utf8(path)?, path, image_size)
 }
 
 /// `observations` as a CSV table with the `image,id,u,v,sigma` header (an empty sigma cell
 /// where a point has none); numbers in Rust's shortest round-trip form, so it reads back
-/// exactly. Image names must not contain commas.
+/// exactly. Image names are quoted where they need it (RFC 4180), so any name reads back.
 pub fn observation_csv_text(observations: &ObservationSet) -> String {
     let mut out = String::from("image,id,u,v,sigma\n");
     for image in &observations.images {
+        let name = quote(&image.name);
         for p in &image.points {
             out.push_str(&format!(
                 "{},{},{:?},{:?},{}\n",
-                image.name,
+                name,
                 p.id,
                 p.u,
                 p.v,

@@ -38,6 +38,34 @@ pub enum IoError {
     },
     #[error("{path}: {what}")]
     Invalid { path: PathBuf, what: String },
+    /// A file that ends in the middle of what it has begun (a record cut short, a section
+    /// missing): most often a copy or a write that was interrupted.
+    #[error("{path}: line {line}: {what}; the file looks truncated (cut short while it was written or copied): export or copy it again")]
+    Truncated {
+        path: PathBuf,
+        line: usize,
+        what: String,
+    },
+    /// Observations that measure points the target does not have.
+    #[error("{observations}: {count} observation(s) measure point ids that the target {target} does not have ({ids}); first: {first}. Check that the target matches the board or field in the images (its size, or its id numbering)", first = unknown_list(examples))]
+    UnknownPointIds {
+        observations: PathBuf,
+        target: PathBuf,
+        /// How many observations name an unknown id.
+        count: usize,
+        /// The target's ids, described (e.g. "ids 0 to 53").
+        ids: String,
+        /// The first few unknown ones: (image name, point id).
+        examples: Vec<(String, u32)>,
+    },
+}
+
+fn unknown_list(examples: &[(String, u32)]) -> String {
+    examples
+        .iter()
+        .map(|(image, id)| format!("point {id} in image {image:?}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Result with [`IoError`].

@@ -3,7 +3,8 @@ use std::path::Path;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::{write_atomic, IoError, Result};
+use crate::text::{read_utf8, strip_bom};
+use crate::{write_atomic, IoError, Result, MAX_JSON_DEPTH};
 
 /// A kind of JSON file collinear reads and writes: its `"format"` tag and the newest `"version"`
 /// this build understands.
@@ -40,14 +41,28 @@ pub fn to_json_string<T: JsonDocument>(doc: &T) -> String {
     serde_json::to_string_pretty(&tagged).unwrap_or_else(|_| String::from("{}"))
 }
 
-/// Parses a document from text; `origin` names where the text came from, for error messages.
-pub fn from_json_str<T: JsonDocument>(text: &str, origin: &Path) -> Result<T> {
-    let parse_err = |e: serde_json::Error| IoError::Parse {
+/// The error of serde_json as an [`IoError::Parse`] naming `origin`, with a hint for the
+/// errors a damaged or foreign file gives.
+fn parse_error(origin: &Path, e: serde_json::Error) -> IoError {
+    let mut message = e.to_string();
+    if message.contains("recursion limit") {
+        message.push_str(&format!(
+            " (brackets nest deeper than {MAX_JSON_DEPTH} levels; collinear's files nest fewer than 10, so this is not one of them or it is damaged)"
+        ));
+    }
+    IoError::Parse {
         path: origin.to_path_buf(),
         line: e.line(),
         column: e.column(),
-        message: e.to_string(),
-    };
+        message,
+    }
+}
+
+/// Parses a document from text (a leading byte-order mark is skipped); `origin` names where
+/// the text came from, for error messages.
+pub fn from_json_str<T: JsonDocument>(text: &str, origin: &Path) -> Result<T> {
+    let text = strip_bom(text);
+    let parse_err = |e| parse_error(origin, e);
     let header: Header = serde_json::from_str(text).map_err(parse_err)?;
     let found = header.format.unwrap_or_default();
     if found != T::FORMAT {
@@ -74,11 +89,7 @@ pub fn from_json_str<T: JsonDocument>(text: &str, origin: &Path) -> Result<T> {
 
 /// Reads and checks a document from a file.
 pub fn read_json<T: JsonDocument>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|source| IoError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    from_json_str(&text, path)
+    from_json_str(&read_utf8(path)?, path)
 }
 
 /// Writes a document whole or not at all.
@@ -91,14 +102,6 @@ pub fn write_json<T: JsonDocument>(path: &Path, doc: &T) -> Result<()> {
 /// Reads any plain JSON value (e.g. a simulation spec) with errors that name the file, line and
 /// column.
 pub fn read_json_value<T: DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|source| IoError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    serde_json::from_str(&text).map_err(|e| IoError::Parse {
-        path: path.to_path_buf(),
-        line: e.line(),
-        column: e.column(),
-        message: e.to_string(),
-    })
+    let text = read_utf8(path)?;
+    serde_json::from_str(strip_bom(&text)).map_err(|e| parse_error(path, e))
 }

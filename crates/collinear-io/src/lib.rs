@@ -15,14 +15,18 @@
 mod atomic;
 mod calibration;
 mod camera_record;
+mod checks;
 mod csv;
+mod csv_text;
 mod error;
 mod json;
+mod limits;
 mod observations;
 mod photomodeler;
 mod pose_record;
 mod rig;
 mod target;
+mod text;
 mod truth;
 mod vnl;
 
@@ -35,11 +39,13 @@ pub use calibration::{
     WarpHalvesRecord,
 };
 pub use camera_record::{camera_as_record, CameraRecord};
+pub use checks::check_observations_against_target;
 pub use csv::{observation_csv_text, parse_observation_csv, read_observation_csv};
 pub use error::{IoError, Result};
 pub use json::{
     from_json_str, read_json, read_json_value, to_json_string, write_json, JsonDocument,
 };
+pub use limits::{MAX_GRID_SIDE, MAX_IMAGE_SIDE, MAX_JSON_DEPTH, MAX_TARGET_POINTS};
 pub use observations::{CameraInfo, ImageObservations, ObservationSet, PointObservation};
 pub use photomodeler::{
     parse_control_points, parse_pm_2d_points, parse_pm_3d_points, parse_pm_export,
@@ -56,4 +62,7 @@ pub use target::{
     TargetPoint,
 };
 pub use truth::{Outlier, SimulationTruth, TrueImage, TruePoint};
-pub use vnl::{corners_vnl_text, parse_corners_vnl, read_corners_vnl, VnlOptions};
+pub use vnl::{
+    corners_vnl_text, parse_corners_vnl, read_corners_vnl, vnl_name_problem, write_corners_vnl,
+    VnlOptions,
+};

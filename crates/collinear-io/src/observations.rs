@@ -51,15 +51,25 @@ pub struct PointObservation {
 
 impl ObservationSet {
     /// Checks what the types cannot: camera indices in range, finite coordinates, positive
-    /// sigmas, no point id measured twice in one image. The message names the image.
+    /// sigmas, no point id measured twice in one image, no image name twice for one camera
+    /// (two cameras of a rig may share names), and no image whose points all lie outside its
+    /// camera's image size (a size of 0 is unknown and not checked; some points outside is
+    /// allowed). The message names the image.
     pub fn validate(&self) -> Result<(), String> {
+        let mut names = std::collections::HashSet::new();
         for image in &self.images {
-            if image.camera >= self.cameras.len() {
+            let Some(camera) = self.cameras.get(image.camera) else {
                 return Err(format!(
                     "image \"{}\" names camera {} but only {} camera(s) are listed",
                     image.name,
                     image.camera,
                     self.cameras.len()
+                ));
+            };
+            if !names.insert((image.camera, image.name.as_str())) {
+                return Err(format!(
+                    "image {:?} is listed twice for camera {:?}; give each image once, with all its points",
+                    image.name, camera.name
                 ));
             }
             let mut seen = std::collections::HashSet::new();
@@ -85,6 +95,7 @@ impl ObservationSet {
                     ));
                 }
             }
+            outside_check(image, camera.image_size)?;
         }
         Ok(())
     }
@@ -92,5 +103,27 @@ impl ObservationSet {
     /// Total number of measured points over all images.
     pub fn num_observations(&self) -> usize {
         self.images.iter().map(|i| i.points.len()).sum()
+    }
+}
+
+/// The error for an image whose points all lie outside `size` (pixel centres run from 0 to
+/// width - 1, so the image spans -0.5 to width - 0.5).
+fn outside_check(image: &ImageObservations, size: ImageSize) -> Result<(), String> {
+    if size.width == 0 || size.height == 0 {
+        return Ok(());
+    }
+    let (w, h) = (f64::from(size.width) - 0.5, f64::from(size.height) - 0.5);
+    let inside = |p: &PointObservation| (-0.5..=w).contains(&p.u) && (-0.5..=h).contains(&p.v);
+    match image.points.first() {
+        Some(first) if !image.points.iter().any(inside) => Err(format!(
+            "image {:?}: all {} points lie outside the {} x {} image (the first at u = {}, v = {}); give the right image size (--image-size WxH) or check that u, v are pixels from the top-left pixel",
+            image.name,
+            image.points.len(),
+            size.width,
+            size.height,
+            first.u,
+            first.v
+        )),
+        _ => Ok(()),
     }
 }

@@ -21,13 +21,21 @@
 //! these coordinates by the pixel size, so the camera's x0, y0 are in mm from that origin, y
 //! down (see [`PmCamera`]); reproducing DBAT's self-calibration to its printed digits confirms
 //! the convention (crates/collinear-network, tests/prague2016.rs).
-//! Every error names the file and the line.
+//! Every error names the file and the line; a file that ends inside a record or section is
+//! reported as [`IoError::Truncated`]. A leading byte-order mark is skipped. In 3D tables and
+//! control files a point id listed again at other coordinates is refused (an adjustment could
+//! keep only one), at the same coordinates kept as listed. An export's object points are
+//! PhotoModeler's estimates and kept as listed, repeats included (its control points come
+//! twice; riva2014's net5 has point 6 at two places), as are marks of points it does not list
+//! (hamburg2017's `camcal_exom`); a photo whose marks all lie outside the image is refused.
 
-use std::path::{Path, PathBuf};
+use std::collections::HashMap;
+use std::path::Path;
 
 use collinear_camera::ImageSize;
 
-use crate::{IoError, Result};
+use crate::text::{read_bytes, strip_bom};
+use crate::{IoError, Result, MAX_IMAGE_SIDE};
 
 /// collinear pixel = PhotoModeler pixel - `PM_PIXEL_OFFSET` (both origins are the centre of
 /// the top-left pixel; the constant names the convention where it is used).
@@ -171,11 +179,7 @@ fn invalid(path: &Path, line: usize, what: impl Into<String>) -> IoError {
 /// the ANSI code page (hamburg2017's `camcal_exom` export has an `é` as the byte 0xE9); the
 /// numbers are ASCII either way.
 fn read_text(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|source| IoError::Read {
-        path: PathBuf::from(path),
-        source,
-    })?;
-    Ok(decode_text(bytes))
+    Ok(decode_text(read_bytes(path)?))
 }
 
 /// UTF-8, else Latin-1 (see [`read_text`]).
@@ -186,20 +190,50 @@ fn decode_text(bytes: Vec<u8>) -> String {
     }
 }
 
-/// Splits one CSV line on commas outside double quotes; fields are trimmed, quotes removed.
-fn split_csv(line: &str) -> Vec<String> {
-    let mut fields = Vec::new();
-    let mut current = String::new();
-    let mut quoted = false;
-    for ch in line.chars() {
-        match ch {
-            '"' => quoted = !quoted,
-            ',' if !quoted => fields.push(std::mem::take(&mut current).trim().to_string()),
-            _ => current.push(ch),
+/// The error for a record of `line` that lacks fields: [`IoError::Truncated`] when it is the
+/// file's last, where a cut-short file ends, else [`IoError::Invalid`].
+fn short_record(path: &Path, line: usize, last: bool, what: String) -> IoError {
+    if last {
+        IoError::Truncated {
+            path: path.to_path_buf(),
+            line,
+            what,
+        }
+    } else {
+        invalid(path, line, what)
+    }
+}
+
+/// Splits one CSV line (RFC 4180 quoting, see [`crate::csv_text`]); every field is trimmed,
+/// PhotoModeler pads its quoted names with spaces.
+fn split_csv(path: &Path, line: usize, text: &str) -> Result<Vec<String>> {
+    let cells = crate::csv_text::cells(text, line).map_err(|(l, what)| invalid(path, l, what))?;
+    Ok(cells.into_iter().map(|c| c.trim().to_string()).collect())
+}
+
+/// Refuses a point id seen before in the file at other coordinates (`seen` maps ids to their
+/// first line and coordinates); the same coordinates again are a repeat, not a contradiction.
+fn check_unique(
+    path: &Path,
+    seen: &mut HashMap<u32, (usize, [f64; 3])>,
+    line: usize,
+    point: &PmPoint,
+) -> Result<()> {
+    match seen.get(&point.id) {
+        Some(&(first, xyz)) if xyz != point.xyz => Err(invalid(
+            path,
+            line,
+            format!(
+                "point {} is at {:?} here but at {:?} on line {first}; keep one of the two",
+                point.id, point.xyz, xyz
+            ),
+        )),
+        Some(_) => Ok(()),
+        None => {
+            seen.insert(point.id, (line, point.xyz));
+            Ok(())
         }
     }
-    fields.push(current.trim().to_string());
-    fields
 }
 
 fn number(path: &Path, line: usize, what: &str, text: &str) -> Result<f64> {
@@ -258,18 +292,22 @@ fn table<'a>(
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| (i + 1, l))
         .collect();
-    Ok(((header_index + 1, split_csv(header)), rows))
+    let header_line = header_index + 1;
+    Ok(((header_line, split_csv(path, header_line, header)?), rows))
 }
 
 /// Parses a PhotoModeler 2D-point table; `origin` names the file in errors.
 pub fn parse_pm_2d_points(text: &str, origin: &Path) -> Result<Vec<PmMark>> {
     let mut marks = Vec::new();
-    for (line, row) in table_rows(origin, text, "Object Point ID")? {
-        let f = split_csv(row);
+    let rows = table_rows(origin, strip_bom(text), "Object Point ID")?;
+    let last = rows.last().map_or(0, |r| r.0);
+    for (line, row) in rows {
+        let f = split_csv(origin, line, row)?;
         if f.len() < 4 {
-            return Err(invalid(
+            return Err(short_record(
                 origin,
                 line,
+                line == last,
                 format!(
                     "expected at least 4 fields (id, photo, x, y), found {}",
                     f.len()
@@ -319,7 +357,7 @@ fn precision(path: &Path, line: usize, fields: &[String]) -> Result<Option<[f64;
 /// found by their header names (`Id`, `Name`, `X (project units)` or `X`, ..., `X Precision`,
 /// ...), because PhotoModeler orders them differently in its point and smart-point tables.
 pub fn parse_pm_3d_points(text: &str, origin: &Path) -> Result<Vec<PmPoint>> {
-    let ((header_line, header), rows) = table(origin, text, "Id,")?;
+    let ((header_line, header), rows) = table(origin, strip_bom(text), "Id,")?;
     let column = |names: &[&str]| {
         header
             .iter()
@@ -347,12 +385,15 @@ pub fn parse_pm_3d_points(text: &str, origin: &Path) -> Result<Vec<PmPoint>> {
         .max()
         .unwrap_or(&0);
     let mut points = Vec::new();
+    let mut seen = HashMap::new();
+    let last = rows.last().map_or(0, |r| r.0);
     for (line, row) in rows {
-        let f = split_csv(row);
+        let f = split_csv(origin, line, row)?;
         if f.len() < needed {
-            return Err(invalid(
+            return Err(short_record(
                 origin,
                 line,
+                line == last,
                 format!(
                     "expected at least {needed} fields (up to the coordinates and their \
                      precisions), found {}",
@@ -365,12 +406,14 @@ pub fn parse_pm_3d_points(text: &str, origin: &Path) -> Result<Vec<PmPoint>> {
             xyz[k] = number(origin, line, "coordinate", &f[xyz_cols[k]])?;
         }
         let sigma_fields: Vec<String> = sigma_cols.iter().map(|&c| f[c].clone()).collect();
-        points.push(PmPoint {
+        let point = PmPoint {
             id: integer(origin, line, "Id", &f[id_col])?,
             name: name_col.map(|c| f[c].clone()).unwrap_or_default(),
             xyz,
             sigma: precision(origin, line, &sigma_fields)?,
-        });
+        };
+        check_unique(origin, &mut seen, line, &point)?;
+        points.push(point);
     }
     Ok(points)
 }
@@ -384,17 +427,21 @@ pub fn read_pm_3d_points(path: impl AsRef<Path>) -> Result<Vec<PmPoint>> {
 /// Parses a DBAT control-point file (`id, name, X, Y, Z[, sX, sY, sZ]`, `#` comments).
 pub fn parse_control_points(text: &str, origin: &Path) -> Result<Vec<PmPoint>> {
     let mut points = Vec::new();
-    for (index, raw) in text.lines().enumerate() {
-        let line = index + 1;
-        let content = raw.split('#').next().unwrap_or("").trim();
-        if content.is_empty() {
-            continue;
-        }
-        let f = split_csv(content);
+    let mut seen = HashMap::new();
+    let rows: Vec<(usize, &str)> = strip_bom(text)
+        .lines()
+        .enumerate()
+        .map(|(i, raw)| (i + 1, raw.split('#').next().unwrap_or("").trim()))
+        .filter(|(_, content)| !content.is_empty())
+        .collect();
+    let last = rows.last().map_or(0, |r| r.0);
+    for (line, content) in rows {
+        let f = split_csv(origin, line, content)?;
         if f.len() != 5 && f.len() != 8 {
-            return Err(invalid(
+            return Err(short_record(
                 origin,
                 line,
+                line == last && f.len() < 8,
                 format!(
                     "expected 5 fields (id, name, X, Y, Z) or 8 (with sX, sY, sZ), found {}",
                     f.len()
@@ -410,12 +457,14 @@ pub fn parse_control_points(text: &str, origin: &Path) -> Result<Vec<PmPoint>> {
         } else {
             None
         };
-        points.push(PmPoint {
+        let point = PmPoint {
             id: integer(origin, line, "id", &f[0])?,
             name: f[1].clone(),
             xyz,
             sigma,
-        });
+        };
+        check_unique(origin, &mut seen, line, &point)?;
+        points.push(point);
     }
     if points.is_empty() {
         return Err(invalid(origin, 0, "no control points in the file"));
@@ -445,13 +494,15 @@ impl<'a> Lines<'a> {
     fn peek(&self) -> Option<(usize, &'a str)> {
         self.items.get(self.next).copied()
     }
+    /// Whether `line` is the file's last non-blank line.
+    fn is_last(&self, line: usize) -> bool {
+        self.items.last().is_some_and(|l| l.0 == line)
+    }
     fn take(&mut self, path: &Path, what: &str) -> Result<(usize, &'a str)> {
-        let item = self.peek().ok_or_else(|| {
-            invalid(
-                path,
-                self.items.last().map_or(0, |l| l.0),
-                format!("file ends before {what}"),
-            )
+        let item = self.peek().ok_or_else(|| IoError::Truncated {
+            path: path.to_path_buf(),
+            line: self.items.last().map_or(0, |l| l.0),
+            what: format!("the file ends before {what}"),
         })?;
         self.next += 1;
         Ok(item)
@@ -460,11 +511,15 @@ impl<'a> Lines<'a> {
         let (line, text) = self.take(path, what)?;
         match numbers(text) {
             Some(v) if v.len() == count => Ok(v),
-            _ => Err(invalid(
-                path,
-                line,
-                format!("{what}: expected {count} numbers, found {text:?}"),
-            )),
+            found => {
+                let short = found.is_none_or(|v| v.len() < count);
+                Err(short_record(
+                    path,
+                    line,
+                    short && self.is_last(line),
+                    format!("{what}: expected {count} numbers, found {text:?}"),
+                ))
+            }
         }
     }
 }
@@ -485,14 +540,16 @@ fn camera_from(values: &[f64], width: f64, height: f64) -> PmCamera {
 }
 
 fn image_size_from(path: &Path, line: usize, w: f64, h: f64) -> Result<(f64, f64)> {
-    let ok = |v: f64| v >= 1.0 && v.fract() == 0.0 && v < f64::from(u32::MAX);
+    let ok = |v: f64| v >= 1.0 && v.fract() == 0.0 && v <= f64::from(MAX_IMAGE_SIDE);
     if ok(w) && ok(h) {
         Ok((w, h))
     } else {
         Err(invalid(
             path,
             line,
-            format!("image size {w} x {h} is not two positive integers"),
+            format!(
+                "image size {w} x {h} is not two whole numbers from 1 to {MAX_IMAGE_SIDE} pixels"
+            ),
         ))
     }
 }
@@ -512,7 +569,7 @@ pub fn parse_pm_export(
     image_size: Option<ImageSize>,
 ) -> Result<PmExport> {
     let mut lines = Lines {
-        items: text
+        items: strip_bom(text)
             .lines()
             .enumerate()
             .map(|(i, l)| (i + 1, l.trim()))
@@ -527,7 +584,12 @@ pub fn parse_pm_export(
         // Some PhotoModeler versions write only the first two numbers (hamburg2017's
         // C5_reduced: "0.000500 20"); the size must then come from the caller.
         Some([_, _]) => match image_size {
-            Some(size) => (f64::from(size.width), f64::from(size.height)),
+            Some(size) => image_size_from(
+                origin,
+                size_line,
+                f64::from(size.width),
+                f64::from(size.height),
+            )?,
             None => {
                 return Err(invalid(
                     origin,
@@ -605,8 +667,15 @@ pub fn parse_pm_export(
     let mut marks = Vec::new();
     while let Some((line, text)) = lines.peek() {
         lines.next += 1;
-        let v = numbers(text)
-            .ok_or_else(|| invalid(origin, line, format!("expected numbers, found {text:?}")))?;
+        let last = lines.is_last(line);
+        let v = numbers(text).ok_or_else(|| {
+            short_record(
+                origin,
+                line,
+                last,
+                format!("expected numbers, found {text:?}"),
+            )
+        })?;
         let as_index = |x: f64, what: &str| {
             if x >= 0.0 && x.fract() == 0.0 && x < f64::from(u32::MAX) {
                 Ok(x as u32)
@@ -658,9 +727,10 @@ pub fn parse_pm_export(
                 }
             }
             n => {
-                return Err(invalid(
+                return Err(short_record(
                     origin,
                     line,
+                    last && n < 7,
                     format!(
                         "a line of {n} numbers: expected an object point (7), a mark (6) or, \
                          after the marks, an index list (2 or 3)"
@@ -669,6 +739,18 @@ pub fn parse_pm_export(
             }
         }
     }
+    if marks.is_empty() {
+        return Err(IoError::Truncated {
+            path: origin.to_path_buf(),
+            line: lines.items.last().map_or(0, |l| l.0),
+            what: format!(
+                "the file ends after {} photo(s) and {} object point(s) but before any image mark",
+                photos.len(),
+                points.len()
+            ),
+        });
+    }
+    check_marks_inside(origin, &camera.image_size, &photos, &marks)?;
     Ok(PmExport {
         project_name,
         camera,
@@ -677,6 +759,41 @@ pub fn parse_pm_export(
         points,
         marks,
     })
+}
+
+/// Refuses a photo whose marks all lie outside the image (PhotoModeler pixels, origin at the
+/// centre of the top-left pixel).
+fn check_marks_inside(
+    origin: &Path,
+    size: &ImageSize,
+    photos: &[PmPhoto],
+    marks: &[PmMark],
+) -> Result<()> {
+    let (w, h) = (f64::from(size.width) - 0.5, f64::from(size.height) - 0.5);
+    let mut inside = vec![false; photos.len()];
+    let mut marked = vec![false; photos.len()];
+    for m in marks {
+        let u = m.x_px - PM_PIXEL_OFFSET;
+        let v = m.y_px - PM_PIXEL_OFFSET;
+        if let (Some(i), Some(k)) = (inside.get_mut(m.photo), marked.get_mut(m.photo)) {
+            *i |= (-0.5..=w).contains(&u) && (-0.5..=h).contains(&v);
+            *k = true;
+        }
+    }
+    match photos
+        .iter()
+        .zip(inside.iter().zip(&marked))
+        .find(|(_, (&i, &k))| k && !i)
+    {
+        Some((photo, _)) => Err(IoError::Invalid {
+            path: origin.to_path_buf(),
+            what: format!(
+                "photo {} ({}): all its marks lie outside the {} x {} image; the image size is wrong (give --image-size WxH) or the marks are not pixels",
+                photo.index, photo.path, size.width, size.height
+            ),
+        }),
+        None => Ok(()),
+    }
 }
 
 /// Reads a PhotoModeler DBAT export (`*-pmexport.txt`) that states its image size.
@@ -704,7 +821,7 @@ fn value_after_colon(line: &str) -> Option<f64> {
 /// Parses the headline numbers of a DBAT result file or a PhotoModeler status report.
 pub fn parse_report_summary(text: &str, origin: &Path) -> Result<ReportSummary> {
     let mut summary = ReportSummary::default();
-    let lines: Vec<&str> = text.lines().map(str::trim).collect();
+    let lines: Vec<&str> = strip_bom(text).lines().map(str::trim).collect();
     for (i, line) in lines.iter().enumerate() {
         let bad = |what: &str| invalid(origin, i + 1, format!("{what}: cannot read {line:?}"));
         if line.starts_with("Sigma0 (pixels):") {
@@ -744,6 +861,7 @@ pub fn read_report_summary(path: impl AsRef<Path>) -> Result<ReportSummary> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::PathBuf;
 
     const CAM: &str = "../../../shared/data/dbat/data/prague2016/cam";
 
@@ -760,7 +878,7 @@ mod tests {
     #[test]
     fn csv_split_keeps_quoted_commas() {
         assert_eq!(
-            split_csv("2,\" \",\"1,2,3\",0.5"),
+            split_csv(Path::new("t"), 1, "2,\" \",\"1,2,3\",0.5").unwrap(),
             vec!["2", "", "1,2,3", "0.5"]
         );
     }
@@ -937,6 +1055,12 @@ mod tests {
             } else if name.ends_with("-3dpts.txt") || name.ends_with("-3dsmartpts.txt") {
                 assert!(!read_pm_3d_points(path).unwrap().is_empty(), "{name}");
                 counts[2] += 1;
+            } else if name == "ctrlpts-3d-2.txt" {
+                // riva2014 lists id 0 for three different points: refused, since an
+                // adjustment could keep only one of them.
+                let e = read_control_points(path).unwrap_err().to_string();
+                assert!(e.contains("line 26: point 0 is at"), "{e}");
+                counts[3] += 1;
             } else if name.starts_with("ctrl") || name.ends_with("-control.txt") {
                 read_control_points(path).unwrap();
                 counts[3] += 1;

@@ -1,6 +1,8 @@
+//! Targets: planar boards and 3D fields, their spec syntax (`chessboard:9x6:25mm`) and checks.
+
 use serde::{Deserialize, Serialize};
 
-use crate::JsonDocument;
+use crate::{JsonDocument, MAX_GRID_SIDE, MAX_TARGET_POINTS};
 
 /// The object-space points the images measure: a planar board or a 3D field, in `units`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -116,23 +118,151 @@ pub enum MarkerShape {
 
 impl TargetGeometry {
     /// Number of points of a planar board (0 for a 3D field or dot field, whose points are
-    /// listed).
+    /// listed); `u32::MAX` when the count overflows (see [`TargetGeometry::checked_num_points`]).
     pub fn num_points(&self) -> u32 {
+        self.checked_num_points().unwrap_or(u32::MAX)
+    }
+
+    /// Number of points of a planar board, or None when it does not fit a u32.
+    pub fn checked_num_points(&self) -> Option<u32> {
         match *self {
             TargetGeometry::Chessboard { cols, rows, .. }
             | TargetGeometry::CircleGrid { cols, rows, .. }
-            | TargetGeometry::AsymmetricCircleGrid { cols, rows, .. } => cols.saturating_mul(rows),
+            | TargetGeometry::AsymmetricCircleGrid { cols, rows, .. } => cols.checked_mul(rows),
             TargetGeometry::Charuco {
                 squares_x,
                 squares_y,
                 ..
             } => squares_x
                 .saturating_sub(1)
-                .saturating_mul(squares_y.saturating_sub(1)),
+                .checked_mul(squares_y.saturating_sub(1)),
             TargetGeometry::AprilGrid { cols, rows, .. } => {
-                cols.saturating_mul(rows).saturating_mul(4)
+                cols.checked_mul(rows).and_then(|n| n.checked_mul(4))
             }
-            TargetGeometry::Field3d | TargetGeometry::DotField { .. } => 0,
+            TargetGeometry::Field3d | TargetGeometry::DotField { .. } => Some(0),
+        }
+    }
+
+    /// The board's grid (columns, rows of corners, circles, squares or tags) and its lengths,
+    /// for the checks; None for a 3D field or dot field.
+    fn grid_and_lengths(&self) -> Option<((u32, u32), Vec<(&'static str, f64)>)> {
+        Some(match *self {
+            TargetGeometry::Chessboard { cols, rows, square } => {
+                ((cols, rows), vec![("square", square)])
+            }
+            TargetGeometry::CircleGrid {
+                cols,
+                rows,
+                spacing,
+                radius,
+            }
+            | TargetGeometry::AsymmetricCircleGrid {
+                cols,
+                rows,
+                spacing,
+                radius,
+            } => ((cols, rows), vec![("spacing", spacing), ("radius", radius)]),
+            TargetGeometry::Charuco {
+                squares_x,
+                squares_y,
+                square,
+                marker,
+                ..
+            } => (
+                (squares_x, squares_y),
+                vec![("square", square), ("marker", marker)],
+            ),
+            TargetGeometry::AprilGrid {
+                cols,
+                rows,
+                tag_size,
+                spacing_ratio,
+            } => (
+                (cols, rows),
+                vec![("tag size", tag_size), ("spacing ratio", spacing_ratio)],
+            ),
+            TargetGeometry::Field3d | TargetGeometry::DotField { .. } => return None,
+        })
+    }
+
+    /// Checks sizes and lengths: at most [`MAX_GRID_SIDE`] along each side and
+    /// [`MAX_TARGET_POINTS`] points in all (checked arithmetic), lengths finite and > 0. The
+    /// message says what is wrong and the limit.
+    pub fn validate(&self) -> Result<(), String> {
+        if let TargetGeometry::DotField {
+            dot_diameter,
+            markers,
+            ..
+        } = self
+        {
+            if !(dot_diameter.is_finite() && *dot_diameter > 0.0) {
+                return Err(format!(
+                    "dot_diameter {dot_diameter} must be finite and > 0"
+                ));
+            }
+            return match markers.iter().position(|m| {
+                !(m.size.is_finite() && m.size > 0.0 && m.centre.iter().all(|c| c.is_finite()))
+            }) {
+                Some(k) => Err(format!(
+                    "marker {}: its centre must be finite and its size finite and > 0",
+                    k + 1
+                )),
+                None => Ok(()),
+            };
+        }
+        let Some(((cols, rows), lengths)) = self.grid_and_lengths() else {
+            return Ok(());
+        };
+        let limits = format!(
+            "collinear reads boards of at most {MAX_GRID_SIDE} per side and {MAX_TARGET_POINTS} points in all"
+        );
+        if cols == 0 || rows == 0 || cols > MAX_GRID_SIDE || rows > MAX_GRID_SIDE {
+            return Err(format!(
+                "a board of {cols} x {rows} is not possible; {limits} (is the grid mistyped?)"
+            ));
+        }
+        match self.checked_num_points() {
+            Some(n) if n >= 1 && n <= MAX_TARGET_POINTS => {}
+            n => {
+                let n = n.map_or("more than 4294967295".into(), |n| n.to_string());
+                return Err(format!(
+                    "a board of {cols} x {rows} has {n} points; {limits}"
+                ));
+            }
+        }
+        match lengths.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+            Some((name, v)) => Err(format!("the {name} {v} must be finite and > 0")),
+            None => Ok(()),
+        }
+    }
+
+    /// The kind's name as in a target spec.
+    fn kind_name(&self) -> &'static str {
+        match self {
+            TargetGeometry::Chessboard { .. } => "chessboard",
+            TargetGeometry::CircleGrid { .. } => "circles",
+            TargetGeometry::AsymmetricCircleGrid { .. } => "acircles",
+            TargetGeometry::Charuco { .. } => "charuco",
+            TargetGeometry::AprilGrid { .. } => "aprilgrid",
+            TargetGeometry::Field3d => "field3d",
+            TargetGeometry::DotField { .. } => "dot_field",
+        }
+    }
+
+    /// The smallest distance between neighbouring points of a planar board.
+    fn pitch(&self) -> Option<f64> {
+        match *self {
+            TargetGeometry::Chessboard { square, .. } | TargetGeometry::Charuco { square, .. } => {
+                Some(square)
+            }
+            TargetGeometry::CircleGrid { spacing, .. }
+            | TargetGeometry::AsymmetricCircleGrid { spacing, .. } => Some(spacing),
+            TargetGeometry::AprilGrid {
+                tag_size,
+                spacing_ratio,
+                ..
+            } => Some(tag_size * spacing_ratio.min(1.0)),
+            TargetGeometry::Field3d | TargetGeometry::DotField { .. } => None,
         }
     }
 
@@ -149,7 +279,7 @@ impl TargetGeometry {
             TargetGeometry::Charuco {
                 squares_x, square, ..
             } => {
-                let cols = squares_x - 1;
+                let cols = squares_x.checked_sub(1).filter(|c| *c > 0)?;
                 Some([
                     f64::from(id % cols) * square,
                     f64::from(id / cols) * square,
@@ -159,7 +289,7 @@ impl TargetGeometry {
             TargetGeometry::AsymmetricCircleGrid { cols, spacing, .. } => {
                 let (col, row) = (id % cols, id / cols);
                 Some([
-                    f64::from(2 * col + row % 2) * spacing,
+                    (2.0 * f64::from(col) + f64::from(row % 2)) * spacing,
                     f64::from(row) * spacing,
                     0.0,
                 ])
@@ -229,16 +359,76 @@ impl TargetField {
         self.points.iter().find(|p| p.id == id)
     }
 
-    /// Checks unique ids and finite coordinates; the message names the point.
+    /// The ids observations may measure: the listed points', or, for a board listed without
+    /// points, the board's own.
+    pub fn point_ids(&self) -> std::collections::HashSet<u32> {
+        if self.points.is_empty() {
+            (0..self.geometry.num_points().min(MAX_TARGET_POINTS)).collect()
+        } else {
+            self.points.iter().map(|p| p.id).collect()
+        }
+    }
+
+    /// That a listed point of a planar board is where the board's geometry puts it.
+    fn check_on_board(&self, p: &TargetPoint) -> Result<(), String> {
+        let Some(pitch) = self.geometry.pitch() else {
+            return Ok(());
+        };
+        let n = self.geometry.num_points();
+        let Some(nominal) = self.geometry.point_in_board(p.id) else {
+            return Err(format!(
+                "target point {} is not a point of its {} board (ids 0 to {}); the geometry and the points contradict each other: fix the grid size or remove the point",
+                p.id,
+                self.geometry.kind_name(),
+                n.saturating_sub(1)
+            ));
+        };
+        let off = (p.xyz[0] - nominal[0]).hypot(p.xyz[1] - nominal[1]);
+        if off > 0.25 * pitch {
+            return Err(format!(
+                "target point {} is at ({}, {}) but its {} board puts it at ({}, {}), {off} {} away (more than a quarter of the pitch {pitch}); the geometry and the points contradict each other: fix the square size or spacing, or the points",
+                p.id, p.xyz[0], p.xyz[1], self.geometry.kind_name(), nominal[0], nominal[1], self.units
+            ));
+        }
+        Ok(())
+    }
+
+    /// Checks the geometry ([`TargetGeometry::validate`]), finite coordinates and sigmas, and
+    /// unique ids: an id listed twice is refused even at the same coordinates. A planar board's
+    /// listed points must be its own: ids below its point count, x and y within a quarter of
+    /// its pitch of their nominal place (z is free, for a warped board). The message names the
+    /// point and the fix.
     pub fn validate(&self) -> Result<(), String> {
-        let mut seen = std::collections::HashSet::new();
+        self.geometry.validate()?;
+        let mut seen = std::collections::HashMap::new();
         for p in &self.points {
             if !p.xyz.iter().all(|c| c.is_finite()) {
-                return Err(format!("target point {}: coordinates are not finite", p.id));
+                return Err(format!(
+                    "target point {}: coordinates {:?} are not finite",
+                    p.id, p.xyz
+                ));
             }
-            if !seen.insert(p.id) {
-                return Err(format!("target point {} is listed twice", p.id));
+            if let Some(s) = p
+                .sigma
+                .filter(|s| !s.iter().all(|v| v.is_finite() && *v >= 0.0))
+            {
+                return Err(format!(
+                    "target point {}: sigma {s:?} must be finite and >= 0",
+                    p.id
+                ));
             }
+            if let Some(first) = seen.insert(p.id, p.xyz) {
+                let same = if first == p.xyz {
+                    "at the same coordinates"
+                } else {
+                    "at different coordinates"
+                };
+                return Err(format!(
+                    "target point {} is listed twice, {same} ({:?} and {:?}); keep one entry per id",
+                    p.id, first, p.xyz
+                ));
+            }
+            self.check_on_board(p)?;
         }
         let mut pairs = std::collections::HashSet::new();
         for (k, bar) in self.scale_bars.iter().enumerate() {
@@ -251,7 +441,10 @@ impl TargetField {
                     "{name}: the same pair of points is listed twice; give each bar once (the mean of repeated calibrations, with its sigma)"
                 ));
             }
-            if let Some(id) = [bar.from, bar.to].into_iter().find(|id| !seen.contains(id)) {
+            if let Some(id) = [bar.from, bar.to]
+                .into_iter()
+                .find(|id| !seen.contains_key(id))
+            {
                 return Err(format!(
                     "{name}: point {id} is not one of the target's points; list it (role \"free\" if it was not surveyed)"
                 ));
@@ -309,10 +502,12 @@ pub fn parse_target_spec(spec: &str) -> Result<(TargetGeometry, String), String>
         let (c, r) = s.split_once('x').ok_or_else(|| {
             format!("target \"{spec}\": grid \"{s}\" should look like 9x6; {syntax}")
         })?;
+        // Sizes too large for a u32 saturate; the geometry's check then names the limit.
         let n = |t: &str| {
-            t.parse::<u32>()
+            t.parse::<u128>()
                 .ok()
                 .filter(|v| *v >= 2)
+                .map(|v| u32::try_from(v).unwrap_or(u32::MAX))
                 .ok_or_else(|| format!("target \"{spec}\": \"{t}\" must be a whole number >= 2"))
         };
         Ok((n(c)?, n(r)?))
@@ -429,6 +624,9 @@ pub fn parse_target_spec(spec: &str) -> Result<(TargetGeometry, String), String>
         }
         _ => return Err(format!("unknown target \"{spec}\": {syntax}")),
     };
+    geometry
+        .validate()
+        .map_err(|e| format!("target \"{spec}\": {e}"))?;
     Ok((geometry, units.unwrap_or("mm").to_string()))
 }
 

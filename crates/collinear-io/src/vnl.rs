@@ -11,12 +11,19 @@
 //! `level` is the decimation level the corner was found at: its weight is 2^-level, so its
 //! standard deviation is `base_sigma_px * 2^level`. A `-` level (or coordinates) marks a corner
 //! not seen; a negative level is one mrcal ignores. Every image has exactly cols x rows rows.
+//! A leading byte-order mark is skipped. Names are whitespace-separated and unquoted, so
+//! [`write_corners_vnl`] refuses a name that vnl cannot hold.
 
+use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
 use collinear_camera::ImageSize;
 
-use crate::{CameraInfo, ImageObservations, IoError, ObservationSet, PointObservation, Result};
+use crate::text::{read_utf8, strip_bom};
+use crate::{
+    write_atomic, CameraInfo, ImageObservations, IoError, ObservationSet, PointObservation, Result,
+    TargetGeometry,
+};
 
 /// How to read a `corners.vnl`.
 #[derive(Clone, Debug)]
@@ -40,16 +47,23 @@ pub fn parse_corners_vnl(
         path: origin.to_path_buf(),
         what: format!("line {line}: {what}"),
     };
-    let per_image = (options.cols as usize) * (options.rows as usize);
-    if per_image == 0 || !(options.base_sigma_px.is_finite() && options.base_sigma_px > 0.0) {
-        return Err(invalid(
-            0,
-            "the board size and base sigma must be positive".into(),
-        ));
+    // The board's size limits, as for a chessboard target of that grid.
+    let board = TargetGeometry::Chessboard {
+        cols: options.cols,
+        rows: options.rows,
+        square: 1.0,
+    };
+    board
+        .validate()
+        .map_err(|e| invalid(0, format!("the board (--board): {e}")))?;
+    let per_image = board.num_points() as usize;
+    if !(options.base_sigma_px.is_finite() && options.base_sigma_px > 0.0) {
+        return Err(invalid(0, "the base sigma must be finite and > 0".into()));
     }
     let mut images: Vec<ImageObservations> = Vec::new();
+    let mut names: HashSet<String> = HashSet::new();
     let mut rows_in_current = 0usize;
-    for (index, raw) in text.lines().enumerate() {
+    for (index, raw) in strip_bom(text).lines().enumerate() {
         let line = index + 1;
         let content = raw.split('#').next().unwrap_or("").trim();
         if content.is_empty() {
@@ -78,7 +92,7 @@ pub fn parse_corners_vnl(
                     ),
                 ));
             }
-            if images.iter().any(|i| i.name == name) {
+            if !names.insert(name.to_string()) {
                 return Err(invalid(
                     line,
                     format!("image \"{name}\" appears twice; its rows must be consecutive"),
@@ -100,7 +114,7 @@ pub fn parse_corners_vnl(
             s.parse::<f64>()
                 .ok()
                 .filter(|v| v.is_finite())
-                .ok_or_else(|| invalid(line, format!("{what} \"{s}\" is not a number")))
+                .ok_or_else(|| invalid(line, format!("{what} \"{s}\" is not a finite number")))
         };
         let (u, v, level) = (number(x, "x")?, number(y, "y")?, number(level, "level")?);
         if level < 0.0 {
@@ -126,13 +140,18 @@ pub fn parse_corners_vnl(
             ),
         });
     }
-    Ok(ObservationSet {
+    let set = ObservationSet {
         cameras: vec![CameraInfo {
             name: "camera".into(),
             image_size: options.image_size,
         }],
         images,
-    })
+    };
+    set.validate().map_err(|what| IoError::Invalid {
+        path: origin.to_path_buf(),
+        what,
+    })?;
+    Ok(set)
 }
 
 fn incomplete(name: Option<&str>, found: usize, expected: usize) -> String {
@@ -144,21 +163,58 @@ fn incomplete(name: Option<&str>, found: usize, expected: usize) -> String {
 
 /// Reads a `corners.vnl` file.
 pub fn read_corners_vnl(path: &Path, options: &VnlOptions) -> Result<ObservationSet> {
-    let text = std::fs::read_to_string(path).map_err(|source| IoError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    parse_corners_vnl(&text, path, options)
+    parse_corners_vnl(&read_utf8(path)?, path, options)
+}
+
+/// Why vnl cannot hold this image name, if it cannot: vnl fields are separated by white
+/// space, `#` starts a comment and `-` alone means "no value".
+pub fn vnl_name_problem(name: &str) -> Option<&'static str> {
+    if name.is_empty() {
+        Some("it is empty")
+    } else if name.contains(|c: char| c.is_whitespace() || c.is_control()) {
+        Some("it holds white space or a control character")
+    } else if name.contains('#') {
+        Some("it holds '#', which starts a vnl comment")
+    } else if name == "-" {
+        Some("'-' alone means \"no value\" in vnl")
+    } else {
+        None
+    }
+}
+
+/// Writes [`corners_vnl_text`] to `path` whole or not at all, after checking that vnl can hold
+/// every image name (see [`vnl_name_problem`]); the error names the image and suggests JSON.
+pub fn write_corners_vnl(
+    path: &Path,
+    observations: &ObservationSet,
+    cols: u32,
+    rows: u32,
+) -> Result<()> {
+    for image in &observations.images {
+        if let Some(why) = vnl_name_problem(&image.name) {
+            return Err(IoError::Invalid {
+                path: path.to_path_buf(),
+                what: format!(
+                    "image name {:?} cannot be written to a vnl file: {why}; rename the image or write JSON (--format json)",
+                    image.name
+                ),
+            });
+        }
+    }
+    write_atomic(path, corners_vnl_text(observations, cols, rows).as_bytes())
 }
 
 /// Writes observations as a `corners.vnl` for a `cols` x `rows` board: every corner of every
 /// image in board order, `- - -` where it was not seen. Levels are written as 0 (mrcal reads
-/// the weights only from them; collinear's sigmas have no exact level equivalent).
+/// the weights only from them; collinear's sigmas have no exact level equivalent). Names are
+/// written as they are: see [`write_corners_vnl`] for the checked file writer.
 pub fn corners_vnl_text(observations: &ObservationSet, cols: u32, rows: u32) -> String {
     let mut out = String::from("# filename x y level\n");
     for image in &observations.images {
-        for id in 0..cols * rows {
-            match image.points.iter().find(|p| p.id == id) {
+        let by_id: HashMap<u32, &PointObservation> =
+            image.points.iter().map(|p| (p.id, p)).collect();
+        for id in 0..cols.saturating_mul(rows) {
+            match by_id.get(&id) {
                 Some(p) => out.push_str(&format!("{} {:.4} {:.4} 0\n", image.name, p.u, p.v)),
                 None => out.push_str(&format!("{} - - -\n", image.name)),
             }
