@@ -512,7 +512,7 @@ impl<'a> Lines<'a> {
         match numbers(text) {
             Some(v) if v.len() == count => Ok(v),
             found => {
-                let short = found.is_none_or(|v| v.len() < count);
+                let short = found.is_some_and(|v| v.len() < count);
                 Err(short_record(
                     path,
                     line,
@@ -668,14 +668,8 @@ pub fn parse_pm_export(
     while let Some((line, text)) = lines.peek() {
         lines.next += 1;
         let last = lines.is_last(line);
-        let v = numbers(text).ok_or_else(|| {
-            short_record(
-                origin,
-                line,
-                last,
-                format!("expected numbers, found {text:?}"),
-            )
-        })?;
+        let v = numbers(text)
+            .ok_or_else(|| invalid(origin, line, format!("expected numbers, found {text:?}")))?;
         let as_index = |x: f64, what: &str| {
             if x >= 0.0 && x.fract() == 0.0 && x < f64::from(u32::MAX) {
                 Ok(x as u32)
