@@ -143,9 +143,9 @@ impl TargetGeometry {
         }
     }
 
-    /// The board's grid (columns, rows of corners, circles, squares or tags) and its lengths,
-    /// for the checks; None for a 3D field or dot field.
-    fn grid_and_lengths(&self) -> Option<((u32, u32), Vec<(&'static str, f64)>)> {
+    /// The board's grid (columns, rows of corners, circles, squares or tags) and its named
+    /// lengths, for the checks; None for a 3D field or dot field.
+    fn grid_and_lengths(&self) -> Option<((u32, u32), NamedLengths)> {
         Some(match *self {
             TargetGeometry::Chessboard { cols, rows, square } => {
                 ((cols, rows), vec![("square", square)])
@@ -222,7 +222,7 @@ impl TargetGeometry {
             ));
         }
         match self.checked_num_points() {
-            Some(n) if n >= 1 && n <= MAX_TARGET_POINTS => {}
+            Some(n) if (1..=MAX_TARGET_POINTS).contains(&n) => {}
             n => {
                 let n = n.map_or("more than 4294967295".into(), |n| n.to_string());
                 return Err(format!(
@@ -329,6 +329,9 @@ impl TargetGeometry {
         }
     }
 }
+
+/// Named lengths of a board (e.g. `("square", 25.0)`).
+type NamedLengths = Vec<(&'static str, f64)>;
 
 /// Role of a target point in adjustment and validation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
