@@ -670,3 +670,57 @@ fn a_photo_whose_marks_all_lie_outside_the_image_is_refused() {
         "{err}"
     );
 }
+
+// ---- odds and ends -------------------------------------------------------------------------
+
+#[test]
+fn a_vnl_level_too_large_for_a_sigma_names_the_line() {
+    let options = VnlOptions {
+        cols: 1,
+        rows: 1,
+        base_sigma_px: 0.5,
+        image_size: size(640, 480),
+    };
+    let err = parse_corners_vnl("a.png 1 2 5000\n", Path::new("c.vnl"), &options)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("c.vnl") && err.contains("line 1") && err.contains("level 5000"),
+        "{err}"
+    );
+}
+
+#[test]
+fn report_numbers_must_be_finite() {
+    for text in ["Sigma0: nan\n", "Sigma0: 1\nK1\nValue: inf\n"] {
+        let err = parse_report_summary(text, Path::new("r.txt"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("r.txt") && err.contains("cannot read"), "{err}");
+    }
+}
+
+#[test]
+fn a_csv_header_naming_a_column_twice_is_refused() {
+    let err = parse_observation_csv("image,u,v,u\na,1,2,3\n", Path::new("h.csv"), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("h.csv") && err.contains("line 1") && err.contains("\"u\" twice"),
+        "{err}"
+    );
+    let err = parse_observation_csv("image,x,u,v\na,1,2,3\n", Path::new("h.csv"), None)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("\"u\" twice"), "{err}");
+}
+
+#[test]
+fn a_json_file_that_is_not_utf8_is_named() {
+    let file = Scratch::new("latin1.json", b"{\"format\": \"caf\xe9\"}");
+    let err = read_json::<ObservationSet>(&file.0).unwrap_err().to_string();
+    assert!(
+        err.contains("latin1.json") && err.contains("not UTF-8"),
+        "{err}"
+    );
+}
