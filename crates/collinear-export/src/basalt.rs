@@ -11,11 +11,14 @@
 //! A collinear result has no IMU: `T_imu_cam` is the identity, the biases are zero, and the
 //! IMU rate and noise values are placeholders (those of Basalt's EuRoC example) to replace with
 //! the IMU's own before visual-inertial use.
+//!
+//! The reader refuses JSON nested more than [`crate::MAX_NESTING_DEPTH`] levels deep.
 
 use collinear_camera::convert::{kannala_brandt_to, mei_to_eucm};
 use collinear_camera::{Camera, ImageSize, LensModel};
 use serde_json::{json, Value};
 
+use crate::error::check_depth;
 use crate::opencv_form::opencv_form;
 use crate::{ExportError, Result};
 
@@ -136,18 +139,43 @@ pub fn basalt_calibration(camera: &Camera) -> Result<String> {
     Ok(text)
 }
 
+const FORMAT: &str = "Basalt calibration.json";
+
 fn basalt_error(message: String) -> ExportError {
     ExportError::Parse {
-        format: "Basalt calibration.json",
+        format: FORMAT,
         line: 0,
         message,
     }
+}
+
+/// Refuses JSON text whose arrays and objects nest deeper than [`crate::MAX_NESTING_DEPTH`],
+/// naming the line, before it is parsed.
+fn check_nesting(text: &str) -> Result<()> {
+    let (mut depth, mut line) = (0, 1);
+    let (mut in_string, mut escaped) = (false, false);
+    for c in text.chars() {
+        match c {
+            _ if escaped => escaped = false,
+            '\\' if in_string => escaped = true,
+            '"' => in_string = !in_string,
+            '[' | '{' if !in_string => {
+                depth += 1;
+                check_depth(FORMAT, line, depth)?;
+            }
+            ']' | '}' if !in_string => depth = usize::saturating_sub(depth, 1),
+            '\n' => line += 1,
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 /// Reads the cameras of a Basalt `calibration.json`: `pinhole` -> pinhole, `kb4` ->
 /// kannala-brandt, `ds` -> double-sphere, `eucm` -> eucm, `ucm` -> eucm with beta = 1. Other
 /// camera types (`fov`, `bal`, ...) are an error that names them; the poses are not returned.
 pub fn parse_basalt_calibration(text: &str) -> Result<Vec<Camera>> {
+    check_nesting(text)?;
     let doc: Value =
         serde_json::from_str(text).map_err(|e| basalt_error(format!("not JSON: {e}")))?;
     let root = doc.get("value0").unwrap_or(&doc);

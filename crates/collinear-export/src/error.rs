@@ -22,6 +22,14 @@ pub enum ExportError {
         line: usize,
         message: String,
     },
+    /// Values nested deeper than [`crate::MAX_NESTING_DEPTH`]: no file of the format nests
+    /// so deep, so the file is damaged or of another kind.
+    #[error("{format}, line {line}: values are nested more than {limit} levels deep (collinear reads at most {limit}; {format} files nest a few levels), so the file is damaged or not a {format} file")]
+    TooDeep {
+        format: &'static str,
+        line: usize,
+        limit: usize,
+    },
     /// The camera in the result file is invalid (a missing or unknown parameter).
     #[error("the calibration's camera: {0}")]
     Record(String),
@@ -51,6 +59,19 @@ impl ExportError {
             error: Box::new(self),
         }
     }
+}
+
+/// `Ok` while `depth` (1 at the top level) is within [`crate::MAX_NESTING_DEPTH`], else
+/// [`ExportError::TooDeep`] at `line`.
+pub(crate) fn check_depth(format: &'static str, line: usize, depth: usize) -> Result<()> {
+    if depth > crate::MAX_NESTING_DEPTH {
+        return Err(ExportError::TooDeep {
+            format,
+            line,
+            limit: crate::MAX_NESTING_DEPTH,
+        });
+    }
+    Ok(())
 }
 
 /// Result with [`ExportError`].

@@ -49,6 +49,11 @@ mod yaml_subset;
 pub use basalt::{basalt_calibration, parse_basalt_calibration};
 pub use colmap::{colmap_camera_line, colmap_cameras_txt, parse_colmap_camera_line};
 pub use error::{ExportError, Result};
+
+/// How deeply the readers let values nest (lists in lists, mappings in mappings, XML elements
+/// in elements) before they refuse the file with [`ExportError::TooDeep`]. The files they read
+/// nest a few levels; the limit keeps hostile input from exhausting the stack.
+pub const MAX_NESTING_DEPTH: usize = 64;
 pub use format::ExportFormat;
 pub use kalibr::kalibr_camchain;
 pub use mrcal::{mrcal_cameramodel, parse_mrcal_cameramodel};

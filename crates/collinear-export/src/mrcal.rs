@@ -1,9 +1,11 @@
 //! mrcal's `.cameramodel`: a Python dict literal with `lensmodel`, `intrinsics`
 //! (`fx fy cx cy distortion...`, OpenCV's coefficient order), `extrinsics` (`rt_fromref`, zero
 //! for a camera at the reference) and `imagersize`. mrcal's pixel origin is collinear's.
+//! The reader takes values nested at most [`crate::MAX_NESTING_DEPTH`] levels deep.
 
 use collinear_camera::{Camera, ImageSize, LensModel, OpenCvTerms};
 
+use crate::error::check_depth;
 use crate::numbers::float_list;
 use crate::opencv_form::opencv_form;
 use crate::{ExportError, Result};
@@ -76,9 +78,11 @@ pub fn mrcal_cameramodel(camera: &Camera) -> Result<String> {
     ))
 }
 
+const FORMAT: &str = "mrcal .cameramodel";
+
 fn mrcal_error(line: usize, message: String) -> ExportError {
     ExportError::Parse {
-        format: "mrcal .cameramodel",
+        format: FORMAT,
         line,
         message,
     }
@@ -99,8 +103,13 @@ struct Tokens<'a> {
 }
 
 impl Tokens<'_> {
+    /// The line of the cursor (counted on demand: errors only).
     fn line(&self) -> usize {
-        self.text[..self.pos].matches('\n').count() + 1
+        self.line_at(self.pos)
+    }
+
+    fn line_at(&self, pos: usize) -> usize {
+        self.text.get(..pos).map_or(0, |t| t.matches('\n').count()) + 1
     }
 
     /// Skips white space and `#` comments; the next character.
@@ -131,28 +140,24 @@ impl Tokens<'_> {
         }
     }
 
-    fn value(&mut self) -> Result<Literal> {
+    /// The value at the cursor, `depth` levels deep.
+    fn value(&mut self, depth: usize) -> Result<Literal> {
         match self.peek() {
-            Some('{') => self.sequence('{', '}', true),
-            Some('[') | Some('(') => {
-                let close = if self.peek() == Some('[') { ']' } else { ')' };
-                let open = if close == ']' { '[' } else { '(' };
-                self.sequence(open, close, false)
+            Some(open @ ('{' | '[' | '(')) => {
+                check_depth(FORMAT, self.line(), depth)?;
+                let close = match open {
+                    '{' => '}',
+                    '[' => ']',
+                    _ => ')',
+                };
+                self.sequence(open, close, depth)
             }
-            Some('b') if matches!(self.text[self.pos + 1..].chars().next(), Some('\'' | '"')) => {
+            Some('b') if self.text[self.pos + 1..].starts_with(['\'', '"']) => {
                 // A bytes literal (mrcal's optimization_inputs): its text is kept as a string.
                 self.pos += 1;
-                self.value()
+                self.string()
             }
-            Some(q @ ('\'' | '"')) => {
-                self.pos += 1;
-                let rest = &self.text[self.pos..];
-                let end = rest
-                    .find(q)
-                    .ok_or_else(|| mrcal_error(self.line(), "a string is never closed".into()))?;
-                self.pos += end + 1;
-                Ok(Literal::Text(rest[..end].to_string()))
-            }
+            Some('\'' | '"') => self.string(),
             Some(_) => {
                 let rest = &self.text[self.pos..];
                 let end = rest
@@ -183,8 +188,30 @@ impl Tokens<'_> {
         }
     }
 
-    /// A list, tuple or dict; trailing commas allowed as in Python.
-    fn sequence(&mut self, open: char, close: char, dict: bool) -> Result<Literal> {
+    /// The string at the cursor (on its quote), as written: a backslash escape is skipped
+    /// over, not decoded (the keys and lens model names read have none).
+    fn string(&mut self) -> Result<Literal> {
+        let start = self.pos;
+        let rest = &self.text[self.pos..];
+        let mut chars = rest.char_indices();
+        let quote = chars.next().map(|(_, c)| c);
+        while let Some((i, c)) = chars.next() {
+            if c == '\\' {
+                chars.next();
+            } else if Some(c) == quote {
+                self.pos += i + 1;
+                return Ok(Literal::Text(rest[1..i].to_string()));
+            }
+        }
+        Err(mrcal_error(
+            self.line_at(start),
+            "a string is never closed".into(),
+        ))
+    }
+
+    /// A list, tuple or dict (`{`), `depth` levels deep; trailing commas allowed as in Python.
+    fn sequence(&mut self, open: char, close: char, depth: usize) -> Result<Literal> {
+        let dict = open == '{';
         self.expect(open)?;
         let (mut items, mut entries) = (Vec::new(), Vec::new());
         loop {
@@ -193,14 +220,18 @@ impl Tokens<'_> {
                 break;
             }
             if dict {
-                let line = self.line();
-                let Literal::Text(key) = self.value()? else {
-                    return Err(mrcal_error(line, "a key is not a string".into()));
+                self.peek();
+                let at = self.pos;
+                let Literal::Text(key) = self.value(depth + 1)? else {
+                    return Err(mrcal_error(
+                        self.line_at(at),
+                        "a key is not a string".into(),
+                    ));
                 };
                 self.expect(':')?;
-                entries.push((key, self.value()?));
+                entries.push((key, self.value(depth + 1)?));
             } else {
-                items.push(self.value()?);
+                items.push(self.value(depth + 1)?);
             }
             if self.peek() == Some(',') {
                 self.pos += 1;
@@ -238,7 +269,7 @@ fn numbers(value: &Literal, key: &str) -> Result<Vec<f64>> {
 /// extrinsics are not returned (a camera's intrinsics are what `compare` needs).
 pub fn parse_mrcal_cameramodel(text: &str) -> Result<Camera> {
     let mut tokens = Tokens { text, pos: 0 };
-    let Literal::Dict(entries) = tokens.value()? else {
+    let Literal::Dict(entries) = tokens.value(1)? else {
         return Err(mrcal_error(1, "the file is not a `{ ... }` dict".into()));
     };
     let get = |key: &str| {

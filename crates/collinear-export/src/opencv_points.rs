@@ -148,7 +148,11 @@ pub fn parse_opencv_points(text: &str, name: &str) -> Result<OpenCvPoints> {
             .get("image_names")
             .and_then(strings)
             .filter(|n| n.len() == rows);
-        for (i, frame) in data.chunks(2 * per_frame.max(1)).enumerate().take(rows) {
+        for (i, frame) in data
+            .chunks(per_frame.max(1).saturating_mul(2))
+            .enumerate()
+            .take(rows)
+        {
             let pairs: Vec<[f64; 2]> = frame.chunks(2).map(|c| [c[0], c[1]]).collect();
             let name = names
                 .as_ref()
@@ -322,7 +326,7 @@ pub fn opencv_points_yaml(
     }
     out.push_str("image_names:\n");
     for image in &observations.images {
-        out.push_str(&format!("  - \"{}\"\n", image.name.replace('"', "\\\"")));
+        out.push_str(&format!("  - {}\n", yaml_subset::quoted(&image.name)));
     }
     out.push_str(&format!(
         "image_points: !!opencv-matrix\n   rows: {}\n   cols: {n}\n   dt: \"2d\"\n   data: [ ",

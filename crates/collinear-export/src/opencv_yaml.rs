@@ -14,7 +14,7 @@ use collinear_io::CalibrationResult;
 
 use crate::numbers::float_text;
 use crate::opencv_form::{from_opencv_form, opencv_form, OpenCvForm};
-use crate::yaml_subset::{self, parse_error, Node, Value};
+use crate::yaml_subset::{self, parse_error, quoted, Node, Value};
 use crate::{result_camera, Result};
 
 /// The OpenCV YAML of a calibration result. Views without a pose are left out of
@@ -35,9 +35,9 @@ pub fn opencv_yaml(result: &CalibrationResult) -> Result<String> {
     let mut out = String::from("%YAML:1.0\n---\n");
     out.push_str(&format!(
         "# collinear calibration (mode {}), lens model {}\n# pixel (0,0) is the centre of the top-left pixel; translations in {}\n",
-        if result.mode.is_empty() { "unknown" } else { &result.mode },
+        quoted(if result.mode.is_empty() { "unknown" } else { &result.mode }),
         camera.model.name(),
-        if result.units.is_empty() { "target units" } else { &result.units }
+        quoted(if result.units.is_empty() { "target units" } else { &result.units })
     ));
     out.push_str(&format!("nr_of_frames: {}\n", posed.len()));
     out.push_str(&format!("image_width: {}\n", form.image_size.width));
@@ -108,10 +108,6 @@ fn omnidir_form(camera: &Camera) -> Result<(OpenCvForm, Option<f64>)> {
         },
         Some(p[4]),
     ))
-}
-
-fn quoted(s: &str) -> String {
-    format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\""))
 }
 
 /// A `!!opencv-matrix` of doubles, data wrapped as FileStorage wraps it.
@@ -212,10 +208,10 @@ pub(crate) fn matrix_with_channels(node: &Node) -> Result<(usize, usize, usize, 
             .get(key)
             .ok_or_else(|| parse_error(node.line, format!("the matrix has no `{key}`")))?
             .as_f64()?;
-        if value < 0.0 || value.fract() != 0.0 {
+        if !(0.0..=f64::from(u32::MAX)).contains(&value) || value.fract() != 0.0 {
             return Err(parse_error(
                 node.line,
-                format!("`{key}: {value}` is not a count"),
+                format!("`{key}: {value}` is not a count (0 to {})", u32::MAX),
             ));
         }
         Ok(value as usize)
@@ -234,7 +230,8 @@ pub(crate) fn matrix_with_channels(node: &Node) -> Result<(usize, usize, usize, 
         .get("data")
         .ok_or_else(|| parse_error(node.line, "the matrix has no `data`".into()))?;
     let (rows, cols, values) = (dimension("rows")?, dimension("cols")?, data.as_f64_list()?);
-    if values.len() != rows * cols * channels {
+    let expected = rows.checked_mul(cols).and_then(|n| n.checked_mul(channels));
+    if expected != Some(values.len()) {
         let shape = if channels == 1 {
             String::new()
         } else {
@@ -245,7 +242,7 @@ pub(crate) fn matrix_with_channels(node: &Node) -> Result<(usize, usize, usize, 
             format!(
                 "{rows} x {cols} matrix{shape} with {} values (expected {})",
                 values.len(),
-                rows * cols * channels
+                expected.map_or("more than a file can hold".into(), |n| n.to_string())
             ),
         ));
     }

@@ -1,6 +1,8 @@
 //! Exports of a rig calibration ([`collinear_io::RigResult`]): OpenCV's stereo files in one
 //! FileStorage YAML, Kalibr's multi-camera camchain, and a readable summary.
 
+use std::borrow::Cow;
+
 use collinear_camera::Camera;
 use collinear_io::RigResult;
 use nalgebra::{Matrix3, Vector3};
@@ -9,6 +11,7 @@ use crate::kalibr::kalibr_camera_block;
 use crate::numbers::float_text;
 use crate::opencv_form::opencv_form;
 use crate::opencv_yaml::push_matrix;
+use crate::yaml_subset::quoted;
 use crate::{ExportError, Result};
 
 /// A stereo rectification as OpenCV's `stereoRectify` returns it, row-major: rotations
@@ -58,16 +61,17 @@ pub fn opencv_stereo_yaml(
     let f = inverse(k(1))?.transpose() * e * inverse(k(0))?;
     let row_major = |m: &Matrix3<f64>| -> Vec<f64> { m.transpose().as_slice().to_vec() };
     let size = forms[0].image_size;
+    let camera_name = |i: usize| rig.cameras.get(i).map_or("", |c| c.name.as_str());
     let mut out = String::from("%YAML:1.0\n---\n");
     out.push_str(&format!(
-        "# collinear rig calibration: left = camera \"{}\" ({}), right = camera \"{}\" ({})\n\
+        "# collinear rig calibration: left = camera {} ({}), right = camera {} ({})\n\
          # X_right = R X_left + T; translations in {}; pixel (0,0) is the centre of the top-left pixel\n\
          # R1 R2 P1 P2 Q: collinear's rectification with alpha {} (the maps of `collinear rectify`)\n",
-        rig.cameras[0].name,
+        quoted(&camera_name(0)),
         left.model.name(),
-        rig.cameras[1].name,
+        quoted(&camera_name(1)),
         right.model.name(),
-        if rig.units.is_empty() { "target units" } else { &rig.units },
+        quoted(if rig.units.is_empty() { "target units" } else { &rig.units }),
         float_text(rectification.alpha)
     ));
     out.push_str(&format!("image_width: {}\n", size.width));
@@ -136,26 +140,41 @@ pub fn kalibr_rig_camchain(cameras: &[Camera], t_cn_cnm1: &[[f64; 16]]) -> Resul
     Ok(out)
 }
 
+/// `s` as the summary shows a name: as it is when it is plain (not empty, no white space at its
+/// ends, nothing that Rust's `{:?}` escapes: no control character, quote or backslash), else
+/// quoted with Rust's escapes (`"a\nb"`), so that each name stays on its line and reads back
+/// unambiguously.
+fn summary_text(s: &str) -> Cow<'_, str> {
+    let debug = format!("{s:?}");
+    let plain = !s.is_empty() && s.trim() == s && debug.get(1..debug.len() - 1) == Some(s);
+    if plain {
+        Cow::Borrowed(s)
+    } else {
+        Cow::Owned(debug)
+    }
+}
+
 /// A readable summary of a rig calibration: per camera its model, focal length, principal
-/// point and rms; per pair the baseline with its sigma and the rotation angle.
+/// point and rms; per pair the baseline with its sigma and the rotation angle. Names, model,
+/// mode, target and units are shown as [`summary_text`] says.
 pub fn rig_summary(rig: &RigResult) -> String {
-    let units = if rig.units.is_empty() {
+    let units = summary_text(if rig.units.is_empty() {
         "target units"
     } else {
         &rig.units
-    };
+    });
     let mut out = format!(
         "collinear rig calibration ({} mode{}): {} cameras, {} frames\n\
          RMS reprojection error {:.4} px; sigma0 {:.4}; redundancy {}\n\n",
-        if rig.mode.is_empty() {
+        summary_text(if rig.mode.is_empty() {
             "unknown"
         } else {
             &rig.mode
-        },
+        }),
         if rig.target.is_empty() {
             String::new()
         } else {
-            format!(", target {}", rig.target)
+            format!(", target {}", summary_text(&rig.target))
         },
         rig.cameras.len(),
         rig.frames.len(),
@@ -182,8 +201,8 @@ pub fn rig_summary(rig: &RigResult) -> String {
         };
         out.push_str(&format!(
             "{:<12} {:<14} {:>6} {:>6} {:>32} {:>30} {:>8.4}\n",
-            c.name,
-            c.camera.model,
+            summary_text(&c.name),
+            summary_text(&c.camera.model),
             c.num_images,
             c.num_points,
             focal,
@@ -203,7 +222,11 @@ pub fn rig_summary(rig: &RigResult) -> String {
         "pair", "baseline", "rotation (deg)"
     ));
     for p in &rig.pairs {
-        let name = |i: usize| rig.cameras.get(i).map_or("?", |c| c.name.as_str());
+        let name = |i: usize| {
+            rig.cameras
+                .get(i)
+                .map_or("?".into(), |c| summary_text(&c.name))
+        };
         out.push_str(&format!(
             "{:<24} {:>26} {:>20}  [{:.5}, {:.5}, {:.5}]\n",
             format!("{} -> {}", name(p.cameras[0]), name(p.cameras[1])),

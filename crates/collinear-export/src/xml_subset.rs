@@ -4,15 +4,20 @@
 //! as FileStorage writes unnamed items); an element with text only is a scalar, or a sequence
 //! when the text holds several whitespace-separated tokens (FileStorage's `data` of a matrix,
 //! or a list of quoted strings). Attributes (`type_id="opencv-matrix"`) are ignored, as are the
-//! `<?xml ?>` declaration and `<!-- -->` comments. Entities beyond the five predefined ones,
-//! CDATA and mixed content are errors that name the line.
+//! `<?xml ?>` declaration and `<!-- -->` comments. Text holds the five predefined entities and
+//! character references (`&#10;`, `&#x0a;`, as FileStorage writes control characters); other
+//! entities, CDATA and mixed content are errors that name the line. Elements nest at most
+//! [`crate::MAX_NESTING_DEPTH`] levels.
 
+use crate::error::check_depth;
 use crate::yaml_subset::{Node, Value};
 use crate::{ExportError, Result};
 
+const FORMAT: &str = "OpenCV XML";
+
 fn xml_error(line: usize, message: String) -> ExportError {
     ExportError::Parse {
-        format: "OpenCV XML",
+        format: FORMAT,
         line,
         message,
     }
@@ -69,7 +74,7 @@ pub(crate) fn parse(text: &str) -> Result<Node> {
     if !cursor.rest().starts_with('<') {
         return Err(xml_error(cursor.line, "no root element".into()));
     }
-    let (_, root) = element(&mut cursor)?;
+    let (_, root) = element(&mut cursor, 1)?;
     cursor.skip_misc()?;
     if !cursor.rest().is_empty() {
         return Err(xml_error(cursor.line, "text after the root element".into()));
@@ -83,9 +88,10 @@ pub(crate) fn parse(text: &str) -> Result<Node> {
     }
 }
 
-/// One element at the cursor (which is on its `<`): its name and value.
-fn element(cursor: &mut Cursor) -> Result<(String, Node)> {
+/// One element at the cursor (which is on its `<`), `depth` elements deep: its name and value.
+fn element(cursor: &mut Cursor, depth: usize) -> Result<(String, Node)> {
     let line = cursor.line;
+    check_depth(FORMAT, line, depth)?;
     let end = cursor
         .rest()
         .find('>')
@@ -156,7 +162,7 @@ fn element(cursor: &mut Cursor) -> Result<(String, Node)> {
             cursor.advance(2 + close_end + 1);
             break;
         }
-        children.push(element(cursor)?);
+        children.push(element(cursor, depth + 1)?);
     }
     if !children.is_empty() {
         if !text.trim().is_empty() {
@@ -200,7 +206,7 @@ fn tokens(text: &str, line: usize) -> Result<Vec<String>> {
     let mut out = Vec::new();
     let mut chars = text.chars().peekable();
     while let Some(&c) = chars.peek() {
-        if c.is_whitespace() {
+        if c.is_ascii_whitespace() {
             chars.next();
             continue;
         }
@@ -216,7 +222,7 @@ fn tokens(text: &str, line: usize) -> Result<Vec<String>> {
             }
         } else {
             while let Some(&ch) = chars.peek() {
-                if ch.is_whitespace() {
+                if ch.is_ascii_whitespace() {
                     break;
                 }
                 token.push(ch);
@@ -246,12 +252,28 @@ fn decode(token: &str, line: usize) -> Result<String> {
             "amp" => '&',
             "quot" => '"',
             "apos" => '\'',
-            _ => return Err(xml_error(line, format!("unknown entity &{entity};"))),
+            _ => character_reference(entity)
+                .ok_or_else(|| xml_error(line, format!("unknown entity &{entity};")))?,
         });
         rest = &rest[i + end + 1..];
     }
     out.push_str(rest);
     Ok(out)
+}
+
+/// The character of a reference `#NN` (decimal) or `#xHH` (hexadecimal).
+fn character_reference(entity: &str) -> Option<char> {
+    let number = entity.strip_prefix('#')?;
+    let (digits, radix) = match number.strip_prefix(['x', 'X']) {
+        Some(hex) => (hex, 16),
+        None => (number, 10),
+    };
+    if digits.is_empty() || !digits.chars().all(|c| c.is_digit(radix)) {
+        return None;
+    }
+    u32::from_str_radix(digits, radix)
+        .ok()
+        .and_then(char::from_u32)
 }
 
 #[cfg(test)]

@@ -2,9 +2,14 @@
 //! files use): block mappings and sequences by indentation, flow sequences `[ ... ]` that may span
 //! lines, plain or quoted scalars, `#` comments, `%YAML:1.0` and `---` lines, and tags such as
 //! `!!opencv-matrix` (recorded and otherwise ignored). Anchors, aliases, multi-line scalars and
-//! flow mappings are not part of it and are reported as errors rather than misread.
+//! flow mappings are not part of it and are reported as errors rather than misread. Values nest
+//! at most [`crate::MAX_NESTING_DEPTH`] levels. [`quoted`] writes the strings this reader (and
+//! OpenCV's) reads back exactly.
 
+use crate::error::check_depth;
 use crate::{ExportError, Result};
+
+const FORMAT: &str = "OpenCV YAML";
 
 /// A parsed value with the line (1-based) it started on.
 #[derive(Clone, Debug, PartialEq)]
@@ -47,7 +52,7 @@ impl Node {
 
 pub(crate) fn parse_error(line: usize, message: String) -> ExportError {
     ExportError::Parse {
-        format: "OpenCV YAML",
+        format: FORMAT,
         line,
         message,
     }
@@ -92,7 +97,7 @@ pub(crate) fn parse(text: &str) -> Result<Node> {
         return Err(parse_error(1, "the file holds no values".into()));
     };
     let mut i = 0;
-    let root = parse_block(&lines, &mut i, first.indent)?;
+    let root = parse_block(&lines, &mut i, first.indent, 1)?;
     if let Some(extra) = lines.get(i) {
         return Err(parse_error(
             extra.number,
@@ -110,24 +115,86 @@ pub(crate) fn parse(text: &str) -> Result<Node> {
 
 /// Drops a `#` comment that is not inside quotes.
 fn strip_comment(line: &str) -> &str {
-    let mut quote: Option<char> = None;
-    let mut previous = ' ';
-    for (i, c) in line.char_indices() {
-        match quote {
-            Some(q) if c == q => quote = None,
-            Some(_) => {}
-            None if c == '"' || c == '\'' => quote = Some(c),
-            None if c == '#' && previous.is_whitespace() => return &line[..i],
-            None => {}
-        }
-        previous = c;
-    }
-    line
+    Unquoted::new(line)
+        .find(|&(_, c, previous)| c == '#' && previous.is_whitespace())
+        .map_or(line, |(i, _, _)| &line[..i])
 }
 
-fn parse_block(lines: &[Line], i: &mut usize, indent: usize) -> Result<Node> {
-    let line = lines[*i].number;
-    if is_item(lines[*i].text) {
+/// The characters of a line outside its quoted scalars, with their byte offsets and the
+/// character before each. A quote opens a scalar at the start of the line or after white
+/// space, `[`, `,` or `:`; an unclosed one runs to the end of the line.
+struct Unquoted<'a> {
+    text: &'a str,
+    pos: usize,
+    previous: char,
+}
+
+impl<'a> Unquoted<'a> {
+    fn new(text: &'a str) -> Self {
+        Unquoted {
+            text,
+            pos: 0,
+            previous: ' ',
+        }
+    }
+}
+
+impl Iterator for Unquoted<'_> {
+    type Item = (usize, char, char);
+
+    fn next(&mut self) -> Option<(usize, char, char)> {
+        loop {
+            let rest = self.text.get(self.pos..)?;
+            let c = rest.chars().next()?;
+            let opens = (c == '"' || c == '\'')
+                && (self.previous.is_whitespace() || matches!(self.previous, '[' | ',' | ':'));
+            let at = self.pos;
+            self.pos += if opens {
+                quoted_len(rest).unwrap_or(rest.len())
+            } else {
+                c.len_utf8()
+            };
+            let previous = std::mem::replace(&mut self.previous, c);
+            if !opens {
+                return Some((at, c, previous));
+            }
+        }
+    }
+}
+
+/// The byte length of the quoted scalar that `s` starts with (`"` with backslash escapes, or
+/// `'` with `''` for a quote), closing quote included; `None` when it is never closed.
+fn quoted_len(s: &str) -> Option<usize> {
+    let quote = s.chars().next()?;
+    let mut chars = s.char_indices().skip(1);
+    while let Some((i, c)) = chars.next() {
+        match c {
+            '\\' if quote == '"' => {
+                chars.next();
+            }
+            c if c == quote => {
+                if quote == '\'' && s[i + 1..].starts_with('\'') {
+                    chars.next();
+                } else {
+                    return Some(i + 1);
+                }
+            }
+            _ => {}
+        }
+    }
+    None
+}
+
+fn parse_block(lines: &[Line], i: &mut usize, indent: usize, depth: usize) -> Result<Node> {
+    let Some(first) = lines.get(*i) else {
+        return Err(parse_error(
+            0,
+            "the file ends where a value should be".into(),
+        ));
+    };
+    let line = first.number;
+    check_depth(FORMAT, line, depth)?;
+    if is_item(first.text) {
         let mut items = Vec::new();
         while let Some(l) = lines
             .get(*i)
@@ -136,9 +203,9 @@ fn parse_block(lines: &[Line], i: &mut usize, indent: usize) -> Result<Node> {
             let rest = l.text[1..].trim_start();
             *i += 1;
             if rest.is_empty() {
-                items.push(nested_or_empty(lines, i, indent, l.number)?);
+                items.push(nested_or_empty(lines, i, indent, l.number, depth)?);
             } else {
-                items.push(inline_value(lines, i, rest, l.number)?);
+                items.push(inline_value(lines, i, rest, l.number, depth + 1)?);
             }
         }
         return Ok(Node {
@@ -162,12 +229,12 @@ fn parse_block(lines: &[Line], i: &mut usize, indent: usize) -> Result<Node> {
         let value = if rest.is_empty() {
             match lines.get(*i) {
                 Some(next) if next.indent == indent && is_item(next.text) => {
-                    parse_block(lines, i, indent)?
+                    parse_block(lines, i, indent, depth + 1)?
                 }
-                _ => nested_or_empty(lines, i, indent, l.number)?,
+                _ => nested_or_empty(lines, i, indent, l.number, depth)?,
             }
         } else {
-            inline_value(lines, i, rest, l.number)?
+            inline_value(lines, i, rest, l.number, depth + 1)?
         };
         entries.push((key, value));
     }
@@ -181,11 +248,17 @@ fn is_item(text: &str) -> bool {
     text == "-" || text.starts_with("- ")
 }
 
-/// The block under a line that ends in `:` or `-`, or an empty scalar when nothing is indented
-/// deeper.
-fn nested_or_empty(lines: &[Line], i: &mut usize, indent: usize, line: usize) -> Result<Node> {
+/// The block under a line that ends in `:` or `-` (of a block at `depth`), or an empty scalar
+/// when nothing is indented deeper.
+fn nested_or_empty(
+    lines: &[Line],
+    i: &mut usize,
+    indent: usize,
+    line: usize,
+    depth: usize,
+) -> Result<Node> {
     match lines.get(*i) {
-        Some(next) if next.indent > indent => parse_block(lines, i, next.indent),
+        Some(next) if next.indent > indent => parse_block(lines, i, next.indent, depth + 1),
         _ => Ok(Node {
             line,
             value: Value::Scalar(String::new()),
@@ -194,10 +267,10 @@ fn nested_or_empty(lines: &[Line], i: &mut usize, indent: usize, line: usize) ->
 }
 
 fn split_key(text: &str) -> Option<(String, &str)> {
-    let (key, rest) = if let Some(quoted) = text.strip_prefix('"') {
-        let end = quoted.find('"')?;
-        let rest = quoted[end + 1..].trim_start().strip_prefix(':')?;
-        (quoted[..end].to_string(), rest)
+    let (key, rest) = if text.starts_with(['"', '\'']) {
+        let len = quoted_len(text)?;
+        let rest = text[len..].trim_start().strip_prefix(':')?;
+        (scalar(&text[..len], 0).ok()?, rest)
     } else {
         let colon = text
             .find(": ")
@@ -216,9 +289,15 @@ fn strip_tag(rest: &str) -> &str {
     }
 }
 
-/// A value written on the line of its key or dash: a scalar, or a flow sequence that may
-/// continue on the next lines.
-fn inline_value(lines: &[Line], i: &mut usize, rest: &str, line: usize) -> Result<Node> {
+/// A value written on the line of its key or dash (at `depth`): a scalar, or a flow sequence
+/// that may continue on the next lines.
+fn inline_value(
+    lines: &[Line],
+    i: &mut usize,
+    rest: &str,
+    line: usize,
+    depth: usize,
+) -> Result<Node> {
     if rest.starts_with('{')
         || rest.starts_with('&')
         || rest.starts_with('*')
@@ -233,11 +312,12 @@ fn inline_value(lines: &[Line], i: &mut usize, rest: &str, line: usize) -> Resul
     if !rest.starts_with('[') {
         return Ok(Node {
             line,
-            value: Value::Scalar(unquote(rest)),
+            value: Value::Scalar(scalar(rest, line)?),
         });
     }
     let mut text = rest.to_string();
-    while depth(&text) > 0 {
+    let mut open = brackets(rest);
+    while open > 0 {
         let Some(next) = lines.get(*i) else {
             return Err(parse_error(
                 line,
@@ -246,10 +326,11 @@ fn inline_value(lines: &[Line], i: &mut usize, rest: &str, line: usize) -> Resul
         };
         text.push(' ');
         text.push_str(next.text);
+        open += brackets(next.text);
         *i += 1;
     }
     let mut chars = text.char_indices().peekable();
-    let node = parse_flow(&text, &mut chars, line)?;
+    let node = parse_flow(&text, &mut chars, line, depth)?;
     if chars.any(|(_, c)| !c.is_whitespace()) {
         return Err(parse_error(
             line,
@@ -259,8 +340,9 @@ fn inline_value(lines: &[Line], i: &mut usize, rest: &str, line: usize) -> Resul
     Ok(node)
 }
 
-fn depth(text: &str) -> i32 {
-    text.chars().fold(0, |d, c| match c {
+/// `[` less `]` outside the quoted scalars of a line.
+fn brackets(text: &str) -> i64 {
+    Unquoted::new(text).fold(0, |d, (_, c, _)| match c {
         '[' => d + 1,
         ']' => d - 1,
         _ => d,
@@ -269,9 +351,11 @@ fn depth(text: &str) -> i32 {
 
 type Chars<'a> = std::iter::Peekable<std::str::CharIndices<'a>>;
 
-fn parse_flow(text: &str, chars: &mut Chars, line: usize) -> Result<Node> {
+/// A flow value at `depth`: a `[ ... ]` list or a scalar (plain or quoted).
+fn parse_flow(text: &str, chars: &mut Chars, line: usize, depth: usize) -> Result<Node> {
     skip_space(chars);
     if chars.peek().map(|(_, c)| *c) == Some('[') {
+        check_depth(FORMAT, line, depth)?;
         chars.next();
         let mut items = Vec::new();
         loop {
@@ -284,7 +368,7 @@ fn parse_flow(text: &str, chars: &mut Chars, line: usize) -> Result<Node> {
                 None => return Err(parse_error(line, "unterminated `[` list".into())),
                 _ => {}
             }
-            items.push(parse_flow(text, chars, line)?);
+            items.push(parse_flow(text, chars, line, depth + 1)?);
             skip_space(chars);
             match chars.next().map(|(_, c)| c) {
                 Some(',') => {}
@@ -303,17 +387,20 @@ fn parse_flow(text: &str, chars: &mut Chars, line: usize) -> Result<Node> {
         });
     }
     let start = chars.peek().map_or(text.len(), |(i, _)| *i);
-    let mut end = start;
-    while let Some(&(i, c)) = chars.peek() {
-        if c == ',' || c == ']' || c == '[' {
-            break;
-        }
-        end = i + c.len_utf8();
+    let rest = &text[start..];
+    let len = if rest.starts_with(['"', '\'']) {
+        quoted_len(rest)
+            .ok_or_else(|| parse_error(line, "a quoted string is never closed".into()))?
+    } else {
+        rest.find([',', ']', '[']).unwrap_or(rest.len())
+    };
+    let end = start + len;
+    while chars.peek().is_some_and(|(i, _)| *i < end) {
         chars.next();
     }
     Ok(Node {
         line,
-        value: Value::Scalar(unquote(text[start..end].trim())),
+        value: Value::Scalar(scalar(&text[start..end], line)?),
     })
 }
 
@@ -323,17 +410,90 @@ fn skip_space(chars: &mut Chars) {
     }
 }
 
-fn unquote(s: &str) -> String {
+/// The text of a plain or quoted scalar (escapes decoded).
+fn scalar(s: &str, line: usize) -> Result<String> {
     let s = s.trim();
-    if s.len() >= 2 && s.starts_with('"') && s.ends_with('"') {
-        return s[1..s.len() - 1]
-            .replace("\\\"", "\"")
-            .replace("\\\\", "\\");
+    if !s.starts_with(['"', '\'']) {
+        return Ok(s.to_string());
     }
-    if s.len() >= 2 && s.starts_with('\'') && s.ends_with('\'') {
-        return s[1..s.len() - 1].replace("''", "'");
+    let len = quoted_len(s)
+        .ok_or_else(|| parse_error(line, format!("the quoted string {s:?} is never closed")))?;
+    if len != s.len() {
+        return Err(parse_error(
+            line,
+            format!("unexpected text after the quoted string in {s:?}"),
+        ));
     }
-    s.to_string()
+    let inner = &s[1..len - 1];
+    if s.starts_with('\'') {
+        return Ok(inner.replace("''", "'"));
+    }
+    Ok(unescape(inner))
+}
+
+/// The escapes of a double-quoted scalar decoded: `\\ \" \' \/ \n \r \t \0` and `\xHH`,
+/// `\uHHHH`, `\UHHHHHHHH`; any other backslash is kept as it is.
+fn unescape(inner: &str) -> String {
+    let mut out = String::with_capacity(inner.len());
+    let mut rest = inner;
+    while let Some(at) = rest.find('\\') {
+        out.push_str(&rest[..at]);
+        let after = &rest[at + 1..];
+        let (decoded, used) = match after.chars().next() {
+            Some('n') => (Some('\n'), 1),
+            Some('r') => (Some('\r'), 1),
+            Some('t') => (Some('\t'), 1),
+            Some('0') => (Some('\0'), 1),
+            Some(c @ ('\\' | '"' | '\'' | '/')) => (Some(c), 1),
+            Some(c @ ('x' | 'u' | 'U')) => {
+                let digits = match c {
+                    'x' => 2,
+                    'u' => 4,
+                    _ => 8,
+                };
+                let code = after
+                    .get(1..=digits)
+                    .filter(|h| h.chars().all(|d| d.is_ascii_hexdigit()))
+                    .and_then(|h| u32::from_str_radix(h, 16).ok())
+                    .and_then(char::from_u32);
+                (code, 1 + digits)
+            }
+            _ => (None, 0),
+        };
+        match decoded {
+            Some(c) => {
+                out.push(c);
+                rest = &after[used..];
+            }
+            None => {
+                out.push('\\');
+                rest = after;
+            }
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
+/// `s` as a double-quoted scalar that [`parse`] and OpenCV's FileStorage read back exactly:
+/// `"`, `\`, newline, CR and tab as `\"`, `\\`, `\n`, `\r`, `\t`, the other ASCII control
+/// characters as `\xHH`, everything else (non-ASCII too) as it is, in UTF-8.
+pub(crate) fn quoted(s: &str) -> String {
+    let mut out = String::with_capacity(s.len() + 2);
+    out.push('"');
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            '\n' => out.push_str("\\n"),
+            '\r' => out.push_str("\\r"),
+            '\t' => out.push_str("\\t"),
+            c if c.is_ascii_control() => out.push_str(&format!("\\x{:02x}", u32::from(c))),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
 }
 
 #[cfg(test)]
