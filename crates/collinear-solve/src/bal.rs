@@ -14,6 +14,11 @@
 //! Brown camera with two radial terms and its own intrinsics block: `c = f`, `cx = cy = 0`
 //! (held fixed), `K1 = k1`, `K2 = k2`. Residuals have unit sigma, so the cost
 //! `0.5 sum |e|^2` is in BAL pixel units and compares directly with Ceres's.
+//!
+//! The reader trusts no count: each is at most [`MAX_BAL_COUNT`], together they must fit in
+//! the file's text, and the problem's [`bal_memory_estimate`] must be within a limit
+//! ([`MAX_BAL_MEMORY_BYTES`] unless [`parse_bal_with_limit`] says otherwise) before anything
+//! is allocated.
 
 use std::path::Path;
 
@@ -22,6 +27,7 @@ use collinear_geom::rotation::{angle_axis_to_matrix, matrix_to_angle_axis};
 use collinear_geom::Rigid3;
 use nalgebra::{Matrix3, Vector2, Vector3};
 
+use crate::engine::ObsEval;
 use crate::error::{Result, SolveError};
 use crate::problem::{IntrinsicsBlock, Observation, PointBlock, PoseBlock, Problem};
 
@@ -47,14 +53,47 @@ pub struct BalProblem {
     pub observations: Vec<BalObservation>,
 }
 
+/// The largest number of cameras, points or observations a BAL header may state (the largest
+/// public BAL problems have some 30 million observations).
+pub const MAX_BAL_COUNT: usize = u32::MAX as usize;
+
+/// The memory limit of [`read_bal`] and [`parse_bal`]: 8 GiB.
+pub const MAX_BAL_MEMORY_BYTES: u64 = 8 << 30;
+
+/// Bytes a BAL problem of these counts needs at least, from the sizes of the types that hold
+/// it: the [`BalProblem`], the [`Problem`] of [`BalProblem::to_problem`] and the solver's
+/// per-observation residual and Jacobian. Saturates at `u64::MAX`.
+pub fn bal_memory_estimate(cameras: usize, points: usize, observations: usize) -> u64 {
+    use std::mem::size_of;
+    let per_camera = size_of::<[f64; 9]>()
+        + size_of::<IntrinsicsBlock>()
+        + size_of::<PoseBlock>()
+        + size_of::<Camera>()
+        + 5 * (2 * size_of::<f64>() + size_of::<bool>())
+        + size_of::<[f64; 6]>();
+    let per_point = 2 * size_of::<Vector3<f64>>() + size_of::<PointBlock>();
+    // The Jacobian of the free intrinsics (f, k1, k2) is 2 x 3.
+    let per_observation = size_of::<BalObservation>()
+        + size_of::<Observation>()
+        + size_of::<ObsEval>()
+        + 6 * size_of::<f64>();
+    let total = cameras as u128 * per_camera as u128
+        + points as u128 * per_point as u128
+        + observations as u128 * per_observation as u128;
+    u64::try_from(total).unwrap_or(u64::MAX)
+}
+
 fn flip() -> Matrix3<f64> {
     Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0))
 }
 
 struct Tokens<'a> {
     path: &'a Path,
+    text: &'a str,
     iter: std::iter::Peekable<Box<dyn Iterator<Item = (usize, &'a str)> + 'a>>,
     last_line: usize,
+    /// The byte offset just after the last token read.
+    end: usize,
 }
 
 impl<'a> Tokens<'a> {
@@ -66,9 +105,15 @@ impl<'a> Tokens<'a> {
         );
         Self {
             path,
+            text,
             iter: it.peekable(),
             last_line: text.lines().count(),
+            end: 0,
         }
+    }
+    /// The byte offset just after the last token read.
+    fn offset(&self) -> usize {
+        self.end
     }
     fn err(&self, line: usize, reason: String) -> SolveError {
         SolveError::Bal {
@@ -78,12 +123,15 @@ impl<'a> Tokens<'a> {
         }
     }
     fn next(&mut self, what: &str) -> Result<(usize, &'a str)> {
-        self.iter.next().ok_or_else(|| {
+        let (line, token) = self.iter.next().ok_or_else(|| {
             self.err(
                 self.last_line,
                 format!("file ends early: expected {what}; the file is truncated or its counts are wrong"),
             )
-        })
+        })?;
+        // The token is a slice of the text: its end is its address's distance from the start.
+        self.end = (token.as_ptr() as usize - self.text.as_ptr() as usize) + token.len();
+        Ok((line, token))
     }
     fn f64(&mut self, what: &str) -> Result<f64> {
         let (line, t) = self.next(what)?;
@@ -92,6 +140,27 @@ impl<'a> Tokens<'a> {
             _ => Err(self.err(line, format!("{what}: '{t}' is not a finite number"))),
         }
     }
+    /// A header count (of `what`: "cameras", "points", "observations") and its line; at most
+    /// [`MAX_BAL_COUNT`].
+    fn count(&mut self, what: &'static str) -> Result<(usize, usize)> {
+        let (line, t) = self.next(&format!("the number of {what}"))?;
+        let count: u128 = t.parse().map_err(|_| {
+            self.err(
+                line,
+                format!("header number of {what}: '{t}' is not a non-negative integer"),
+            )
+        })?;
+        let fits = usize::try_from(count).ok().filter(|n| *n <= MAX_BAL_COUNT);
+        let too_many = || SolveError::BalCount {
+            path: self.path.to_path_buf(),
+            line,
+            what,
+            count,
+            limit: MAX_BAL_COUNT,
+        };
+        fits.map(|n| (n, line)).ok_or_else(too_many)
+    }
+
     fn index(&mut self, what: &str, len: usize) -> Result<usize> {
         let (line, t) = self.next(what)?;
         let v = t
@@ -107,37 +176,77 @@ impl<'a> Tokens<'a> {
     }
 }
 
-/// Reads a BAL text file (not compressed). Errors name the line: a bad header, a bad number,
-/// an index out of range, a truncated file or data after the last point.
+/// Reads a BAL text file (not compressed) within [`MAX_BAL_MEMORY_BYTES`]; see
+/// [`read_bal_with_limit`].
 pub fn read_bal(path: impl AsRef<Path>) -> Result<BalProblem> {
+    read_bal_with_limit(path, MAX_BAL_MEMORY_BYTES)
+}
+
+/// Reads a BAL text file (not compressed) whose problem needs at most `max_memory_bytes`
+/// (checked on the file's size before it is read, then as [`parse_bal_with_limit`]). Errors
+/// name the line: a bad header, a bad number, an index out of range, a truncated file or data
+/// after the last point.
+pub fn read_bal_with_limit(path: impl AsRef<Path>, max_memory_bytes: u64) -> Result<BalProblem> {
     let path = path.as_ref();
-    let text = std::fs::read_to_string(path).map_err(|e| SolveError::Bal {
+    let cannot_read = |e: std::io::Error| SolveError::Bal {
         path: path.to_path_buf(),
         line: 0,
         reason: format!("cannot read the file: {e}"),
-    })?;
-    parse_bal(path, &text)
+    };
+    let size = std::fs::metadata(path).map_err(cannot_read)?.len();
+    check_memory(
+        path,
+        || format!("the file ({size} bytes)"),
+        size,
+        max_memory_bytes,
+    )?;
+    let text = std::fs::read_to_string(path).map_err(cannot_read)?;
+    parse_bal_with_limit(path, &text, max_memory_bytes)
 }
 
-/// Parses BAL text; `path` is only used in error messages.
-pub fn parse_bal(path: &Path, text: &str) -> Result<BalProblem> {
-    let mut tk = Tokens::new(path, text);
-    let count = |tk: &mut Tokens, what: &str| -> Result<usize> {
-        let (line, t) = tk.next(what)?;
-        t.parse::<usize>().map_err(|_| {
-            tk.err(
-                line,
-                format!("header {what}: '{t}' is not a non-negative integer"),
-            )
-        })
-    };
-    let nc = count(&mut tk, "number of cameras")?;
-    let np = count(&mut tk, "number of points")?;
-    let no = count(&mut tk, "number of observations")?;
-    // Guard the allocation against absurd headers: every item needs at least 2 bytes.
-    if nc.saturating_mul(18) + np.saturating_mul(6) + no.saturating_mul(8) > 2 * text.len() + 64 {
-        return Err(tk.err(1, format!("the header ({nc} cameras, {np} points, {no} observations) promises more data than the file holds")));
+/// [`SolveError::BalMemory`] when `estimate_bytes` exceeds `limit_bytes`.
+fn check_memory(
+    path: &Path,
+    what: impl FnOnce() -> String,
+    estimate_bytes: u64,
+    limit_bytes: u64,
+) -> Result<()> {
+    if estimate_bytes <= limit_bytes {
+        return Ok(());
     }
+    Err(SolveError::BalMemory {
+        path: path.to_path_buf(),
+        what: what(),
+        estimate_bytes,
+        limit_bytes,
+    })
+}
+
+/// Parses BAL text within [`MAX_BAL_MEMORY_BYTES`]; `path` is only used in error messages.
+pub fn parse_bal(path: &Path, text: &str) -> Result<BalProblem> {
+    parse_bal_with_limit(path, text, MAX_BAL_MEMORY_BYTES)
+}
+
+/// Parses BAL text; `path` is only used in error messages. Before allocating, the header's
+/// counts must each be at most [`MAX_BAL_COUNT`], their numbers must fit in the text after the
+/// header (each number takes at least one character and one separator), and
+/// [`bal_memory_estimate`] plus the text must be at most `max_memory_bytes`.
+pub fn parse_bal_with_limit(path: &Path, text: &str, max_memory_bytes: u64) -> Result<BalProblem> {
+    let mut tk = Tokens::new(path, text);
+    let (nc, _) = tk.count("cameras")?;
+    let (np, _) = tk.count("points")?;
+    let (no, line) = tk.count("observations")?;
+    let rest = text.len().saturating_sub(tk.offset());
+    let numbers = 4 * no as u128 + 9 * nc as u128 + 3 * np as u128;
+    if 2 * numbers > rest as u128 + 1 {
+        return Err(tk.err(line, format!(
+            "the header promises {nc} cameras, {np} points and {no} observations, {numbers} numbers that need at least {} bytes, but {rest} bytes follow the header; the file is truncated or its counts are wrong",
+            2 * numbers - 1
+        )));
+    }
+    let estimate = bal_memory_estimate(nc, np, no).saturating_add(text.len() as u64);
+    let what = || format!("the problem ({nc} cameras, {np} points, {no} observations)");
+    check_memory(path, what, estimate, max_memory_bytes)?;
     let mut out = BalProblem {
         cameras: Vec::with_capacity(nc),
         points: Vec::with_capacity(np),

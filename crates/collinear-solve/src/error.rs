@@ -87,6 +87,34 @@ pub enum SolveError {
     /// normal matrix).
     #[error("linear solver failed: {0}")]
     LinearSolver(String),
+    /// A BAL header count is larger than collinear reads ([`crate::bal::MAX_BAL_COUNT`]).
+    #[error("{}:{line}: the header's number of {what} is {count}, more than the {limit} collinear reads; the header is damaged: fix its counts", path.display())]
+    BalCount {
+        /// The file.
+        path: PathBuf,
+        /// The line of the count.
+        line: usize,
+        /// "cameras", "points" or "observations".
+        what: &'static str,
+        /// The count the header states.
+        count: u128,
+        /// The largest count read.
+        limit: usize,
+    },
+    /// A BAL problem would need more memory than the limit allows.
+    #[error("{}: {what} needs about {:.2} GiB ({estimate_bytes} bytes) to read and adjust, more than the limit of {:.2} GiB ({limit_bytes} bytes); raise the limit with --max-memory-gb if the machine has the memory", path.display(), *estimate_bytes as f64 / GIB, *limit_bytes as f64 / GIB)]
+    BalMemory {
+        /// The file.
+        path: PathBuf,
+        /// What needs the memory ("the problem (2 cameras, 3 points, 6 observations)", "the
+        /// file (12 bytes)").
+        what: String,
+        /// [`crate::bal::bal_memory_estimate`] of the header's counts plus the file's text, or
+        /// the file's size before it is read.
+        estimate_bytes: u64,
+        /// The limit it exceeds.
+        limit_bytes: u64,
+    },
     /// Reading a BAL file failed.
     #[error("{}:{line}: {reason}", path.display())]
     Bal {
@@ -98,6 +126,9 @@ pub enum SolveError {
         reason: String,
     },
 }
+
+/// Bytes in a GiB, for messages.
+const GIB: f64 = (1u64 << 30) as f64;
 
 pub(crate) fn invalid(what: impl Into<String>, reason: impl Into<String>) -> SolveError {
     SolveError::InvalidInput {

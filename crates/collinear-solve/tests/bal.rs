@@ -2,7 +2,10 @@
 
 use std::path::{Path, PathBuf};
 
-use collinear_solve::bal::{bal_project, parse_bal, read_bal, BalProblem};
+use collinear_solve::bal::{
+    bal_memory_estimate, bal_project, parse_bal, parse_bal_with_limit, read_bal,
+    read_bal_with_limit, BalProblem, MAX_BAL_COUNT, MAX_BAL_MEMORY_BYTES,
+};
 use collinear_solve::{solve, SolveError, SolverOptions};
 
 const TINY: &str = "2 3 6
@@ -101,6 +104,111 @@ fn malformed_files_name_the_line() {
         read_bal("/nonexistent/file.txt"),
         Err(SolveError::Bal { line: 0, .. })
     ));
+}
+
+/// A count beyond MAX_BAL_COUNT (2^64 - 1 used to abort with "capacity overflow") names the
+/// file, the count's line and the limit; one beyond any integer is a bad header.
+#[test]
+fn absurd_header_counts_are_refused() {
+    let max = u64::MAX;
+    for (header, what, line) in [
+        (format!("2 3\n{max}\n"), "observations", 2),
+        (format!("{max} 3 6\n"), "cameras", 1),
+        (
+            format!("2\n\n{} 6\n", MAX_BAL_COUNT as u64 + 1),
+            "points",
+            3,
+        ),
+    ] {
+        let text = format!("{header}{}", TINY.split_once('\n').unwrap().1);
+        match parse_bal(Path::new("huge.txt"), &text) {
+            Err(e @ SolveError::BalCount { .. }) => {
+                let message = e.to_string();
+                assert!(
+                    message.starts_with(&format!("huge.txt:{line}:"))
+                        && message.contains(what)
+                        && message.contains(&MAX_BAL_COUNT.to_string()),
+                    "{message}"
+                );
+            }
+            other => panic!("{header:?}: expected BalCount, got {other:?}"),
+        }
+    }
+    let (line, reason) = err_line(&format!("2 3 {}\n", "9".repeat(50)));
+    assert_eq!(line, 1);
+    assert!(reason.contains("not a non-negative integer"), "{reason}");
+}
+
+/// Counts the text cannot hold are refused before anything is allocated: 4 numbers per
+/// observation, 9 per camera, 3 per point, each at least one character and a separator.
+#[test]
+fn counts_beyond_the_text_are_refused() {
+    let (line, reason) = err_line("1000000 3 4000000000\n0 0 1 2\n");
+    assert_eq!(line, 1);
+    assert!(reason.contains("bytes follow the header"), "{reason}");
+    // 51 one-character numbers hold 2 cameras, 3 points and 6 observations; not 7.
+    let short: String = (0..4 * 6 + 9 * 2 + 3 * 3).map(|_| "0\n").collect();
+    assert!(parse_bal(Path::new("s"), &format!("2 3 6\n{}", short.trim_end())).is_ok());
+    let (line, reason) = err_line(&format!("2 3 7\n{}", short.trim_end()));
+    assert_eq!(line, 1, "{reason}");
+}
+
+/// The memory estimate is checked before allocating: over the limit, the error names the
+/// estimate, the limit and the CLI flag that raises it; at the estimate it reads.
+#[test]
+fn memory_limit_is_checked_before_allocating() {
+    let need = bal_memory_estimate(2, 3, 6) + TINY.len() as u64;
+    assert!(need > 0 && need < MAX_BAL_MEMORY_BYTES);
+    assert!(parse_bal_with_limit(Path::new("tiny.txt"), TINY, need).is_ok());
+    match parse_bal_with_limit(Path::new("tiny.txt"), TINY, need - 1) {
+        Err(e @ SolveError::BalMemory { .. }) => {
+            let message = e.to_string();
+            for part in [
+                "tiny.txt",
+                &format!("({need} bytes)"),
+                &format!("({} bytes)", need - 1),
+                "--max-memory-gb",
+                "2 cameras, 3 points, 6 observations",
+            ] {
+                assert!(message.contains(part), "{part}: {message}");
+            }
+        }
+        other => panic!("expected BalMemory, got {other:?}"),
+    }
+    assert_eq!(
+        bal_memory_estimate(usize::MAX, usize::MAX, usize::MAX),
+        u64::MAX
+    );
+    // read_bal_with_limit refuses a file larger than the limit before reading it.
+    let path = std::env::temp_dir().join(format!("collinear-bal-{}.txt", std::process::id()));
+    std::fs::write(&path, TINY).unwrap();
+    assert!(read_bal_with_limit(&path, need).is_ok());
+    let err = read_bal_with_limit(&path, 10).unwrap_err();
+    assert!(
+        matches!(err, SolveError::BalMemory { estimate_bytes, .. } if estimate_bytes == TINY.len() as u64),
+        "{err}"
+    );
+    std::fs::remove_file(&path).unwrap();
+}
+
+/// Every non-finite value (nan, inf, and a number that overflows to inf) is an error naming
+/// the file and its line, in observations, cameras and points alike.
+#[test]
+fn non_finite_values_name_the_file_and_line() {
+    for (from, to, line) in [
+        ("3.5 -4.25", "3.5 1e999", 3),
+        ("500.0", "NaN", 14),
+        ("0.3 -0.2 -0.1", "0.3 -inf -0.1", 28),
+    ] {
+        let text = TINY.replacen(from, to, 1);
+        let err = parse_bal(Path::new("bad.txt"), &text)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with(&format!("bad.txt:{line}:")) && err.contains("not a finite number"),
+            "{err}"
+        );
+    }
 }
 
 /// The adapter's Brown-k2 problem reproduces BAL's own projection formula exactly.
