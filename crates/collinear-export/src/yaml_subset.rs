@@ -475,9 +475,11 @@ fn unescape(inner: &str) -> String {
     out
 }
 
-/// `s` as a double-quoted scalar that [`parse`] and OpenCV's FileStorage read back exactly:
-/// `"`, `\`, newline, CR and tab as `\"`, `\\`, `\n`, `\r`, `\t`, the other ASCII control
-/// characters as `\xHH`, everything else (non-ASCII too) as it is, in UTF-8.
+/// `s` as a double-quoted scalar that [`parse`] reads back exactly: `"`, `\`, newline, CR and
+/// tab as `\"`, `\\`, `\n`, `\r`, `\t` (which OpenCV's FileStorage reads too), the other C0
+/// control characters as YAML's `\xHH` (OpenCV 5.1 misreads `\x`, its own writing of them
+/// included: no escape gets them through it), everything else (DEL and non-ASCII too) as it
+/// is, in UTF-8.
 pub(crate) fn quoted(s: &str) -> String {
     let mut out = String::with_capacity(s.len() + 2);
     out.push('"');
@@ -488,7 +490,7 @@ pub(crate) fn quoted(s: &str) -> String {
             '\n' => out.push_str("\\n"),
             '\r' => out.push_str("\\r"),
             '\t' => out.push_str("\\t"),
-            c if c.is_ascii_control() => out.push_str(&format!("\\x{:02x}", u32::from(c))),
+            c if c < ' ' => out.push_str(&format!("\\x{:02x}", u32::from(c))),
             c => out.push(c),
         }
     }
