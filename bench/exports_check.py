@@ -18,6 +18,24 @@ alone, the chessboard corners cv2.findChessboardCorners finds in each pair
 (cv2.undistortPoints with the file's M, D, R1/R2, P1/P2) and requires the rows of the same
 corner in the two images to agree to rms < 0.5 px.
 
+Hostile names (issue 16):
+
+    COLLINEAR_HOSTILE_OUT=DIR cargo test --release -p collinear-export --test hostile
+    python3 bench/exports_check.py --hostile DIR
+
+reads the camera.yml, points.yml and stereo.yml that collinear's hostile-name tests wrote (image
+names with line breaks, quotes, backslashes, `#`, `:`, XML syntax, control characters, edge
+spaces, non-ASCII) with cv2.FileStorage and compares every image name with DIR/FILE.names.json;
+stereo.yml (hostile camera names and units in its comments) must open with M1 read. Names with
+C0 control characters other than tab, LF, CR are reported apart: collinear writes them as YAML's
+`\\u00HH`, of which OpenCV's YAML reader drops the `\\u` (no escape gets them through it: its
+`\\xHH` misreads, its own writing of them included).
+
+    python3 bench/exports_check.py --opencv-writes DIR
+
+writes hostile names with cv2.FileStorage as DIR/opencv_names.yml and .xml (with the names in
+DIR/opencv_names.json): the fixtures of collinear-export's test that reads OpenCV's own files.
+
 Needs opencv-python (pip install opencv-python-headless). Exit 0 when every field matches.
 """
 import json
@@ -182,8 +200,74 @@ def rectified_rows(pairs_dir, rig, mats):
     return (math.sqrt(total / count) if count else float("inf")), n
 
 
+OPENCV_NAMES = ["", "plain", "a\nb", "a\r\nb", "tab\there", "q\"uote", "s'ingle", "back\\slash",
+                "col: on", "# hash", "a # b", " lead", "trail ", "<lt>&amp;]]>", "del\x7f",
+                "ctl\x01\x1f", "ünï©ødé ✓ 𝄞", "\u2028ls\x85nel", "- item", "[a, b]", '"quoted"',
+                "<![CDATA[x]]>", "&#x0a;", "\\x41\\n", "% %YAML", "---", "key: value # c"]
+
+
+def opencv_writes(out):
+    """OpenCV's own FileStorage YAML and XML of OPENCV_NAMES (as image_names)."""
+    out.mkdir(parents=True, exist_ok=True)
+    for ext in ("yml", "xml"):
+        fs = cv2.FileStorage(str(out / f"opencv_names.{ext}"), cv2.FILE_STORAGE_WRITE)
+        fs.write("image_names", OPENCV_NAMES)
+        fs.release()
+    (out / "opencv_names.json").write_text(json.dumps(OPENCV_NAMES, ensure_ascii=False) + "\n",
+                                           encoding="utf-8")
+    print(f"wrote {out}/opencv_names.yml, .xml and .json ({len(OPENCV_NAMES)} names)")
+    return 0
+
+
+def controls(name):
+    """Whether the name holds a C0 control character that no YAML escape gets through OpenCV."""
+    return any(ord(c) < 32 and c not in "\t\n\r" for c in name)
+
+
+def check_hostile(out):
+    """OpenCV reads the image names of collinear's hostile-name files exactly."""
+    failures = 0
+    for file in ("camera.yml", "points.yml"):
+        names = json.loads((out / f"{file}.names.json").read_text(encoding="utf-8"))
+        try:
+            fs = cv2.FileStorage(str(out / file), cv2.FILE_STORAGE_READ)
+        except (cv2.error, SystemError) as e:
+            print(f"{file:<12} cv2.FileStorage cannot read it: {e}")
+            failures += 1
+            continue
+        node = fs.getNode("image_names")
+        got = [node.at(i).string() for i in range(node.size())]
+        same = sum(a == b for a, b in zip(got, names))
+        misread = [(a, b) for a, b in zip(names, got) if a != b]
+        explained = [m for m in misread if controls(m[0])]
+        unexplained = [m for m in misread if not controls(m[0])]
+        print(f"{file:<12} {len(got)} names read by cv2 ({len(names)} written): {same} identical, "
+              f"{len(explained)} with C0 control characters (OpenCV drops the \\u of \\u00HH), "
+              f"{len(unexplained)} other differences")
+        for want, have in unexplained[:10]:
+            print(f"   wrote {want!r}, cv2 read {have!r}")
+        if len(got) != len(names) or unexplained:
+            failures += 1
+    try:
+        fs = cv2.FileStorage(str(out / "stereo.yml"), cv2.FILE_STORAGE_READ)
+        m1 = fs.getNode("M1").mat()
+        ok = m1 is not None and m1.shape == (3, 3)
+    except (cv2.error, SystemError) as e:
+        ok = False
+        print(f"stereo.yml   cv2.FileStorage cannot read it: {e}")
+    print(f"stereo.yml   hostile names in the comments; cv2 reads M1: {'yes' if ok else 'NO'}")
+    failures += 0 if ok else 1
+    print("OpenCV reads every name collinear wrote (C0 controls aside)" if not failures
+          else f"{failures} files differ")
+    return 0 if not failures else 1
+
+
 def main():
     args = sys.argv[1:]
+    if len(args) == 2 and args[0] == "--hostile":
+        return check_hostile(Path(args[1]))
+    if len(args) == 2 and args[0] == "--opencv-writes":
+        return opencv_writes(Path(args[1]))
     pairs_dir = None
     if "--pairs" in args:
         i = args.index("--pairs")

@@ -422,6 +422,36 @@ mod tests {
         }
     }
 
+    /// OpenCV's own FileStorage YAML and XML of hostile names (tests/data, written by
+    /// `bench/exports_check.py --opencv-writes` with OpenCV 5.1) read back as the names, but
+    /// where OpenCV's writer itself loses them: it writes `trail ` unquoted in YAML (its space
+    /// is gone for any reader) and `"quoted"` as it is (its quotes then quote it).
+    #[test]
+    fn reads_the_names_opencv_writes_in_yaml_and_xml() {
+        let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+        let read = |file: &str| std::fs::read_to_string(data.join(file)).unwrap();
+        let names: Vec<String> = serde_json::from_str(&read("opencv_names.json")).unwrap();
+        for (file, lost) in [
+            (
+                "opencv_names.yml",
+                &[("trail ", "trail"), ("\"quoted\"", "quoted")][..],
+            ),
+            ("opencv_names.xml", &[("\"quoted\"", "quoted")][..]),
+        ] {
+            let doc = document(&read(file)).unwrap();
+            let got = strings(doc.get("image_names").unwrap()).unwrap();
+            let expected: Vec<&str> = names
+                .iter()
+                .map(|n| {
+                    lost.iter()
+                        .find(|(a, _)| a == n)
+                        .map_or(n.as_str(), |(_, b)| b)
+                })
+                .collect();
+            assert_eq!(got, expected, "{file}");
+        }
+    }
+
     fn opencv_extra() -> Option<std::path::PathBuf> {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../../shared/data/opencv_extra_2013_cameracalibration/testdata/cv/cameracalibration");

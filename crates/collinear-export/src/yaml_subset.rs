@@ -477,9 +477,10 @@ fn unescape(inner: &str) -> String {
 
 /// `s` as a double-quoted scalar that [`parse`] reads back exactly: `"`, `\`, newline, CR and
 /// tab as `\"`, `\\`, `\n`, `\r`, `\t` (which OpenCV's FileStorage reads too), the other C0
-/// control characters as YAML's `\xHH` (OpenCV 5.1 misreads `\x`, its own writing of them
-/// included: no escape gets them through it), everything else (DEL and non-ASCII too) as it
-/// is, in UTF-8.
+/// control characters as YAML's `\u00HH`, everything else (DEL and non-ASCII too) as it is, in
+/// UTF-8. No escape gets a C0 control character through OpenCV 5.1's reader: it drops the `\u`
+/// (reading `00HH`), and its `\xHH` misreads and can swallow the closing quote, its own
+/// writing of them included.
 pub(crate) fn quoted(s: &str) -> String {
     let mut out = String::with_capacity(s.len() + 2);
     out.push('"');
@@ -490,7 +491,7 @@ pub(crate) fn quoted(s: &str) -> String {
             '\n' => out.push_str("\\n"),
             '\r' => out.push_str("\\r"),
             '\t' => out.push_str("\\t"),
-            c if c < ' ' => out.push_str(&format!("\\x{:02x}", u32::from(c))),
+            c if c < ' ' => out.push_str(&format!("\\u{:04x}", u32::from(c))),
             c => out.push(c),
         }
     }

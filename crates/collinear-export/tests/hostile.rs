@@ -181,7 +181,7 @@ impl Names {
         let pieces = self.below(13);
         let mut name: String = (0..pieces)
             .map(|_| {
-                if self.below(10) == 0 {
+                if self.below(30) == 0 {
                     char::from(self.below(32) as u8).to_string()
                 } else {
                     PIECES[self.below(PIECES.len())].to_string()
