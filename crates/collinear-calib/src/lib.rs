@@ -61,7 +61,10 @@ pub use init::{
     camera_from_pinhole, initialise_planar, initialise_planar_closed_form,
     initialise_planar_holding, PlanarInit, PlanarStarts, PROBE_MODEL,
 };
-pub use local_noise::{measure_local_noise, LocalNoise, GROSS_ERROR_SIGMAS};
+pub use local_noise::{
+    gross_error_threshold_px, measure_local_noise, LocalNoise, GROSS_ERROR_SIGMAS,
+    MIN_GROSS_ERROR_PX,
+};
 pub use opencv::{
     calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,
 };

@@ -13,7 +13,7 @@
 //!   [`INLIER_SIGMAS`] of the trimmed fit, and the centre's prediction
 //!   residual e, with leverage h, gives z^2 = |e|^2 / (1 + h), distributed as noise^2
 //!   chi-square(2) for a clean point. A point is a *gross error* when z exceeds
-//!   [`GROSS_ERROR_SIGMAS`] noise sigmas; the noise is the median of z^2 over the other points
+//!   [`GROSS_ERROR_SIGMAS`] noise sigmas and [`MIN_GROSS_ERROR_PX`]; the noise is the median of z^2 over the other points
 //!   over the median of chi-square(2), 2 ln 2, which holds for any layout of points.
 //!
 //! No camera is fitted, so neither number can be inflated by the errors it counts while most
@@ -54,6 +54,15 @@ const CONSISTENCY: f64 = 53.0;
 /// Residual, in noise standard deviations (per coordinate, of the 2D length), beyond which a
 /// point is counted as a gross error.
 pub const GROSS_ERROR_SIGMAS: f64 = 5.0;
+/// A residual this small is never a gross error, however small the noise: below about 0.1 px
+/// a detector's corner errors are systematic (aliasing, blur, the pattern's phase against the
+/// pixels) rather than Gaussian, and their tail is no mistake that could spoil a calibration.
+pub const MIN_GROSS_ERROR_PX: f64 = 0.5;
+
+/// The residual beyond which a point is a gross error, for corner noise `noise_px`.
+pub fn gross_error_threshold_px(noise_px: f64) -> f64 {
+    (GROSS_ERROR_SIGMAS * noise_px).max(MIN_GROSS_ERROR_PX)
+}
 
 /// What the patches measured.
 #[derive(Clone, Debug, PartialEq)]
@@ -62,7 +71,7 @@ pub struct LocalNoise {
     pub noise_px: f64,
     /// Patches measured (one per sampled point).
     pub patches: usize,
-    /// Of the sampled points, those whose residual exceeds [`GROSS_ERROR_SIGMAS`] noise sigmas.
+    /// Of the sampled points, those whose residual exceeds [`gross_error_threshold_px`].
     pub gross_errors: usize,
 }
 
@@ -125,7 +134,7 @@ pub fn measure_local_noise(
             .iter()
             .filter_map(|p| p.centre_z2(noise_px))
             .collect();
-        let limit = (GROSS_ERROR_SIGMAS * noise_px).powi(2);
+        let limit = gross_error_threshold_px(noise_px).powi(2);
         let mut clean: Vec<f64> = z2.iter().copied().filter(|z| *z <= limit).collect();
         gross_errors = z2.len() - clean.len();
         noise_px = (median(&mut clean)? / MEDIAN_CHI2_2).sqrt();

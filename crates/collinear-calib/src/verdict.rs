@@ -28,7 +28,10 @@ use nalgebra::Vector2;
 
 use crate::degenerate::{copied_images, distinct_views, MIN_DISTINCT_VIEWS};
 use crate::diagnostics::used_pixels;
-use crate::local_noise::{measure_local_noise, LocalNoise, GROSS_ERROR_SIGMAS};
+use crate::local_noise::{
+    gross_error_threshold_px, measure_local_noise, LocalNoise, GROSS_ERROR_SIGMAS,
+    MIN_GROSS_ERROR_PX,
+};
 use crate::Calibration;
 
 /// How far beyond its prediction (rms ratio) a cross-validation difference or a residual may be.
@@ -147,8 +150,9 @@ fn gross_error_reason(noise: &LocalNoise, mode: &str) -> Option<Warning> {
     (fraction > MAX_GROSS_ERROR_FRACTION).then(|| Warning {
         code: "unusable-gross-errors".into(),
         message: format!(
-            "{:.1}% of the observations adjusted are gross errors (more than {GROSS_ERROR_SIGMAS} times the {:.3} px corner noise from their neighbours, measured without any lens model; limit {:.0}%): {what}",
+            "{:.1}% of the observations adjusted are gross errors (more than {:.2} px from their neighbours' fit: {GROSS_ERROR_SIGMAS} times the {:.3} px corner noise measured without any lens model, and at least {MIN_GROSS_ERROR_PX} px; limit {:.0}%): {what}",
             100.0 * fraction,
+            gross_error_threshold_px(noise.noise_px),
             noise.noise_px,
             100.0 * MAX_GROSS_ERROR_FRACTION
         ),

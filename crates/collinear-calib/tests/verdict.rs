@@ -6,6 +6,7 @@ mod common;
 use collinear_calib::{
     analyse_calibration, analyse_psc, calibrate_planar, calibrate_psc, measure_local_noise,
     verdict, AnalysisOptions, Calibration, PscOptions, RefineOptions, MAX_PROJECTION_SIGMA_PX,
+    MIN_GROSS_ERROR_PX,
 };
 use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_io::CalibrationResult;
@@ -46,6 +47,29 @@ fn local_noise_measures_the_corner_noise_and_gross_errors_without_a_lens_model()
             let sd = (planted * (1.0 - planted) / local.patches as f64).sqrt();
             assert!((fraction - planted).abs() <= 4.0 * sd + 0.01, "{local:?}");
         }
+    }
+}
+
+/// Rendered images give corner noise of a few hundredths of a pixel with a systematic tail; a
+/// 5-sigma test alone would call a 0.3 px deviation gross. 10% of the points moved by 0.2-0.4
+/// px over 0.02 px noise are not gross errors (under [`MIN_GROSS_ERROR_PX`]); moved by 1-2 px
+/// they are, and are counted as planted (4 binomial sd + 1%, as above).
+#[test]
+fn deviations_under_half_a_pixel_are_never_gross_errors() {
+    for (range, counted) in [((0.2, 0.4), false), ((1.0, 2.0), true)] {
+        let mut spec = common::capture_spec(common::true_camera(), 0.02, 0.1, 20, 4);
+        (spec.noise.outlier_min_px, spec.noise.outlier_max_px) = range;
+        let sim = collinear_sim::simulate_planar(&spec).unwrap();
+        let local = measure_local_noise(&sim.observations, &sim.target).unwrap();
+        let fraction = local.gross_error_fraction();
+        eprintln!("moved {range:?} px: {local:?}");
+        let expected = if counted { 0.1 } else { 0.0 };
+        let sd = (0.1 * 0.9 / local.patches as f64).sqrt();
+        assert!(
+            (fraction - expected).abs() <= 4.0 * sd + 0.01,
+            "{range:?}: {local:?}"
+        );
+        assert!(MIN_GROSS_ERROR_PX > range.1 || counted);
     }
 }
 

@@ -43,6 +43,22 @@ pub enum GeomError {
         /// What was invalid.
         what: String,
     },
+    /// A problem too large to hold within the memory limit, refused before allocating.
+    #[error(
+        "the adjustment needs at least {estimate_gib:.1} GiB ({residuals} residuals x \
+         {unknowns} unknowns, held densely), above the limit of {limit_gib:.1} GiB: use fewer \
+         images or points, or raise the limit (collinear: --max-memory-gb)"
+    )]
+    MemoryLimit {
+        /// Rows of the Jacobian.
+        residuals: usize,
+        /// Columns of the Jacobian.
+        unknowns: usize,
+        /// The estimate, GiB.
+        estimate_gib: f64,
+        /// The limit, GiB.
+        limit_gib: f64,
+    },
 }
 
 /// `std::result::Result` with [`GeomError`].

@@ -75,7 +75,10 @@ pub use homography::{
     apply_homography, estimate_homography, homography_from_rotation, ransac_homography,
     refine_homography, rotation_homography_inverse,
 };
-pub use lm::{levenberg_marquardt, LeastSquaresProblem, LmOptions, LmSummary, Termination};
+pub use lm::{
+    dense_memory_bytes, levenberg_marquardt, LeastSquaresProblem, LmOptions, LmSummary,
+    Termination, DEFAULT_MAX_MEMORY_BYTES,
+};
 pub use normal::ColumnSupport;
 pub use pnp::{ransac_pnp, refine_pnp, solve_pnp};
 pub use ransac::{ransac, Estimator, RansacOptions, RansacReport};

@@ -26,7 +26,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::arrow::ArrowLayout;
-use crate::error::{invalid, non_finite, Result};
+use crate::error::{invalid, non_finite, GeomError, Result};
 use crate::normal::ColumnSupport;
 
 /// A nonlinear least-squares problem `min_x 0.5 * |r(x)|^2`.
@@ -74,6 +74,36 @@ pub struct LmOptions {
     pub gradient_tolerance: f64,
     /// Initial damping, relative to the Marquardt scaling `diag(J^T J)`.
     pub initial_lambda: f64,
+    /// A problem whose dense Jacobian and normal matrix ([`dense_memory_bytes`]) exceed this
+    /// is refused before anything is allocated, with [`GeomError::MemoryLimit`].
+    pub max_memory_bytes: u64,
+}
+
+/// The default of [`LmOptions::max_memory_bytes`]: 8 GiB.
+pub const DEFAULT_MAX_MEMORY_BYTES: u64 = 8 << 30;
+
+/// The bytes [`levenberg_marquardt`] holds for `m` residuals and `n` unknowns: the dense
+/// Jacobian (m x n) and the normal matrix (n x n), 8 bytes each entry (saturating).
+pub fn dense_memory_bytes(m: usize, n: usize) -> u64 {
+    let (m, n) = (m as u64, n as u64);
+    m.saturating_mul(n)
+        .saturating_add(n.saturating_mul(n))
+        .saturating_mul(8)
+}
+
+/// Errors with [`GeomError::MemoryLimit`] unless `m` residuals and `n` unknowns fit `limit`.
+fn check_memory(m: usize, n: usize, limit: u64) -> Result<()> {
+    let estimate = dense_memory_bytes(m, n);
+    if estimate <= limit {
+        return Ok(());
+    }
+    let gib = |bytes: u64| bytes as f64 / (1u64 << 30) as f64;
+    Err(GeomError::MemoryLimit {
+        residuals: m,
+        unknowns: n,
+        estimate_gib: gib(estimate),
+        limit_gib: gib(limit),
+    })
 }
 
 impl Default for LmOptions {
@@ -84,6 +114,7 @@ impl Default for LmOptions {
             parameter_tolerance: 1e-12,
             gradient_tolerance: 1e-12,
             initial_lambda: 1e-4,
+            max_memory_bytes: DEFAULT_MAX_MEMORY_BYTES,
         }
     }
 }
@@ -108,6 +139,9 @@ impl LmOptions {
                 "LmOptions::initial_lambda must be finite and > 0, got {}",
                 self.initial_lambda
             )));
+        }
+        if self.max_memory_bytes == 0 {
+            return Err(invalid("LmOptions::max_memory_bytes must be > 0"));
         }
         Ok(())
     }
@@ -172,6 +206,7 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem + ?Sized>(
     if x0.iter().any(|v| !v.is_finite()) {
         return Err(non_finite("initial parameter vector x0"));
     }
+    check_memory(m, n, options.max_memory_bytes)?;
     let layout = problem.arrow_layout();
     if let Some(layout) = &layout {
         layout.check(m, n)?;
@@ -832,6 +867,61 @@ mod tests {
         };
         let r = levenberg_marquardt(&Rosenbrock, DVector::zeros(2), &bad_options);
         assert!(matches!(r, Err(GeomError::InvalidInput { .. })));
+    }
+
+    /// Claims a size no machine holds; evaluating it is an error, so only a check made before
+    /// the first evaluation can report the memory.
+    struct Huge;
+
+    impl LeastSquaresProblem for Huge {
+        fn num_params(&self) -> usize {
+            324_000
+        }
+        fn num_residuals(&self) -> usize {
+            5_400_000
+        }
+        fn evaluate(
+            &self,
+            _x: &DVector<f64>,
+            _r: &mut DVector<f64>,
+            _j: Option<&mut DMatrix<f64>>,
+        ) -> Result<()> {
+            Err(invalid("evaluated"))
+        }
+    }
+
+    #[test]
+    fn a_problem_beyond_the_memory_limit_is_refused_before_allocating() {
+        let r = levenberg_marquardt(&Huge, DVector::zeros(324_000), &LmOptions::default());
+        let Err(e @ GeomError::MemoryLimit { .. }) = r else {
+            panic!("expected MemoryLimit, got {r:?}");
+        };
+        // 8 (5.4e6 x 3.24e5 + 3.24e5^2) bytes = 14.8 TB = 13 494 GiB.
+        let expected_gib = 8.0 * (5.4e6 * 3.24e5 + 3.24e5 * 3.24e5) / (1u64 << 30) as f64;
+        let GeomError::MemoryLimit {
+            estimate_gib,
+            limit_gib,
+            ..
+        } = e
+        else {
+            unreachable!()
+        };
+        assert!(
+            (estimate_gib / expected_gib - 1.0).abs() < 1e-9,
+            "{estimate_gib}"
+        );
+        assert_eq!(limit_gib, 8.0);
+        assert!(e.to_string().contains("--max-memory-gb"), "{e}");
+        // The limit is the caller's: 64 bytes (2 x 2 + 2 x 2 entries of 8 bytes) is exactly enough.
+        for (limit, fits) in [(64, true), (63, false)] {
+            let options = LmOptions {
+                max_memory_bytes: limit,
+                ..LmOptions::default()
+            };
+            let r = levenberg_marquardt(&Rosenbrock, DVector::zeros(2), &options);
+            assert_eq!(r.is_ok(), fits, "limit {limit}: {r:?}");
+        }
+        assert_eq!(dense_memory_bytes(usize::MAX, usize::MAX), u64::MAX);
     }
 
     /// No parameters and no residuals: the trivial problem must not panic.
