@@ -41,6 +41,25 @@ struct Columns {
 
 fn columns(header: &[String], path: &Path, line: usize) -> Result<Columns> {
     let names: Vec<String> = header.iter().map(|c| c.to_ascii_lowercase()).collect();
+    for role in [
+        &["image"][..],
+        &["id"],
+        &["u", "x"],
+        &["v", "y"],
+        &["sigma", "sigma_px"],
+    ] {
+        if names.iter().filter(|n| role.contains(&n.as_str())).count() > 1 {
+            return Err(invalid(
+                path,
+                line,
+                format!(
+                    "the header {:?} names {:?} twice (as one of {role:?}): name each column once",
+                    header.join(","),
+                    role[0]
+                ),
+            ));
+        }
+    }
     let find = |options: &[&str]| names.iter().position(|n| options.contains(&n.as_str()));
     let required = |options: &[&str]| {
         find(options).ok_or_else(|| {

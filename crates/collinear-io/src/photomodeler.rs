@@ -806,10 +806,11 @@ pub fn read_pm_export_sized(
     parse_pm_export(&read_text(path)?, path, image_size)
 }
 
-/// The number after the last `:` of a line (units after it ignored).
+/// The finite number after the last `:` of a line (units after it ignored).
 fn value_after_colon(line: &str) -> Option<f64> {
     let rest = line.rsplit(':').next()?;
-    rest.split_whitespace().next()?.parse::<f64>().ok()
+    let value = rest.split_whitespace().next()?.parse::<f64>().ok()?;
+    value.is_finite().then_some(value)
 }
 
 /// Parses the headline numbers of a DBAT result file or a PhotoModeler status report.

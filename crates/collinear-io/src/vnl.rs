@@ -123,11 +123,18 @@ pub fn parse_corners_vnl(
         let Some(image) = images.last_mut() else {
             continue;
         };
+        let sigma_px = options.base_sigma_px * 2f64.powf(level);
+        if !sigma_px.is_finite() {
+            return Err(invalid(
+                line,
+                format!("level {level} makes a sigma of {} px x 2^{level}, which is not finite: a level is a decimation level, 0 for full resolution", options.base_sigma_px),
+            ));
+        }
         image.points.push(PointObservation {
             id,
             u,
             v,
-            sigma_px: Some(options.base_sigma_px * 2f64.powf(level)),
+            sigma_px: Some(sigma_px),
         });
     }
     if rows_in_current != per_image && !images.is_empty() {
