@@ -2,14 +2,15 @@
 //! Ceres reports it (cost = half the sum of squared residuals, in BAL pixel units), so the
 //! numbers compare directly with Ceres's on the same file.
 
-use std::path::PathBuf;
+use std::io::Read;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
-use anyhow::Context;
+use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use collinear_solve::bal::read_bal;
-use collinear_solve::{solve, Datum, LinearSolverKind, SolverOptions};
+use collinear_solve::{solve, Datum, LinearSolverKind, SolverOptions, Summary, Termination};
 
 #[derive(Args)]
 pub struct BalArgs {
@@ -30,6 +31,91 @@ pub struct BalArgs {
     /// Print one JSON object instead of the report.
     #[arg(long)]
     json: bool,
+    /// Refuse a problem whose estimated memory (from the counts in its header, before it is
+    /// read) is above this many GiB.
+    #[arg(long, default_value_t = 8.0)]
+    max_memory_gb: f64,
+}
+
+/// Peak memory of a solve per byte of the problem's own numbers (the text, the Jacobian blocks,
+/// the Schur complement, residuals and trial copies). Measured (peak resident memory over 8
+/// bytes per number): 35 on problem-16-22106, 45 on problem-49-7776; 64 leaves room. A dense
+/// reduced system of thousands of cameras grows faster than this counts.
+const SOLVER_FACTOR: f64 = 64.0;
+
+/// Estimated peak memory (bytes) of solving a problem of `cameras` cameras (9 numbers each),
+/// `points` points (3) and `observations` observations (2 indices and 2 coordinates).
+fn estimated_bytes(cameras: u64, points: u64, observations: u64) -> f64 {
+    let numbers = 9.0 * cameras as f64 + 3.0 * points as f64 + 4.0 * observations as f64;
+    8.0 * numbers * SOLVER_FACTOR
+}
+
+/// The three counts of a BAL header (its first line), or None when it has none (reading the
+/// file then reports the error with its line).
+fn header_counts(path: &Path) -> Option<(u64, u64, u64)> {
+    use std::io::BufRead;
+    let file = std::fs::File::open(path).ok()?;
+    let mut line = String::new();
+    std::io::BufReader::new(file)
+        .take(4096)
+        .read_line(&mut line)
+        .ok()?;
+    let counts: Vec<u64> = line
+        .split_whitespace()
+        .map(|t| t.parse().ok())
+        .collect::<Option<_>>()?;
+    match counts[..] {
+        [c, p, o] => Some((c, p, o)),
+        _ => None,
+    }
+}
+
+/// Refuses, before reading, a problem whose estimated memory is above `--max-memory-gb`.
+fn check_memory(args: &BalArgs) -> anyhow::Result<()> {
+    if !(args.max_memory_gb.is_finite() && args.max_memory_gb > 0.0) {
+        bail!(
+            "--max-memory-gb {} is not a positive number of GiB",
+            args.max_memory_gb
+        );
+    }
+    let Some((cameras, points, observations)) = header_counts(&args.file) else {
+        return Ok(());
+    };
+    let gib = estimated_bytes(cameras, points, observations) / f64::from(1u32 << 30);
+    if gib > args.max_memory_gb {
+        bail!(
+            "{}: its header ({cameras} cameras, {points} points, {observations} observations) means about {gib:.1} GiB to solve, more than --max-memory-gb {}; raise --max-memory-gb if this machine has the memory, or check the header",
+            args.file.display(),
+            args.max_memory_gb
+        );
+    }
+    Ok(())
+}
+
+/// Why a solve's result is unusable: the cost is not finite, was not reduced (and the start was
+/// not already the optimum), or the solver stopped without converging; None otherwise.
+fn no_progress(summary: &Summary) -> Option<String> {
+    let (initial, last) = (summary.initial_cost, summary.final_cost);
+    if !initial.is_finite() || !last.is_finite() {
+        return Some(format!(
+            "the cost is not finite (initial {initial:e}, final {last:e}); check the file's cameras and points"
+        ));
+    }
+    // A start already at the optimum stops on the gradient test without a step: that is not
+    // a solver stuck.
+    let at_optimum = matches!(summary.termination, Termination::GradientTolerance);
+    if initial > 0.0 && last >= initial && !at_optimum {
+        return Some(format!(
+            "the solver made no progress: the cost stayed at {last:e} (initial {initial:e}), so the result is the start; check the file's cameras and points"
+        ));
+    }
+    if !summary.termination.converged() {
+        return Some(format!(
+            "the solver stopped without converging ({:?}; cost {initial:e} -> {last:e}); raise --max-iterations or check the problem",
+            summary.termination
+        ));
+    }
+    None
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -41,6 +127,7 @@ enum SolverArg {
 }
 
 pub fn run(args: &BalArgs) -> anyhow::Result<ExitCode> {
+    check_memory(args)?;
     let start = Instant::now();
     let bal = read_bal(&args.file)?;
     let mut problem = bal
@@ -65,6 +152,13 @@ pub fn run(args: &BalArgs) -> anyhow::Result<ExitCode> {
     let wall_s = start.elapsed().as_secs_f64();
     let peak_mib = peak_memory_mib();
     let dropped = bal.observations.len() - problem.observations.len();
+    let unusable = no_progress(&summary);
+    if let Some(reason) = &unusable {
+        eprintln!("RESULT UNUSABLE: {reason}");
+        if !args.json {
+            println!("RESULT UNUSABLE: {reason}");
+        }
+    }
     if args.json {
         let json = serde_json::json!({
             "file": args.file.display().to_string(),
@@ -84,6 +178,8 @@ pub fn run(args: &BalArgs) -> anyhow::Result<ExitCode> {
             "linear_s": summary.time_linear_s,
             "other_s": summary.time_other_s,
             "peak_memory_mib": peak_mib,
+            "usable": unusable.is_none(),
+            "unusable_reason": unusable,
         });
         println!("{}", serde_json::to_string_pretty(&json)?);
     } else {
@@ -105,7 +201,7 @@ pub fn run(args: &BalArgs) -> anyhow::Result<ExitCode> {
             peak_mib.map_or("unknown".into(), |m| format!("{m:.1} MiB"))
         );
     }
-    Ok(if summary.termination.converged() {
+    Ok(if unusable.is_none() {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
@@ -118,4 +214,18 @@ fn peak_memory_mib() -> Option<f64> {
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_estimate_grows_with_the_observations() {
+        // problem-16-22106 peaks at 114 MiB: the estimate is above that, not far above.
+        let small = estimated_bytes(16, 22_106, 83_718) / f64::from(1u32 << 20);
+        assert!((114.0..500.0).contains(&small), "{small} MiB");
+        let huge = estimated_bytes(1_000, 10_000_000, 1_000_000_000);
+        assert!(huge > 8.0 * f64::from(1u32 << 30), "{huge}");
+    }
 }

@@ -29,9 +29,9 @@ use collinear_network::{network_from_pm, to_brown, CorrectionCamera};
 
 use crate::detect::{detect_images, grid_of, load_target, DetectOptions};
 use crate::field::{calibrate_field, is_field, FieldSettings, PM_CAMERA_MODEL};
-use crate::outputs::{
-    build_outputs, check_output_dir, print_written, write_outputs, OutputOptions,
-};
+use crate::output_set::OutputSet;
+use crate::outputs::{build_outputs, print_written, write_outputs, OutputOptions};
+use crate::paths::PathPlan;
 
 #[derive(Args)]
 pub struct CalibrateArgs {
@@ -149,6 +149,10 @@ pub struct CalibrateArgs {
     /// summary.txt and report.html.
     #[arg(short, long)]
     output: PathBuf,
+    /// Fail (exit 2, nothing written), naming the images, when any image cannot be read or
+    /// shows no target, instead of calibrating with the others.
+    #[arg(long, alias = "all-required")]
+    require_all: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -262,6 +266,10 @@ pub struct Inputs {
 }
 
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
+    if let Some(size) = args.image_size {
+        crate::limits::check_image_size(size, "--image-size")?;
+    }
+    crate::paths::check_image_names(&args.images)?;
     if let Some(names) = &args.rig {
         for (given, flag) in [
             (args.estimate_target, "--estimate-target"),
@@ -286,7 +294,8 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
                 bail!("{flag} is not available with --rig");
             }
         }
-        return crate::rig::run(&crate::rig::RigRequest {
+        let set = begin_output(args)?;
+        return crate::rig::run(crate::rig::RigRequest {
             names,
             images: &args.images,
             observations: args.observations.as_deref(),
@@ -296,11 +305,13 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
             model: args.model.as_deref(),
             fix_intrinsics: args.fix_intrinsics.as_deref(),
             sigma_px: args.sigma_px,
+            require_all: args.require_all,
             output: &args.output,
+            set,
         });
     }
     let start = Instant::now();
-    check_output_dir(&args.output)?;
+    let set = begin_output(args)?;
     let mut inputs = match (&args.observations, args.images.is_empty()) {
         (Some(_), false) => bail!(
             "give either images or --observations, not both (the images would be detected again)"
@@ -309,7 +320,9 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
             "nothing to calibrate: give the images (collinear calibrate --target SPEC IMAGES... -o OUT) or --observations FILE"
         ),
         (Some(path), true) => observation_inputs(path, &args.target, args.image_size)?,
-        (None, false) => image_inputs(&args.images, &args.target, args.sigma_px)?,
+        (None, false) => {
+            image_inputs(&args.images, &args.target, args.sigma_px, args.require_all)?
+        }
     };
     let settings = Settings {
         mode: args.mode,
@@ -354,10 +367,32 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
         images: inputs.images.clone(),
     };
     let outputs = build_outputs(&result, &options)?;
-    write_outputs(&args.output, &outputs.files)?;
+    write_outputs(set, &outputs.files)?;
     print_written(&args.output, &outputs);
     eprintln!("done in {:.2} s", start.elapsed().as_secs_f64());
     Ok(verdict_exit_code(&result))
+}
+
+/// Checks that the output folder holds none of the inputs, then begins its output set (its
+/// lock taken before any work, so a second run into the same folder fails at once).
+fn begin_output(args: &CalibrateArgs) -> anyhow::Result<OutputSet> {
+    let mut plan = PathPlan::new();
+    plan.inputs(&args.images, "image");
+    if let Some(path) = &args.observations {
+        plan.input(path, "--observations");
+    }
+    plan.input_if_exists(&args.target, "--target")
+        .output_folder(&args.output, "-o");
+    for file in args.fix_intrinsics.iter().flat_map(|f| f.split(',')) {
+        plan.input_if_exists(file.trim(), "--fix-intrinsics");
+    }
+    plan.check()?;
+    let command = if args.rig.is_some() {
+        "calibrate --rig"
+    } else {
+        "calibrate"
+    };
+    OutputSet::begin(&args.output, command)
 }
 
 /// Exit code 1, with the reasons on stderr, when the result's own checks call it unusable (its
@@ -729,6 +764,7 @@ pub fn image_inputs(
     images: &[PathBuf],
     target_spec: &str,
     sigma_px: Option<f64>,
+    require_all: bool,
 ) -> anyhow::Result<Inputs> {
     let target = load_target(target_spec)?;
     let geometry = target.geometry.clone();
@@ -742,6 +778,9 @@ pub fn image_inputs(
     let run = detect_images(images, &target, &geometry, &options)?;
     for (path, why) in &run.failures {
         eprintln!("  {}: {why}", path.display());
+    }
+    if require_all {
+        crate::detect::require_all(&run.failures, images.len())?;
     }
     let found = run.observations.images.len();
     if found == 0 {

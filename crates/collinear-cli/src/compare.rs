@@ -13,6 +13,8 @@ use collinear_export::read_camera_file;
 use collinear_io::write_atomic;
 
 use crate::calibrate::parse_size;
+use crate::limits;
+use crate::paths::PathPlan;
 
 #[derive(Args)]
 pub struct CompareArgs {
@@ -84,7 +86,37 @@ fn inner(d: &ProjectionDifference, size: ImageSize) -> Vec<f64> {
         .collect()
 }
 
+/// The limits of the flags and the map's path, checked before any work.
+fn check_args(args: &CompareArgs) -> anyhow::Result<()> {
+    limits::check_grid(args.grid)?;
+    if let Some(size) = args.image_size {
+        limits::check_image_size(size, "--image-size")?;
+    }
+    let Some(map) = &args.map else {
+        return Ok(());
+    };
+    PathPlan::new()
+        .input(&args.a, "calibration")
+        .input(&args.b, "calibration")
+        .output_file(map, "--map")
+        .check()?;
+    let svg = map
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("svg"));
+    let side = limits::MAX_SVG_GRID_SIDE;
+    if svg && (args.grid.width > side || args.grid.height > side) {
+        bail!(
+            "--map {}: an SVG map draws one rectangle per grid cell, at most {side}x{side} (--grid is {}x{}); give a .png map or a smaller --grid",
+            map.display(),
+            args.grid.width,
+            args.grid.height
+        );
+    }
+    Ok(())
+}
+
 pub fn run(args: &CompareArgs) -> anyhow::Result<ExitCode> {
+    check_args(args)?;
     let (a, b) = read_pair(args)?;
     let (cols, rows) = (args.grid.width as usize, args.grid.height as usize);
     let d = projection_difference(&a, &b, cols, rows, args.fit_rotation)
@@ -232,10 +264,11 @@ fn svg_map(values: &[f64], (cols, rows): (usize, usize), size: ImageSize, max: f
 }
 
 fn png_map(values: &[f64], (cols, rows): (usize, usize), max: f64) -> anyhow::Result<Vec<u8>> {
-    const CELL: u32 = 16;
-    let mut img = image::RgbImage::new(cols as u32 * CELL, rows as u32 * CELL);
+    // 16 px per cell for small grids, fewer for large ones (the map stays near 1024 px).
+    let cell = (1024 / cols.max(rows).max(1)).clamp(1, 16) as u32;
+    let mut img = image::RgbImage::new(cols as u32 * cell, rows as u32 * cell);
     for (x, y, pixel) in img.enumerate_pixels_mut() {
-        let v = values[(y / CELL) as usize * cols + (x / CELL) as usize];
+        let v = values[(y / cell) as usize * cols + (x / cell) as usize];
         pixel.0 = if v.is_finite() {
             colour(v / max)
         } else {

@@ -16,9 +16,10 @@ use collinear_sim::{simulate_planar, NoiseSpec, RenderOptions, Simulation};
 use nalgebra::Vector2;
 
 use crate::calibrate::{calibrate, image_inputs, Mode, Settings};
+use crate::output_set::OutputSet;
 use crate::outputs::{build_outputs, print_written, write_outputs, OutputOptions};
 use crate::scenes;
-use crate::simulate::{prepare_output, render_all, write_pngs, write_simulation};
+use crate::simulate::{render_all, write_pngs, write_simulation};
 
 #[derive(Args)]
 pub struct DemoArgs {
@@ -42,6 +43,10 @@ pub struct DemoArgs {
 
 pub fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
     let start = Instant::now();
+    let dir = args.output.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("collinear-demo-{}", std::process::id()))
+    });
+    let mut set = OutputSet::begin(&dir, "demo")?;
     let model = LensModel::from_name(&args.model)?;
     let size = ImageSize {
         width: 1024,
@@ -77,26 +82,27 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
         ..RenderOptions::default()
     };
     let images = render_all(&spec, &sim, &render_options)?;
-    let dir = match &args.output {
-        Some(dir) => prepare_output(dir)?,
-        None => prepare_output(
-            &std::env::temp_dir().join(format!("collinear-demo-{}", std::process::id())),
-        )?,
-    };
-    write_simulation(&dir, &sim, &serde_json::to_string_pretty(&spec)?)?;
-    write_pngs(&dir, &images)?;
+    write_simulation(&mut set, &sim, &serde_json::to_string_pretty(&spec)?)?;
+    write_pngs(&mut set, &images)?;
     println!(
-        "rendered:  {} 8-bit images (anti-aliased, 0.7 px blur, 2 grey levels of noise) in {:.2} s, written to {}",
+        "rendered:  {} 8-bit images (anti-aliased, 0.7 px blur, 2 grey levels of noise) in {:.2} s, for {}",
         images.len(),
         stage.elapsed().as_secs_f64(),
         dir.display()
     );
 
-    // From here on: what `collinear calibrate --target target.json IMAGES... -o DIR` does.
-    let paths: Vec<PathBuf> = images.iter().map(|(name, _)| dir.join(name)).collect();
-    let target_file = dir.join("target.json");
+    // From here on: what `collinear calibrate --target target.json IMAGES... -o DIR` does, on
+    // the files staged for DIR; the result names DIR's target file.
+    let staged = set.dir()?;
+    let paths: Vec<PathBuf> = images.iter().map(|(name, _)| staged.join(name)).collect();
     let stage = Instant::now();
-    let inputs = image_inputs(&paths, &target_file.to_string_lossy(), None)?;
+    let mut inputs = image_inputs(
+        &paths,
+        &staged.join("target.json").to_string_lossy(),
+        None,
+        false,
+    )?;
+    inputs.target_spec = dir.join("target.json").to_string_lossy().into_owned();
     let (error_rms, error_max) = detection_error(&inputs.observations, &sim);
     println!(
         "detected:  the board in {} of {} images in {:.2} s; corner error against the truth RMS {error_rms:.4} px, max {error_max:.4} px",
@@ -135,7 +141,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
             images: inputs.images.clone(),
         },
     )?;
-    write_outputs(&dir, &outputs.files)?;
+    write_outputs(set, &outputs.files)?;
     println!();
     let estimate = result.camera.to_camera().map_err(anyhow::Error::msg)?;
     print_parameter_table(&truth, &estimate, &result);

@@ -18,6 +18,9 @@ use collinear_io::{
 };
 use collinear_sim::board_target;
 
+use crate::output_set::OutputSet;
+use crate::paths::PathPlan;
+
 #[derive(Args)]
 pub struct DetectArgs {
     /// The target: chessboard:COLSxROWS:SQUARE (inner corners, e.g. chessboard:9x6:25mm),
@@ -46,7 +49,8 @@ pub struct DetectArgs {
     /// (created if missing), to check the detections by eye.
     #[arg(long)]
     overlays: Option<PathBuf>,
-    /// Exit with an error if any image fails to load or shows no target.
+    /// Fail (exit 2, nothing written), naming the images, if any image fails to load or shows
+    /// no target.
     #[arg(long, alias = "all-required")]
     require_all: bool,
 }
@@ -95,6 +99,7 @@ pub fn detect_images(
     geometry: &TargetGeometry,
     options: &DetectOptions,
 ) -> anyhow::Result<DetectionRun> {
+    crate::paths::check_image_names(paths)?;
     if let Some(dir) = &options.overlay_dir {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating the overlay folder {}", dir.display()))?;
@@ -135,10 +140,7 @@ pub fn detect_images(
             ),
             Some(_) => {}
         }
-        let name = path.file_name().map_or_else(
-            || path.display().to_string(),
-            |n| n.to_string_lossy().into_owned(),
-        );
+        let name = crate::paths::image_name(path)?;
         let mut obs = match found.detection {
             Some(d) => d.to_observations(&name, 0, options.sigma_px),
             None => {
@@ -227,7 +229,52 @@ pub fn load_target(spec: &str) -> anyhow::Result<TargetField> {
     Ok(board_target(&geometry, &units)?)
 }
 
+/// `--require-all`: fails, naming the images and why, when any image gave no observations.
+pub fn require_all(failures: &[(PathBuf, String)], total: usize) -> anyhow::Result<()> {
+    if failures.is_empty() {
+        return Ok(());
+    }
+    let named: Vec<String> = failures
+        .iter()
+        .take(10)
+        .map(|(path, why)| format!("{} ({why})", path.display()))
+        .collect();
+    bail!(
+        "--require-all: {} of {total} images gave no observations: {}{}; fix or leave out those images, or drop --require-all (nothing was written)",
+        failures.len(),
+        named.join(", "),
+        if failures.len() > named.len() { ", ..." } else { "" }
+    )
+}
+
+/// The outputs destroy no input and no other output; the overlay folder's set is begun.
+fn check_paths(args: &DetectArgs) -> anyhow::Result<Option<OutputSet>> {
+    let mut plan = PathPlan::new();
+    plan.inputs(&args.images, "image")
+        .input_if_exists(&args.target, "--target")
+        .output_file(&args.output, "-o");
+    if let Some(path) = &args.write_target {
+        plan.output_file(path, "--write-target");
+    }
+    if let Some(dir) = &args.overlays {
+        plan.output_folder(dir, "--overlays");
+    }
+    plan.check()?;
+    for (path, flag) in std::iter::once((&args.output, "-o"))
+        .chain(args.write_target.iter().map(|p| (p, "--write-target")))
+    {
+        if path.is_dir() {
+            bail!("{flag} {} is a folder; give a file path", path.display());
+        }
+    }
+    args.overlays
+        .as_deref()
+        .map(|dir| OutputSet::begin(dir, "detect --overlays"))
+        .transpose()
+}
+
 pub fn run(args: &DetectArgs) -> anyhow::Result<ExitCode> {
+    let mut overlay_set = check_paths(args)?;
     let target = load_target(&args.target)?;
     let geometry = target.geometry.clone();
     if matches!(args.format, Format::Vnl) && grid_of(&geometry).0 == 0 {
@@ -239,7 +286,7 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<ExitCode> {
     let options = DetectOptions {
         sigma_px: args.sigma_px,
         progress: true,
-        overlay_dir: args.overlays.clone(),
+        overlay_dir: overlay_set.as_mut().map(OutputSet::dir).transpose()?,
     };
     let run = detect_images(&args.images, &target, &geometry, &options)?;
     print_summary(args, &target, &run);
@@ -254,6 +301,9 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<ExitCode> {
             args.images.len()
         );
     }
+    if args.require_all {
+        require_all(&run.failures, args.images.len())?;
+    }
     match args.format {
         Format::Json => write_json(&args.output, &run.observations)?,
         Format::Vnl => {
@@ -267,17 +317,11 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<ExitCode> {
     if let Some(path) = &args.write_target {
         write_json(path, &target)?;
     }
+    if let Some(set) = overlay_set {
+        set.commit()?;
+    }
     println!("wrote {}", args.output.display());
-    Ok(if args.require_all && !run.failures.is_empty() {
-        eprintln!(
-            "--require-all: {} of {} images gave no observations",
-            run.failures.len(),
-            args.images.len()
-        );
-        ExitCode::from(1)
-    } else {
-        ExitCode::SUCCESS
-    })
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Per image: what was found (points of how many), or why nothing was; then the totals.

@@ -1,5 +1,5 @@
 //! The files a calibration writes into its output folder, made in memory first and then
-//! written all or nothing.
+//! written all or nothing as one output set (`output_set`).
 //!
 //! calibration.json (the result), camera.yml (OpenCV), cameras.txt (COLMAP),
 //! camera.cameramodel (mrcal), camchain.yaml (Kalibr), basalt.json (Basalt), summary.txt
@@ -23,8 +23,10 @@ use anyhow::{bail, Context};
 use collinear_camera::fit::{fit_model, grid_pixels, FitOptions, FitReport};
 use collinear_camera::{Camera, LensModel};
 use collinear_export::{ExportError, ExportFormat};
-use collinear_io::{to_json_string, write_atomic, CalibrationResult, CameraRecord, Warning};
+use collinear_io::{to_json_string, CalibrationResult, CameraRecord, Warning};
 use collinear_report::{render_report, ReportOptions};
+
+use crate::output_set::OutputSet;
 
 /// One output file, in memory.
 pub struct OutputFile {
@@ -372,67 +374,13 @@ pub fn build_outputs(
     Ok(outputs)
 }
 
-/// Fails early, before any work, when `dir` cannot be an output folder: it is a file, or its
-/// parent does not exist.
-pub fn check_output_dir(dir: &Path) -> anyhow::Result<()> {
-    if dir.exists() {
-        if !dir.is_dir() {
-            bail!(
-                "the output {} exists and is not a folder; choose another -o",
-                dir.display()
-            );
-        }
-        return Ok(());
+/// Writes `files` as the set of `set` (see [`OutputSet`]): all of them replace OUT's earlier
+/// set in one step, or nothing changes.
+pub fn write_outputs(mut set: OutputSet, files: &[OutputFile]) -> anyhow::Result<()> {
+    for file in files {
+        set.add(file.name, &file.bytes)?;
     }
-    if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
-        if !parent.is_dir() {
-            bail!(
-                "the folder {} (parent of the output {}) does not exist; create it first or choose another -o",
-                parent.display(),
-                dir.display()
-            );
-        }
-    }
-    Ok(())
-}
-
-/// Writes `files` into `dir` all or nothing: each goes whole into a staging folder inside
-/// `dir` first, and only when all are there are they renamed into place. On any failure the
-/// staging folder is removed, and so is `dir` when this call created it; files already in `dir`
-/// from an earlier run are left as they were.
-pub fn write_outputs(dir: &Path, files: &[OutputFile]) -> anyhow::Result<()> {
-    check_output_dir(dir)?;
-    // A folder where a file should go would make a rename fail half-way: refuse it up front.
-    if let Some(file) = files.iter().find(|f| dir.join(f.name).is_dir()) {
-        bail!(
-            "{} is a folder; remove it or choose another -o (nothing was written)",
-            dir.join(file.name).display()
-        );
-    }
-    let created = !dir.exists();
-    if created {
-        std::fs::create_dir(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let staging = dir.join(format!(".collinear-staging-{}", std::process::id()));
-    let staged = (|| -> anyhow::Result<()> {
-        std::fs::create_dir(&staging).with_context(|| format!("creating {}", staging.display()))?;
-        for file in files {
-            write_atomic(&staging.join(file.name), &file.bytes)?;
-        }
-        for file in files {
-            std::fs::rename(staging.join(file.name), dir.join(file.name))
-                .with_context(|| format!("moving {} into {}", file.name, dir.display()))?;
-        }
-        Ok(())
-    })();
-    let _ = std::fs::remove_dir_all(&staging);
-    if let Err(e) = staged {
-        if created {
-            let _ = std::fs::remove_dir_all(dir);
-        }
-        return Err(e.context(format!("nothing was written to {}", dir.display())));
-    }
-    Ok(())
+    set.commit()
 }
 
 /// Prints what was written and what was left out.
@@ -450,54 +398,6 @@ pub fn print_written(dir: &Path, outputs: &Outputs) {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn scratch(name: &str) -> PathBuf {
-        let dir =
-            std::env::temp_dir().join(format!("collinear-outputs-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        dir
-    }
-
-    fn files() -> Vec<OutputFile> {
-        ["a.txt", "b.txt"]
-            .into_iter()
-            .map(|name| OutputFile {
-                name,
-                bytes: name.as_bytes().to_vec(),
-            })
-            .collect()
-    }
-
-    #[test]
-    fn writes_every_file_and_leaves_no_staging_folder() {
-        let dir = scratch("ok");
-        write_outputs(&dir, &files()).unwrap();
-        let mut names: Vec<_> = std::fs::read_dir(&dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().into_string().unwrap())
-            .collect();
-        names.sort();
-        assert_eq!(names, ["a.txt", "b.txt"]);
-        assert_eq!(std::fs::read(dir.join("b.txt")).unwrap(), b"b.txt");
-        std::fs::remove_dir_all(dir).unwrap();
-    }
-
-    /// b.txt cannot be written (a folder of that name is in the way): a.txt is not written
-    /// either, and the earlier content of the folder is untouched.
-    #[test]
-    fn a_failing_file_means_no_file_is_written() {
-        let dir = scratch("fail");
-        std::fs::create_dir_all(dir.join("b.txt")).unwrap();
-        std::fs::write(dir.join("a.txt"), "old").unwrap();
-        let err = write_outputs(&dir, &files()).unwrap_err().to_string();
-        assert!(
-            err.contains("b.txt") && err.contains("nothing was written"),
-            "{err}"
-        );
-        assert_eq!(std::fs::read(dir.join("a.txt")).unwrap(), b"old");
-        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 2);
-        std::fs::remove_dir_all(dir).unwrap();
-    }
 
     /// A Brown camera with a small shear: the exports get the OpenCV model fitted to it, within
     /// the fit tolerance, and a warning that names both models; an OpenCV camera is exported as
@@ -733,13 +633,5 @@ mod tests {
         let (rms, max) = recompute(&narrow, &camera);
         assert!((rms - rms_px).abs() < 1e-12 && (max - max_px).abs() < 1e-12);
         assert!(max_px <= ACCEPT_MAX_PX, "{max_px}");
-    }
-
-    #[test]
-    fn a_missing_parent_is_reported_before_anything_is_made() {
-        let err = write_outputs(Path::new("/nonexistent-collinear/out"), &files())
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("does not exist"), "{err}");
     }
 }

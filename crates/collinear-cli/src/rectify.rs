@@ -14,9 +14,11 @@ use anyhow::{bail, Context};
 use clap::Args;
 use collinear_io::{read_json, RigResult};
 
+use crate::limits;
+use crate::output_set::OutputSet;
+use crate::paths::{check_image_names, image_name, PathPlan};
 use crate::rig::{camera_and_frame, relative_pose, rig_cameras, stereo_matrices};
-use crate::simulate::prepare_output;
-use crate::undistort::remap_file;
+use crate::undistort::remap_image;
 
 #[derive(Args)]
 pub struct RectifyArgs {
@@ -26,7 +28,8 @@ pub struct RectifyArgs {
     /// right images in the same order. Each is written as DIR/<name>.png.
     #[arg(required = true)]
     images: Vec<PathBuf>,
-    /// Output folder (created if missing; its parent must exist).
+    /// Output folder (created if missing; its parent must exist), replaced as a whole. Every
+    /// image is checked before any is written: one that cannot be rectified writes nothing.
     #[arg(short, long)]
     output: PathBuf,
     /// 0: the rectified images show only valid pixels; 1: they keep every source pixel (black
@@ -41,16 +44,10 @@ pub struct RectifyArgs {
 /// The (left, right) image pairs of `images` by the rule of the module header.
 fn pairs(images: &[PathBuf], names: [&str; 2]) -> anyhow::Result<Vec<(PathBuf, PathBuf)>> {
     let owned = [names[0].to_string(), names[1].to_string()];
-    let file_name = |p: &PathBuf| {
-        p.file_name().map_or_else(
-            || p.display().to_string(),
-            |n| n.to_string_lossy().into_owned(),
-        )
-    };
     let assigned: Vec<Option<(usize, String)>> = images
         .iter()
-        .map(|p| camera_and_frame(&file_name(p), &owned))
-        .collect();
+        .map(|p| Ok(camera_and_frame(&image_name(p)?, &owned)))
+        .collect::<anyhow::Result<_>>()?;
     if assigned.iter().all(Option::is_none) {
         if images.len() % 2 != 0 {
             bail!(
@@ -110,6 +107,12 @@ pub fn run(args: &RectifyArgs) -> anyhow::Result<ExitCode> {
             args.alpha
         );
     }
+    check_image_names(&args.images)?;
+    PathPlan::new()
+        .input(&args.rig, "rig")
+        .inputs(&args.images, "image")
+        .output_folder(&args.output, "-o")
+        .check()?;
     let rig: RigResult = read_json(&args.rig)?;
     if rig.cameras.len() < 2 {
         bail!(
@@ -146,7 +149,11 @@ pub fn run(args: &RectifyArgs) -> anyhow::Result<ExitCode> {
     let names = [rig.cameras[a].name.as_str(), rig.cameras[b].name.as_str()];
     let pairs = pairs(&args.images, names)?;
     check_distinct_outputs(&pairs)?;
+    let mut set = OutputSet::begin(&args.output, "rectify")?;
     let cameras = rig_cameras(&rig).with_context(|| args.rig.display().to_string())?;
+    for camera in &cameras {
+        limits::check_image_size(camera.image_size, &args.rig.display().to_string())?;
+    }
     let (left, right) = (&cameras[a], &cameras[b]);
     let (_, rect) = stereo_matrices(left, right, &relative_pose(&rig, a, b), args.alpha)
         .context("rectifying the pair")?;
@@ -168,30 +175,35 @@ pub fn run(args: &RectifyArgs) -> anyhow::Result<ExitCode> {
         rig.units,
         if rect.vertical { " (vertical rig: columns align)" } else { "" }
     );
-    let dir = prepare_output(&args.output)?;
-    let mut failed = 0;
+    let mut written = Vec::new();
+    let mut failures = Vec::new();
     for (l, r) in &pairs {
         for (path, map, size) in [
             (l, &left_map, left.image_size),
             (r, &right_map, right.image_size),
         ] {
-            match rectify_one(path, &dir, map, size) {
-                Ok(out) => println!("{} -> {}", path.display(), out.display()),
-                Err(e) => {
-                    failed += 1;
-                    eprintln!("{}: {e:#}", path.display());
+            match rectify_one(path, map, size) {
+                Ok((name, bytes)) => {
+                    set.add(&name, &bytes)?;
+                    written.push((path, set.final_path(&name)));
                 }
+                Err(e) => failures.push(format!("{}: {e:#}", path.display())),
             }
         }
     }
-    if failed == 2 * pairs.len() {
-        bail!("none of the {failed} images could be rectified (see above)");
+    if !failures.is_empty() {
+        bail!(
+            "{} of the {} images could not be rectified, so no pair was written (a pair is written whole or not at all): {}",
+            failures.len(),
+            2 * pairs.len(),
+            failures.join("; ")
+        );
     }
-    Ok(if failed > 0 {
-        ExitCode::from(1)
-    } else {
-        ExitCode::SUCCESS
-    })
+    set.commit()?;
+    for (path, out) in written {
+        println!("{} -> {}", path.display(), out.display());
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Every rectified image is written as `DIR/<stem>.png`: two inputs with one stem (cam0/001.png
@@ -214,16 +226,15 @@ fn check_distinct_outputs(pairs: &[(PathBuf, PathBuf)]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The rectified image of `path`: its output name (`<stem>.png`) and PNG bytes.
 fn rectify_one(
     path: &Path,
-    dir: &Path,
     map: &collinear_rectify::UndistortMap,
     size: collinear_camera::ImageSize,
-) -> anyhow::Result<PathBuf> {
+) -> anyhow::Result<(String, Vec<u8>)> {
     let stem = path.file_stem().context("the path names no file")?;
-    let out = dir.join(format!("{}.png", stem.to_string_lossy()));
-    remap_file(path, &out, map, size, image::ImageFormat::Png)?;
-    Ok(out)
+    let name = format!("{}.png", stem.to_string_lossy());
+    Ok((name, remap_image(path, map, size, image::ImageFormat::Png)?))
 }
 
 #[cfg(test)]

@@ -3,10 +3,12 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Context;
+use anyhow::{bail, Context};
 use clap::Args;
 use collinear_io::{read_json, CalibrationResult};
 use collinear_report::{write_report, ReportOptions};
+
+use crate::paths::PathPlan;
 
 #[derive(Args)]
 pub struct ReportArgs {
@@ -24,6 +26,24 @@ pub struct ReportArgs {
 }
 
 pub fn run(args: &ReportArgs) -> anyhow::Result<ExitCode> {
+    let output = args.output.clone().unwrap_or_else(|| {
+        args.result
+            .parent()
+            .map_or_else(|| PathBuf::from("report.html"), |p| p.join("report.html"))
+    });
+    let mut plan = PathPlan::new();
+    plan.input(&args.result, "result")
+        .output_file(&output, "-o");
+    if let Some(dir) = &args.images {
+        plan.input(dir, "--images");
+    }
+    plan.check()?;
+    if output.is_dir() {
+        bail!(
+            "-o {} is a folder; give the report's file path",
+            output.display()
+        );
+    }
     let result: CalibrationResult = read_json(&args.result)?;
     let overlay_images = match &args.images {
         Some(dir) => {
@@ -32,9 +52,9 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ExitCode> {
             let mut paths: Vec<PathBuf> = entries
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|p| {
-                    p.file_name().is_some_and(|n| {
-                        result.images.iter().any(|i| i.name == n.to_string_lossy())
-                    })
+                    p.file_name()
+                        .and_then(|n| n.to_str())
+                        .is_some_and(|n| result.images.iter().any(|i| i.name == n))
                 })
                 .collect();
             paths.sort();
@@ -48,11 +68,6 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ExitCode> {
         }
         None => Vec::new(),
     };
-    let output = args.output.clone().unwrap_or_else(|| {
-        args.result
-            .parent()
-            .map_or_else(|| PathBuf::from("report.html"), |p| p.join("report.html"))
-    });
     let options = ReportOptions {
         overlay_images,
         pixel_pitch_mm: args.pixel_pitch_mm,

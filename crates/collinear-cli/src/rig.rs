@@ -33,7 +33,8 @@ use crate::calibrate::{observation_inputs, Mode};
 use crate::detect::{detect_images, load_target, DetectOptions};
 use collinear_report::ReportOptions;
 
-use crate::outputs::{check_output_dir, export_camera, print_written, write_outputs};
+use crate::output_set::OutputSet;
+use crate::outputs::{export_camera, print_written, write_outputs};
 use crate::outputs::{OutputFile, Outputs};
 
 /// The rectification alpha of stereo.yml (as `collinear rectify`'s default): only valid pixels.
@@ -52,7 +53,11 @@ pub struct RigRequest<'a> {
     /// `--fix-intrinsics A,B`: one camera file per camera.
     pub fix_intrinsics: Option<&'a str>,
     pub sigma_px: Option<f64>,
+    /// `--require-all`: every image must show the target.
+    pub require_all: bool,
     pub output: &'a Path,
+    /// The output folder's set, begun (locked) before any work.
+    pub set: OutputSet,
 }
 
 /// The camera names of `--rig`: at least two, distinct, none empty.
@@ -148,16 +153,12 @@ fn image_inputs(
     names: &[String],
     target_spec: &str,
     sigma_px: Option<f64>,
+    require_all: bool,
 ) -> anyhow::Result<RigInputs> {
     let file_names: Vec<String> = images
         .iter()
-        .map(|p| {
-            p.file_name().map_or_else(
-                || p.display().to_string(),
-                |n| n.to_string_lossy().into_owned(),
-            )
-        })
-        .collect();
+        .map(|p| crate::paths::image_name(p))
+        .collect::<anyhow::Result<_>>()?;
     let assigned = assign_images(&file_names, names)?;
     let per_camera: Vec<Vec<PathBuf>> = (0..names.len())
         .map(|c| {
@@ -195,6 +196,10 @@ fn image_inputs(
             .with_context(|| format!("camera {name}"))?;
         for (path, why) in &run.failures {
             eprintln!("  {}: {why}", path.display());
+        }
+        if require_all {
+            crate::detect::require_all(&run.failures, paths.len())
+                .with_context(|| format!("camera {name}"))?;
         }
         if run.observations.images.is_empty() {
             bail!(
@@ -320,14 +325,13 @@ fn observation_rig_inputs(
 }
 
 /// `collinear calibrate --rig`.
-pub fn run(request: &RigRequest) -> anyhow::Result<ExitCode> {
+pub fn run(request: RigRequest) -> anyhow::Result<ExitCode> {
     let start = Instant::now();
     let names = parse_camera_names(request.names)?;
-    check_output_dir(request.output)?;
     if request.mode == Mode::Opencv {
         bail!("--rig takes --mode psc (the default) or --mode joint --model M, not --mode opencv");
     }
-    let (cameras, fix_intrinsics, mode) = camera_starts(request, names.len())?;
+    let (cameras, fix_intrinsics, mode) = camera_starts(&request, names.len())?;
     let inputs = match (request.observations, request.images.is_empty()) {
         (Some(_), false) => bail!("give either images or --observations, not both"),
         (None, true) => bail!(
@@ -337,7 +341,13 @@ pub fn run(request: &RigRequest) -> anyhow::Result<ExitCode> {
             observation_rig_inputs(path, &names, request.target_spec, request.image_size)?
         }
         (None, false) => {
-            image_inputs(request.images, &names, request.target_spec, request.sigma_px)?
+            image_inputs(
+                request.images,
+                &names,
+                request.target_spec,
+                request.sigma_px,
+                request.require_all,
+            )?
         }
     };
     // Frame numbers in the order of their keys.
@@ -375,7 +385,7 @@ pub fn run(request: &RigRequest) -> anyhow::Result<ExitCode> {
     let result = rig_result(&rig, &inputs, &keys, request.target_spec, &mode)?;
     let outputs = rig_outputs(&result)?;
     print!("{}", rig_summary(&result));
-    write_outputs(request.output, &outputs.files)?;
+    write_outputs(request.set, &outputs.files)?;
     print_written(request.output, &outputs);
     eprintln!("done in {:.2} s", start.elapsed().as_secs_f64());
     Ok(ExitCode::SUCCESS)

@@ -5,12 +5,15 @@ use anyhow::{bail, Context};
 use clap::{Args, Subcommand};
 use collinear_camera::{ImageSize, LensModel};
 use collinear_geom::transform::Rigid3;
-use collinear_io::{read_json_value, write_atomic, write_json};
+use collinear_io::{read_json_value, to_json_string};
 use collinear_sim::{
     render_board, simulate_network, simulate_planar, BoardWarp, NetworkSpec, PlanarSpec, RayMap,
     RenderOptions, Simulation,
 };
 
+use crate::limits;
+use crate::output_set::OutputSet;
+use crate::paths::PathPlan;
 use crate::scenes;
 
 #[derive(Args)]
@@ -30,7 +33,8 @@ enum SimulateKind {
 /// Flags shared by both kinds of simulation.
 #[derive(Args)]
 struct CommonArgs {
-    /// Output folder (created if missing; its parent must exist). Receives observations.json,
+    /// Output folder (created if missing; its parent must exist; replaced as a whole, so it
+    /// must hold nothing collinear did not write). Receives observations.json,
     /// target.json, truth.json and spec.json (the full spec, editable and reusable with --spec).
     #[arg(short, long)]
     output: PathBuf,
@@ -129,6 +133,7 @@ fn true_camera(common: &CommonArgs) -> anyhow::Result<collinear_camera::Camera> 
 
 fn run_planar(args: &PlanarArgs) -> anyhow::Result<ExitCode> {
     let common = &args.common;
+    check_common(common)?;
     let spec: PlanarSpec = match &common.spec {
         Some(path) => read_json_value(path)?,
         None => {
@@ -150,6 +155,8 @@ fn run_planar(args: &PlanarArgs) -> anyhow::Result<ExitCode> {
             spec
         }
     };
+    check_planar(&spec, args)?;
+    let mut set = OutputSet::begin(&common.output, "simulate planar")?;
     let sim = simulate_planar(&spec)?;
     let images = if args.render {
         let options = RenderOptions {
@@ -162,15 +169,16 @@ fn run_planar(args: &PlanarArgs) -> anyhow::Result<ExitCode> {
     } else {
         Vec::new()
     };
-    let dir = prepare_output(&common.output)?;
-    write_simulation(&dir, &sim, &serde_json::to_string_pretty(&spec)?)?;
-    write_pngs(&dir, &images)?;
-    print_summary(&dir, &sim, images.len());
+    write_simulation(&mut set, &sim, &serde_json::to_string_pretty(&spec)?)?;
+    write_pngs(&mut set, &images)?;
+    set.commit()?;
+    print_summary(&common.output, &sim, images.len());
     Ok(ExitCode::SUCCESS)
 }
 
 fn run_network(args: &NetworkArgs) -> anyhow::Result<ExitCode> {
     let common = &args.common;
+    check_common(common)?;
     let spec: NetworkSpec = match &common.spec {
         Some(path) => read_json_value(path)?,
         None => {
@@ -186,10 +194,12 @@ fn run_network(args: &NetworkArgs) -> anyhow::Result<ExitCode> {
             spec
         }
     };
+    check_network(&spec)?;
+    let mut set = OutputSet::begin(&common.output, "simulate network")?;
     let sim = simulate_network(&spec)?;
-    let dir = prepare_output(&common.output)?;
-    write_simulation(&dir, &sim, &serde_json::to_string_pretty(&spec)?)?;
-    print_summary(&dir, &sim, 0);
+    write_simulation(&mut set, &sim, &serde_json::to_string_pretty(&spec)?)?;
+    set.commit()?;
+    print_summary(&common.output, &sim, 0);
     Ok(ExitCode::SUCCESS)
 }
 
@@ -250,44 +260,93 @@ pub fn render_all(
     Ok(out)
 }
 
-/// Writes rendered images as PNG files into `dir`, each whole or not at all.
-pub fn write_pngs(dir: &Path, images: &[(String, image::GrayImage)]) -> anyhow::Result<()> {
+/// Adds rendered images as PNG files to the output set.
+pub fn write_pngs(
+    set: &mut OutputSet,
+    images: &[(String, image::GrayImage)],
+) -> anyhow::Result<()> {
     for (name, grey) in images {
         let mut png = Vec::new();
         grey.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
             .with_context(|| format!("encoding {name}"))?;
-        write_atomic(&dir.join(name), &png)?;
+        set.add(name, &png)?;
     }
     Ok(())
 }
 
-/// Creates the output folder if needed; its parent must exist so that a mistyped path is caught.
-pub fn prepare_output(dir: &Path) -> anyhow::Result<PathBuf> {
-    if dir.is_dir() {
-        return Ok(dir.to_path_buf());
-    }
-    if dir.exists() {
-        bail!("output {} exists and is not a folder", dir.display());
-    }
-    if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
-        if !parent.is_dir() {
-            bail!(
-                "the folder {} (parent of the output {}) does not exist; create it first or choose another output",
-                parent.display(),
-                dir.display()
-            );
-        }
-    }
-    std::fs::create_dir(dir).with_context(|| format!("creating {}", dir.display()))?;
-    Ok(dir.to_path_buf())
+/// Adds observations.json, target.json, truth.json and spec.json to the output set.
+pub fn write_simulation(
+    set: &mut OutputSet,
+    sim: &Simulation,
+    spec_json: &str,
+) -> anyhow::Result<()> {
+    let json = |text: String| format!("{text}\n").into_bytes();
+    set.add(
+        "observations.json",
+        &json(to_json_string(&sim.observations)),
+    )?;
+    set.add("target.json", &json(to_json_string(&sim.target)))?;
+    set.add("truth.json", &json(to_json_string(&sim.truth)))?;
+    set.add("spec.json", format!("{spec_json}\n").as_bytes())?;
+    Ok(())
 }
 
-pub fn write_simulation(dir: &Path, sim: &Simulation, spec_json: &str) -> anyhow::Result<()> {
-    write_json(&dir.join("observations.json"), &sim.observations)?;
-    write_json(&dir.join("target.json"), &sim.target)?;
-    write_json(&dir.join("truth.json"), &sim.truth)?;
-    write_atomic(&dir.join("spec.json"), format!("{spec_json}\n").as_bytes())?;
+/// The flags' limits and the spec file's path (it must not be inside the output folder),
+/// before any work.
+fn check_common(common: &CommonArgs) -> anyhow::Result<()> {
+    let mut plan = PathPlan::new();
+    plan.output_folder(&common.output, "-o");
+    if let Some(spec) = &common.spec {
+        plan.input(spec, "--spec");
+    }
+    plan.check()?;
+    let size = ImageSize {
+        width: common.width,
+        height: common.height,
+    };
+    limits::check_image_size(size, "--width/--height")?;
+    if let Some(sigma) = common.noise_px {
+        limits::check_range(sigma, 0.0, 1000.0, "--noise-px")?;
+    }
+    limits::check_range(common.outliers, 0.0, 1.0, "--outliers")
+}
+
+/// Most images of a planar simulation, and most stations and points of a network.
+const MAX_IMAGES: usize = 10_000;
+const MAX_STATIONS: usize = 10_000;
+const MAX_POINTS: usize = 1_000_000;
+
+/// The planar spec's sizes (from the flags or --spec): images, image size, and with --render
+/// the pixels all rendered images hold.
+fn check_planar(spec: &PlanarSpec, args: &PlanarArgs) -> anyhow::Result<()> {
+    limits::check_count(spec.num_images, MAX_IMAGES, "--images", false)?;
+    let size = spec.camera.image_size;
+    limits::check_image_size(size, "the camera of the simulation")?;
+    if !args.render {
+        return Ok(());
+    }
+    limits::check_range(args.blur_px, 0.0, 100.0, "--blur-px")?;
+    limits::check_range(args.image_noise, 0.0, 255.0, "--image-noise")?;
+    let pixels = spec.num_images as u64 * u64::from(size.width) * u64::from(size.height);
+    if pixels > limits::MAX_RENDERED_PIXELS {
+        bail!(
+            "--render: {} images of {}x{} px are {} Mpx, beyond the limit of {} Mpx rendered at once; render fewer or smaller images",
+            spec.num_images,
+            size.width,
+            size.height,
+            pixels >> 20,
+            limits::MAX_RENDERED_PIXELS >> 20
+        );
+    }
     Ok(())
+}
+
+fn check_network(spec: &NetworkSpec) -> anyhow::Result<()> {
+    limits::check_count(spec.num_stations, MAX_STATIONS, "--stations", false)?;
+    limits::check_count(spec.num_points, MAX_POINTS, "--points", false)?;
+    limits::check_count(spec.num_control, spec.num_points, "--control", true)?;
+    limits::check_count(spec.num_check, spec.num_points, "--check", true)?;
+    limits::check_image_size(spec.camera.image_size, "the camera of the simulation")
 }
 
 fn print_summary(dir: &Path, sim: &Simulation, rendered: usize) {

@@ -9,11 +9,12 @@ use anyhow::{bail, Context};
 use clap::Args;
 use collinear_camera::ImageSize;
 use collinear_export::read_camera_file;
-use collinear_io::write_atomic;
 use collinear_rectify::{optimal_new_camera, remap, UndistortMap};
 
 use crate::calibrate::parse_size;
-use crate::simulate::prepare_output;
+use crate::limits;
+use crate::output_set::OutputSet;
+use crate::paths::{check_image_names, image_name, PathPlan};
 
 #[derive(Args)]
 pub struct UndistortArgs {
@@ -22,8 +23,8 @@ pub struct UndistortArgs {
     /// Images taken with that camera (same size); each is written under its own name.
     #[arg(required = true)]
     images: Vec<PathBuf>,
-    /// Output folder (created if missing; its parent must exist). It must not be the folder of
-    /// the images: the originals would be overwritten.
+    /// Output folder (created if missing; its parent must exist), replaced as a whole: it must
+    /// hold none of the inputs and nothing collinear did not write.
     #[arg(short, long)]
     output: PathBuf,
     /// 0: the undistorted image shows only valid pixels; 1: it keeps every source pixel (black
@@ -42,7 +43,19 @@ pub fn run(args: &UndistortArgs) -> anyhow::Result<ExitCode> {
             args.alpha
         );
     }
+    if let Some(size) = args.image_size {
+        limits::check_image_size(size, "--image-size")?;
+    }
+    check_image_names(&args.images)?;
+    check_distinct_names(&args.images)?;
+    PathPlan::new()
+        .input(&args.calibration, "calibration")
+        .inputs(&args.images, "image")
+        .output_folder(&args.output, "-o")
+        .check()?;
+    let mut set = OutputSet::begin(&args.output, "undistort")?;
     let camera = read_camera_file(&args.calibration, args.image_size)?;
+    limits::check_image_size(camera.image_size, &args.calibration.display().to_string())?;
     let rectified = optimal_new_camera(&camera, args.alpha, camera.image_size)
         .context("computing the undistorted camera")?;
     let map = UndistortMap::new(&camera, &rectified, None).context("computing the pixel map")?;
@@ -56,22 +69,29 @@ pub fn run(args: &UndistortArgs) -> anyhow::Result<ExitCode> {
         rectified.image_size.width,
         rectified.image_size.height
     );
-    let dir = prepare_output(&args.output)?;
-    let mut failed = 0;
+    let mut written = Vec::new();
     for path in &args.images {
-        match undistort_one(path, &dir, &map, camera.image_size) {
-            Ok(out) => println!("{} -> {}", path.display(), out.display()),
-            Err(e) => {
-                failed += 1;
-                eprintln!("{}: {e:#}", path.display());
+        let format = image::ImageFormat::from_path(path)
+            .context("unknown image type (give .png, .jpg or .tif files)");
+        match format.and_then(|f| remap_image(path, &map, camera.image_size, f)) {
+            Ok(bytes) => {
+                let name = image_name(path)?;
+                set.add(&name, &bytes)?;
+                written.push((path, set.final_path(&name)));
             }
+            Err(e) => eprintln!("{}: {e:#}", path.display()),
         }
     }
-    if failed == args.images.len() {
+    let failed = args.images.len() - written.len();
+    if written.is_empty() {
         bail!(
-            "none of the {} images could be undistorted (see above)",
+            "none of the {} images could be undistorted (see above); nothing was written",
             failed
         );
+    }
+    set.commit()?;
+    for (path, out) in written {
+        println!("{} -> {}", path.display(), out.display());
     }
     Ok(if failed > 0 {
         ExitCode::from(1)
@@ -80,32 +100,31 @@ pub fn run(args: &UndistortArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
-fn undistort_one(
-    path: &Path,
-    dir: &Path,
-    map: &UndistortMap,
-    size: ImageSize,
-) -> anyhow::Result<PathBuf> {
-    let name = path.file_name().context("the path names no file")?;
-    let out = dir.join(name);
-    let format = image::ImageFormat::from_path(path)
-        .context("unknown image type (give .png, .jpg or .tif files)")?;
-    remap_file(path, &out, map, size, format)?;
-    Ok(out)
+/// Each image is written under its own file name: two inputs with one name (cam0/001.png and
+/// cam1/001.png) are refused, naming both, before anything is written.
+fn check_distinct_names(images: &[PathBuf]) -> anyhow::Result<()> {
+    let mut seen: std::collections::HashMap<String, &PathBuf> = std::collections::HashMap::new();
+    for path in images {
+        let name = image_name(path)?;
+        if let Some(first) = seen.insert(name.clone(), path) {
+            bail!(
+                "{} and {} would both be written as {name}; rename one of them or undistort them into separate folders",
+                first.display(),
+                path.display()
+            );
+        }
+    }
+    Ok(())
 }
 
-/// Resamples the image at `path` (of `size`, the map's source size) through `map` and writes
-/// it to `out` in `format`. Refuses to overwrite the original.
-pub fn remap_file(
+/// Resamples the image at `path` (of `size`, the map's source size) through `map`, encoded in
+/// `format`.
+pub fn remap_image(
     path: &Path,
-    out: &Path,
     map: &UndistortMap,
     size: ImageSize,
     format: image::ImageFormat,
-) -> anyhow::Result<()> {
-    if std::fs::canonicalize(out).ok() == std::fs::canonicalize(path).ok() && out.exists() {
-        bail!("the output would overwrite the original; choose another -o");
-    }
+) -> anyhow::Result<Vec<u8>> {
     let image = image::open(path).context("cannot read the image")?;
     if (image.width(), image.height()) != (size.width, size.height) {
         bail!(
@@ -121,6 +140,21 @@ pub fn remap_file(
     resampled
         .write_to(&mut std::io::Cursor::new(&mut bytes), format)
         .context("encoding the resampled image")?;
-    write_atomic(out, &bytes)?;
-    Ok(())
+    Ok(bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn two_inputs_with_one_name_are_refused_naming_both() {
+        let images = vec![PathBuf::from("cam0/001.png"), PathBuf::from("cam1/001.png")];
+        let e = check_distinct_names(&images).unwrap_err().to_string();
+        assert!(
+            e.contains("cam0/001.png") && e.contains("cam1/001.png"),
+            "{e}"
+        );
+        assert!(check_distinct_names(&images[..1]).is_ok());
+    }
 }

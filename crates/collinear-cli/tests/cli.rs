@@ -207,7 +207,7 @@ fn bad_input_fails_clearly_without_partial_output() {
         ),
         (
             vec!["simulate", "planar", "-o", d, "--images", "0"],
-            "num_images",
+            "--images 0",
         ),
         (
             vec![
@@ -423,7 +423,7 @@ fn detect_then_calibrate_rendered_images_recovers_the_truth() {
     std::fs::remove_dir_all(dir).unwrap();
 }
 
-/// Unreadable images are reported and skipped; --all-required makes that an exit code; no
+/// Unreadable images are reported and skipped; --all-required makes that an error; no
 /// target anywhere, or mixed sizes, is an error with no output file.
 #[test]
 fn detect_reports_bad_images_and_writes_nothing_when_nothing_is_found() {
@@ -442,6 +442,7 @@ fn detect_reports_bad_images_and_writes_nothing_when_nothing_is_found() {
     let out = collinear(&["detect", "--target", "chessboard:9x6:25mm", "-o", o, g, b]);
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(stderr(&out).contains("bogus.png"), "{}", stderr(&out));
+    let written = std::fs::read(&obs).unwrap();
     let out = collinear(&[
         "detect",
         "--target",
@@ -452,7 +453,10 @@ fn detect_reports_bad_images_and_writes_nothing_when_nothing_is_found() {
         g,
         b,
     ]);
-    assert_eq!(out.status.code(), Some(1));
+    // --all-required: bad input, exit 2, naming the image; the earlier file is left as it was.
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("bogus.png"), "{}", stderr(&out));
+    assert_eq!(std::fs::read(&obs).unwrap(), written);
     std::fs::remove_file(&obs).unwrap();
     let out = collinear(&["detect", "--target", "chessboard:7x5:25mm", "-o", o, g]);
     assert_eq!(out.status.code(), Some(2));

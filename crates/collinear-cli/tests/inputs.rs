@@ -350,9 +350,11 @@ fn calibrate_a_simulated_field_recovers_the_truth() {
         "check RMSE {} vs predicted {predicted_3d}",
         check.rmse_3d
     );
+    // The files a user sees (not the set's hidden manifest).
     let mut files: Vec<String> = std::fs::read_dir(&out_dir)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.starts_with('.'))
         .collect();
     files.sort();
     // brown-k3-p has K3, which Kalibr's radtan cannot hold, and distortion, which Basalt's

@@ -37,13 +37,15 @@ pub fn scratch_dir(name: &str) -> PathBuf {
     dir
 }
 
-/// Names of the files in `dir`, sorted.
+/// Names of the files in `dir` a user sees (not the hidden ones, such as an output set's
+/// manifest `.collinear-set.json`), sorted.
 pub fn files_in(dir: &Path) -> Vec<String> {
     let mut names: Vec<String> = std::fs::read_dir(dir)
         .map(|entries| {
             entries
                 .filter_map(|e| e.ok())
                 .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| !n.starts_with('.'))
                 .collect()
         })
         .unwrap_or_default();
