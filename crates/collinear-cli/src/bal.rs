@@ -2,14 +2,13 @@
 //! Ceres reports it (cost = half the sum of squared residuals, in BAL pixel units), so the
 //! numbers compare directly with Ceres's on the same file.
 
-use std::io::Read;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use collinear_solve::bal::read_bal;
+use collinear_solve::bal::read_bal_with_limit;
 use collinear_solve::{solve, Datum, LinearSolverKind, SolverOptions, Summary, Termination};
 
 #[derive(Args)]
@@ -31,65 +30,21 @@ pub struct BalArgs {
     /// Print one JSON object instead of the report.
     #[arg(long)]
     json: bool,
-    /// Refuse a problem whose estimated memory (from the counts in its header, before it is
-    /// read) is above this many GiB.
+    /// Refuse (exit 2, before allocating) a problem whose estimated memory, from its header's
+    /// counts and the file's size, is above this many GiB.
     #[arg(long, default_value_t = 8.0)]
     max_memory_gb: f64,
 }
 
-/// Peak memory of a solve per byte of the problem's own numbers (the text, the Jacobian blocks,
-/// the Schur complement, residuals and trial copies). Measured (peak resident memory over 8
-/// bytes per number): 35 on problem-16-22106, 45 on problem-49-7776; 64 leaves room. A dense
-/// reduced system of thousands of cameras grows faster than this counts.
-const SOLVER_FACTOR: f64 = 64.0;
-
-/// Estimated peak memory (bytes) of solving a problem of `cameras` cameras (9 numbers each),
-/// `points` points (3) and `observations` observations (2 indices and 2 coordinates).
-fn estimated_bytes(cameras: u64, points: u64, observations: u64) -> f64 {
-    let numbers = 9.0 * cameras as f64 + 3.0 * points as f64 + 4.0 * observations as f64;
-    8.0 * numbers * SOLVER_FACTOR
-}
-
-/// The three counts of a BAL header (its first line), or None when it has none (reading the
-/// file then reports the error with its line).
-fn header_counts(path: &Path) -> Option<(u64, u64, u64)> {
-    use std::io::BufRead;
-    let file = std::fs::File::open(path).ok()?;
-    let mut line = String::new();
-    std::io::BufReader::new(file)
-        .take(4096)
-        .read_line(&mut line)
-        .ok()?;
-    let counts: Vec<u64> = line
-        .split_whitespace()
-        .map(|t| t.parse().ok())
-        .collect::<Option<_>>()?;
-    match counts[..] {
-        [c, p, o] => Some((c, p, o)),
-        _ => None,
+/// `--max-memory-gb` in bytes (saturating), or an error naming the flag when it is not a
+/// positive number. The limit is checked by the reader against the header's counts and the
+/// file's size before anything is allocated (`read_bal_with_limit`).
+fn memory_limit_bytes(max_memory_gb: f64) -> anyhow::Result<u64> {
+    if !(max_memory_gb.is_finite() && max_memory_gb > 0.0) {
+        bail!("--max-memory-gb {max_memory_gb} is not a positive number of GiB; give e.g. --max-memory-gb 8");
     }
-}
-
-/// Refuses, before reading, a problem whose estimated memory is above `--max-memory-gb`.
-fn check_memory(args: &BalArgs) -> anyhow::Result<()> {
-    if !(args.max_memory_gb.is_finite() && args.max_memory_gb > 0.0) {
-        bail!(
-            "--max-memory-gb {} is not a positive number of GiB",
-            args.max_memory_gb
-        );
-    }
-    let Some((cameras, points, observations)) = header_counts(&args.file) else {
-        return Ok(());
-    };
-    let gib = estimated_bytes(cameras, points, observations) / f64::from(1u32 << 30);
-    if gib > args.max_memory_gb {
-        bail!(
-            "{}: its header ({cameras} cameras, {points} points, {observations} observations) means about {gib:.1} GiB to solve, more than --max-memory-gb {}; raise --max-memory-gb if this machine has the memory, or check the header",
-            args.file.display(),
-            args.max_memory_gb
-        );
-    }
-    Ok(())
+    // `as` saturates at u64::MAX for limits beyond 16 EiB.
+    Ok((max_memory_gb * f64::from(1u32 << 30)) as u64)
 }
 
 /// Why a solve's result is unusable: the cost is not finite, was not reduced (and the start was
@@ -127,9 +82,9 @@ enum SolverArg {
 }
 
 pub fn run(args: &BalArgs) -> anyhow::Result<ExitCode> {
-    check_memory(args)?;
+    let max_memory_bytes = memory_limit_bytes(args.max_memory_gb)?;
     let start = Instant::now();
-    let bal = read_bal(&args.file)?;
+    let bal = read_bal_with_limit(&args.file, max_memory_bytes)?;
     let mut problem = bal
         .to_problem()
         .with_context(|| format!("converting {}", args.file.display()))?;
@@ -221,11 +176,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_estimate_grows_with_the_observations() {
-        // problem-16-22106 peaks at 114 MiB: the estimate is above that, not far above.
-        let small = estimated_bytes(16, 22_106, 83_718) / f64::from(1u32 << 20);
-        assert!((114.0..500.0).contains(&small), "{small} MiB");
-        let huge = estimated_bytes(1_000, 10_000_000, 1_000_000_000);
-        assert!(huge > 8.0 * f64::from(1u32 << 30), "{huge}");
+    fn the_memory_limit_is_a_positive_number_of_gib() {
+        assert_eq!(memory_limit_bytes(8.0).unwrap(), 8 << 30);
+        assert_eq!(memory_limit_bytes(1e30).unwrap(), u64::MAX);
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let e = memory_limit_bytes(bad).unwrap_err().to_string();
+            assert!(e.contains("--max-memory-gb"), "{e}");
+        }
     }
 }

@@ -15,16 +15,16 @@ use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use collinear_calib::{
     analyse_calibration, analyse_psc, calibrate_opencv, calibrate_planar, calibrate_psc,
-    AnalysisOptions, Calibration, InformationCriterion, ModelRule, ModelTrial, OpenCvFlags,
-    PscCalibration, PscOptions, RefineOptions,
+    AnalysisOptions, CalibError, Calibration, InformationCriterion, ModelRule, ModelTrial,
+    OpenCvFlags, PscCalibration, PscOptions, RefineOptions,
 };
 use collinear_camera::{ImageSize, LensModel};
 use collinear_export::read_opencv_points;
-use collinear_io::{read_control_points, read_pm_export_sized};
 use collinear_io::{
-    read_corners_vnl, read_json, read_observation_csv, CalibrationResult, ObservationSet, ScaleBar,
-    TargetField, VnlOptions,
+    check_observations_against_target, read_corners_vnl, read_json, read_observation_csv,
+    CalibrationResult, ObservationSet, ScaleBar, TargetField, VnlOptions,
 };
+use collinear_io::{read_control_points, read_pm_export_sized};
 use collinear_network::{network_from_pm, to_brown, CorrectionCamera};
 
 use crate::detect::{detect_images, grid_of, load_target, DetectOptions};
@@ -361,7 +361,10 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
         .target
         .validate()
         .map_err(|e| anyhow::anyhow!("target {}: {e}", inputs.target_spec))?;
-    let result = calibrate_with(&inputs, &settings, &field)?;
+    let result = match calibrate_with(&inputs, &settings, &field) {
+        Ok(result) => result,
+        Err(err) => return unusable_data(err, &args.output),
+    };
     let options = OutputOptions {
         pixel_pitch_mm: args.pixel_pitch_mm,
         images: inputs.images.clone(),
@@ -404,6 +407,23 @@ pub(crate) fn verdict_exit_code(result: &CalibrationResult) -> ExitCode {
             ExitCode::from(1)
         }
         _ => ExitCode::SUCCESS,
+    }
+}
+
+/// Exit code 1, the reason first on stderr, when the data were read but cannot give a usable
+/// calibration (psc's data snooping found more gross errors than it tolerates): there is no
+/// result, so nothing is written and `output` is left as it was. Any other error stays an
+/// error (exit 2).
+fn unusable_data(err: anyhow::Error, output: &Path) -> anyhow::Result<ExitCode> {
+    match err.downcast_ref::<CalibError>() {
+        Some(reason @ CalibError::TooManyOutliers { .. }) => {
+            eprintln!(
+                "RESULT UNUSABLE: {reason}\n  no calibration to write: nothing was written to {}",
+                output.display()
+            );
+            Ok(ExitCode::from(1))
+        }
+        _ => Err(err),
     }
 }
 
@@ -749,6 +769,7 @@ pub fn observation_inputs(
     observations
         .validate()
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    check_observations_against_target(&observations, path, &target, Path::new(target_spec))?;
     Ok(Inputs {
         observations,
         target,

@@ -521,12 +521,25 @@ fn sizes_beyond_the_limits_are_refused() {
         ],
         &["--image-size"],
     );
+    // BAL headers: counts a short file cannot hold, a count of 2^64-1, and a real problem
+    // beyond a small --max-memory-gb.
     let bal = root.join("problem-huge.txt");
     std::fs::write(&bal, "1000 10000000 1000000000\n0 0 1.0 2.0\n").unwrap();
+    refused_unchanged(&root, &["bal", s(&bal)], &["problem-huge.txt"]);
+    let overflow = root.join("problem-overflow.txt");
+    std::fs::write(&overflow, "18446744073709551615 1 1\n0 0 1.0 2.0\n").unwrap();
+    refused_unchanged(&root, &["bal", s(&overflow)], &["problem-overflow.txt"]);
+    let stuck = root.join("problem-stuck.txt");
+    std::fs::write(&stuck, stuck_bal()).unwrap();
     refused_unchanged(
         &root,
-        &["bal", s(&bal)],
-        &["problem-huge.txt", "--max-memory-gb", "GiB"],
+        &["bal", s(&stuck), "--max-memory-gb", "0.000001"],
+        &["problem-stuck.txt", "--max-memory-gb", "GiB"],
+    );
+    refused_unchanged(
+        &root,
+        &["bal", s(&stuck), "--max-memory-gb", "0"],
+        &["--max-memory-gb 0"],
     );
     assert!(
         start.elapsed() < Duration::from_secs(20),
@@ -835,5 +848,234 @@ fn a_second_concurrent_run_fails_and_the_set_stays_whole() {
         assert_eq!(whole_set(&out, &refs, false).map(|w| w.0), Some(winner));
         assert_nothing_beside(&root, "out");
     }
+    std::fs::remove_dir_all(root).unwrap();
+}
+
+/// `calibrate --observations OBS --target TARGET -o OUT` plus `extra`, as owned arguments.
+fn observation_args(obs: &Path, target: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
+    let mut args: Vec<String> = [
+        "calibrate",
+        "--observations",
+        s(obs),
+        "--target",
+        s(target),
+        "-o",
+        s(out),
+    ]
+    .map(String::from)
+    .to_vec();
+    args.extend(extra.iter().map(|a| a.to_string()));
+    args
+}
+
+/// `src` (JSON) edited by `edit`, written as `dst`.
+fn edited_json(src: &Path, dst: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+    let mut value: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(src).unwrap()).unwrap();
+    edit(&mut value);
+    std::fs::write(dst, serde_json::to_string_pretty(&value).unwrap()).unwrap();
+}
+
+/// Item 6 (consistency): inconsistent input is refused before any work, exit 2, naming the
+/// file and the image or point (and the fix where there is one); nothing is written. Through
+/// `calibrate` and `calibrate --rig`.
+#[test]
+fn inconsistent_input_is_refused_naming_the_file_and_the_point() {
+    let root = scratch_dir("hard-consistency");
+    let sim = root.join("sim");
+    simulate(&sim, 13, 4, false);
+    let (obs, target) = (sim.join("observations.json"), sim.join("target.json"));
+    let out = root.join("out");
+    let refuse = |obs: &Path, target: &Path, extra: &[&str], names: &[&str]| {
+        let args = observation_args(obs, target, &out, extra);
+        refused_unchanged(
+            &root,
+            &args.iter().map(String::as_str).collect::<Vec<_>>(),
+            names,
+        );
+    };
+    // The unedited files calibrate: each case below is refused for its own edit.
+    let args = observation_args(&obs, &target, &root.join("ok"), &[]);
+    let ok = collinear(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(ok.status.success(), "{}", stderr(&ok));
+
+    let unknown = root.join("unknown-id.json");
+    edited_json(&obs, &unknown, |o| {
+        o["images"][1]["points"][0]["id"] = 9999.into();
+    });
+    refuse(
+        &unknown,
+        &target,
+        &[],
+        &[
+            "unknown-id.json",
+            "target.json",
+            "point 9999 in image \"img_001.png\"",
+            "Check that the target matches",
+        ],
+    );
+
+    let twice = root.join("image-twice.json");
+    edited_json(&obs, &twice, |o| {
+        let first = o["images"][0].clone();
+        o["images"].as_array_mut().unwrap().push(first);
+    });
+    refuse(
+        &twice,
+        &target,
+        &[],
+        &["image-twice.json", "img_000.png", "listed twice"],
+    );
+
+    let outside = root.join("outside.json");
+    edited_json(&obs, &outside, |o| {
+        o["cameras"][0]["image_size"] = serde_json::json!({"width": 40, "height": 30});
+    });
+    refuse(
+        &outside,
+        &target,
+        &[],
+        &[
+            "outside.json",
+            "img_000.png",
+            "outside the 40 x 30 image",
+            "--image-size",
+        ],
+    );
+    // The same through --image-size, which overrides the file's size.
+    refuse(
+        &obs,
+        &target,
+        &["--image-size", "40x30"],
+        &["observations.json", "outside the 40 x 30 image"],
+    );
+
+    let duplicate = root.join("duplicate-id.json");
+    edited_json(&target, &duplicate, |t| {
+        let mut again = t["points"][5].clone();
+        again["xyz"][2] = 3.0.into();
+        t["points"].as_array_mut().unwrap().push(again);
+    });
+    refuse(
+        &obs,
+        &duplicate,
+        &[],
+        &[
+            "duplicate-id.json",
+            "target point 5 is listed twice, at different coordinates",
+            "keep one entry per id",
+        ],
+    );
+
+    // JSON cannot hold a NaN; a CSV table can: the reader names the file and the line.
+    let csv = root.join("nan.csv");
+    let mut table = String::from("image,id,u,v\n");
+    for id in 0..70 {
+        let u = if id == 7 {
+            "nan".to_string()
+        } else {
+            format!("{}", 100.0 + f64::from(id % 10) * 20.0)
+        };
+        table.push_str(&format!("a.png,{id},{u},{}\n", 100 + (id / 10) * 20));
+    }
+    std::fs::write(&csv, table).unwrap();
+    refuse(
+        &csv,
+        &target,
+        &["--image-size", "640x480"],
+        // point 7 is on line 9 (after the header and points 0 to 6)
+        &["nan.csv", "line 9", "not a finite number"],
+    );
+
+    // calibrate --rig reads its observations through the same checks.
+    let rig = root.join("rig-unknown-id.json");
+    edited_json(&obs, &rig, |o| {
+        let mut left = o["cameras"][0].clone();
+        left["name"] = "left".into();
+        let mut right = left.clone();
+        right["name"] = "right".into();
+        o["cameras"] = serde_json::json!([left, right]);
+        let mut images = Vec::new();
+        for image in o["images"].as_array().unwrap() {
+            for (camera, name) in [(0, "left"), (1, "right")] {
+                let mut copy = image.clone();
+                copy["camera"] = camera.into();
+                copy["name"] = format!("{name}_{}", image["name"].as_str().unwrap()).into();
+                images.push(copy);
+            }
+        }
+        images[3]["points"][2]["id"] = 4242.into();
+        o["images"] = images.into();
+    });
+    refuse(
+        &rig,
+        &target,
+        &["--rig", "left,right"],
+        &[
+            "rig-unknown-id.json",
+            "point 4242 in image \"right_img_001.png\"",
+        ],
+    );
+    assert!(!out.exists());
+    std::fs::remove_dir_all(root).unwrap();
+}
+
+/// Item 4 (degenerate data): with 40% gross errors psc's data snooping gives up
+/// (`CalibError::TooManyOutliers`): exit 1, not 2 (the input is well formed; the data cannot
+/// give a calibration), the reason first, and nothing written.
+#[test]
+fn too_many_outliers_exit_1_with_the_reason_first() {
+    let root = scratch_dir("hard-outliers");
+    let sim = root.join("sim");
+    let out = collinear(&[
+        "simulate",
+        "planar",
+        "--outliers",
+        "0.4",
+        "--images",
+        "14",
+        "--seed",
+        "3",
+        "-o",
+        s(&sim),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let result = root.join("out");
+    let before = snapshot(&root);
+    let out = collinear(&[
+        "calibrate",
+        "--observations",
+        s(&sim.join("observations.json")),
+        "--target",
+        s(&sim.join("target.json")),
+        "-o",
+        s(&result),
+    ]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        !err.contains("error:") && !err.contains("panicked"),
+        "{err}"
+    );
+    // Progress lines may come before it; the verdict is the first thing after the work.
+    let verdict = err
+        .lines()
+        .position(|l| l.starts_with("RESULT UNUSABLE: too many outliers"))
+        .unwrap_or_else(|| panic!("no verdict in: {err}"));
+    assert!(
+        err.lines()
+            .take(verdict)
+            .all(|l| l.starts_with("calibrating") || l.starts_with("  ")),
+        "{err}"
+    );
+    let message: String = err.lines().skip(verdict).collect::<Vec<_>>().join("\n");
+    assert!(
+        message.contains("data snooping rejected")
+            && message.contains("nothing was written")
+            && message.contains(s(&result)),
+        "{message}"
+    );
+    assert!(snapshot(&root) == before && !result.exists());
+    assert_nothing_beside(&root, "out");
     std::fs::remove_dir_all(root).unwrap();
 }

@@ -207,7 +207,14 @@ fn opencv_extra_corner_lists_calibrate_and_mixed_sizes_are_refused() {
     let codes: Vec<&str> = verdict.reasons.iter().map(|r| r.code.as_str()).collect();
     match out.status.code() {
         Some(0) => assert!(verdict.usable),
-        Some(1) => assert_eq!(codes, ["unusable-precision"], "{}", stderr(&out)),
+        // The weak geometry can also keep OpenCV's Levenberg-Marquardt from converging
+        // within its iteration limit; that is said first (docs/verdict.md's order).
+        Some(1) => assert!(
+            codes == ["unusable-precision"]
+                || codes == ["unusable-not-converged", "unusable-precision"],
+            "{codes:?}: {}",
+            stderr(&out)
+        ),
         other => panic!("exit {other:?}: {}", stderr(&out)),
     }
     assert_eq!(result.images.len(), 17);
