@@ -97,6 +97,8 @@ pub use zhang::{
 use collinear_camera::LensModel;
 use collinear_io::{ObservationSet, TargetField};
 
+use crate::refine::check_adjustment_memory;
+
 /// Calibrates one camera from observations of a planar target: closed-form initialisation, then
 /// a joint refinement of the chosen lens model and all poses.
 pub fn calibrate_planar(
@@ -109,6 +111,7 @@ pub fn calibrate_planar(
     let held: Vec<usize> = (0..names.len())
         .filter(|&i| options.fixed.iter().any(|f| f == names[i]))
         .collect();
+    check_adjustment_memory(observations, model.num_params(), &options.lm)?;
     let init = initialise_planar_holding(observations, target, 0, model, &held)?;
     refine_calibration(
         observations,

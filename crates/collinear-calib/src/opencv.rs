@@ -312,6 +312,7 @@ pub fn calibrate_opencv_with(
     lm: &LmOptions,
 ) -> Result<OpenCvCalibration> {
     let model = flags.lens_model();
+    crate::refine::check_adjustment_memory(observations, model.num_params(), lm)?;
     let size = observations
         .cameras
         .first()

@@ -168,7 +168,9 @@ use rayon::prelude::*;
 
 use crate::diagnostics::used_pixels;
 use crate::problem::WARP_DOF;
-use crate::refine::{linearise, refine_core, Linearisation, RefineSetup, Weighting};
+use crate::refine::{
+    check_adjustment_memory, linearise, refine_core, Linearisation, RefineSetup, Weighting,
+};
 use crate::selection::{
     first_pixel_without_ray, fold_note, pick_candidate, radial_verdict, strongest_correlation,
     t_values, InformationCriterion, ModelRule, ModelTrial, Pick, ShearTest, TermTests,
@@ -548,6 +550,17 @@ pub fn calibrate_psc(
     options: &PscOptions,
 ) -> Result<PscCalibration> {
     options.validate()?;
+    let most_intrinsics = options.candidates.iter().map(LensModel::num_params).max();
+    let target_unknowns = if options.estimate_target {
+        3 * target.points.len()
+    } else {
+        2
+    };
+    check_adjustment_memory(
+        observations,
+        most_intrinsics.unwrap_or(0) + target_unknowns,
+        &options.lm,
+    )?;
     let base = with_explicit_sigmas(observations, options.sigma_px.unwrap_or(1.0));
     let starts = PlanarStarts::new(&base, target, 0)?;
     let (cleaning_model, stage) = match options.cleaning_model {

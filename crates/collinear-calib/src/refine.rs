@@ -544,3 +544,16 @@ impl Calibration {
         }
     }
 }
+
+/// Refuses, before any work, a capture whose adjustment (2 residuals per observation; the
+/// `shared_unknowns` and 6 per image) would exceed the minimiser's memory limit.
+pub(crate) fn check_adjustment_memory(
+    observations: &ObservationSet,
+    shared_unknowns: usize,
+    lm: &LmOptions,
+) -> Result<()> {
+    let points: usize = observations.images.iter().map(|i| i.points.len()).sum();
+    let unknowns = shared_unknowns.saturating_add(observations.images.len().saturating_mul(6));
+    collinear_geom::check_dense_memory(points.saturating_mul(2), unknowns, lm.max_memory_bytes)?;
+    Ok(())
+}

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use clap::{Args, ValueEnum};
 use collinear_solve::bal::read_bal_with_limit;
 use collinear_solve::{solve, Datum, LinearSolverKind, SolverOptions, Summary, Termination};
@@ -34,17 +34,6 @@ pub struct BalArgs {
     /// counts and the file's size, is above this many GiB.
     #[arg(long, default_value_t = 8.0)]
     max_memory_gb: f64,
-}
-
-/// `--max-memory-gb` in bytes (saturating), or an error naming the flag when it is not a
-/// positive number. The limit is checked by the reader against the header's counts and the
-/// file's size before anything is allocated (`read_bal_with_limit`).
-fn memory_limit_bytes(max_memory_gb: f64) -> anyhow::Result<u64> {
-    if !(max_memory_gb.is_finite() && max_memory_gb > 0.0) {
-        bail!("--max-memory-gb {max_memory_gb} is not a positive number of GiB; give e.g. --max-memory-gb 8");
-    }
-    // `as` saturates at u64::MAX for limits beyond 16 EiB.
-    Ok((max_memory_gb * f64::from(1u32 << 30)) as u64)
 }
 
 /// Why a solve's result is unusable: the cost is not finite, was not reduced (and the start was
@@ -82,7 +71,7 @@ enum SolverArg {
 }
 
 pub fn run(args: &BalArgs) -> anyhow::Result<ExitCode> {
-    let max_memory_bytes = memory_limit_bytes(args.max_memory_gb)?;
+    let max_memory_bytes = crate::limits::memory_limit_bytes(args.max_memory_gb)?;
     let start = Instant::now();
     let bal = read_bal_with_limit(&args.file, max_memory_bytes)?;
     let mut problem = bal

@@ -14,12 +14,13 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use collinear_calib::{
-    analyse_calibration, analyse_psc, calibrate_opencv, calibrate_planar, calibrate_psc,
+    analyse_calibration, analyse_psc, calibrate_opencv_with, calibrate_planar, calibrate_psc,
     AnalysisOptions, CalibError, Calibration, InformationCriterion, ModelRule, ModelTrial,
     OpenCvFlags, PscCalibration, PscOptions, RefineOptions,
 };
 use collinear_camera::{ImageSize, LensModel};
 use collinear_export::read_opencv_points;
+use collinear_geom::LmOptions;
 use collinear_io::{
     check_observations_against_target, read_corners_vnl, read_json, read_observation_csv,
     CalibrationResult, ObservationSet, ScaleBar, TargetField, VnlOptions,
@@ -82,6 +83,10 @@ pub struct CalibrateArgs {
     /// millimetres (without it they are in pixels).
     #[arg(long)]
     pixel_pitch_mm: Option<f64>,
+    /// Refuse (exit 2, before allocating) an adjustment whose dense Jacobian and normal matrix
+    /// need more than this many GiB; the message gives the estimate.
+    #[arg(long, default_value_t = 8.0, value_name = "GIB")]
+    max_memory_gb: f64,
     /// Skip the cross-validation (calibrating disjoint halves of the images), which costs two
     /// more calibrations.
     #[arg(long)]
@@ -248,6 +253,8 @@ pub struct Settings {
     pub model_rule: ModelRule,
     /// Distance of the projection uncertainty (target units); `None`: infinity.
     pub uncertainty_distance: Option<f64>,
+    /// The adjustment's memory limit (`--max-memory-gb`), bytes.
+    pub max_memory_bytes: u64,
 }
 
 /// Observations with the target they measure, and the images they came from (if any).
@@ -270,6 +277,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
         crate::limits::check_image_size(size, "--image-size")?;
     }
     crate::paths::check_image_names(&args.images)?;
+    let max_memory_bytes = crate::limits::memory_limit_bytes(args.max_memory_gb)?;
     if let Some(names) = &args.rig {
         for (given, flag) in [
             (args.estimate_target, "--estimate-target"),
@@ -306,6 +314,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
             fix_intrinsics: args.fix_intrinsics.as_deref(),
             sigma_px: args.sigma_px,
             require_all: args.require_all,
+            max_memory_bytes,
             output: &args.output,
             set,
         });
@@ -336,6 +345,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
         board_warp: !args.no_board_warp,
         model_rule: model_rule(args)?,
         uncertainty_distance: args.uncertainty_distance,
+        max_memory_bytes,
     };
     if args.estimate_target && args.mode != Mode::Psc {
         bail!("--estimate-target needs --mode psc");
@@ -878,13 +888,14 @@ pub fn calibrate_with(
     );
     let mut result = match settings.mode {
         Mode::Psc => {
-            let options = PscOptions {
+            let mut options = PscOptions {
                 sigma_px: settings.sigma_px,
                 estimate_target: settings.estimate_target,
                 board_warp: settings.board_warp,
                 model_rule: settings.model_rule,
                 ..PscOptions::default()
             };
+            options.lm.max_memory_bytes = settings.max_memory_bytes;
             let psc = calibrate_psc(observations, target, &options).with_context(context)?;
             print_psc(&psc);
             print_summary(observations, &psc.calibration, "psc");
@@ -902,7 +913,7 @@ pub fn calibrate_with(
         Mode::Joint => {
             let model = LensModel::from_name(settings.model.as_deref().unwrap_or("opencv5"))?;
             let sigma_px = settings.sigma_px.unwrap_or(1.0);
-            let options = RefineOptions {
+            let mut options = RefineOptions {
                 fixed: settings
                     .fix
                     .split(',')
@@ -913,6 +924,7 @@ pub fn calibrate_with(
                 default_sigma_px: sigma_px,
                 ..RefineOptions::default()
             };
+            options.lm.max_memory_bytes = settings.max_memory_bytes;
             let calibration =
                 calibrate_planar(observations, target, model, &options).with_context(context)?;
             print_summary(
@@ -930,8 +942,12 @@ pub fn calibrate_with(
         }
         Mode::Opencv => {
             let flags: OpenCvFlags = OpenCvFlags::parse(&settings.flags)?;
-            let opencv =
-                calibrate_opencv(observations, target, &flags, None).with_context(context)?;
+            let lm = LmOptions {
+                max_memory_bytes: settings.max_memory_bytes,
+                ..LmOptions::default()
+            };
+            let opencv = calibrate_opencv_with(observations, target, &flags, None, &lm)
+                .with_context(context)?;
             print_summary(
                 observations,
                 &opencv.calibration,

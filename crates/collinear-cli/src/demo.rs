@@ -122,6 +122,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<ExitCode> {
         board_warp: true,
         model_rule: ModelRule::default(),
         uncertainty_distance: None,
+        max_memory_bytes: collinear_geom::DEFAULT_MAX_MEMORY_BYTES,
     };
     let stage = Instant::now();
     let result = calibrate(&inputs, &settings)?;

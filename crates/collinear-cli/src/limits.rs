@@ -15,6 +15,16 @@ pub const MAX_IMAGE_PIXELS: u64 = 1 << 28;
 /// Most pixels of all images one `simulate --render` holds in memory (4 GiB of 8-bit grey).
 pub const MAX_RENDERED_PIXELS: u64 = 1 << 32;
 
+/// `--max-memory-gb` in bytes (saturating), or an error naming the flag when it is not a
+/// positive number of GiB.
+pub fn memory_limit_bytes(max_memory_gb: f64) -> anyhow::Result<u64> {
+    if !(max_memory_gb.is_finite() && max_memory_gb > 0.0) {
+        bail!("--max-memory-gb {max_memory_gb} is not a positive number of GiB; give e.g. --max-memory-gb 8");
+    }
+    // `as` saturates at u64::MAX for limits beyond 16 EiB.
+    Ok((max_memory_gb * f64::from(1u32 << 30)) as u64)
+}
+
 /// `compare --grid`: at most [`MAX_GRID_SIDE`] per side.
 pub fn check_grid(grid: ImageSize) -> anyhow::Result<()> {
     if grid.width > MAX_GRID_SIDE || grid.height > MAX_GRID_SIDE {

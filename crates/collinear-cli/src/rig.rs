@@ -55,6 +55,8 @@ pub struct RigRequest<'a> {
     pub sigma_px: Option<f64>,
     /// `--require-all`: every image must show the target.
     pub require_all: bool,
+    /// `--max-memory-gb`, bytes.
+    pub max_memory_bytes: u64,
     pub output: &'a Path,
     /// The output folder's set, begun (locked) before any work.
     pub set: OutputSet,
@@ -363,12 +365,14 @@ pub fn run(request: RigRequest) -> anyhow::Result<ExitCode> {
         .iter()
         .map(|k| keys.binary_search(k).unwrap_or_default())
         .collect();
-    let options = RigOptions {
+    let mut options = RigOptions {
         cameras,
         fix_intrinsics,
         sigma_px: request.sigma_px,
         ..RigOptions::default()
     };
+    options.lm.max_memory_bytes = request.max_memory_bytes;
+    options.psc.lm.max_memory_bytes = request.max_memory_bytes;
     eprintln!(
         "calibrating the rig ({mode}): {} cameras, {} images, {} frames...",
         names.len(),

@@ -521,6 +521,16 @@ fn sizes_beyond_the_limits_are_refused() {
         ],
         &["--image-size"],
     );
+    // An adjustment beyond --max-memory-gb, in every mode, is refused before it allocates.
+    for mode in ["psc", "joint", "opencv"] {
+        let mut args = calibrate_args(&sim, &out);
+        args.extend(["--mode", mode, "--max-memory-gb", "0.00001"].map(String::from));
+        refused_unchanged(
+            &root,
+            &args.iter().map(String::as_str).collect::<Vec<_>>(),
+            &["--max-memory-gb", "GiB", "residuals"],
+        );
+    }
     // BAL headers: counts a short file cannot hold, a count of 2^64-1, and a real problem
     // beyond a small --max-memory-gb.
     let bal = root.join("problem-huge.txt");

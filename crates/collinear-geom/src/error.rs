@@ -59,6 +59,20 @@ pub enum GeomError {
         /// The limit, GiB.
         limit_gib: f64,
     },
+    /// The system refused the memory of a problem within the limit.
+    #[error(
+        "the adjustment needs at least {estimate_gib:.1} GiB ({residuals} residuals x \
+         {unknowns} unknowns, held densely) and the system could not provide it: use fewer \
+         images or points, or free memory"
+    )]
+    OutOfMemory {
+        /// Rows of the Jacobian.
+        residuals: usize,
+        /// Columns of the Jacobian.
+        unknowns: usize,
+        /// The estimate, GiB.
+        estimate_gib: f64,
+    },
 }
 
 /// `std::result::Result` with [`GeomError`].

@@ -76,8 +76,8 @@ pub use homography::{
     refine_homography, rotation_homography_inverse,
 };
 pub use lm::{
-    dense_memory_bytes, levenberg_marquardt, LeastSquaresProblem, LmOptions, LmSummary,
-    Termination, DEFAULT_MAX_MEMORY_BYTES,
+    check_dense_memory, dense_memory_bytes, levenberg_marquardt, LeastSquaresProblem, LmOptions,
+    LmSummary, Termination, DEFAULT_MAX_MEMORY_BYTES,
 };
 pub use normal::ColumnSupport;
 pub use pnp::{ransac_pnp, refine_pnp, solve_pnp};

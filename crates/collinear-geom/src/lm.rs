@@ -91,8 +91,9 @@ pub fn dense_memory_bytes(m: usize, n: usize) -> u64 {
         .saturating_mul(8)
 }
 
-/// Errors with [`GeomError::MemoryLimit`] unless `m` residuals and `n` unknowns fit `limit`.
-fn check_memory(m: usize, n: usize, limit: u64) -> Result<()> {
+/// Errors with [`GeomError::MemoryLimit`] unless `m` residuals and `n` unknowns fit `limit`
+/// ([`dense_memory_bytes`]): for callers that know a problem's size before building it.
+pub fn check_dense_memory(m: usize, n: usize, limit: u64) -> Result<()> {
     let estimate = dense_memory_bytes(m, n);
     if estimate <= limit {
         return Ok(());
@@ -206,12 +207,13 @@ pub fn levenberg_marquardt<P: LeastSquaresProblem + ?Sized>(
     if x0.iter().any(|v| !v.is_finite()) {
         return Err(non_finite("initial parameter vector x0"));
     }
-    check_memory(m, n, options.max_memory_bytes)?;
+    check_dense_memory(m, n, options.max_memory_bytes)?;
     let layout = problem.arrow_layout();
     if let Some(layout) = &layout {
         layout.check(m, n)?;
     }
     let mut solver = Solver::new(options.initial_lambda, layout);
+    solver.jacobian.allocate(m, n)?;
     let mut state = State::at(problem, x0, m, n, &mut solver.jacobian)?;
     let initial_cost = state.cost;
     let mut iterations = 0;
@@ -341,6 +343,21 @@ struct JacobianBuffer {
 }
 
 impl JacobianBuffer {
+    /// Allocates the buffer at m x n, zeroed: an error, not an abort, when the system refuses.
+    fn allocate(&mut self, m: usize, n: usize) -> Result<()> {
+        let refused = || GeomError::OutOfMemory {
+            residuals: m,
+            unknowns: n,
+            estimate_gib: dense_memory_bytes(m, n) as f64 / (1u64 << 30) as f64,
+        };
+        let len = m.checked_mul(n).ok_or_else(refused)?;
+        let mut entries = Vec::new();
+        entries.try_reserve_exact(len).map_err(|_| refused())?;
+        entries.resize(len, 0.0);
+        self.matrix = DMatrix::from_vec(m, n, entries);
+        Ok(())
+    }
+
     /// The buffer zero-filled at m x n: only the last support is cleared when it is known
     /// (for a calibration about 1/6 of the matrix), else all of it.
     fn zeroed(&mut self, m: usize, n: usize) -> &mut DMatrix<f64> {
