@@ -159,18 +159,3 @@ fn peak_memory_mib() -> Option<f64> {
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_memory_limit_is_a_positive_number_of_gib() {
-        assert_eq!(memory_limit_bytes(8.0).unwrap(), 8 << 30);
-        assert_eq!(memory_limit_bytes(1e30).unwrap(), u64::MAX);
-        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
-            let e = memory_limit_bytes(bad).unwrap_err().to_string();
-            assert!(e.contains("--max-memory-gb"), "{e}");
-        }
-    }
-}

@@ -74,6 +74,16 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_memory_limit_is_a_positive_number_of_gib() {
+        assert_eq!(memory_limit_bytes(8.0).unwrap(), 8 << 30);
+        assert_eq!(memory_limit_bytes(1e30).unwrap(), u64::MAX);
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let e = memory_limit_bytes(bad).unwrap_err().to_string();
+            assert!(e.contains("--max-memory-gb"), "{e}");
+        }
+    }
+
+    #[test]
     fn sizes_beyond_the_limits_name_them() {
         let big = ImageSize {
             width: 100_000,

@@ -422,12 +422,10 @@ impl Lock {
             if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
                 let err = std::io::Error::last_os_error();
                 if err.raw_os_error() == Some(libc::EWOULDBLOCK) {
-                    let pid = std::fs::read_to_string(path).unwrap_or_default();
-                    let pid = pid.trim();
                     bail!(
                         "another collinear run is writing {} (pid {}); wait for it to finish or choose another -o",
                         out.display(),
-                        if pid.is_empty() { "unknown" } else { pid }
+                        holder_pid(path).unwrap_or_else(|| "unknown".into())
                     );
                 }
                 return Err(err).with_context(|| format!("locking {}", path.display()));
@@ -456,6 +454,20 @@ impl Lock {
 }
 
 #[cfg(unix)]
+/// The pid the lock's holder wrote in the lock file. The holder writes it just after taking
+/// the lock, so an empty file is read again for up to half a second.
+#[cfg(unix)]
+fn holder_pid(path: &Path) -> Option<String> {
+    for _ in 0..50 {
+        let text = std::fs::read_to_string(path).unwrap_or_default();
+        if let Some(pid) = text.strip_suffix('\n').filter(|p| !p.trim().is_empty()) {
+            return Some(pid.trim().to_string());
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    None
+}
+
 fn same_inode(file: &File, path: &Path) -> bool {
     use std::os::unix::fs::MetadataExt;
     match (file.metadata(), std::fs::metadata(path)) {

@@ -524,7 +524,13 @@ fn sizes_beyond_the_limits_are_refused() {
     // An adjustment beyond --max-memory-gb, in every mode, is refused before it allocates.
     for mode in ["psc", "joint", "opencv"] {
         let mut args = calibrate_args(&sim, &out);
-        args.extend(["--mode", mode, "--max-memory-gb", "0.00001"].map(String::from));
+        let at = args.iter().position(|a| a == "--mode").unwrap();
+        args[at + 1] = mode.into();
+        if mode != "joint" {
+            let at = args.iter().position(|a| a == "--model").unwrap();
+            args.drain(at..at + 2);
+        }
+        args.extend(["--max-memory-gb", "0.00001"].map(String::from));
         refused_unchanged(
             &root,
             &args.iter().map(String::as_str).collect::<Vec<_>>(),
