@@ -106,6 +106,16 @@ pub fn read_camera_file(
     if text.contains("lensmodel") {
         return parse_mrcal_cameramodel(&text).map_err(with_path);
     }
+    if trimmed.starts_with("<?xml") || trimmed.starts_with("<opencv_storage") {
+        return Err(ExportError::Parse {
+            format: "OpenCV XML",
+            line: 1,
+            message: "collinear reads OpenCV camera files as YAML only: save this one with \
+                      cv::FileStorage under a .yml name"
+                .into(),
+        }
+        .in_file(path));
+    }
     parse_opencv_yaml(&text)
         .and_then(|yaml| yaml.camera(image_size))
         .map_err(with_path)

@@ -459,6 +459,17 @@ fn read_camera_file_knows_each_format_by_its_content() {
         err.contains("bad.yml") && err.contains("3 x 3 matrix with 3 values"),
         "{err}"
     );
+    let xml = dir.join("camera.xml");
+    std::fs::write(
+        &xml,
+        "<?xml version=\"1.0\"?>\n<opencv_storage>\n</opencv_storage>\n",
+    )
+    .unwrap();
+    let err = read_camera_file(&xml, None).unwrap_err().to_string();
+    assert!(
+        err.contains("camera.xml") && err.contains("OpenCV XML") && err.contains(".yml"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
