@@ -90,10 +90,17 @@ static HOOK: Once = Once::new();
 pub fn silence_panics() {
     HOOK.call_once(|| {
         panic::set_hook(Box::new(|info| {
-            let location = info.location().map_or_else(
+            let at = info.location().map_or_else(
                 || "unknown".to_string(),
-                |l| format!("{}:{}", l.file(), l.line()),
+                |l| short_path(&format!("{}:{}", l.file(), l.line())),
             );
+            // Where the panic left collinear's code: one site per bug even when the panic
+            // itself is in the standard library (capacity overflow, slice index, ...).
+            let trace = std::backtrace::Backtrace::force_capture().to_string();
+            let location = match reader_frame(&trace) {
+                Some(frame) if frame != at => format!("{frame} ({at})"),
+                _ => at,
+            };
             let message = if let Some(s) = info.payload().downcast_ref::<&str>() {
                 (*s).to_string()
             } else if let Some(s) = info.payload().downcast_ref::<String>() {
@@ -130,6 +137,38 @@ pub fn run_one(target: &Target, input: &[u8]) -> Outcome {
             }
         }
     }
+}
+
+/// The first frame of a backtrace (as `Backtrace` or the runtime prints it) in one of
+/// collinear's crates other than this one, as `crates/<crate>/src/<file>:<line>`.
+pub fn reader_frame(trace: &str) -> Option<String> {
+    trace
+        .lines()
+        .map(str::trim)
+        .filter_map(|l| l.strip_prefix("at "))
+        .filter_map(|l| l.find("crates/collinear-").map(|i| &l[i..]))
+        .find(|l| !l.starts_with("crates/collinear-fuzz/"))
+        .map(|l| {
+            // Drop the column.
+            match l.rsplit_once(':') {
+                Some((head, col))
+                    if head.contains(':') && col.bytes().all(|b| b.is_ascii_digit()) =>
+                {
+                    head.to_string()
+                }
+                _ => l.to_string(),
+            }
+        })
+}
+
+/// A source path without the toolchain's or the checkout's prefix.
+fn short_path(path: &str) -> String {
+    for marker in ["library/", "crates/"] {
+        if let Some(i) = path.find(marker) {
+            return path[i..].to_string();
+        }
+    }
+    path.to_string()
 }
 
 /// A message with its numbers replaced by `N`, so that one bug is one signature.
@@ -191,7 +230,7 @@ pub struct SavedCrash {
 }
 
 /// Saves a crashing input under `dir/<target>/` as `<kind>-<hash>.<ext>` and its description
-/// beside it (`.txt`): target, reader, signature and message. Returns the input's path.
+/// beside it (`<input>.note`): target, reader, signature and message. Returns the input's path.
 pub fn save_crash(
     dir: &Path,
     target: &Target,
@@ -213,8 +252,15 @@ pub fn save_crash(
         target.reader,
         input.len()
     );
-    std::fs::write(path.with_extension(format!("{}.txt", target.ext)), note)?;
+    std::fs::write(note_path(&path), note)?;
     Ok(path)
+}
+
+/// The note saved beside a crashing input: `<input>.note`.
+pub fn note_path(input: &Path) -> PathBuf {
+    let mut name = input.as_os_str().to_os_string();
+    name.push(".note");
+    PathBuf::from(name)
 }
 
 /// Shrinks `input` while `still_crashes` holds: deletes chunks of halving size, then lines.
@@ -268,7 +314,7 @@ pub fn run_in_process(
             if let Some(dir) = crash_dir {
                 let small = minimise(
                     &input,
-                    2_000,
+                    500,
                     |c| matches!(run_one(target, c), Outcome::Panic { signature: s, .. } if &s == signature),
                 );
                 if let Ok(path) = save_crash(dir, target, "panic", &small, signature, message) {
