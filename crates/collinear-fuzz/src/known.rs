@@ -21,7 +21,7 @@ pub struct KnownCrash {
     pub what: &'static str,
 }
 
-/// The known crashes; see the module documentation and `corpus/regressions/KNOWN_CRASHES.md`.
+/// The known crashes; see the module documentation and `docs/fuzzing.md` ("Known crashes").
 pub const KNOWN_CRASHES: &[KnownCrash] = &[
     KnownCrash {
         file: "bal/count-u64max.err.bal",

@@ -68,7 +68,7 @@ fn regression_inputs_exit_cleanly_or_are_known_crashes() {
         report.push(format!("{file}: {what}"));
         match (known::known(file), clean) {
             (Some(k), true) => problems.push(format!(
-                "{file} no longer crashes ({what}): its fix ({}) landed; remove it from KNOWN_CRASHES in crates/collinear-fuzz/src/known.rs and corpus/regressions/KNOWN_CRASHES.md",
+                "{file} no longer crashes ({what}): its fix ({}) landed; remove it from KNOWN_CRASHES in crates/collinear-fuzz/src/known.rs and from docs/fuzzing.md",
                 k.owner
             )),
             (Some(_), false) => {}
