@@ -19,6 +19,7 @@ use collinear_io::{
 use crate::compare::projection_difference_at_distance;
 use crate::crossval::cross_validate;
 use crate::diagnostics::{capture_diagnostics, DiagnosticsOptions};
+use crate::random::SplitMix64;
 use crate::refine::{linearise, refine_core, RefineSetup, Weighting};
 use crate::stats::sigma0_test;
 use crate::uncertainty::{
@@ -121,7 +122,10 @@ pub fn analyse_psc(
     let default_sigma_px = psc.sigma_px.unwrap_or(1.0);
     let stated = psc.sigma_px.is_some() || has_point_sigmas(observations);
     let mut result = analyse(
-        &used,
+        Observed {
+            measured: observations,
+            used: &used,
+        },
         psc.target.as_ref().unwrap_or(target),
         &psc.calibration,
         Weighting::PerObservation { default_sigma_px },
@@ -220,7 +224,10 @@ pub fn analyse_calibration(
     // OpenCV's unit weights ignore per-point sigmas: only an explicit sigma is its a priori.
     let stated = options.sigma_px.is_some() || (mode != "opencv" && has_point_sigmas(observations));
     analyse(
-        observations,
+        Observed {
+            measured: observations,
+            used: observations,
+        },
         target,
         calibration,
         weighting,
@@ -246,8 +253,17 @@ fn default_sigma(weighting: Weighting) -> f64 {
     }
 }
 
+/// The observations of an adjustment: those `measured`, and those `used` after psc's
+/// rejections (the same set in the least-squares modes).
+#[derive(Clone, Copy)]
+struct Observed<'a> {
+    measured: &'a ObservationSet,
+    used: &'a ObservationSet,
+}
+
+/// The result of `calibration` on the observations it used.
 fn analyse(
-    used: &ObservationSet,
+    observed: Observed,
     target: &TargetField,
     calibration: &Calibration,
     weighting: Weighting,
@@ -255,6 +271,7 @@ fn analyse(
     a_priori: Option<f64>,
     options: &AnalysisOptions,
 ) -> Result<CalibrationResult> {
+    let Observed { measured, used } = observed;
     let mut result = calibration.to_result(used, &target.units);
     result.mode = mode.to_string();
     fill_residuals(used, target, calibration, weighting, &mut result)?;
@@ -356,33 +373,23 @@ fn analyse(
         }
     }
     result.warnings = warnings;
-    result.verdict = Some(verdict(used, target, calibration, &result));
+    result.verdict = Some(verdict(measured, used, target, calibration, &result));
     Ok(result)
 }
 
 /// A small deterministic normal generator (splitmix64 and Box-Muller) for the Monte Carlo
 /// check, so that the library needs no random-number dependency.
 struct Normal {
-    state: u64,
+    random: SplitMix64,
     spare: Option<f64>,
 }
 
 impl Normal {
-    fn uniform(&mut self) -> f64 {
-        self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^= z >> 31;
-        // (0, 1]: never 0, so the logarithm below is finite.
-        ((z >> 11) as f64 + 1.0) / (1u64 << 53) as f64
-    }
-
     fn sample(&mut self) -> f64 {
         if let Some(s) = self.spare.take() {
             return s;
         }
-        let (u1, u2) = (self.uniform(), self.uniform());
+        let (u1, u2) = (self.random.uniform(), self.random.uniform());
         let r = (-2.0 * u1.ln()).sqrt();
         let (sin, cos) = (std::f64::consts::TAU * u2).sin_cos();
         self.spare = Some(r * sin);
@@ -425,7 +432,7 @@ fn monte_carlo_rms(
         index.insert(*key, k);
     }
     let mut normal = Normal {
-        state: options.monte_carlo_seed,
+        random: SplitMix64::new(options.monte_carlo_seed),
         spare: None,
     };
     let (cols, rows) = options.grid;

@@ -148,7 +148,11 @@ pub fn parse_opencv_points(text: &str, name: &str) -> Result<OpenCvPoints> {
             .get("image_names")
             .and_then(strings)
             .filter(|n| n.len() == rows);
-        for (i, frame) in data.chunks(2 * per_frame.max(1)).enumerate().take(rows) {
+        for (i, frame) in data
+            .chunks(per_frame.max(1).saturating_mul(2))
+            .enumerate()
+            .take(rows)
+        {
             let pairs: Vec<[f64; 2]> = frame.chunks(2).map(|c| [c[0], c[1]]).collect();
             let name = names
                 .as_ref()
@@ -322,7 +326,7 @@ pub fn opencv_points_yaml(
     }
     out.push_str("image_names:\n");
     for image in &observations.images {
-        out.push_str(&format!("  - \"{}\"\n", image.name.replace('"', "\\\"")));
+        out.push_str(&format!("  - {}\n", yaml_subset::quoted(&image.name)));
     }
     out.push_str(&format!(
         "image_points: !!opencv-matrix\n   rows: {}\n   cols: {n}\n   dt: \"2d\"\n   data: [ ",
@@ -415,6 +419,36 @@ mod tests {
         ] {
             let err = parse_opencv_points(text, "x").unwrap_err().to_string();
             assert!(err.contains(needle), "{text:?}: {err}");
+        }
+    }
+
+    /// OpenCV's own FileStorage YAML and XML of hostile names (tests/data, written by
+    /// `bench/exports_check.py --opencv-writes` with OpenCV 5.1) read back as the names, but
+    /// where OpenCV's writer itself loses them: it writes `trail ` unquoted in YAML (its space
+    /// is gone for any reader) and `"quoted"` as it is (its quotes then quote it).
+    #[test]
+    fn reads_the_names_opencv_writes_in_yaml_and_xml() {
+        let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+        let read = |file: &str| std::fs::read_to_string(data.join(file)).unwrap();
+        let names: Vec<String> = serde_json::from_str(&read("opencv_names.json")).unwrap();
+        for (file, lost) in [
+            (
+                "opencv_names.yml",
+                &[("trail ", "trail"), ("\"quoted\"", "quoted")][..],
+            ),
+            ("opencv_names.xml", &[("\"quoted\"", "quoted")][..]),
+        ] {
+            let doc = document(&read(file)).unwrap();
+            let got = strings(doc.get("image_names").unwrap()).unwrap();
+            let expected: Vec<&str> = names
+                .iter()
+                .map(|n| {
+                    lost.iter()
+                        .find(|(a, _)| a == n)
+                        .map_or(n.as_str(), |(_, b)| b)
+                })
+                .collect();
+            assert_eq!(got, expected, "{file}");
         }
     }
 
