@@ -22,92 +22,11 @@ pub struct KnownCrash {
 }
 
 /// The known crashes; see the module documentation and `docs/fuzzing.md` ("Known crashes").
-pub const KNOWN_CRASHES: &[KnownCrash] = &[
-    KnownCrash {
-        file: "bal/count-u64max.err.bal",
-        class: Some(Class::HugeNumbers),
-        owner: "collinear-solve src/bal.rs (parse_bal)",
-        what: "panic: capacity overflow (the header guard's sum wraps; Vec::with_capacity(2^64 - 1))",
-    },
-    KnownCrash {
-        file: "bal/count-wrapping.err.bal",
-        class: Some(Class::HugeNumbers),
-        owner: "collinear-solve src/bal.rs (parse_bal)",
-        what: "panic: capacity overflow (counts below 2^64 whose guard sum wraps past usize::MAX)",
-    },
-    KnownCrash {
-        file: "camera-file/deep-mrcal-200k.txt",
-        class: Some(Class::DeepNesting),
-        owner: "collinear-export src/mrcal.rs (read_camera_file -> parse_mrcal_cameramodel)",
-        what: "abort: stack overflow on 200 000 nested `(`",
-    },
-    KnownCrash {
-        file: "mrcal/deep-dict-200k.cameramodel",
-        class: Some(Class::DeepNesting),
-        owner: "collinear-export src/mrcal.rs (parse_mrcal_cameramodel)",
-        what: "abort: stack overflow on 33 333 nested `{'a':`",
-    },
-    KnownCrash {
-        file: "mrcal/deep-list-200k.cameramodel",
-        class: Some(Class::DeepNesting),
-        owner: "collinear-export src/mrcal.rs (parse_mrcal_cameramodel)",
-        what: "abort: stack overflow on 200 000 nested `[`",
-    },
-    KnownCrash {
-        file: "opencv-points-xml/deep-200k.xml",
-        class: Some(Class::DeepNesting),
-        owner: "collinear-export src/xml_subset.rs (parse_opencv_points)",
-        what: "abort: stack overflow on 33 333 nested `<a>`",
-    },
-    KnownCrash {
-        file: "opencv-points-yaml/deep-flow-200k.yml",
-        class: Some(Class::DeepNesting),
-        owner: "collinear-export src/yaml_subset.rs (parse_opencv_points)",
-        what: "abort: stack overflow on 100 000 nested flow `[`",
-    },
-    KnownCrash {
-        file: "opencv-yaml/deep-flow-200k.yml",
-        class: Some(Class::DeepNesting),
-        owner: "collinear-export src/yaml_subset.rs (parse_opencv_yaml)",
-        what: "abort: stack overflow on 100 000 nested flow `[`",
-    },
-    KnownCrash {
-        file: "target-spec/acircles-huge.err.txt",
-        class: Some(Class::HugeNumbers),
-        owner: "collinear-io src/target.rs (parse_target_spec accepts any u32 grid) / collinear-sim src/board.rs (board_target builds every point)",
-        what: "abort: memory allocation of 2147483648 bytes failed (u32::MAX points built under a 2 GiB limit)",
-    },
-    KnownCrash {
-        file: "target-spec/aprilgrid-huge.err.txt",
-        class: Some(Class::HugeNumbers),
-        owner: "collinear-io src/target.rs (parse_target_spec accepts any u32 grid) / collinear-sim src/board.rs (board_target builds every point)",
-        what: "abort: memory allocation of 2147483648 bytes failed (u32::MAX points built under a 2 GiB limit)",
-    },
-    KnownCrash {
-        file: "target-spec/charuco-huge.err.txt",
-        class: Some(Class::HugeNumbers),
-        owner: "collinear-io src/target.rs (parse_target_spec accepts any u32 grid) / collinear-sim src/board.rs (board_target builds every point)",
-        what: "abort: memory allocation of 2147483648 bytes failed (u32::MAX points built under a 2 GiB limit)",
-    },
-    KnownCrash {
-        file: "target-spec/chessboard-65536.err.txt",
-        class: Some(Class::HugeNumbers),
-        owner: "collinear-io src/target.rs (parse_target_spec accepts any u32 grid) / collinear-sim src/board.rs (board_target builds every point)",
-        what: "abort: memory allocation of 2147483648 bytes failed (u32::MAX points built under a 2 GiB limit)",
-    },
-    KnownCrash {
-        file: "target-spec/chessboard-huge.err.txt",
-        class: Some(Class::HugeNumbers),
-        owner: "collinear-io src/target.rs (parse_target_spec accepts any u32 grid) / collinear-sim src/board.rs (board_target builds every point)",
-        what: "abort: memory allocation of 2147483648 bytes failed (u32::MAX points built under a 2 GiB limit)",
-    },
-    KnownCrash {
-        file: "target-spec/circles-huge.err.txt",
-        class: Some(Class::HugeNumbers),
-        owner: "collinear-io src/target.rs (parse_target_spec accepts any u32 grid) / collinear-sim src/board.rs (board_target builds every point)",
-        what: "abort: memory allocation of 2147483648 bytes failed (u32::MAX points built under a 2 GiB limit)",
-    },
-];
+///
+/// Empty: the 14 crashes of issue 16 that the harness first listed here (BAL header counts,
+/// deep nesting in the mrcal, OpenCV YAML/XML readers, unbounded board sizes) were fixed by
+/// `harden-io` and `harden-export`; their inputs stay under `corpus/regressions/`.
+pub const KNOWN_CRASHES: &[KnownCrash] = &[];
 
 /// The known crash of this regression file, if listed.
 pub fn known(file: &str) -> Option<&'static KnownCrash> {
