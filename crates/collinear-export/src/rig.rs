@@ -67,9 +67,9 @@ pub fn opencv_stereo_yaml(
         "# collinear rig calibration: left = camera {} ({}), right = camera {} ({})\n\
          # X_right = R X_left + T; translations in {}; pixel (0,0) is the centre of the top-left pixel\n\
          # R1 R2 P1 P2 Q: collinear's rectification with alpha {} (the maps of `collinear rectify`)\n",
-        quoted(&camera_name(0)),
+        quoted(camera_name(0)),
         left.model.name(),
-        quoted(&camera_name(1)),
+        quoted(camera_name(1)),
         right.model.name(),
         quoted(if rig.units.is_empty() { "target units" } else { &rig.units }),
         float_text(rectification.alpha)

@@ -30,10 +30,14 @@ pub struct Stats {
     pub ok: u64,
     pub err: u64,
     pub panics: u64,
-    /// Child processes that died (abort, stack overflow, allocation failure, a signal).
+    /// Child processes that died (abort, stack overflow, a signal), allocation failures apart.
     pub aborts: u64,
+    /// Child processes that died of an allocation failure under the address-space limit.
+    pub ooms: u64,
     /// Inputs that ran past the per-input time limit.
     pub timeouts: u64,
+    /// Wall-clock seconds the run took.
+    pub seconds: f64,
     /// Distinct crash signatures, with how often each was seen.
     pub signatures: BTreeMap<String, u64>,
 }
@@ -45,7 +49,9 @@ impl Stats {
         self.err += other.err;
         self.panics += other.panics;
         self.aborts += other.aborts;
+        self.ooms += other.ooms;
         self.timeouts += other.timeouts;
+        self.seconds += other.seconds;
         for (s, n) in &other.signatures {
             *self.signatures.entry(s.clone()).or_default() += n;
         }
@@ -66,19 +72,21 @@ impl Stats {
 
 /// The table header of [`stats_row`].
 pub const STATS_HEADER: &str =
-    "target                    tried       ok      err  panics  aborts  timeouts  signatures";
+    "target                    tried       ok      err  panics  aborts  ooms  timeouts  signatures   time_s";
 
 /// One line of the totals table.
 pub fn stats_row(name: &str, s: &Stats) -> String {
     format!(
-        "{name:<22} {:>8} {:>8} {:>8} {:>7} {:>7} {:>9} {:>11}",
+        "{name:<22} {:>8} {:>8} {:>8} {:>7} {:>7} {:>5} {:>9} {:>11} {:>8.1}",
         s.tried,
         s.ok,
         s.err,
         s.panics,
         s.aborts,
+        s.ooms,
         s.timeouts,
-        s.signatures.len()
+        s.signatures.len(),
+        s.seconds
     )
 }
 
@@ -304,6 +312,7 @@ pub fn run_in_process(
     count: u64,
     crash_dir: Option<&Path>,
 ) -> (Stats, Vec<SavedCrash>) {
+    let began = std::time::Instant::now();
     let stream = InputStream::new(target, profile, seed);
     let mut stats = Stats::default();
     let mut crashes = Vec::new();
@@ -327,6 +336,7 @@ pub fn run_in_process(
         }
         stats.count(&outcome);
     }
+    stats.seconds = began.elapsed().as_secs_f64();
     (stats, crashes)
 }
 

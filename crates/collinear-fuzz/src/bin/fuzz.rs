@@ -261,6 +261,12 @@ fn exe() -> Result<PathBuf, String> {
     std::env::current_exe().map_err(|e| format!("cannot find this executable: {e}"))
 }
 
+/// Whether an abort's signature is an allocation failure (the runtime's "memory allocation of
+/// N bytes failed" under the address-space limit).
+fn is_oom(signature: &str) -> bool {
+    signature.contains("memory allocation of")
+}
+
 /// The signature of a dead child: its signal and the first line of its stderr.
 fn abort_signature(status: std::process::ExitStatus, stderr: &str) -> (String, String) {
     use std::os::unix::process::ExitStatusExt;
@@ -359,6 +365,7 @@ impl Campaign<'_> {
         }
         let (kind, message) = match verdict {
             Verdict::Panic(_, m) => ("panic", m.clone()),
+            Verdict::Abort(s, m) if is_oom(s) => ("oom", m.clone()),
             Verdict::Abort(_, m) => ("abort", m.clone()),
             Verdict::Timeout => (
                 "timeout",
@@ -526,8 +533,9 @@ impl Campaign<'_> {
                 v => culprit = Some((input.clone(), v)),
             }
             let (bytes, verdict) = culprit.unwrap_or((input, first_try));
-            match verdict {
+            match &verdict {
                 Verdict::Timeout => stats.timeouts += 1,
+                Verdict::Abort(sig, _) if is_oom(sig) => stats.ooms += 1,
                 _ => stats.aborts += 1,
             }
             self.record(target, &bytes, &verdict, stats);
@@ -581,6 +589,7 @@ fn campaign(o: &Options) -> Result<ExitCode, String> {
             campaign.batch(target, &stream, start, o.batch, &mut stats)?;
             start += o.batch;
         }
+        stats.seconds = began.elapsed().as_secs_f64();
         println!("{}", runner::stats_row(target.name, &stats));
         totals.push((target.name, stats));
     }
