@@ -41,9 +41,32 @@ struct Columns {
 
 fn columns(header: &[String], path: &Path, line: usize) -> Result<Columns> {
     let names: Vec<String> = header.iter().map(|c| c.to_ascii_lowercase()).collect();
-    let find = |options: &[&str]| names.iter().position(|n| options.contains(&n.as_str()));
+    // A column found by any of its names; two columns of one meaning are refused, since
+    // reading either would silently drop the other.
+    let find = |options: &[&str]| -> Result<Option<usize>> {
+        let mut found = names
+            .iter()
+            .enumerate()
+            .filter(|(_, n)| options.contains(&n.as_str()))
+            .map(|(i, _)| i);
+        let first = found.next();
+        match (first, found.next()) {
+            (Some(a), Some(b)) => Err(invalid(
+                path,
+                line,
+                format!(
+                    "the header {:?} names {:?} twice (columns {} and {}); keep one",
+                    header.join(","),
+                    options[0],
+                    a + 1,
+                    b + 1
+                ),
+            )),
+            _ => Ok(first),
+        }
+    };
     let required = |options: &[&str]| {
-        find(options).ok_or_else(|| {
+        find(options)?.ok_or_else(|| {
             invalid(
                 path,
                 line,
@@ -57,10 +80,10 @@ fn columns(header: &[String], path: &Path, line: usize) -> Result<Columns> {
     };
     Ok(Columns {
         image: required(&["image"])?,
-        id: find(&["id"]),
+        id: find(&["id"])?,
         u: required(&["u", "x"])?,
         v: required(&["v", "y"])?,
-        sigma: find(&["sigma", "sigma_px"]),
+        sigma: find(&["sigma", "sigma_px"])?,
         count: names.len(),
     })
 }

@@ -806,10 +806,15 @@ pub fn read_pm_export_sized(
     parse_pm_export(&read_text(path)?, path, image_size)
 }
 
-/// The number after the last `:` of a line (units after it ignored).
+/// The finite number after the last `:` of a line (units after it ignored); None for no
+/// number, NaN or an infinity.
 fn value_after_colon(line: &str) -> Option<f64> {
     let rest = line.rsplit(':').next()?;
-    rest.split_whitespace().next()?.parse::<f64>().ok()
+    rest.split_whitespace()
+        .next()?
+        .parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite())
 }
 
 /// Parses the headline numbers of a DBAT result file or a PhotoModeler status report.

@@ -120,6 +120,17 @@ pub fn parse_corners_vnl(
         if level < 0.0 {
             continue;
         }
+        // 2^level overflows for levels above ~1000 (mrcal writes levels of a few).
+        let sigma_px = options.base_sigma_px * 2f64.powf(level);
+        if !sigma_px.is_finite() {
+            return Err(invalid(
+                line,
+                format!(
+                    "level {level_text}: the corner's sigma (base sigma x 2^level) is not a finite number; mrcal's levels are small whole numbers",
+                    level_text = fields[3]
+                ),
+            ));
+        }
         let Some(image) = images.last_mut() else {
             continue;
         };
@@ -127,7 +138,7 @@ pub fn parse_corners_vnl(
             id,
             u,
             v,
-            sigma_px: Some(options.base_sigma_px * 2f64.powf(level)),
+            sigma_px: Some(sigma_px),
         });
     }
     if rows_in_current != per_image && !images.is_empty() {

@@ -696,7 +696,10 @@ fn report_numbers_must_be_finite() {
         let err = parse_report_summary(text, Path::new("r.txt"))
             .unwrap_err()
             .to_string();
-        assert!(err.contains("r.txt") && err.contains("cannot read"), "{err}");
+        assert!(
+            err.contains("r.txt") && err.contains("cannot read"),
+            "{err}"
+        );
     }
 }
 
@@ -718,7 +721,9 @@ fn a_csv_header_naming_a_column_twice_is_refused() {
 #[test]
 fn a_json_file_that_is_not_utf8_is_named() {
     let file = Scratch::new("latin1.json", b"{\"format\": \"caf\xe9\"}");
-    let err = read_json::<ObservationSet>(&file.0).unwrap_err().to_string();
+    let err = read_json::<ObservationSet>(&file.0)
+        .unwrap_err()
+        .to_string();
     assert!(
         err.contains("latin1.json") && err.contains("not UTF-8"),
         "{err}"
