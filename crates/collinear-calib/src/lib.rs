@@ -61,7 +61,10 @@ pub use init::{
     camera_from_pinhole, initialise_planar, initialise_planar_closed_form,
     initialise_planar_holding, PlanarInit, PlanarStarts, PROBE_MODEL,
 };
-pub use local_noise::{measure_local_noise, LocalNoise, GROSS_ERROR_SIGMAS};
+pub use local_noise::{
+    gross_error_threshold_px, measure_local_noise, LocalNoise, GROSS_ERROR_SIGMAS,
+    MIN_GROSS_ERROR_PX,
+};
 pub use opencv::{
     calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,
 };
@@ -94,6 +97,8 @@ pub use zhang::{
 use collinear_camera::LensModel;
 use collinear_io::{ObservationSet, TargetField};
 
+use crate::refine::check_adjustment_memory;
+
 /// Calibrates one camera from observations of a planar target: closed-form initialisation, then
 /// a joint refinement of the chosen lens model and all poses.
 pub fn calibrate_planar(
@@ -106,6 +111,7 @@ pub fn calibrate_planar(
     let held: Vec<usize> = (0..names.len())
         .filter(|&i| options.fixed.iter().any(|f| f == names[i]))
         .collect();
+    check_adjustment_memory(observations, model.num_params(), &options.lm)?;
     let init = initialise_planar_holding(observations, target, 0, model, &held)?;
     refine_calibration(
         observations,

@@ -8,8 +8,8 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use collinear_solve::bal::read_bal;
-use collinear_solve::{solve, Datum, LinearSolverKind, SolverOptions};
+use collinear_solve::bal::read_bal_with_limit;
+use collinear_solve::{solve, Datum, LinearSolverKind, SolverOptions, Summary, Termination};
 
 #[derive(Args)]
 pub struct BalArgs {
@@ -30,6 +30,36 @@ pub struct BalArgs {
     /// Print one JSON object instead of the report.
     #[arg(long)]
     json: bool,
+    /// Refuse (exit 2, before allocating) a problem whose estimated memory, from its header's
+    /// counts and the file's size, is above this many GiB.
+    #[arg(long, default_value_t = 8.0)]
+    max_memory_gb: f64,
+}
+
+/// Why a solve's result is unusable: the cost is not finite, was not reduced (and the start was
+/// not already the optimum), or the solver stopped without converging; None otherwise.
+fn no_progress(summary: &Summary) -> Option<String> {
+    let (initial, last) = (summary.initial_cost, summary.final_cost);
+    if !initial.is_finite() || !last.is_finite() {
+        return Some(format!(
+            "the cost is not finite (initial {initial:e}, final {last:e}); check the file's cameras and points"
+        ));
+    }
+    // A start already at the optimum stops on the gradient test without a step: that is not
+    // a solver stuck.
+    let at_optimum = matches!(summary.termination, Termination::GradientTolerance);
+    if initial > 0.0 && last >= initial && !at_optimum {
+        return Some(format!(
+            "the solver made no progress: the cost stayed at {last:e} (initial {initial:e}), so the result is the start; check the file's cameras and points"
+        ));
+    }
+    if !summary.termination.converged() {
+        return Some(format!(
+            "the solver stopped without converging ({:?}; cost {initial:e} -> {last:e}); raise --max-iterations or check the problem",
+            summary.termination
+        ));
+    }
+    None
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -41,8 +71,9 @@ enum SolverArg {
 }
 
 pub fn run(args: &BalArgs) -> anyhow::Result<ExitCode> {
+    let max_memory_bytes = crate::limits::memory_limit_bytes(args.max_memory_gb)?;
     let start = Instant::now();
-    let bal = read_bal(&args.file)?;
+    let bal = read_bal_with_limit(&args.file, max_memory_bytes)?;
     let mut problem = bal
         .to_problem()
         .with_context(|| format!("converting {}", args.file.display()))?;
@@ -65,6 +96,13 @@ pub fn run(args: &BalArgs) -> anyhow::Result<ExitCode> {
     let wall_s = start.elapsed().as_secs_f64();
     let peak_mib = peak_memory_mib();
     let dropped = bal.observations.len() - problem.observations.len();
+    let unusable = no_progress(&summary);
+    if let Some(reason) = &unusable {
+        eprintln!("RESULT UNUSABLE: {reason}");
+        if !args.json {
+            println!("RESULT UNUSABLE: {reason}");
+        }
+    }
     if args.json {
         let json = serde_json::json!({
             "file": args.file.display().to_string(),
@@ -84,6 +122,8 @@ pub fn run(args: &BalArgs) -> anyhow::Result<ExitCode> {
             "linear_s": summary.time_linear_s,
             "other_s": summary.time_other_s,
             "peak_memory_mib": peak_mib,
+            "usable": unusable.is_none(),
+            "unusable_reason": unusable,
         });
         println!("{}", serde_json::to_string_pretty(&json)?);
     } else {
@@ -105,7 +145,7 @@ pub fn run(args: &BalArgs) -> anyhow::Result<ExitCode> {
             peak_mib.map_or("unknown".into(), |m| format!("{m:.1} MiB"))
         );
     }
-    Ok(if summary.termination.converged() {
+    Ok(if unusable.is_none() {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
@@ -118,4 +158,19 @@ fn peak_memory_mib() -> Option<f64> {
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_memory_limit_is_a_positive_number_of_gib() {
+        assert_eq!(memory_limit_bytes(8.0).unwrap(), 8 << 30);
+        assert_eq!(memory_limit_bytes(1e30).unwrap(), u64::MAX);
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let e = memory_limit_bytes(bad).unwrap_err().to_string();
+            assert!(e.contains("--max-memory-gb"), "{e}");
+        }
+    }
 }

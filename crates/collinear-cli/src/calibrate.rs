@@ -14,24 +14,25 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use collinear_calib::{
-    analyse_calibration, analyse_psc, calibrate_opencv, calibrate_planar, calibrate_psc,
-    AnalysisOptions, Calibration, InformationCriterion, ModelRule, ModelTrial, OpenCvFlags,
-    PscCalibration, PscOptions, RefineOptions,
+    analyse_calibration, analyse_psc, calibrate_opencv_with, calibrate_planar, calibrate_psc,
+    AnalysisOptions, CalibError, Calibration, InformationCriterion, ModelRule, ModelTrial,
+    OpenCvFlags, PscCalibration, PscOptions, RefineOptions,
 };
 use collinear_camera::{ImageSize, LensModel};
 use collinear_export::read_opencv_points;
-use collinear_io::{read_control_points, read_pm_export_sized};
+use collinear_geom::LmOptions;
 use collinear_io::{
-    read_corners_vnl, read_json, read_observation_csv, CalibrationResult, ObservationSet, ScaleBar,
-    TargetField, VnlOptions,
+    check_observations_against_target, read_corners_vnl, read_json, read_observation_csv,
+    CalibrationResult, ObservationSet, ScaleBar, TargetField, VnlOptions,
 };
+use collinear_io::{read_control_points, read_pm_export_sized};
 use collinear_network::{network_from_pm, to_brown, CorrectionCamera};
 
 use crate::detect::{detect_images, grid_of, load_target, DetectOptions};
 use crate::field::{calibrate_field, is_field, FieldSettings, PM_CAMERA_MODEL};
-use crate::outputs::{
-    build_outputs, check_output_dir, print_written, write_outputs, OutputOptions,
-};
+use crate::output_set::OutputSet;
+use crate::outputs::{build_outputs, print_written, write_outputs, OutputOptions};
+use crate::paths::PathPlan;
 
 #[derive(Args)]
 pub struct CalibrateArgs {
@@ -82,6 +83,10 @@ pub struct CalibrateArgs {
     /// millimetres (without it they are in pixels).
     #[arg(long)]
     pixel_pitch_mm: Option<f64>,
+    /// Refuse (exit 2, before allocating) an adjustment whose dense Jacobian and normal matrix
+    /// need more than this many GiB; the message gives the estimate.
+    #[arg(long, default_value_t = 8.0, value_name = "GIB")]
+    max_memory_gb: f64,
     /// Skip the cross-validation (calibrating disjoint halves of the images), which costs two
     /// more calibrations.
     #[arg(long)]
@@ -149,6 +154,10 @@ pub struct CalibrateArgs {
     /// summary.txt and report.html.
     #[arg(short, long)]
     output: PathBuf,
+    /// Fail (exit 2, nothing written), naming the images, when any image cannot be read or
+    /// shows no target, instead of calibrating with the others.
+    #[arg(long, alias = "all-required")]
+    require_all: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -244,6 +253,8 @@ pub struct Settings {
     pub model_rule: ModelRule,
     /// Distance of the projection uncertainty (target units); `None`: infinity.
     pub uncertainty_distance: Option<f64>,
+    /// The adjustment's memory limit (`--max-memory-gb`), bytes.
+    pub max_memory_bytes: u64,
 }
 
 /// Observations with the target they measure, and the images they came from (if any).
@@ -262,6 +273,11 @@ pub struct Inputs {
 }
 
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
+    if let Some(size) = args.image_size {
+        crate::limits::check_image_size(size, "--image-size")?;
+    }
+    crate::paths::check_image_names(&args.images)?;
+    let max_memory_bytes = crate::limits::memory_limit_bytes(args.max_memory_gb)?;
     if let Some(names) = &args.rig {
         for (given, flag) in [
             (args.estimate_target, "--estimate-target"),
@@ -286,7 +302,8 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
                 bail!("{flag} is not available with --rig");
             }
         }
-        return crate::rig::run(&crate::rig::RigRequest {
+        let set = begin_output(args)?;
+        return crate::rig::run(crate::rig::RigRequest {
             names,
             images: &args.images,
             observations: args.observations.as_deref(),
@@ -296,11 +313,14 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
             model: args.model.as_deref(),
             fix_intrinsics: args.fix_intrinsics.as_deref(),
             sigma_px: args.sigma_px,
+            require_all: args.require_all,
+            max_memory_bytes,
             output: &args.output,
+            set,
         });
     }
     let start = Instant::now();
-    check_output_dir(&args.output)?;
+    let set = begin_output(args)?;
     let mut inputs = match (&args.observations, args.images.is_empty()) {
         (Some(_), false) => bail!(
             "give either images or --observations, not both (the images would be detected again)"
@@ -309,7 +329,9 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
             "nothing to calibrate: give the images (collinear calibrate --target SPEC IMAGES... -o OUT) or --observations FILE"
         ),
         (Some(path), true) => observation_inputs(path, &args.target, args.image_size)?,
-        (None, false) => image_inputs(&args.images, &args.target, args.sigma_px)?,
+        (None, false) => {
+            image_inputs(&args.images, &args.target, args.sigma_px, args.require_all)?
+        }
     };
     let settings = Settings {
         mode: args.mode,
@@ -323,6 +345,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
         board_warp: !args.no_board_warp,
         model_rule: model_rule(args)?,
         uncertainty_distance: args.uncertainty_distance,
+        max_memory_bytes,
     };
     if args.estimate_target && args.mode != Mode::Psc {
         bail!("--estimate-target needs --mode psc");
@@ -348,16 +371,41 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
         .target
         .validate()
         .map_err(|e| anyhow::anyhow!("target {}: {e}", inputs.target_spec))?;
-    let result = calibrate_with(&inputs, &settings, &field)?;
+    let result = match calibrate_with(&inputs, &settings, &field) {
+        Ok(result) => result,
+        Err(err) => return unusable_data(err, &args.output),
+    };
     let options = OutputOptions {
         pixel_pitch_mm: args.pixel_pitch_mm,
         images: inputs.images.clone(),
     };
     let outputs = build_outputs(&result, &options)?;
-    write_outputs(&args.output, &outputs.files)?;
+    write_outputs(set, &outputs.files)?;
     print_written(&args.output, &outputs);
     eprintln!("done in {:.2} s", start.elapsed().as_secs_f64());
     Ok(verdict_exit_code(&result))
+}
+
+/// Checks that the output folder holds none of the inputs, then begins its output set (its
+/// lock taken before any work, so a second run into the same folder fails at once).
+fn begin_output(args: &CalibrateArgs) -> anyhow::Result<OutputSet> {
+    let mut plan = PathPlan::new();
+    plan.inputs(&args.images, "image");
+    if let Some(path) = &args.observations {
+        plan.input(path, "--observations");
+    }
+    plan.input_if_exists(&args.target, "--target")
+        .output_folder(&args.output, "-o");
+    for file in args.fix_intrinsics.iter().flat_map(|f| f.split(',')) {
+        plan.input_if_exists(file.trim(), "--fix-intrinsics");
+    }
+    plan.check()?;
+    let command = if args.rig.is_some() {
+        "calibrate --rig"
+    } else {
+        "calibrate"
+    };
+    OutputSet::begin(&args.output, command)
 }
 
 /// Exit code 1, with the reasons on stderr, when the result's own checks call it unusable (its
@@ -369,6 +417,23 @@ pub(crate) fn verdict_exit_code(result: &CalibrationResult) -> ExitCode {
             ExitCode::from(1)
         }
         _ => ExitCode::SUCCESS,
+    }
+}
+
+/// Exit code 1, the reason first on stderr, when the data were read but cannot give a usable
+/// calibration (psc's data snooping found more gross errors than it tolerates): there is no
+/// result, so nothing is written and `output` is left as it was. Any other error stays an
+/// error (exit 2).
+fn unusable_data(err: anyhow::Error, output: &Path) -> anyhow::Result<ExitCode> {
+    match err.downcast_ref::<CalibError>() {
+        Some(reason @ CalibError::TooManyOutliers { .. }) => {
+            eprintln!(
+                "RESULT UNUSABLE: {reason}\n  no calibration to write: nothing was written to {}",
+                output.display()
+            );
+            Ok(ExitCode::from(1))
+        }
+        _ => Err(err),
     }
 }
 
@@ -714,6 +779,7 @@ pub fn observation_inputs(
     observations
         .validate()
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    check_observations_against_target(&observations, path, &target, Path::new(target_spec))?;
     Ok(Inputs {
         observations,
         target,
@@ -729,6 +795,7 @@ pub fn image_inputs(
     images: &[PathBuf],
     target_spec: &str,
     sigma_px: Option<f64>,
+    require_all: bool,
 ) -> anyhow::Result<Inputs> {
     let target = load_target(target_spec)?;
     let geometry = target.geometry.clone();
@@ -742,6 +809,9 @@ pub fn image_inputs(
     let run = detect_images(images, &target, &geometry, &options)?;
     for (path, why) in &run.failures {
         eprintln!("  {}: {why}", path.display());
+    }
+    if require_all {
+        crate::detect::require_all(&run.failures, images.len())?;
     }
     let found = run.observations.images.len();
     if found == 0 {
@@ -818,13 +888,14 @@ pub fn calibrate_with(
     );
     let mut result = match settings.mode {
         Mode::Psc => {
-            let options = PscOptions {
+            let mut options = PscOptions {
                 sigma_px: settings.sigma_px,
                 estimate_target: settings.estimate_target,
                 board_warp: settings.board_warp,
                 model_rule: settings.model_rule,
                 ..PscOptions::default()
             };
+            options.lm.max_memory_bytes = settings.max_memory_bytes;
             let psc = calibrate_psc(observations, target, &options).with_context(context)?;
             print_psc(&psc);
             print_summary(observations, &psc.calibration, "psc");
@@ -842,7 +913,7 @@ pub fn calibrate_with(
         Mode::Joint => {
             let model = LensModel::from_name(settings.model.as_deref().unwrap_or("opencv5"))?;
             let sigma_px = settings.sigma_px.unwrap_or(1.0);
-            let options = RefineOptions {
+            let mut options = RefineOptions {
                 fixed: settings
                     .fix
                     .split(',')
@@ -853,6 +924,7 @@ pub fn calibrate_with(
                 default_sigma_px: sigma_px,
                 ..RefineOptions::default()
             };
+            options.lm.max_memory_bytes = settings.max_memory_bytes;
             let calibration =
                 calibrate_planar(observations, target, model, &options).with_context(context)?;
             print_summary(
@@ -870,8 +942,12 @@ pub fn calibrate_with(
         }
         Mode::Opencv => {
             let flags: OpenCvFlags = OpenCvFlags::parse(&settings.flags)?;
-            let opencv =
-                calibrate_opencv(observations, target, &flags, None).with_context(context)?;
+            let lm = LmOptions {
+                max_memory_bytes: settings.max_memory_bytes,
+                ..LmOptions::default()
+            };
+            let opencv = calibrate_opencv_with(observations, target, &flags, None, &lm)
+                .with_context(context)?;
             print_summary(
                 observations,
                 &opencv.calibration,

@@ -207,7 +207,14 @@ fn opencv_extra_corner_lists_calibrate_and_mixed_sizes_are_refused() {
     let codes: Vec<&str> = verdict.reasons.iter().map(|r| r.code.as_str()).collect();
     match out.status.code() {
         Some(0) => assert!(verdict.usable),
-        Some(1) => assert_eq!(codes, ["unusable-precision"], "{}", stderr(&out)),
+        // The weak geometry can also keep OpenCV's Levenberg-Marquardt from converging
+        // within its iteration limit; that is said first (docs/verdict.md's order).
+        Some(1) => assert!(
+            codes == ["unusable-precision"]
+                || codes == ["unusable-not-converged", "unusable-precision"],
+            "{codes:?}: {}",
+            stderr(&out)
+        ),
         other => panic!("exit {other:?}: {}", stderr(&out)),
     }
     assert_eq!(result.images.len(), 17);
@@ -350,9 +357,11 @@ fn calibrate_a_simulated_field_recovers_the_truth() {
         "check RMSE {} vs predicted {predicted_3d}",
         check.rmse_3d
     );
+    // The files a user sees (not the set's hidden manifest).
     let mut files: Vec<String> = std::fs::read_dir(&out_dir)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.starts_with('.'))
         .collect();
     files.sort();
     // brown-k3-p has K3, which Kalibr's radtan cannot hold, and distortion, which Basalt's

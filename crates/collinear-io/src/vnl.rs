@@ -120,20 +120,16 @@ pub fn parse_corners_vnl(
         if level < 0.0 {
             continue;
         }
-        // 2^level overflows for levels above ~1000 (mrcal writes levels of a few).
+        let Some(image) = images.last_mut() else {
+            continue;
+        };
         let sigma_px = options.base_sigma_px * 2f64.powf(level);
         if !sigma_px.is_finite() {
             return Err(invalid(
                 line,
-                format!(
-                    "level {level_text}: the corner's sigma (base sigma x 2^level) is not a finite number; mrcal's levels are small whole numbers",
-                    level_text = fields[3]
-                ),
+                format!("level {level} makes a sigma of {} px x 2^{level}, which is not finite: a level is a decimation level, 0 for full resolution", options.base_sigma_px),
             ));
         }
-        let Some(image) = images.last_mut() else {
-            continue;
-        };
         image.points.push(PointObservation {
             id,
             u,
