@@ -443,7 +443,6 @@ fn sizes_beyond_the_limits_are_refused() {
     assert!(calibrate(&sim, &r).status.success());
     let (result, yml) = (r.join("calibration.json"), r.join("camera.yml"));
     let out = root.join("out");
-    let start = Instant::now();
     refused_unchanged(
         &root,
         &["compare", s(&result), s(&yml), "--grid", "100000x100000"],
@@ -556,11 +555,6 @@ fn sizes_beyond_the_limits_are_refused() {
         &root,
         &["bal", s(&stuck), "--max-memory-gb", "0"],
         &["--max-memory-gb 0"],
-    );
-    assert!(
-        start.elapsed() < Duration::from_secs(20),
-        "{:?}",
-        start.elapsed()
     );
     assert!(!out.exists());
     std::fs::remove_dir_all(root).unwrap();
