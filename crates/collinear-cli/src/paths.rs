@@ -204,6 +204,27 @@ pub fn check_image_names(paths: &[PathBuf]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Refuses two inputs that `output_name` maps to one output name, naming both and the name,
+/// then `remedy`: before anything is written.
+pub fn check_distinct_output_names<'a>(
+    inputs: impl IntoIterator<Item = &'a PathBuf>,
+    output_name: impl Fn(&Path) -> anyhow::Result<String>,
+    remedy: &str,
+) -> anyhow::Result<()> {
+    let mut seen: std::collections::HashMap<String, &PathBuf> = std::collections::HashMap::new();
+    for path in inputs {
+        let name = output_name(path)?;
+        if let Some(first) = seen.insert(name.clone(), path) {
+            bail!(
+                "{} and {} would both be written as {name}; {remedy}",
+                first.display(),
+                path.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -16,7 +16,7 @@ use collinear_io::{read_json, RigResult};
 
 use crate::limits;
 use crate::output_set::OutputSet;
-use crate::paths::{check_image_names, image_name, PathPlan};
+use crate::paths::{check_distinct_output_names, check_image_names, image_name, PathPlan};
 use crate::rig::{camera_and_frame, relative_pose, rig_cameras, stereo_matrices};
 use crate::undistort::remap_image;
 
@@ -209,21 +209,17 @@ pub fn run(args: &RectifyArgs) -> anyhow::Result<ExitCode> {
 /// Every rectified image is written as `DIR/<stem>.png`: two inputs with one stem (cam0/001.png
 /// and cam1/001.png) would overwrite each other, so they are refused before anything is written.
 fn check_distinct_outputs(pairs: &[(PathBuf, PathBuf)]) -> anyhow::Result<()> {
-    let mut seen: std::collections::HashMap<String, &PathBuf> = std::collections::HashMap::new();
-    for path in pairs.iter().flat_map(|(l, r)| [l, r]) {
-        let stem = path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        if let Some(first) = seen.insert(stem.clone(), path) {
-            bail!(
-                "{} and {} would both be written as {stem}.png; rename one of them (or put the camera name at the start of each file name)",
-                first.display(),
-                path.display()
-            );
-        }
-    }
-    Ok(())
+    check_distinct_output_names(
+        pairs.iter().flat_map(|(l, r)| [l, r]),
+        rectified_name,
+        "rename one of them (or put the camera name at the start of each file name)",
+    )
+}
+
+/// The name a rectified image is written under: `<stem>.png`.
+fn rectified_name(path: &Path) -> anyhow::Result<String> {
+    let stem = path.file_stem().context("the path names no file")?;
+    Ok(format!("{}.png", stem.to_string_lossy()))
 }
 
 /// The rectified image of `path`: its output name (`<stem>.png`) and PNG bytes.
@@ -232,8 +228,7 @@ fn rectify_one(
     map: &collinear_rectify::UndistortMap,
     size: collinear_camera::ImageSize,
 ) -> anyhow::Result<(String, Vec<u8>)> {
-    let stem = path.file_stem().context("the path names no file")?;
-    let name = format!("{}.png", stem.to_string_lossy());
+    let name = rectified_name(path)?;
     Ok((name, remap_image(path, map, size, image::ImageFormat::Png)?))
 }
 

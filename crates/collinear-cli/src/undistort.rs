@@ -14,7 +14,7 @@ use collinear_rectify::{optimal_new_camera, remap, UndistortMap};
 use crate::calibrate::parse_size;
 use crate::limits;
 use crate::output_set::OutputSet;
-use crate::paths::{check_image_names, image_name, PathPlan};
+use crate::paths::{check_distinct_output_names, check_image_names, image_name, PathPlan};
 
 #[derive(Args)]
 pub struct UndistortArgs {
@@ -103,18 +103,11 @@ pub fn run(args: &UndistortArgs) -> anyhow::Result<ExitCode> {
 /// Each image is written under its own file name: two inputs with one name (cam0/001.png and
 /// cam1/001.png) are refused, naming both, before anything is written.
 fn check_distinct_names(images: &[PathBuf]) -> anyhow::Result<()> {
-    let mut seen: std::collections::HashMap<String, &PathBuf> = std::collections::HashMap::new();
-    for path in images {
-        let name = image_name(path)?;
-        if let Some(first) = seen.insert(name.clone(), path) {
-            bail!(
-                "{} and {} would both be written as {name}; rename one of them or undistort them into separate folders",
-                first.display(),
-                path.display()
-            );
-        }
-    }
-    Ok(())
+    check_distinct_output_names(
+        images,
+        image_name,
+        "rename one of them or undistort them into separate folders",
+    )
 }
 
 /// Resamples the image at `path` (of `size`, the map's source size) through `map`, encoded in

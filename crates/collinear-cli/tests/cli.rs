@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{collinear, files_in, opencv_stereo, scratch, stderr, stdout};
+use common::{collinear, files_in, opencv_stereo, scratch, simulate_small_capture, stderr, stdout};
 
 use std::path::{Path, PathBuf};
 
@@ -572,31 +572,16 @@ fn pngs_in(dir: &Path) -> Vec<String> {
 }
 
 /// Renders `n` images of a 10x7 board seen by an opencv4 camera (Kalibr can hold it), 640x480.
-fn rendered_capture(name: &str, n: &str) -> PathBuf {
+fn rendered_capture(name: &str, n: usize) -> PathBuf {
     let dir = scratch(name);
-    let out = collinear(&[
-        "simulate",
-        "planar",
-        "-o",
-        dir.to_str().unwrap(),
-        "--render",
-        "--images",
-        n,
-        "--width",
-        "640",
-        "--height",
-        "480",
-        "--model",
-        "opencv4",
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    simulate_small_capture(&dir, 1, n, true);
     dir
 }
 
 /// Images in, every output out; then `report`, `compare` and `undistort` on those outputs.
 #[test]
 fn calibrate_images_then_report_compare_undistort() {
-    let dir = rendered_capture("images-in", "8");
+    let dir = rendered_capture("images-in", 8);
     let images = pngs_in(&dir);
     let target = dir.join("target.json");
     let out_dir = dir.join("out");
@@ -712,7 +697,7 @@ fn calibrate_images_then_report_compare_undistort() {
 /// mrcal's corners.vnl carries no image size: --image-size supplies it.
 #[test]
 fn calibrate_corners_vnl_needs_the_image_size() {
-    let dir = rendered_capture("vnl", "6");
+    let dir = rendered_capture("vnl", 6);
     let vnl = dir.join("corners.vnl");
     let mut args = vec![
         "detect",

@@ -4,16 +4,12 @@
 
 mod common;
 
-use common::{collinear, files_in, opencv_stereo, scratch_dir, stderr};
+use common::{collinear, files_in, opencv_stereo, s, scratch_dir, simulate_small_capture, stderr};
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// Every file under `dir` (recursively, symbolic links as links) with its bytes.
 fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
@@ -70,33 +66,6 @@ fn refused_unchanged(root: &Path, args: &[&str], names: &[&str]) {
     );
 }
 
-/// `collinear simulate planar -o DIR --images N --seed SEED` (640x480 opencv4, rendered
-/// images with `render`).
-fn simulate(dir: &Path, seed: u64, images: usize, render: bool) {
-    let (seed, images) = (seed.to_string(), images.to_string());
-    let mut args = vec![
-        "simulate",
-        "planar",
-        "-o",
-        s(dir),
-        "--images",
-        &images,
-        "--seed",
-        &seed,
-        "--width",
-        "640",
-        "--height",
-        "480",
-        "--model",
-        "opencv4",
-    ];
-    if render {
-        args.push("--render");
-    }
-    let out = collinear(&args);
-    assert!(out.status.success(), "{}", stderr(&out));
-}
-
 /// A quick calibration of a simulation's observations into `out`.
 fn calibrate_args(sim: &Path, out: &Path) -> Vec<String> {
     [
@@ -137,7 +106,7 @@ fn assert_nothing_beside(parent: &Path, name: &str) {
 fn an_output_that_is_an_input_is_refused_by_every_command() {
     let root = scratch_dir("hard-same");
     let sim = root.join("sim");
-    simulate(&sim, 3, 4, true);
+    simulate_small_capture(&sim, 3, 4, true);
     let result_dir = root.join("R");
     assert!(calibrate(&sim, &result_dir).status.success());
     let result = result_dir.join("calibration.json");
@@ -260,7 +229,7 @@ fn an_output_that_is_an_input_is_refused_by_every_command() {
 fn foreign_files_in_an_output_folder_are_refused_and_kept() {
     let root = scratch_dir("hard-foreign");
     let sim = root.join("sim");
-    simulate(&sim, 4, 6, false);
+    simulate_small_capture(&sim, 4, 6, false);
     let out = root.join("out");
     std::fs::create_dir(&out).unwrap();
     std::fs::write(out.join("IMG_0001.jpg"), "the user's photo").unwrap();
@@ -284,9 +253,9 @@ fn foreign_files_in_an_output_folder_are_refused_and_kept() {
 fn a_rerun_leaves_no_member_of_the_earlier_set() {
     let root = scratch_dir("hard-stale");
     let sim = root.join("sim");
-    simulate(&sim, 5, 6, false);
+    simulate_small_capture(&sim, 5, 6, false);
     let out = root.join("out");
-    simulate(&out, 6, 6, false);
+    simulate_small_capture(&out, 6, 6, false);
     assert!(files_in(&out).contains(&"observations.json".to_string()));
     let first = calibrate(&sim, &out);
     assert!(first.status.success(), "{}", stderr(&first));
@@ -323,7 +292,7 @@ fn a_rerun_leaves_no_member_of_the_earlier_set() {
 fn nothing_is_written_when_an_input_fails() {
     let root = scratch_dir("hard-partial");
     let sim = root.join("sim");
-    simulate(&sim, 7, 4, true);
+    simulate_small_capture(&sim, 7, 4, true);
     let corrupt = sim.join("corrupt.png");
     std::fs::write(&corrupt, "not a png").unwrap();
     let img = sim.join("img_000.png");
@@ -438,7 +407,7 @@ fn rectify_writes_no_half_pair() {
 fn sizes_beyond_the_limits_are_refused() {
     let root = scratch_dir("hard-limits");
     let sim = root.join("sim");
-    simulate(&sim, 8, 6, false);
+    simulate_small_capture(&sim, 8, 6, false);
     let r = root.join("R");
     assert!(calibrate(&sim, &r).status.success());
     let (result, yml) = (r.join("calibration.json"), r.join("camera.yml"));
@@ -612,7 +581,7 @@ fn a_non_utf8_image_name_is_refused() {
     use std::os::unix::ffi::OsStrExt;
     let root = scratch_dir("hard-utf8");
     let sim = root.join("sim");
-    simulate(&sim, 9, 2, true);
+    simulate_small_capture(&sim, 9, 2, true);
     let bad = root.join(std::ffi::OsStr::from_bytes(b"caf\xe9.png"));
     std::fs::copy(sim.join("img_000.png"), &bad).unwrap();
     let bad_text = bad.to_string_lossy().into_owned();
@@ -718,8 +687,8 @@ fn spawn_calibrate(sim: &Path, out: &Path, pause_ms: u64) -> std::process::Child
 fn killed_runs_leave_one_whole_set() {
     let root = scratch_dir("hard-kill");
     let sims = [root.join("simA"), root.join("simB")];
-    simulate(&sims[0], 11, 8, false);
-    simulate(&sims[1], 12, 8, false);
+    simulate_small_capture(&sims[0], 11, 8, false);
+    simulate_small_capture(&sims[1], 12, 8, false);
     let refs: Vec<BTreeMap<String, Vec<u8>>> = sims
         .iter()
         .enumerate()
@@ -818,8 +787,8 @@ fn killed_runs_leave_one_whole_set() {
 fn a_second_concurrent_run_fails_and_the_set_stays_whole() {
     let root = scratch_dir("hard-concurrent");
     let sims = [root.join("simA"), root.join("simB")];
-    simulate(&sims[0], 21, 6, false);
-    simulate(&sims[1], 22, 6, false);
+    simulate_small_capture(&sims[0], 21, 6, false);
+    simulate_small_capture(&sims[1], 22, 6, false);
     let refs: Vec<_> = sims
         .iter()
         .enumerate()
@@ -893,7 +862,7 @@ fn edited_json(src: &Path, dst: &Path, edit: impl FnOnce(&mut serde_json::Value)
 fn inconsistent_input_is_refused_naming_the_file_and_the_point() {
     let root = scratch_dir("hard-consistency");
     let sim = root.join("sim");
-    simulate(&sim, 13, 4, false);
+    simulate_small_capture(&sim, 13, 4, false);
     let (obs, target) = (sim.join("observations.json"), sim.join("target.json"));
     let out = root.join("out");
     let refuse = |obs: &Path, target: &Path, extra: &[&str], names: &[&str]| {

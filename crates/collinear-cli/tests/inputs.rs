@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{collinear, scratch_dir as scratch, shared_data, stderr, stdout};
+use common::{collinear, s, scratch_dir as scratch, shared_data, stderr, stdout};
 
 use std::path::{Path, PathBuf};
 use std::process::Output;
@@ -12,10 +12,6 @@ use collinear_io::{
     observation_csv_text, read_json, write_json, CalibrationResult, ObservationSet, PointRole,
     SimulationTruth, TargetField,
 };
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// A simulated planar capture (6 views of a 9 x 6 board, 640 x 480).
 fn planar(dir: &Path) -> ObservationSet {

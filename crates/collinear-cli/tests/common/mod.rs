@@ -15,6 +15,38 @@ pub fn collinear(args: &[&str]) -> Output {
         .expect("the collinear binary runs")
 }
 
+/// A path as a command-line argument (the tests' paths are UTF-8).
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// `collinear simulate planar -o DIR --images N --seed SEED` (640x480 opencv4, rendered
+/// images with `render`).
+pub fn simulate_small_capture(dir: &Path, seed: u64, images: usize, render: bool) {
+    let (seed, images) = (seed.to_string(), images.to_string());
+    let mut args = vec![
+        "simulate",
+        "planar",
+        "-o",
+        s(dir),
+        "--images",
+        &images,
+        "--seed",
+        &seed,
+        "--width",
+        "640",
+        "--height",
+        "480",
+        "--model",
+        "opencv4",
+    ];
+    if render {
+        args.push("--render");
+    }
+    let out = collinear(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+}
+
 pub fn stdout(out: &Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
