@@ -270,9 +270,11 @@ pub fn all() -> Vec<Target> {
             reader: "collinear_io::parse_observation_csv",
             ext: "csv",
             run: |b| {
-                collinear_io::parse_observation_csv(&text(b), Path::new("fuzz.csv"), None)
-                    .map(|_| ())
-                    .map_err(|e| e.to_string())
+                outcome(collinear_io::parse_observation_csv(
+                    &text(b),
+                    Path::new("fuzz.csv"),
+                    None,
+                ))
             },
             seeds: seeds::observations_csv,
             dictionary: CSV_WORDS,
@@ -292,9 +294,11 @@ pub fn all() -> Vec<Target> {
                         height: 480,
                     },
                 };
-                collinear_io::parse_corners_vnl(&text(b), Path::new("corners.vnl"), &options)
-                    .map(|_| ())
-                    .map_err(|e| e.to_string())
+                outcome(collinear_io::parse_corners_vnl(
+                    &text(b),
+                    Path::new("corners.vnl"),
+                    &options,
+                ))
             },
             seeds: seeds::corners_vnl,
             dictionary: &["- - -", "# filename x y level\n", "#"],
@@ -305,9 +309,10 @@ pub fn all() -> Vec<Target> {
             reader: "collinear_io::parse_pm_2d_points",
             ext: "txt",
             run: |b| {
-                collinear_io::parse_pm_2d_points(&text(b), Path::new("x-2dpts.txt"))
-                    .map(|_| ())
-                    .map_err(|e| e.to_string())
+                outcome(collinear_io::parse_pm_2d_points(
+                    &text(b),
+                    Path::new("x-2dpts.txt"),
+                ))
             },
             seeds: Vec::new,
             dictionary: PM_WORDS,
@@ -318,9 +323,10 @@ pub fn all() -> Vec<Target> {
             reader: "collinear_io::parse_pm_3d_points",
             ext: "txt",
             run: |b| {
-                collinear_io::parse_pm_3d_points(&text(b), Path::new("x-3dpts.txt"))
-                    .map(|_| ())
-                    .map_err(|e| e.to_string())
+                outcome(collinear_io::parse_pm_3d_points(
+                    &text(b),
+                    Path::new("x-3dpts.txt"),
+                ))
             },
             seeds: Vec::new,
             dictionary: PM_WORDS,
@@ -331,9 +337,10 @@ pub fn all() -> Vec<Target> {
             reader: "collinear_io::parse_control_points",
             ext: "txt",
             run: |b| {
-                collinear_io::parse_control_points(&text(b), Path::new("ctrlpts.txt"))
-                    .map(|_| ())
-                    .map_err(|e| e.to_string())
+                outcome(collinear_io::parse_control_points(
+                    &text(b),
+                    Path::new("ctrlpts.txt"),
+                ))
             },
             seeds: Vec::new,
             dictionary: PM_WORDS,
@@ -344,9 +351,11 @@ pub fn all() -> Vec<Target> {
             reader: "collinear_io::parse_pm_export",
             ext: "txt",
             run: |b| {
-                collinear_io::parse_pm_export(&text(b), Path::new("x-pmexport.txt"), None)
-                    .map(|_| ())
-                    .map_err(|e| e.to_string())
+                outcome(collinear_io::parse_pm_export(
+                    &text(b),
+                    Path::new("x-pmexport.txt"),
+                    None,
+                ))
             },
             seeds: Vec::new,
             dictionary: PM_WORDS,
@@ -357,9 +366,10 @@ pub fn all() -> Vec<Target> {
             reader: "collinear_io::parse_report_summary",
             ext: "txt",
             run: |b| {
-                collinear_io::parse_report_summary(&text(b), Path::new("report.txt"))
-                    .map(|_| ())
-                    .map_err(|e| e.to_string())
+                outcome(collinear_io::parse_report_summary(
+                    &text(b),
+                    Path::new("report.txt"),
+                ))
             },
             seeds: Vec::new,
             dictionary: PM_WORDS,
@@ -371,9 +381,7 @@ pub fn all() -> Vec<Target> {
             ext: "txt",
             run: |b| {
                 let (geometry, units) = collinear_io::parse_target_spec(&text(b))?;
-                collinear_sim::board_target(&geometry, &units)
-                    .map(|_| ())
-                    .map_err(|e| e.to_string())
+                outcome(collinear_sim::board_target(&geometry, &units))
             },
             seeds: Vec::new,
             dictionary: SPEC_WORDS,
@@ -386,7 +394,7 @@ pub fn all() -> Vec<Target> {
             run: |b| {
                 let yaml =
                     collinear_export::parse_opencv_yaml(&text(b)).map_err(|e| e.to_string())?;
-                yaml.camera(None).map(|_| ()).map_err(|e| e.to_string())
+                outcome(yaml.camera(None))
             },
             seeds: seeds::opencv_yaml,
             dictionary: YAML_WORDS,
@@ -414,11 +422,7 @@ pub fn all() -> Vec<Target> {
             name: "mrcal",
             reader: "collinear_export::parse_mrcal_cameramodel",
             ext: "cameramodel",
-            run: |b| {
-                collinear_export::parse_mrcal_cameramodel(&text(b))
-                    .map(|_| ())
-                    .map_err(|e| e.to_string())
-            },
+            run: |b| outcome(collinear_export::parse_mrcal_cameramodel(&text(b))),
             seeds: seeds::mrcal,
             dictionary: PY_WORDS,
             nests: PY_NESTS,
@@ -427,11 +431,7 @@ pub fn all() -> Vec<Target> {
             name: "basalt",
             reader: "collinear_export::parse_basalt_calibration",
             ext: "json",
-            run: |b| {
-                collinear_export::parse_basalt_calibration(&text(b))
-                    .map(|_| ())
-                    .map_err(|e| e.to_string())
-            },
+            run: |b| outcome(collinear_export::parse_basalt_calibration(&text(b))),
             seeds: seeds::basalt,
             dictionary: &[
                 "\"camera_type\":",
@@ -472,9 +472,7 @@ pub fn all() -> Vec<Target> {
             ext: "txt",
             run: |b| {
                 let path = scratch_file(b, "txt")?;
-                let out = collinear_export::read_camera_file(&path, None)
-                    .map(|_| ())
-                    .map_err(|e| e.to_string());
+                let out = outcome(collinear_export::read_camera_file(&path, None));
                 let _ = std::fs::remove_file(&path);
                 out
             },
@@ -489,7 +487,7 @@ pub fn all() -> Vec<Target> {
             run: |b| {
                 let problem = collinear_solve::bal::parse_bal(Path::new("fuzz.bal"), &text(b))
                     .map_err(|e| e.to_string())?;
-                problem.to_problem().map(|_| ()).map_err(|e| e.to_string())
+                outcome(problem.to_problem())
             },
             seeds: seeds::bal,
             dictionary: BAL_WORDS,
@@ -536,21 +534,22 @@ fn text(bytes: &[u8]) -> std::borrow::Cow<'_, str> {
     String::from_utf8_lossy(bytes)
 }
 
+/// A reader's result as a target's: Ok or the error's message.
+fn outcome<T, E: std::fmt::Display>(result: Result<T, E>) -> Result<(), String> {
+    result.map(|_| ()).map_err(|e| e.to_string())
+}
+
 fn json<T: JsonDocument>(bytes: &[u8]) -> Result<T, String> {
     collinear_io::from_json_str(&text(bytes), Path::new("fuzz.json")).map_err(|e| e.to_string())
 }
 
 fn opencv_points(bytes: &[u8]) -> Result<(), String> {
-    collinear_export::parse_opencv_points(&text(bytes), "image")
-        .map(|_| ())
-        .map_err(|e| e.to_string())
+    outcome(collinear_export::parse_opencv_points(&text(bytes), "image"))
 }
 
 fn image(bytes: &[u8], ext: &str) -> Result<(), String> {
     let path = scratch_file(bytes, ext)?;
-    let out = collinear_detect::load_gray(&path)
-        .map(|_| ())
-        .map_err(|e| e.to_string());
+    let out = outcome(collinear_detect::load_gray(&path));
     let _ = std::fs::remove_file(&path);
     out
 }
