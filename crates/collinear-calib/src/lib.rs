@@ -62,8 +62,8 @@ pub use init::{
     initialise_planar_holding, PlanarInit, PlanarStarts, PROBE_MODEL,
 };
 pub use local_noise::{
-    gross_error_threshold_px, measure_local_noise, LocalNoise, GROSS_ERROR_SIGMAS,
-    MIN_GROSS_ERROR_PX,
+    gross_error_threshold_px, measure_local_noise, measure_local_noise_about, LocalNoise,
+    GROSS_ERROR_SIGMAS, MIN_GROSS_ERROR_PX,
 };
 pub use opencv::{
     calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,
@@ -75,9 +75,9 @@ pub use psc::{
 pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOptions};
 pub use rig::{calibrate_rig, RigCalibration, RigCamera, RigCameraStart, RigFrame, RigOptions};
 pub use selection::{
-    first_pixel_without_ray, fold_note, group_significance, pick_candidate, radial_verdict,
-    strongest_correlation, t_values, term_groups, InformationCriterion, ModelRule, ModelTrial,
-    Pick, ShearTest, TermTests, MIN_EFFECT_SIGMAS, RATIONAL_GROUP,
+    first_pixel_without_ray, fold_note, group_significance, is_rational, pick_candidate,
+    radial_verdict, strongest_correlation, t_values, term_groups, InformationCriterion, ModelRule,
+    ModelTrial, Pick, ShearTest, TermTests, MIN_EFFECT_SIGMAS, RATIONAL_GROUP,
 };
 pub use stats::{chi_square_cdf, chi_square_quantile, sigma0_test};
 pub use uncertainty::{

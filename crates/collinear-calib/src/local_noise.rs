@@ -1,4 +1,5 @@
-//! Corner noise and gross errors measured without any lens model.
+//! Corner noise and gross errors measured from each point's neighbours, without trusting a
+//! lens model's fit.
 //!
 //! Over a small patch of a planar target, lens and perspective map target-plane points to
 //! pixels by a smooth function: to second order, a quadratic in the plane coordinates (6 terms
@@ -20,8 +21,10 @@
 //! patches hold at most `PATCH - KEPT` of them (up to about 35% gross errors); beyond that the
 //! noise itself comes out far above a detector's, which the verdict refuses too.
 
+use collinear_camera::Camera;
+use collinear_geom::transform::Rigid3;
 use collinear_io::{ObservationSet, TargetField};
-use nalgebra::{Matrix6, SMatrix, Vector2, Vector6};
+use nalgebra::{Matrix6, SMatrix, Vector2, Vector3, Vector6};
 
 use crate::random::SplitMix64;
 
@@ -89,24 +92,70 @@ pub fn measure_local_noise(
     observations: &ObservationSet,
     target: &TargetField,
 ) -> Option<LocalNoise> {
+    measure_pairs(&target_pixel_pairs(observations, target, |_, _| {
+        Some(Vector2::zeros())
+    })?)
+}
+
+/// [`measure_local_noise`] on the residual field of a fitted camera: each observed pixel less
+/// `camera`'s projection of its target point at the image's pose in `cam_from_target` (images
+/// without a pose are left out). The prediction is smooth, so it hides no gross error from its
+/// neighbours, and it takes out a wide lens's curvature, which a quadratic over a patch
+/// cannot follow (a fisheye's patches otherwise count clean points as gross errors where gross
+/// errors were trimmed from them and the patch spans farther).
+pub fn measure_local_noise_about(
+    observations: &ObservationSet,
+    target: &TargetField,
+    camera: &Camera,
+    cam_from_target: &[Option<Rigid3>],
+) -> Option<LocalNoise> {
+    let pairs = target_pixel_pairs(observations, target, |image, xyz| {
+        let pose = cam_from_target.get(image)?.as_ref()?;
+        camera.project(&pose.apply(&Vector3::from(*xyz))).ok()
+    })?;
+    measure_pairs(&pairs)
+}
+
+/// One image's (target x y, pixel) pairs.
+type ImagePairs = Vec<(Vector2<f64>, Vector2<f64>)>;
+
+/// Per image with more than [`PATCH`] usable points, (target x y, pixel - `prediction`) of each
+/// point; `prediction(image index, target xyz)` returning `None` leaves the point out. `None`
+/// for a target that is not planar.
+fn target_pixel_pairs(
+    observations: &ObservationSet,
+    target: &TargetField,
+    prediction: impl Fn(usize, &[f64; 3]) -> Option<Vector2<f64>>,
+) -> Option<Vec<ImagePairs>> {
     if target.points.iter().any(|p| p.xyz[2] != 0.0) {
         return None;
     }
-    let images: Vec<Vec<(Vector2<f64>, Vector2<f64>)>> = observations
-        .images
-        .iter()
-        .map(|image| {
-            image
-                .points
-                .iter()
-                .filter_map(|p| {
-                    let t = target.point(p.id)?;
-                    Some((Vector2::new(t.xyz[0], t.xyz[1]), Vector2::new(p.u, p.v)))
-                })
-                .collect::<Vec<_>>()
-        })
-        .filter(|pairs| pairs.len() > PATCH)
-        .collect();
+    Some(
+        observations
+            .images
+            .iter()
+            .enumerate()
+            .map(|(index, image)| {
+                image
+                    .points
+                    .iter()
+                    .filter_map(|p| {
+                        let t = target.point(p.id)?;
+                        let predicted = prediction(index, &t.xyz)?;
+                        Some((
+                            Vector2::new(t.xyz[0], t.xyz[1]),
+                            Vector2::new(p.u, p.v) - predicted,
+                        ))
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .filter(|pairs| pairs.len() > PATCH)
+            .collect(),
+    )
+}
+
+/// The noise and gross errors of the (target, pixel) pairs of each image.
+fn measure_pairs(images: &[ImagePairs]) -> Option<LocalNoise> {
     let total: usize = images.iter().map(Vec::len).sum();
     if total == 0 {
         return None;
@@ -115,7 +164,7 @@ pub fn measure_local_noise(
     let mut random = SplitMix64::new(SEED);
     let mut patches = Vec::new();
     let mut k = 0usize;
-    for pairs in &images {
+    for pairs in images {
         for centre in 0..pairs.len() {
             k += 1;
             if k % stride != 0 {

@@ -142,12 +142,16 @@
 //! model-choice text). A warp not kept leaves the flat result exactly as it was: the test fit is
 //! the only extra work.
 //!
-//! Fisheye families (Kannala-Brandt kb-k2 .. kb-k6-p, double sphere, EUCM, Mei) are adjusted, and
-//! may be chosen, only when no perspective candidate (polynomial or rational) is acceptable: a
-//! perspective model that passes every test leaves no systematic error the data can show, and
-//! every exchange format holds it, while the fisheye families' many terms would otherwise win
-//! the criterion by chance (kb-k6-p's 12 parameters over the true brown-k3-p's 8 on a simulated
-//! capture). Their trials start from the cleaning camera fitted into the family at the observed
+//! Fisheye families (Kannala-Brandt kb-k1 .. kb-k6-p, double sphere, EUCM, Mei) are adjusted
+//! when no perspective candidate is acceptable, or when the observations reach beyond
+//! [`WIDE_FIELD_DEG`] off the axis: there a perspective polynomial can fit the observations to
+//! the noise and still project pixels off the lens (examples/fov_sweep.rs). A fisheye
+//! candidate is then chosen over an acceptable perspective one only when its criterion is
+//! better by [`FAMILY_MARGIN`] (the families do not nest, and their criteria differ by chance
+//! by a few units on a lens both hold; kb-k6-p's 12 parameters otherwise won over the true
+//! brown-k3-p's 8 on a simulated capture). Neither a fisheye family
+//! nor the rational model has a square-pixel candidate, so their fx - fy is not tested. Their
+//! trials start from the cleaning camera fitted into the family at the observed
 //! pixels. The cleaning model is tried as a ladder: the largest perspective polynomial, then the
 //! rational candidate, then the largest fisheye candidate, the first whose solution passes the
 //! radial test cleaning (a perspective model cannot even see rays beyond 90 degrees).
@@ -172,9 +176,9 @@ use crate::refine::{
     check_adjustment_memory, linearise, refine_core, Linearisation, RefineSetup, Weighting,
 };
 use crate::selection::{
-    first_pixel_without_ray, fold_note, pick_candidate, radial_verdict, strongest_correlation,
-    t_values, InformationCriterion, ModelRule, ModelTrial, Pick, ShearTest, TermTests,
-    MIN_EFFECT_SIGMAS,
+    first_pixel_without_ray, fold_note, is_rational, pick_candidate, radial_verdict,
+    strongest_correlation, t_values, InformationCriterion, ModelRule, ModelTrial, Pick, ShearTest,
+    TermTests, MIN_EFFECT_SIGMAS,
 };
 use crate::target_fit::estimate_target;
 use crate::warp::{BoardWarp, BoardWarpEstimate};
@@ -274,6 +278,7 @@ impl Default for PscOptions {
                 opencv(false, false),
                 opencv(true, false),
                 opencv(true, true),
+                kb(1, false),
                 kb(2, false),
                 kb(3, false),
                 LensModel::KB4,
@@ -634,19 +639,23 @@ pub fn calibrate_psc(
         .iter()
         .find(|t| t.acceptable && t.model.is_perspective())
         .map(|t| t.model.name());
+    let widest_deg = widest_observed_angle_deg(&cleaned.camera, &cleaned_set, target);
     match accepted_perspective {
-        Some(name) => {
+        Some(name) if widest_deg <= WIDE_FIELD_DEG => {
             for t in model_table.iter_mut().filter(|t| !t.model.is_perspective()) {
-                t.note = format!("not adjusted: {name}, a perspective model, passes every test");
+                t.note = format!(
+                    "not adjusted: {name}, a perspective model, passes every test and the observations reach only {widest_deg:.0} degrees off the axis (fisheye models are tried beyond {WIDE_FIELD_DEG})"
+                );
             }
         }
-        None => {
+        _ => {
             for (i, (trial, fit)) in run(false) {
                 model_table[i] = trial;
                 fits[i] = fit;
             }
         }
     }
+    prefer_perspective_on_a_tie(&mut model_table, options.model_rule.criterion);
     let (chosen, mut chosen_reason) =
         choose(&model_table, options, fold_disqualifies, rational_ruled_out)?;
     if let Some(test) = &board_warp_test {
@@ -686,6 +695,31 @@ pub fn calibrate_psc(
         board_warp_test,
         shear_test,
     })
+}
+
+/// How far off the axis (degrees) the observations must reach for the fisheye candidates to
+/// be adjusted beside an acceptable perspective one: beyond it tan(theta) outgrows theta by
+/// over 20%, and a perspective polynomial that fits the observations to the noise may still
+/// project several pixels off the lens (the sweep of examples/fov_sweep.rs: opencv5 chosen for
+/// 110-120 degree fisheyes, 1.7-4.3 px from the truth over the observed pixels).
+const WIDE_FIELD_DEG: f64 = 45.0;
+
+/// The largest angle off the optical axis, degrees, of the rays `camera` gives the observed
+/// pixels of `observations` (of target points); 0 when none has a ray.
+fn widest_observed_angle_deg(
+    camera: &Camera,
+    observations: &ObservationSet,
+    target: &TargetField,
+) -> f64 {
+    let ids: std::collections::HashSet<u32> = target.points.iter().map(|p| p.id).collect();
+    observations
+        .images
+        .iter()
+        .flat_map(|image| image.points.iter())
+        .filter(|p| ids.contains(&p.id))
+        .filter_map(|p| camera.unproject(&Vector2::new(p.u, p.v)).ok())
+        .map(|ray| ray.angle(&Vector3::z()).to_degrees())
+        .fold(0.0, f64::max)
 }
 
 /// The cleaning models tried in turn when none is named ([`PscOptions::cleaning_model`]): the
@@ -1413,10 +1447,6 @@ fn default_cleaning_model(candidates: &[LensModel]) -> Option<LensModel> {
 }
 
 /// Whether a model has OpenCV's rational denominator k4 k5 k6.
-fn is_rational(model: &LensModel) -> bool {
-    matches!(model, LensModel::OpenCv(t) if t.rational)
-}
-
 /// Whether two lens models belong to the same family (Brown, OpenCV, ...), whose members
 /// nest, so that the terms one adds over the other are meaningful.
 fn same_family(a: &LensModel, b: &LensModel) -> bool {
@@ -1560,11 +1590,49 @@ fn reserve_rational_for_failed_polynomials(
     polynomial_passes
 }
 
+/// How much smaller (better) a fisheye candidate's criterion must be than the best acceptable
+/// perspective one's to be chosen over it: the families do not nest, so their criteria differ
+/// by chance by a few units when both hold the lens (on a simulated 80-degree brown-k2 lens
+/// KB4 came out 0.4 below brown-k2), and a difference above 10 leaves the other model
+/// "essentially no support" (Burnham and Anderson's rule for AIC differences). On the
+/// 110-degree fisheyes of examples/fov_sweep.rs the fisheye families lead by 30 or more.
+const FAMILY_MARGIN: f64 = 10.0;
+
+/// A perspective model is exchanged by every format and extrapolates as a real rectilinear
+/// lens does; a fisheye family is chosen over an acceptable perspective candidate only when
+/// it is better by [`FAMILY_MARGIN`]. Marks the fisheye candidates not acceptable otherwise.
+fn prefer_perspective_on_a_tie(table: &mut [ModelTrial], criterion: InformationCriterion) {
+    let score = |t: &ModelTrial| criterion.of(t.aic, t.bic);
+    let best = |perspective: bool| {
+        table
+            .iter()
+            .filter(|t| t.acceptable && t.model.is_perspective() == perspective)
+            .min_by(|a, b| score(a).total_cmp(&score(b)))
+            .map(|t| (t.model.name(), score(t)))
+    };
+    let (Some((name, perspective)), Some((_, fisheye))) = (best(true), best(false)) else {
+        return;
+    };
+    if fisheye > perspective - FAMILY_MARGIN {
+        for t in table
+            .iter_mut()
+            .filter(|t| t.acceptable && !t.model.is_perspective())
+        {
+            t.acceptable = false;
+            t.note.push_str(&format!(
+                "; not accepted: {name}, a perspective model, passes every test and its {} is within {FAMILY_MARGIN} of the best fisheye model's",
+                criterion.name()
+            ));
+        }
+    }
+}
+
 /// t of fx - fy for a model with both (OpenCV's pixel affinity, one parameter where Brown has
 /// B1 B2, or B1 alone with the shear held): `(fx - fy) / sigma(fx - fy)` with the fit's covariance, as the term "fx-fy", so that
 /// the affinity is tested in both families alike. Square pixels are Brown's candidates without
-/// B; the rational model is not tested on it (it is there for the radial function, and no
-/// square-pixel rational candidate exists).
+/// B; the rational model and the fisheye families are not tested on it (the rational model is
+/// there for the radial function, and neither has a square-pixel candidate, so an
+/// insignificant fx - fy would rule out the whole family rather than choose a smaller model).
 fn aspect_t_value(fit: &Calibration) -> Option<(String, f64)> {
     let names = fit.camera.model.param_names();
     let fx = names.iter().position(|n| *n == "fx")?;
@@ -1684,7 +1752,7 @@ fn try_model(
         .collect();
     trial.t_values = t_values(&fit.camera, &fit.param_sigmas, &extra)
         .into_iter()
-        .chain(aspect_t_value(&fit).filter(|_| !is_rational(&model)))
+        .chain(aspect_t_value(&fit).filter(|_| !is_rational(&model) && model.is_perspective()))
         .collect();
     // Correlations in the order of `t_values`; the fx-fy pseudo-term is a group of its own.
     let correlations =
@@ -1698,6 +1766,7 @@ fn try_model(
         &trial.t_values,
         Some(&correlations),
         options.model_rule.t_critical,
+        is_rational(&model),
     );
     trial.terms_significant = terms.significant;
     trial.max_correlation = strongest_correlation(&names, &fit.correlations);

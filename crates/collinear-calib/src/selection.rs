@@ -334,11 +334,16 @@ pub fn fold_note(px: &Vector2<f64>) -> String {
     )
 }
 
+/// Whether `model` has OpenCV's rational denominator k4..k6, whose terms psc tests as one
+/// group with k1..k3 (a Kannala-Brandt k4 is a polynomial term like any other).
+pub fn is_rational(model: &LensModel) -> bool {
+    matches!(model, LensModel::OpenCv(t) if t.rational)
+}
+
 /// (group name, max |t|) of the additional parameters: K/k terms singly, P/p, B, s and tau as
-/// pairs or sets; in a rational model (k4..k6 present) k1..k6 are one group (module header of
-/// `psc`).
-pub fn term_groups(t_values: &[(String, f64)]) -> Vec<(String, f64)> {
-    let rational = t_values.iter().any(|(n, _)| n == "k4");
+/// pairs or sets; in a `rational` model ([`is_rational`]) k1..k6 are one group (module header
+/// of `psc`).
+pub fn term_groups(t_values: &[(String, f64)], rational: bool) -> Vec<(String, f64)> {
     let mut groups: Vec<(String, f64)> = Vec::new();
     for (name, t) in t_values {
         let group = group_of(name, rational);
@@ -379,8 +384,8 @@ fn group_of(name: &str, rational: bool) -> String {
 pub fn group_significance(
     t_values: &[(String, f64)],
     correlations: &DMatrix<f64>,
+    rational: bool,
 ) -> Vec<(String, f64)> {
-    let rational = t_values.iter().any(|(n, _)| n == "k4");
     let mut members: Vec<(String, Vec<usize>)> = Vec::new();
     for (i, (name, _)) in t_values.iter().enumerate() {
         let group = group_of(name, rational);
@@ -443,14 +448,16 @@ pub struct TermTests {
 }
 
 impl TermTests {
+    /// `rational`: the model has the rational denominator ([`is_rational`]).
     pub fn new(
         t_values: &[(String, f64)],
         correlations: Option<&DMatrix<f64>>,
         t_critical: f64,
+        rational: bool,
     ) -> TermTests {
         let groups = match correlations {
-            Some(rho) => group_significance(t_values, rho),
-            None => term_groups(t_values),
+            Some(rho) => group_significance(t_values, rho, rational),
+            None => term_groups(t_values, rational),
         };
         let tested = || groups.iter().filter(|(g, _)| g != RATIONAL_GROUP);
         let weak: Vec<String> = tested()
@@ -542,7 +549,7 @@ mod tests {
                 .collect()
         };
         let independent = DMatrix::identity(3, 3);
-        let g = group_significance(&names(&[-3.0, 2.1, 0.0]), &independent);
+        let g = group_significance(&names(&[-3.0, 2.1, 0.0]), &independent, false);
         assert_eq!(g[0], ("K1".to_string(), 3.0));
         // W = 4.41 ~ chi2(2): p = exp(-2.205) = 0.110, the p of a single |t| of 1.60.
         assert_eq!(g[1].0, "P1,P2");
@@ -551,13 +558,13 @@ mod tests {
         correlated[(1, 2)] = -0.9;
         correlated[(2, 1)] = -0.9;
         // W = t^T R^-1 t = 2 * 1.5^2 / (1 - 0.9) = 45: far beyond any level.
-        let g = group_significance(&names(&[0.5, 1.5, 1.5]), &correlated);
+        let g = group_significance(&names(&[0.5, 1.5, 1.5]), &correlated, false);
         assert!(g[1].1 > 6.0, "{}", g[1].1);
-        assert!(term_groups(&names(&[0.5, 1.5, 1.5]))[1].1 < 2.0);
+        assert!(term_groups(&names(&[0.5, 1.5, 1.5]), false)[1].1 < 2.0);
         let mut singular = DMatrix::identity(3, 3);
         singular[(1, 2)] = 1.0;
         singular[(2, 1)] = 1.0;
-        let g = group_significance(&names(&[0.5, 1.2, 1.7]), &singular);
+        let g = group_significance(&names(&[0.5, 1.2, 1.7]), &singular, false);
         assert_eq!(g[1].1, 1.7);
         // Continuous into the far tail, where the survival function is not used.
         assert!(equivalent_t(60.0, 2) > equivalent_t(50.0, 2));
@@ -646,7 +653,7 @@ mod tests {
             ("B1".to_string(), 0.5),
             ("B2".to_string(), -0.2),
         ];
-        let g = term_groups(&t);
+        let g = term_groups(&t, false);
         assert_eq!(
             g,
             vec![
@@ -712,25 +719,43 @@ mod tests {
             pairs.iter().map(|(n, v)| (n.to_string(), *v)).collect()
         };
         let identity = |n: usize| DMatrix::<f64>::identity(n, n);
-        let weak = TermTests::new(&t(&[("K1", 40.0), ("K2", 1.5)]), Some(&identity(2)), 2.0);
+        let weak = TermTests::new(
+            &t(&[("K1", 40.0), ("K2", 1.5)]),
+            Some(&identity(2)),
+            2.0,
+            false,
+        );
         assert!(!weak.significant);
         assert_eq!(weak.note, "K2 insignificant (|t| = 1.5)");
-        let strong = TermTests::new(&t(&[("K1", 40.0), ("P1", 3.0)]), Some(&identity(2)), 2.0);
+        let strong = TermTests::new(
+            &t(&[("K1", 40.0), ("P1", 3.0)]),
+            Some(&identity(2)),
+            2.0,
+            false,
+        );
         assert!(strong.significant);
         assert_eq!(strong.note, "all term groups significant (min |t| = 3.0)");
         let rational = t(&[("k1", 0.5), ("k4", 0.1)]);
-        let untested = TermTests::new(&rational, Some(&identity(2)), 2.0);
+        let untested = TermTests::new(&rational, Some(&identity(2)), 2.0, true);
         assert!(
             untested.significant && untested.groups.len() == 1,
             "{untested:?}"
         );
         assert_eq!(untested.note, "no additional parameters");
+        // A Kannala-Brandt k4 is a term of its own, tested like any other.
+        let kb = TermTests::new(&rational, Some(&identity(2)), 2.0, false);
+        assert!(!kb.significant && kb.groups.len() == 2, "{kb:?}");
         // Without correlations P1 P2 are judged by the larger |t| (term_groups): 2.3 passes.
-        let fallback = TermTests::new(&t(&[("P1", 2.3), ("P2", 0.1)]), None, 2.0);
+        let fallback = TermTests::new(&t(&[("P1", 2.3), ("P2", 0.1)]), None, 2.0, false);
         assert!(fallback.significant, "{fallback:?}");
         // With them, the Wald test of the pair: 2.3 and 0.1, independent, W = 5.3, p = 0.07,
         // |t| = 1.8, fails.
-        let joint = TermTests::new(&t(&[("P1", 2.3), ("P2", 0.1)]), Some(&identity(2)), 2.0);
+        let joint = TermTests::new(
+            &t(&[("P1", 2.3), ("P2", 0.1)]),
+            Some(&identity(2)),
+            2.0,
+            false,
+        );
         assert!(!joint.significant, "{joint:?}");
 
         let rho = DMatrix::from_row_slice(3, 3, &[1.0, 0.0, 0.4, 0.0, 1.0, -0.9, 0.4, -0.9, 1.0]);

@@ -4,8 +4,9 @@
 //!
 //! 1. *copies*: images repeat one another's measurements exactly;
 //! 2. *identical views*: fewer than [`MIN_DISTINCT_VIEWS`] poses differ;
-//! 3. *noise*: the corner noise measured without any lens model (crate::local_noise: trimmed
-//!    local quadratics on each point's nearest target points) exceeds [`MAX_CORNER_NOISE_PX`];
+//! 3. *noise*: the corner noise measured from each point's neighbours (crate::local_noise:
+//!    trimmed local quadratics on its nearest target points, over the pixels or over the
+//!    fitted camera's residuals, whichever fits better) exceeds [`MAX_CORNER_NOISE_PX`];
 //! 4. *gross errors*: more than [`MAX_GROSS_ERROR_FRACTION`] of the points adjusted lie beyond
 //!    5 noise sigmas from their neighbours' fit, a count that no fitted camera can hide;
 //! 5. *not converged*: the adjustment stopped at its iteration limit;
@@ -29,8 +30,8 @@ use nalgebra::Vector2;
 use crate::degenerate::{copied_images, distinct_views, MIN_DISTINCT_VIEWS};
 use crate::diagnostics::used_pixels;
 use crate::local_noise::{
-    gross_error_threshold_px, measure_local_noise, LocalNoise, GROSS_ERROR_SIGMAS,
-    MIN_GROSS_ERROR_PX,
+    gross_error_threshold_px, measure_local_noise, measure_local_noise_about, LocalNoise,
+    GROSS_ERROR_SIGMAS, MIN_GROSS_ERROR_PX,
 };
 use crate::Calibration;
 
@@ -61,7 +62,7 @@ pub fn verdict(
     result: &CalibrationResult,
 ) -> Verdict {
     let observed = used_pixels(used, target, &calibration.into());
-    let noise = measure_local_noise(used, target);
+    let noise = corner_noise(used, target, calibration);
     let reasons: Vec<Warning> = [
         copies_reason(measured),
         distinct_views_reason(calibration),
@@ -84,9 +85,32 @@ pub fn verdict(
         usable: reasons.is_empty(),
         reasons,
         rules: format!(
-            "unusable when images are copies of one another, fewer than {MIN_DISTINCT_VIEWS} views differ in pose, the corner noise measured without a lens model exceeds {MAX_CORNER_NOISE_PX} px, more than {:.0}% of the points kept are gross errors by that measure, the adjustment did not converge, the model folds inside the observed region, the cross-validation difference exceeds {FAR_FACTOR} times the upper end of its predicted range, the rms residual exceeds {FAR_FACTOR} times the measured corner noise, or the rms projection sigma over the observed region exceeds {MAX_PROJECTION_SIGMA_PX} px",
+            "unusable when images are copies of one another, fewer than {MIN_DISTINCT_VIEWS} views differ in pose, the corner noise measured from each point's neighbours exceeds {MAX_CORNER_NOISE_PX} px, more than {:.0}% of the points kept are gross errors by that measure, the adjustment did not converge, the model folds inside the observed region, the cross-validation difference exceeds {FAR_FACTOR} times the upper end of its predicted range, the rms residual exceeds {FAR_FACTOR} times the measured corner noise, or the rms projection sigma over the observed region exceeds {MAX_PROJECTION_SIGMA_PX} px",
             100.0 * MAX_GROSS_ERROR_FRACTION
         ),
+    }
+}
+
+/// The local measure of the corner noise and gross errors (check 3 and 4), on the observed
+/// pixels and on the calibration's residual field, whichever reads the smaller noise: the two
+/// differ only by a smooth function, so both count the same gross errors, and the smaller
+/// noise is the one whose local quadratics follow the field better (a wide lens's curvature
+/// inflates the first; a camera far from the data could inflate the second).
+fn corner_noise(
+    used: &ObservationSet,
+    target: &TargetField,
+    calibration: &Calibration,
+) -> Option<LocalNoise> {
+    let raw = measure_local_noise(used, target);
+    let about = measure_local_noise_about(
+        used,
+        target,
+        &calibration.camera,
+        &calibration.cam_from_target,
+    );
+    match (raw, about) {
+        (Some(raw), Some(about)) if about.noise_px < raw.noise_px => Some(about),
+        (raw, about) => raw.or(about),
     }
 }
 
@@ -127,7 +151,7 @@ fn noise_reason(noise: &LocalNoise) -> Option<Warning> {
     (noise.noise_px > MAX_CORNER_NOISE_PX).then(|| Warning {
         code: "unusable-noise".into(),
         message: format!(
-            "the corner noise, measured from neighbouring points without any lens model, is {:.2} px, far above the 0.02-0.5 px a detector gives (limit {MAX_CORNER_NOISE_PX} px): the observations are not clean measurements of this target's points",
+            "the corner noise, measured from each point's neighbours by local fits that no lens model can absorb, is {:.2} px, far above the 0.02-0.5 px a detector gives (limit {MAX_CORNER_NOISE_PX} px): the observations are not clean measurements of this target's points",
             noise.noise_px
         ),
         remedy: "check that the point ids and the target file belong together (rows and columns, the origin corner), that the images are in focus, and that most observations are not gross errors".into(),
@@ -150,7 +174,7 @@ fn gross_error_reason(noise: &LocalNoise, mode: &str) -> Option<Warning> {
     (fraction > MAX_GROSS_ERROR_FRACTION).then(|| Warning {
         code: "unusable-gross-errors".into(),
         message: format!(
-            "{:.1}% of the observations adjusted are gross errors (more than {:.2} px from their neighbours' fit: {GROSS_ERROR_SIGMAS} times the {:.3} px corner noise measured without any lens model, and at least {MIN_GROSS_ERROR_PX} px; limit {:.0}%): {what}",
+            "{:.1}% of the observations adjusted are gross errors (more than {:.2} px from their neighbours' fit: {GROSS_ERROR_SIGMAS} times the {:.3} px corner noise measured from the neighbours, and at least {MIN_GROSS_ERROR_PX} px; limit {:.0}%): {what}",
             100.0 * fraction,
             gross_error_threshold_px(noise.noise_px),
             noise.noise_px,
@@ -229,7 +253,7 @@ fn lack_of_fit_reason(noise_px: f64, result: &CalibrationResult) -> Option<Warni
     (per_coordinate > FAR_FACTOR * noise_px).then(|| Warning {
         code: "unusable-lack-of-fit".into(),
         message: format!(
-            "the residuals (rms {per_coordinate:.3} px per coordinate) are more than {FAR_FACTOR} times the corner noise ({noise_px:.3} px, measured from neighbouring points without any lens model): the lens model leaves systematic errors"
+            "the residuals (rms {per_coordinate:.3} px per coordinate) are more than {FAR_FACTOR} times the corner noise ({noise_px:.3} px, measured from each point's neighbours): the lens model leaves systematic errors"
         ),
         remedy: "use a lens model with more terms or another family (psc chooses among them), check that the target file matches the printed target, and estimate the target points if the board is not flat".into(),
     })

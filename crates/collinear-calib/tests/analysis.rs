@@ -226,24 +226,26 @@ fn a_good_capture_triggers_no_warning_and_fills_every_section() {
     assert_eq!(r.models_tried.len(), psc.model_table.len());
     assert_eq!(r.models_tried.iter().filter(|m| m.chosen).count(), 1);
     // Every adjusted trial has its radial bins (the shear is held on this capture, so
-    // brown-k2-p-b and brown-k3-p-b are opencv4 and opencv5 and not adjusted again; a
-    // perspective model passes every test, so no fisheye candidate is adjusted).
+    // brown-k2-p-b and brown-k3-p-b are opencv4 and opencv5 and not adjusted again). The
+    // corners reach beyond 45 degrees off the axis, so the fisheye candidates are adjusted
+    // too; none may be chosen over the true perspective model.
     assert!(r
         .models_tried
         .iter()
         .all(|m| m.sigma0.is_none() || !m.radial_bins.is_empty()));
-    let fisheye = psc
+    let fisheye: Vec<_> = psc
         .model_table
         .iter()
         .filter(|t| !t.model.is_perspective())
-        .count();
+        .collect();
     assert!(
-        fisheye >= 4,
+        fisheye.len() >= 4,
         "the default candidates include the fisheye families"
     );
+    assert!(fisheye.iter().all(|t| t.sigma0.is_some() && !t.acceptable));
     assert_eq!(
         r.models_tried.iter().filter(|m| m.sigma0.is_none()).count(),
-        2 + fisheye
+        2
     );
     assert!(!r.model_choice.is_empty());
     let pu = r.projection_uncertainty.as_ref().unwrap();

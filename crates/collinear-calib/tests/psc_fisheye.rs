@@ -90,11 +90,25 @@ fn psc_chooses_a_fisheye_model_for_a_double_sphere_lens() {
 }
 
 /// An ordinary perspective lens (about 80 degrees, barrel distortion) keeps a perspective
-/// model: no fisheye candidate is even adjusted.
+/// model: the fisheye candidates, adjusted because the corners reach beyond 45 degrees, do not
+/// beat it by the family margin.
 #[test]
 fn psc_keeps_a_perspective_model_for_a_perspective_lens() {
     let truth = common::true_camera();
     let (model, difference, predicted) = calibrate(&truth, 13);
     assert!(model.is_perspective(), "chose {model}");
+    assert_within_prediction(&truth, difference, predicted);
+}
+
+/// The case of the field-of-view sweep (examples/fov_sweep.rs, seed 1) that used to end 1.8 px
+/// from the truth: a 110-degree Kannala-Brandt lens on which opencv5 fits the observations to
+/// the noise. Its fisheye candidates were never adjusted (a perspective model passed every
+/// test), and the fisheye families' insignificant fx - fy ruled them all out; now the fisheye
+/// families compete and the result lies within its own prediction.
+#[test]
+fn psc_finds_the_right_minimum_on_a_110_degree_fisheye() {
+    let truth = collinear_sim::camera_with_fov(LensModel::KB4, 110.0, SIZE).unwrap();
+    let (model, difference, predicted) = calibrate(&truth, 1);
+    assert!(!model.is_perspective(), "chose {model}");
     assert_within_prediction(&truth, difference, predicted);
 }

@@ -5,8 +5,8 @@ mod common;
 
 use collinear_calib::{
     analyse_calibration, analyse_psc, calibrate_planar, calibrate_psc, measure_local_noise,
-    verdict, AnalysisOptions, Calibration, PscOptions, RefineOptions, MAX_PROJECTION_SIGMA_PX,
-    MIN_GROSS_ERROR_PX,
+    verdict, AnalysisOptions, Calibration, PscOptions, RefineOptions, MAX_GROSS_ERROR_FRACTION,
+    MAX_PROJECTION_SIGMA_PX, MIN_GROSS_ERROR_PX,
 };
 use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_io::CalibrationResult;
@@ -313,4 +313,68 @@ fn an_adjustment_that_did_not_converge_is_unusable() {
         codes(&v).contains(&"unusable-not-converged".to_string()),
         "{v:?}"
     );
+}
+
+/// A wide fisheye (1920 x 1080, fx 520, about 125 degrees across) with 15% gross errors, all of
+/// which snooping removes: the quadratic patches over the pixels cannot follow the lens's
+/// curvature where gross errors were cut from them, and count clean points as gross errors
+/// (over 2% of the cleaned set); over the fitted camera's residuals they do not, and the
+/// verdict takes that measure.
+#[test]
+fn a_wide_fisheye_cleaned_by_snooping_is_not_refused_for_gross_errors() {
+    let truth = Camera::new(
+        LensModel::KB4,
+        vec![520.0, 520.0, 960.0, 540.0, 0.02, -0.003, 4e-4, -3e-5],
+        ImageSize {
+            width: 1920,
+            height: 1080,
+        },
+    )
+    .unwrap();
+    // The board of `collinear simulate planar`, on which this was found.
+    let spec = collinear_sim::PlanarSpec {
+        board: collinear_io::TargetGeometry::Chessboard {
+            cols: 10,
+            rows: 7,
+            square: 30.0,
+        },
+        ..common::capture_spec(truth, 0.2, 0.15, 20, 13)
+    };
+    let sim = collinear_sim::simulate_planar(&spec).unwrap();
+    let psc = calibrate_psc(&sim.observations, &sim.target, &PscOptions::default()).unwrap();
+    let mut cleaned = sim.observations.clone();
+    for r in &psc.rejected {
+        cleaned.images[r.image_index]
+            .points
+            .retain(|p| p.id != r.id);
+    }
+    let raw = measure_local_noise(&cleaned, &sim.target).unwrap();
+    let about = collinear_calib::measure_local_noise_about(
+        &cleaned,
+        &sim.target,
+        &psc.calibration.camera,
+        &psc.calibration.cam_from_target,
+    )
+    .unwrap();
+    eprintln!(
+        "raw {raw:?}, about the camera {about:?}, rejected {}",
+        psc.rejected.len()
+    );
+    assert!(
+        raw.gross_error_fraction() > MAX_GROSS_ERROR_FRACTION,
+        "{raw:?}"
+    );
+    assert!(
+        about.gross_error_fraction() < 0.5 * MAX_GROSS_ERROR_FRACTION,
+        "{about:?}"
+    );
+    // 0.2 px noise: the consistency factor holds to about 10% on chessboards.
+    assert!((about.noise_px - 0.2).abs() < 0.03, "{about:?}");
+    let options = AnalysisOptions {
+        cross_validation: false,
+        ..AnalysisOptions::default()
+    };
+    let r = analyse_psc(&sim.observations, &sim.target, &psc, &options).unwrap();
+    let verdict = r.verdict.as_ref().unwrap();
+    assert!(verdict.usable, "{:?}", codes(verdict));
 }

@@ -25,9 +25,9 @@
 //! evidence against a candidate.
 
 use collinear_calib::{
-    first_pixel_without_ray, fold_note, pick_candidate, radial_residual_bins, radial_verdict,
-    strongest_correlation, t_values, InformationCriterion, ModelRule, ModelTrial, Pick, PscOptions,
-    RadialBin, ShearTest, TermTests,
+    first_pixel_without_ray, fold_note, is_rational, pick_candidate, radial_residual_bins,
+    radial_verdict, strongest_correlation, t_values, InformationCriterion, ModelRule, ModelTrial,
+    Pick, PscOptions, RadialBin, ShearTest, TermTests,
 };
 use collinear_camera::{Camera, LensModel};
 use collinear_solve::Loss;
@@ -94,7 +94,12 @@ fn trial_of(
     let term_correlations = correlations
         .as_ref()
         .map(|rho| DMatrix::from_fn(extra.len(), extra.len(), |a, b| rho[(extra[a], extra[b])]));
-    let terms = TermTests::new(&t_values, term_correlations.as_ref(), t_critical);
+    let terms = TermTests::new(
+        &t_values,
+        term_correlations.as_ref(),
+        t_critical,
+        is_rational(&model),
+    );
     let max_correlation = correlations
         .as_ref()
         .and_then(|rho| strongest_correlation(&names, rho));

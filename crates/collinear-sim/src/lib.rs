@@ -2,6 +2,8 @@
 //!
 //! - [`simulate_planar`]: a planar board (chessboard or circle grid), optionally warped, seen from
 //!   N poses that vary tilt and roll and cover the sensor.
+//! - [`camera_with_fov`]: a true camera of any lens family with a given diagonal field of
+//!   view (up to 220 degrees for the fisheye families).
 //! - [`simulate_network`]: a photogrammetric network: convergent stations around a 3D target field
 //!   with control and check points.
 //! - [`render_board`]: 8-bit grey images of a planar target as a camera sees it (anti-aliased by
@@ -24,6 +26,7 @@
 mod board;
 mod dots;
 mod error;
+mod lens;
 mod network;
 mod noise;
 mod planar;
@@ -35,6 +38,7 @@ pub use dots::{
     DotTruth,
 };
 pub use error::{Result, SimError};
+pub use lens::{camera_with_fov, MAX_PERSPECTIVE_FOV_DEG};
 pub use network::{simulate_network, NetworkSpec};
 pub use noise::NoiseSpec;
 pub use planar::{simulate_planar, PlanarSpec};
