@@ -24,6 +24,7 @@ use crate::refine::{linearise, refine_core, RefineSetup, Weighting};
 use crate::stats::sigma0_test;
 use crate::uncertainty::{
     calibration_uncertainty, calibration_uncertainty_at_distance, centre_displacement,
+    UNCERTAINTY_GRID,
 };
 use crate::verdict::verdict;
 use crate::{projection_difference, CalibError, Calibration, PscCalibration, Result};
@@ -68,7 +69,7 @@ pub struct AnalysisOptions {
 impl Default for AnalysisOptions {
     fn default() -> Self {
         AnalysisOptions {
-            grid: (16, 12),
+            grid: UNCERTAINTY_GRID,
             sigma_px: None,
             alpha: 0.05,
             cross_validation: true,

@@ -156,6 +156,14 @@
 //! rational candidate, then the largest fisheye candidate, the first whose solution passes the
 //! radial test cleaning (a perspective model cannot even see rays beyond 90 degrees).
 //!
+//! Precision: each trial's projection standard deviation over the image (its own covariance,
+//! the analysis's grid) is computed, and when some acceptable candidate's rms is within the
+//! verdict's limit [`MAX_PROJECTION_SIGMA_PX`], the acceptable ones beyond it are not accepted:
+//! the criterion measures the fit where the points are, not what a model does between and
+//! beyond them. On the real 960 x 600 fisheye pairs (fisheye_stereo_sourishg) opencv8 led by
+//! AIC 16-25 with k1-k4 correlated at 1.000 (a valley along which all six coefficients scale)
+//! and a projection sigma of 2.4-6 px over the image; its halves differed by 13 px.
+//!
 //! Snooping uses the largest candidate without the rational denominator (or
 //! [`PscOptions::cleaning_model`]): a too small model leaves systematic residuals at the image
 //! corners, which the test would take for gross errors. When that cleaning solution fails the
@@ -181,6 +189,8 @@ use crate::selection::{
     TermTests, MIN_EFFECT_SIGMAS,
 };
 use crate::target_fit::estimate_target;
+use crate::uncertainty::{calibration_uncertainty, UNCERTAINTY_GRID};
+use crate::verdict::MAX_PROJECTION_SIGMA_PX;
 use crate::warp::{BoardWarp, BoardWarpEstimate};
 use crate::{CalibError, Calibration, PlanarStarts, Result};
 
@@ -635,6 +645,7 @@ pub fn calibrate_psc(
         rows.into_iter().unzip();
     let rational_ruled_out =
         reserve_rational_for_failed_polynomials(&mut model_table, fold_disqualifies);
+    prefer_determined(&mut model_table);
     let accepted_perspective = model_table
         .iter()
         .find(|t| t.acceptable && t.model.is_perspective())
@@ -655,6 +666,7 @@ pub fn calibrate_psc(
             }
         }
     }
+    prefer_determined(&mut model_table);
     prefer_perspective_on_a_tie(&mut model_table, options.model_rule.criterion);
     let (chosen, mut chosen_reason) =
         choose(&model_table, options, fold_disqualifies, rational_ruled_out)?;
@@ -1627,6 +1639,35 @@ fn prefer_perspective_on_a_tie(table: &mut [ModelTrial], criterion: InformationC
     }
 }
 
+/// Whether a trial's projection is determined over the image: its rms projection standard
+/// deviation there is at most the verdict's precision limit.
+fn determined(t: &ModelTrial) -> bool {
+    t.image_sigma_px
+        .is_some_and(|s| s <= MAX_PROJECTION_SIGMA_PX)
+}
+
+/// When some acceptable candidate's projection is determined over the image, marks the
+/// acceptable ones whose projection is not as not acceptable (module header, "Precision").
+fn prefer_determined(table: &mut [ModelTrial]) {
+    let Some(best) = table
+        .iter()
+        .filter(|t| t.acceptable && determined(t))
+        .map(|t| t.model.name())
+        .next()
+    else {
+        return;
+    };
+    for t in table.iter_mut().filter(|t| t.acceptable && !determined(t)) {
+        t.acceptable = false;
+        let sigma = t
+            .image_sigma_px
+            .map_or("unknown".to_string(), |s| format!("{s:.2} px"));
+        t.note.push_str(&format!(
+            "; not accepted: its projection is not determined over the image (rms sigma {sigma}, limit {MAX_PROJECTION_SIGMA_PX} px) and {best}'s is"
+        ));
+    }
+}
+
 /// t of fx - fy for a model with both (OpenCV's pixel affinity, one parameter where Brown has
 /// B1 B2, or B1 alone with the shear held): `(fx - fy) / sigma(fx - fy)` with the fit's covariance, as the term "fx-fy", so that
 /// the affinity is tested in both families alike. Square pixels are Brown's candidates without
@@ -1775,6 +1816,11 @@ fn try_model(
     trial.radial_test_passed = radial_passed;
     let fold = first_pixel_without_ray(&fit.camera);
     trial.one_to_one = fold.is_none();
+    let (cols, rows) = UNCERTAINTY_GRID;
+    trial.image_sigma_px = calibration_uncertainty(&fit, cols, rows)
+        .ok()
+        .map(|map| map.rms_px)
+        .filter(|s| s.is_finite());
     trial.acceptable = trial.radial_test_passed
         && trial.terms_significant
         && (trial.one_to_one || !fold_disqualifies);
@@ -2035,5 +2081,39 @@ mod tests {
         assert!(matches!(opencv, LensModel::OpenCv(_)));
         assert!(same_family(&brown, &PscOptions::default().candidates[7]));
         assert!(!same_family(&brown, &opencv));
+    }
+
+    fn trial(name: &str, image_sigma_px: Option<f64>, acceptable: bool) -> ModelTrial {
+        let model = LensModel::from_name(name).expect("a model name");
+        ModelTrial {
+            image_sigma_px,
+            acceptable,
+            ..ModelTrial::unadjusted(model, String::new())
+        }
+    }
+
+    #[test]
+    fn an_undetermined_candidate_loses_only_to_a_determined_acceptable_one() {
+        let limit = MAX_PROJECTION_SIGMA_PX;
+        let mut table = vec![
+            trial("opencv8", Some(3.0 * limit), true),
+            trial("kb-k1", Some(0.1 * limit), true),
+            trial("mei", None, true),
+            trial("brown-k3", Some(0.1 * limit), false),
+        ];
+        prefer_determined(&mut table);
+        let acceptable: Vec<bool> = table.iter().map(|t| t.acceptable).collect();
+        assert_eq!(acceptable, [false, true, false, false]);
+        assert!(table[0].note.contains("kb-k1's is"), "{}", table[0].note);
+
+        // No acceptable candidate is determined (a capture that leaves the corners unknown):
+        // the criterion alone decides, as before.
+        let mut table = vec![
+            trial("opencv8", Some(3.0 * limit), true),
+            trial("kb-k1", Some(1.5 * limit), true),
+            trial("brown-k3", Some(0.1 * limit), false),
+        ];
+        prefer_determined(&mut table);
+        assert!(table[0].acceptable && table[1].acceptable && !table[2].acceptable);
     }
 }

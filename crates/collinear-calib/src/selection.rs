@@ -140,6 +140,10 @@ pub struct ModelTrial {
     /// Every pixel of the image has a ray ([`first_pixel_without_ray`]): the distortion does
     /// not fold over inside the image.
     pub one_to_one: bool,
+    /// RMS over the image of the projection's standard deviation from the fit's own covariance
+    /// (rotation-compensated, [`crate::uncertainty::UNCERTAINTY_GRID`]); `None` where it was not
+    /// computed (the network route) or the grid could not be linearised.
+    pub image_sigma_px: Option<f64>,
     /// Passes the radial test, all its term groups are significant, and it is one-to-one or
     /// the most flexible fit is not either (`calibrate_psc`'s module header).
     pub acceptable: bool,
@@ -166,6 +170,7 @@ impl ModelTrial {
             radial_bins: Vec::new(),
             radial_test_passed: false,
             one_to_one: false,
+            image_sigma_px: None,
             acceptable: false,
             note,
         }
@@ -189,6 +194,7 @@ impl ModelTrial {
             terms_significant: self.terms_significant,
             one_to_one: Some(self.one_to_one),
             acceptable: Some(self.acceptable),
+            image_sigma_px: self.image_sigma_px,
             max_correlation: self.max_correlation.clone(),
             radial_bins: self
                 .radial_bins

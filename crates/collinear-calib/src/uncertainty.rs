@@ -80,6 +80,10 @@ pub struct ProjectionUncertaintyMap {
     pub effective_dof: f64,
 }
 
+/// Cells (columns, rows) of the projection-uncertainty grid of the analysis and of psc's
+/// precision rule.
+pub const UNCERTAINTY_GRID: (usize, usize) = (16, 12);
+
 /// Covariance of the intrinsics (model order) from a calibration's standard deviations and
 /// correlations; held parameters have zero rows and columns.
 pub fn intrinsic_covariance(calibration: &Calibration) -> DMatrix<f64> {

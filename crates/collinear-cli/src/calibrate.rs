@@ -1053,6 +1053,8 @@ pub(crate) struct ModelRow<'a> {
     /// The binned radial test (`None`: not run).
     pub radial_test_passed: Option<bool>,
     pub terms_significant: bool,
+    /// RMS projection sigma over the image (`None`: not computed).
+    pub image_sigma_px: Option<f64>,
     pub max_correlation: Option<&'a (String, String, f64)>,
     pub chosen: bool,
 }
@@ -1068,24 +1070,36 @@ impl<'a> ModelRow<'a> {
             bic: t.bic,
             radial_test_passed: Some(t.radial_test_passed),
             terms_significant: t.terms_significant,
+            image_sigma_px: t.image_sigma_px,
             max_correlation: t.max_correlation.as_ref(),
             chosen,
         }
     }
 }
 
-/// Prints the table of lens models tried; the radial column only when some row has the test.
+/// Prints the table of lens models tried; the radial and projection-sigma columns only when
+/// some row has them.
 pub(crate) fn print_model_table<'a>(rows: impl Iterator<Item = ModelRow<'a>>) {
     let rows: Vec<ModelRow> = rows.collect();
     let radial = rows.iter().any(|r| r.radial_test_passed.is_some());
-    let radial_heading = if radial {
-        format!(" {:>7}", "radial")
-    } else {
-        String::new()
+    let precision = rows.iter().any(|r| r.image_sigma_px.is_some());
+    let heading = |shown: bool, name: &str| {
+        if shown {
+            format!(" {name:>7}")
+        } else {
+            String::new()
+        }
     };
     println!(
-        "  {:<14} {:>3} {:>8} {:>10} {:>10}{radial_heading} {:>7}  strongest correlation",
-        "model", "n", "sigma0", "AIC", "BIC", "signif"
+        "  {:<14} {:>3} {:>8} {:>10} {:>10}{}{} {:>7}  strongest correlation",
+        "model",
+        "n",
+        "sigma0",
+        "AIC",
+        "BIC",
+        heading(radial, "radial"),
+        heading(precision, "img.sig"),
+        "signif"
     );
     for row in &rows {
         let correlation = row
@@ -1097,8 +1111,13 @@ pub(crate) fn print_model_table<'a>(rows: impl Iterator<Item = ModelRow<'a>>) {
             (true, Some(false)) => format!(" {:>7}", "FAIL"),
             (true, None) => format!(" {:>7}", "-"),
         };
+        let precision_cell = match (precision, row.image_sigma_px) {
+            (false, _) => String::new(),
+            (true, Some(s)) => format!(" {s:>7.3}"),
+            (true, None) => format!(" {:>7}", "-"),
+        };
         println!(
-            "  {:<14} {:>3} {:>8} {:>10.1} {:>10.1}{radial_cell} {:>7}  {correlation}{}",
+            "  {:<14} {:>3} {:>8} {:>10.1} {:>10.1}{radial_cell}{precision_cell} {:>7}  {correlation}{}",
             row.name,
             row.num_intrinsics,
             row.sigma0.map_or("-".into(), |s| format!("{s:.4}")),

@@ -167,6 +167,10 @@ pub struct ModelTrialRecord {
     /// candidate with the smallest criterion, unless none is); absent as `one_to_one`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub acceptable: Option<bool>,
+    /// RMS over the image of the projection's standard deviation from the candidate's own
+    /// covariance, pixels (psc); absent where it was not computed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image_sigma_px: Option<f64>,
     /// Largest |correlation| between two intrinsics: (name, name, rho).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_correlation: Option<(String, String, f64)>,

@@ -139,6 +139,7 @@ fn trial_of(
         radial_bins,
         radial_test_passed,
         one_to_one: fold.is_none(),
+        image_sigma_px: None,
         acceptable: false,
         note,
     }

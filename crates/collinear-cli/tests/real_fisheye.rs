@@ -1,0 +1,87 @@
+//! `collinear detect` and `collinear calibrate` with their defaults on a real fisheye capture
+//! (fisheye_stereo_sourishg: 29 views of a 9 x 6 chessboard per camera, 960 x 600, about 230 px
+//! focal length), as a user runs them. Skipped when ../shared/data lacks the set.
+
+mod common;
+
+use common::{collinear, s, scratch_dir, shared_data, stderr, stdout};
+
+use collinear_io::{read_json, CalibrationResult};
+
+/// The largest rms projection sigma over the image a determined calibration has (the verdict's
+/// precision limit, collinear_calib::verdict::MAX_PROJECTION_SIGMA_PX).
+const DETERMINED_PX: f64 = 2.0;
+
+/// psc's choice on each camera: a projection determined over the image, and halves whose
+/// difference is within the bound of the field-of-view sweep (2.5 times the prediction plus
+/// 0.05 px; docs/fov-sweep.md). Before the precision rule psc took opencv8 on both, with a
+/// projection sigma of 6.1 and 2.4 px, halves 13 px apart on the right camera and halves that
+/// could not be compared on the left one.
+#[test]
+fn psc_on_real_fisheye_pairs_gives_halves_that_agree_as_predicted() {
+    let Some(dir) = shared_data("fisheye_stereo_sourishg/imgs") else {
+        return;
+    };
+    let work = scratch_dir("real-fisheye");
+    for side in ["left", "right"] {
+        let mut images: Vec<String> = std::fs::read_dir(&dir)
+            .expect("the image folder is readable")
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with(side) && n.ends_with(".jpg"))
+            })
+            .map(|p| p.display().to_string())
+            .collect();
+        images.sort();
+        assert_eq!(images.len(), 29, "{side} images");
+        let observations = work.join(format!("{side}_obs.json"));
+        let target = work.join("target.json");
+        let mut args = vec!["detect", "--target", "chessboard:9x6:24.23mm"];
+        args.extend(images.iter().map(String::as_str));
+        args.extend(["-o", s(&observations), "--write-target", s(&target)]);
+        let out = collinear(&args);
+        assert!(out.status.success(), "{}", stderr(&out));
+
+        let result_dir = work.join(side);
+        let out = collinear(&[
+            "calibrate",
+            "--observations",
+            s(&observations),
+            "--target",
+            s(&target),
+            "-o",
+            s(&result_dir),
+        ]);
+        assert!(out.status.success(), "{side}: {}", stderr(&out));
+        let result: CalibrationResult =
+            read_json(&result_dir.join("calibration.json")).expect("calibration.json");
+        let table = stdout(&out);
+        assert!(
+            result.verdict.as_ref().is_some_and(|v| v.usable),
+            "{side}: {table}"
+        );
+        let precision = result
+            .projection_uncertainty
+            .as_ref()
+            .expect("a projection uncertainty");
+        assert!(
+            precision.rms_px <= DETERMINED_PX,
+            "{side}: {} chosen, projection sigma {} px over the image\n{table}",
+            result.camera.model,
+            precision.rms_px
+        );
+        let cv = result
+            .cross_validation
+            .as_ref()
+            .unwrap_or_else(|| panic!("{side}: no cross-validation\n{table}"));
+        let predicted = cv.predicted_rms_px.expect("a predicted difference");
+        assert!(
+            cv.rms_px <= 2.5 * predicted + 0.05,
+            "{side}: {} halves differ by {} px, predicted {predicted} px\n{table}",
+            result.camera.model,
+            cv.rms_px
+        );
+    }
+}
