@@ -9,7 +9,7 @@ use nalgebra::{DMatrix, Matrix2x3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CameraError, Result};
-use crate::model::{BrownLayout, LensModel, OpenCvLayout, KB_MAX_RADIAL};
+use crate::model::{BrownLayout, LensModel, OpenCvLayout};
 use crate::projector::PreparedModel;
 
 /// Largest accepted reprojection residual of [`Camera::unproject`], in pixels: an unprojection
@@ -132,6 +132,12 @@ impl Camera {
         invalid: &dyn Fn(usize, f64, &str) -> CameraError,
     ) -> Result<()> {
         let at = |i: usize| self.params.get(i).copied().unwrap_or(f64::NAN);
+        if let Err(known) = self.model.check_config() {
+            return Err(CameraError::UnknownModel {
+                name: self.model.name(),
+                known,
+            });
+        }
         match self.model {
             LensModel::Brown {
                 radial,
@@ -156,12 +162,6 @@ impl Camera {
                         }
                     }
                 }
-            }
-            LensModel::KannalaBrandt { radial, .. } if !(1..=KB_MAX_RADIAL).contains(&radial) => {
-                return Err(CameraError::UnknownModel {
-                    name: self.model.name(),
-                    known: format!("kannala-brandt radial terms 1..={KB_MAX_RADIAL}"),
-                });
             }
             LensModel::DoubleSphere => {
                 if !(at(4) > -1.0 && at(4) < 1.0) {

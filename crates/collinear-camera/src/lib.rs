@@ -8,7 +8,8 @@
 //! photogrammetric millimetre view is [`photogrammetric`].
 //!
 //! The lens-model table is [`LensModel`]; each model's mathematics is in its module:
-//! [`pinhole`], [`opencv`], [`brown`], [`kannala_brandt`], [`double_sphere`], [`eucm`], [`mei`].
+//! [`pinhole`], [`opencv`], [`brown`], [`kannala_brandt`], [`double_sphere`], [`eucm`], [`mei`],
+//! [`splined`].
 
 // Library code returns typed errors; a panic on user input is a bug.
 #![cfg_attr(
@@ -35,10 +36,11 @@ mod perspective;
 pub mod photogrammetric;
 pub mod pinhole;
 mod projector;
+pub mod splined;
 #[cfg(test)]
 mod test_models;
 
 pub use camera::{Camera, ImageSize, Projection, UNPROJECT_TOLERANCE_PX};
 pub use error::{CameraError, Result};
-pub use model::{LensModel, OpenCvTerms, BROWN_MAX_RADIAL, KB_MAX_RADIAL};
+pub use model::{LensModel, OpenCvTerms, BROWN_MAX_RADIAL, KB_MAX_RADIAL, SPLINED_MAX_KNOTS};
 pub use projector::Projector;

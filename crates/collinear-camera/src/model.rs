@@ -170,7 +170,31 @@ pub enum LensModel {
     /// Unified model with radial-tangential distortion (Mei, OpenCV's `cv::omnidir` without
     /// skew): `fx fy cx cy xi k1 k2 p1 p2` (see [`crate::mei`]).
     Mei,
+    /// mrcal's `LENSMODEL_SPLINED_STEREOGRAPHIC`: the stereographic projection plus a B-spline
+    /// correction over an `nx` x `ny` knot grid; params `fx fy cx cy` then `sx_i_j sy_i_j` at
+    /// knot column i, row j, row by row (i fastest), as mrcal stores them (see
+    /// [`crate::splined`]). Valid configurations: order 2 with nx, ny >= 3 or order 3 with
+    /// nx, ny >= 4, both at most [`SPLINED_MAX_KNOTS`], and fov_x_deg in 1..=359.
+    SplinedStereographic {
+        /// Degree of the B-spline: 2 (quadratic) or 3 (cubic).
+        order: u8,
+        /// Knots across (x).
+        nx: u16,
+        /// Knots down (y).
+        ny: u16,
+        /// Horizontal field of view (degrees) the knots span; their spacing follows from it.
+        fov_x_deg: u16,
+    },
 }
+
+/// Largest number of knots of a splined model along either axis.
+pub const SPLINED_MAX_KNOTS: u16 = 64;
+
+/// The representative splined configurations of [`LensModel::all`]: mrcal's documentation
+/// example (order 2, 4 x 3 knots, 200 degrees), a 16 x 12 cubic grid over 150 degrees and
+/// mrcal's recommended dense 30 x 20 cubic grid over 170 degrees.
+const SPLINED_EXAMPLES: [(u8, u16, u16, u16); 3] =
+    [(2, 4, 3, 200), (3, 16, 12, 150), (3, 30, 20, 170)];
 
 /// Largest number of radial terms of the Kannala-Brandt model (k1..k6, theta^3 .. theta^13).
 pub const KB_MAX_RADIAL: u8 = 6;
@@ -186,7 +210,8 @@ impl LensModel {
     };
 
     /// Every expressible lens model, in a fixed order (the table that tests and name parsing
-    /// iterate over).
+    /// iterate over), except that of the splined models (one per grid) only a few
+    /// representative configurations are listed; every valid one parses by name.
     pub fn all() -> Vec<LensModel> {
         let mut out = vec![
             LensModel::Pinhole { skew: false },
@@ -221,6 +246,14 @@ impl LensModel {
             }
         }
         out.extend([LensModel::DoubleSphere, LensModel::Eucm, LensModel::Mei]);
+        out.extend(SPLINED_EXAMPLES.map(|(order, nx, ny, fov_x_deg)| {
+            LensModel::SplinedStereographic {
+                order,
+                nx,
+                ny,
+                fov_x_deg,
+            }
+        }));
         out
     }
 
@@ -229,7 +262,8 @@ impl LensModel {
     /// combinations (groups in parameter order; "opencv()" cannot occur since that is opencv4),
     /// "brown-k3", "brown-k3-p", "brown-k5-p-b", "brown-k0-b", ..., "kannala-brandt" (KB4, as
     /// `cv::fisheye`), "kb-k1" .. "kb-k6" and "kb-k1-p" .. "kb-k6-p" for the other
-    /// Kannala-Brandt variants, "double-sphere", "eucm", "mei".
+    /// Kannala-Brandt variants, "double-sphere", "eucm", "mei",
+    /// "splined-stereographic-o3-16x12-fov150" (order, nx x ny knots, fov_x_deg).
     pub fn name(&self) -> String {
         match self {
             LensModel::Pinhole { skew: false } => "pinhole".to_string(),
@@ -267,14 +301,24 @@ impl LensModel {
             LensModel::DoubleSphere => "double-sphere".to_string(),
             LensModel::Eucm => "eucm".to_string(),
             LensModel::Mei => "mei".to_string(),
+            LensModel::SplinedStereographic {
+                order,
+                nx,
+                ny,
+                fov_x_deg,
+            } => format!("{SPLINED_PREFIX}o{order}-{nx}x{ny}-fov{fov_x_deg}"),
         }
     }
 
     /// Inverse of [`LensModel::name`]; also accepts "kb-k4" as another name of
-    /// "kannala-brandt" (KB4). The error lists the accepted names.
+    /// "kannala-brandt" (KB4). A splined name must be the canonical one of a valid
+    /// configuration (no leading zeros). The error lists the accepted names.
     pub fn from_name(name: &str) -> Result<LensModel> {
         if name == "kb-k4" {
             return Ok(LensModel::KB4);
+        }
+        if let Some(model) = parse_splined(name) {
+            return Ok(model);
         }
         LensModel::all()
             .into_iter()
@@ -285,7 +329,8 @@ impl LensModel {
                         opencv12, opencv14, opencv(<groups>) with groups a comma-separated \
                         subset of k3,rational,thin_prism,tilt in that order, \
                         brown-k<0..7>[-p][-b], kannala-brandt (= kb-k4), kb-k<1..6>[-p], \
-                        double-sphere, eucm, mei"
+                        double-sphere, eucm, mei, splined-stereographic-o<2|3>-<nx>x<ny>-fov<deg> \
+                        (order 2: nx, ny >= 3; order 3: >= 4; at most 64 knots; deg 1..359)"
                     .to_string(),
             })
     }
@@ -311,6 +356,9 @@ impl LensModel {
             } => 4 + usize::from(*radial) + 2 * usize::from(*decentering),
             LensModel::DoubleSphere | LensModel::Eucm => 6,
             LensModel::Mei => 9,
+            LensModel::SplinedStereographic { nx, ny, .. } => {
+                4 + 2 * usize::from(*nx) * usize::from(*ny)
+            }
         }
     }
 
@@ -373,13 +421,19 @@ impl LensModel {
             LensModel::DoubleSphere => vec!["fx", "fy", "cx", "cy", "xi", "alpha"],
             LensModel::Eucm => vec!["fx", "fy", "cx", "cy", "alpha", "beta"],
             LensModel::Mei => vec!["fx", "fy", "cx", "cy", "xi", "k1", "k2", "p1", "p2"],
+            LensModel::SplinedStereographic { nx, ny, .. } => {
+                let mut v = vec!["fx", "fy", "cx", "cy"];
+                v.extend(spline_names(*nx, *ny));
+                v
+            }
         }
     }
 
     /// Whether points with z <= 0 (camera frame, z forward) can be projected, for suitable
     /// parameters: true for the wide-angle models (Kannala-Brandt, valid up to theta < pi;
     /// Double Sphere, EUCM and Mei, valid to a parameter-dependent angle that may exceed 90
-    /// degrees), which do not go through normalised coordinates (x/z, y/z).
+    /// degrees; the splined stereographic model, which sees every direction but straight
+    /// back), which do not go through normalised coordinates (x/z, y/z).
     pub fn can_project_behind_camera(&self) -> bool {
         matches!(
             self,
@@ -387,7 +441,26 @@ impl LensModel {
                 | LensModel::DoubleSphere
                 | LensModel::Eucm
                 | LensModel::Mei
+                | LensModel::SplinedStereographic { .. }
         )
+    }
+
+    /// Whether the configuration is one the model accepts: Kannala-Brandt radial terms in
+    /// 1..=6 and a splined grid as [`LensModel::SplinedStereographic`] says; `Err` says why
+    /// not.
+    pub fn check_config(&self) -> std::result::Result<(), String> {
+        match *self {
+            LensModel::KannalaBrandt { radial, .. } if !(1..=KB_MAX_RADIAL).contains(&radial) => {
+                Err(format!("kannala-brandt radial terms 1..={KB_MAX_RADIAL}"))
+            }
+            LensModel::SplinedStereographic {
+                order,
+                nx,
+                ny,
+                fov_x_deg,
+            } => check_splined(order, nx, ny, fov_x_deg),
+            _ => Ok(()),
+        }
     }
 
     /// Indices (into the parameters) of the focal length(s): fx, fy or c, in pixels.
@@ -423,6 +496,66 @@ impl LensModel {
     }
 }
 
+const SPLINED_PREFIX: &str = "splined-stereographic-";
+
+fn check_splined(order: u8, nx: u16, ny: u16, fov_x_deg: u16) -> std::result::Result<(), String> {
+    let min = match order {
+        2 => 3,
+        3 => 4,
+        _ => return Err(format!("splined order {order} is not 2 or 3")),
+    };
+    let knots_ok = |n: u16| (min..=SPLINED_MAX_KNOTS).contains(&n);
+    if !(knots_ok(nx) && knots_ok(ny)) {
+        return Err(format!(
+            "a splined grid of order {order} needs {min}..={SPLINED_MAX_KNOTS} knots along each \
+             axis, not {nx} x {ny}"
+        ));
+    }
+    if !(1..=359).contains(&fov_x_deg) {
+        return Err(format!(
+            "splined fov_x_deg {fov_x_deg} is outside 1..=359 (the stereographic plane ends at \
+             360 degrees)"
+        ));
+    }
+    Ok(())
+}
+
+/// The splined model of a canonical name ("splined-stereographic-o3-16x12-fov150") of a valid
+/// configuration.
+fn parse_splined(name: &str) -> Option<LensModel> {
+    let rest = name.strip_prefix(SPLINED_PREFIX)?.strip_prefix('o')?;
+    let (order, rest) = rest.split_once('-')?;
+    let (grid, fov) = rest.split_once("-fov")?;
+    let (nx, ny) = grid.split_once('x')?;
+    let model = LensModel::SplinedStereographic {
+        order: order.parse().ok()?,
+        nx: nx.parse().ok()?,
+        ny: ny.parse().ok()?,
+        fov_x_deg: fov.parse().ok()?,
+    };
+    (model.check_config().is_ok() && model.name() == name).then_some(model)
+}
+
+/// `sx_i_j sy_i_j` for knot column i, row j, row by row (i fastest): the names of the spline
+/// values of an `nx` x `ny` grid, from one table built on first use.
+fn spline_names(nx: u16, ny: u16) -> impl Iterator<Item = &'static str> {
+    static NAMES: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+    let max = usize::from(SPLINED_MAX_KNOTS);
+    let table = NAMES.get_or_init(|| {
+        (0..max)
+            .flat_map(|j| {
+                (0..max).flat_map(move |i| [format!("sx_{i}_{j}"), format!("sy_{i}_{j}")])
+            })
+            .collect()
+    });
+    let (nx, ny) = (usize::from(nx).min(max), usize::from(ny).min(max));
+    (0..ny).flat_map(move |j| {
+        table[2 * j * max..2 * (j * max + nx)]
+            .iter()
+            .map(String::as_str)
+    })
+}
+
 fn opencv_name(t: &OpenCvTerms) -> String {
     if let Some(n) = t.opencv_num_coeffs() {
         return format!("opencv{n}");
@@ -453,7 +586,7 @@ mod tests {
     #[test]
     fn name_round_trip_for_every_model() {
         let all = LensModel::all();
-        assert_eq!(all.len(), 3 + 16 + 32 + 12 + 3);
+        assert_eq!(all.len(), 3 + 16 + 32 + 12 + 3 + SPLINED_EXAMPLES.len());
         for m in &all {
             let name = m.name();
             assert_eq!(LensModel::from_name(&name).unwrap(), *m, "{name}");
@@ -525,6 +658,59 @@ mod tests {
             assert!(m.can_project_behind_camera() && !m.is_perspective(), "{m}");
         }
         assert_eq!(LensModel::Pinhole { skew: true }.name(), "pinhole-skew");
+    }
+
+    #[test]
+    fn splined_names_and_parameters() {
+        let m = LensModel::from_name("splined-stereographic-o3-16x12-fov150").unwrap();
+        assert_eq!(
+            m,
+            LensModel::SplinedStereographic {
+                order: 3,
+                nx: 16,
+                ny: 12,
+                fov_x_deg: 150
+            }
+        );
+        assert_eq!(m.num_params(), 4 + 2 * 16 * 12);
+        let names = m.param_names();
+        assert_eq!(
+            names[..8],
+            ["fx", "fy", "cx", "cy", "sx_0_0", "sy_0_0", "sx_1_0", "sy_1_0"]
+        );
+        // knot (i, j) = (3, 2) holds params 4 + 2 (2 * 16 + 3) and the next
+        assert_eq!(names[4 + 2 * (2 * 16 + 3)], "sx_3_2");
+        assert_eq!(names[5 + 2 * (2 * 16 + 3)], "sy_3_2");
+        assert_eq!(names.last(), Some(&"sy_15_11"));
+        assert!(m.can_project_behind_camera() && !m.is_perspective());
+        assert_eq!(m.distortion_indices().len(), 2 * 16 * 12);
+        // a config outside the valid range, or a non-canonical spelling, is not a name
+        for bad in [
+            "splined-stereographic-o4-16x12-fov150",
+            "splined-stereographic-o3-3x12-fov150",
+            "splined-stereographic-o2-2x3-fov150",
+            "splined-stereographic-o3-65x12-fov150",
+            "splined-stereographic-o3-16x12-fov360",
+            "splined-stereographic-o3-16x12-fov0",
+            "splined-stereographic-o3-016x12-fov150",
+            "splined-stereographic-o3-16x12-fov150-",
+            "splined-stereographic-o3-16x12",
+        ] {
+            assert!(LensModel::from_name(bad).is_err(), "{bad}");
+        }
+        let max = LensModel::SplinedStereographic {
+            order: 2,
+            nx: SPLINED_MAX_KNOTS,
+            ny: SPLINED_MAX_KNOTS,
+            fov_x_deg: 359,
+        };
+        assert_eq!(LensModel::from_name(&max.name()).unwrap(), max);
+        let names = max.param_names();
+        assert_eq!(names.len(), max.num_params());
+        let mut unique = names.clone();
+        unique.sort();
+        unique.dedup();
+        assert_eq!(unique.len(), names.len());
     }
 
     #[test]

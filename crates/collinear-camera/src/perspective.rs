@@ -54,7 +54,8 @@ impl Perspective {
             LensModel::KannalaBrandt { .. }
             | LensModel::DoubleSphere
             | LensModel::Eucm
-            | LensModel::Mei => {
+            | LensModel::Mei
+            | LensModel::SplinedStereographic { .. } => {
                 return Err(CameraError::OutsideValidRegion {
                     what: format!("{model} is not a perspective model"),
                 })

@@ -13,6 +13,7 @@ use crate::camera::UNPROJECT_TOLERANCE_PX;
 use crate::error::{CameraError, Result};
 use crate::model::LensModel;
 use crate::perspective::Perspective;
+use crate::splined::{self, SplinedProjection};
 use crate::Camera;
 use crate::{double_sphere, eucm, kannala_brandt, mei, opencv};
 
@@ -22,17 +23,19 @@ use crate::{double_sphere, eucm, kannala_brandt, mei, opencv};
 // precomputed tilt matrices) would allocate on each call instead.
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug)]
-pub(crate) enum PreparedModel {
+pub(crate) enum PreparedModel<'a> {
     Perspective(Perspective),
     KannalaBrandt(kannala_brandt::Coeffs),
     DoubleSphere(double_sphere::Coeffs),
     Eucm(eucm::Coeffs),
     Mei(mei::Coeffs),
+    /// Borrows the spline values from the parameters.
+    Splined(splined::Coeffs<'a>),
 }
 
-impl PreparedModel {
+impl<'a> PreparedModel<'a> {
     #[inline(always)]
-    pub(crate) fn new(model: &LensModel, params: &[f64]) -> Result<PreparedModel> {
+    pub(crate) fn new(model: &LensModel, params: &'a [f64]) -> Result<PreparedModel<'a>> {
         match model {
             LensModel::KannalaBrandt { .. } => Ok(PreparedModel::KannalaBrandt(
                 kannala_brandt::coeffs(model, params)?,
@@ -42,6 +45,9 @@ impl PreparedModel {
             }
             LensModel::Eucm => Ok(PreparedModel::Eucm(eucm::coeffs(params)?)),
             LensModel::Mei => Ok(PreparedModel::Mei(mei::coeffs(params)?)),
+            LensModel::SplinedStereographic { .. } => {
+                Ok(PreparedModel::Splined(splined::coeffs(model, params)?))
+            }
             _ => Ok(PreparedModel::Perspective(Perspective::new(model, params)?)),
         }
     }
@@ -65,6 +71,7 @@ impl PreparedModel {
             PreparedModel::DoubleSphere(c) => double_sphere::project(c, p, d_params)?,
             PreparedModel::Eucm(c) => eucm::project(c, p, d_params)?,
             PreparedModel::Mei(c) => mei::project(c, p, d_params)?,
+            PreparedModel::Splined(c) => splined::project(c, p, d_params)?,
         };
         if !(px.iter().all(|v| v.is_finite()) && d_point.iter().all(|v| v.is_finite())) {
             return Err(CameraError::OutsideValidRegion {
@@ -91,6 +98,10 @@ impl PreparedModel {
             PreparedModel::Eucm(c) => self.verified(px, eucm::unproject(c, px)?, 0),
             PreparedModel::Mei(c) => {
                 let (ray, iterations) = mei::unproject(c, px)?;
+                self.verified(px, ray, iterations)
+            }
+            PreparedModel::Splined(c) => {
+                let (ray, iterations) = splined::unproject(c, px)?;
                 self.verified(px, ray, iterations)
             }
         }
@@ -200,7 +211,7 @@ fn check_finite_pixel(px: &Vector2<f64>) -> Result<()> {
 #[derive(Clone, Debug)]
 pub struct Projector<'a> {
     camera: &'a Camera,
-    model: PreparedModel,
+    model: PreparedModel<'a>,
 }
 
 impl Camera {
@@ -313,6 +324,30 @@ impl<'a> Projector<'a> {
         for i in 0..n {
             sink(i, generic(&point(i)));
         }
+    }
+
+    /// The projection of `p_in_cam` by a splined camera with its parameter Jacobian in sparse
+    /// form (the core and the (order + 1)^2 knots of its patch): the same pixel and
+    /// d px / d point as [`Projector::project_with_jacobians_into`], and its non-zero
+    /// d px / d params entries. Errors: as [`Projector::project`], and `UnknownModel` for a
+    /// camera that is not splined.
+    pub fn project_splined_sparse(&self, p_in_cam: &Vector3<f64>) -> Result<SplinedProjection> {
+        let PreparedModel::Splined(c) = &self.model else {
+            return Err(CameraError::UnknownModel {
+                name: self.camera.model.name(),
+                known: "a splined-stereographic model (the only one with a sparse Jacobian)"
+                    .to_string(),
+            });
+        };
+        if !p_in_cam.iter().all(|v| v.is_finite()) {
+            return Err(CameraError::NonFiniteInput {
+                what: format!(
+                    "camera-frame point ({}, {}, {})",
+                    p_in_cam.x, p_in_cam.y, p_in_cam.z
+                ),
+            });
+        }
+        splined::project_sparse(c, p_in_cam)
     }
 
     /// [`Camera::unproject`] without the per-call validation: the unit ray (camera frame) of

@@ -39,6 +39,64 @@ pub(crate) fn kb(radial: u8, decentering: bool) -> LensModel {
     }
 }
 
+/// A splined camera whose spline values are `delta(ux, uy)` at the knots (u in the
+/// stereographic plane), principal point slightly off the image centre.
+pub(crate) fn splined(
+    (order, nx, ny, fov_x_deg): (u8, u16, u16, u16),
+    f: f64,
+    size: ImageSize,
+    delta: impl Fn(f64, f64, usize) -> (f64, f64),
+) -> Camera {
+    let model = LensModel::SplinedStereographic {
+        order,
+        nx,
+        ny,
+        fov_x_deg,
+    };
+    let grid = crate::splined::Grid::of(&model).unwrap();
+    let (xs, ys) = grid.knot_positions();
+    let c = size.center();
+    let mut params = vec![f, f * 1.0007, c.x + 3.2, c.y - 1.9];
+    for (j, &uy) in ys.iter().enumerate() {
+        for (i, &ux) in xs.iter().enumerate() {
+            let (dx, dy) = delta(ux, uy, j * xs.len() + i);
+            params.extend([dx, dy]);
+        }
+    }
+    Camera::new(model, params, size).unwrap()
+}
+
+/// A deterministic pseudo-random number in [-1, 1) from an index.
+pub(crate) fn jitter(k: usize) -> f64 {
+    let x = (k as u64 + 1)
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .rotate_left(17);
+    (x >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+}
+
+/// The splined cameras of the generic table: a cubic fisheye seeing ~106 degrees in the
+/// corners of a 1280 x 960 image (barrel-like cubic correction plus 1e-3 of jitter per knot)
+/// and a quadratic narrow-angle camera on a 4000 x 3000 sensor whose correction is a
+/// quadratic polynomial (so that its edge patches, extrapolated out to the 112 degrees the
+/// wide-angle tests reach, stay unfolded).
+pub(crate) fn splined_cameras() -> [Camera; 2] {
+    [
+        splined((3, 16, 12, 200), 301.0, FISHEYE, |x, y, k| {
+            let r2 = x * x + y * y;
+            (
+                -0.012 * x * r2 + 0.003 * y + 1e-3 * jitter(2 * k),
+                -0.011 * y * r2 + 0.002 * x * y + 1e-3 * jitter(2 * k + 1),
+            )
+        }),
+        splined((2, 10, 8, 90), 3010.0, BIG, |x, y, _| {
+            (
+                0.01 + 0.03 * x + 0.02 * x * y - 0.01 * y * y,
+                -0.02 + 0.02 * y + 0.015 * x * x,
+            )
+        }),
+    ]
+}
+
 /// The model table of the generic tests.
 pub(crate) fn representative_cameras() -> Vec<Camera> {
     let core = [3021.5, 3018.2, 2003.7, 1497.1];
@@ -132,4 +190,7 @@ pub(crate) fn representative_cameras() -> Vec<Camera> {
         )
         .unwrap(),
     ]
+    .into_iter()
+    .chain(splined_cameras())
+    .collect()
 }

@@ -1,0 +1,1 @@
+//! Knot rule (placeholder).
