@@ -66,11 +66,15 @@ pub(crate) fn splined(
     Camera::new(model, params, size).unwrap()
 }
 
-/// A deterministic pseudo-random number in [-1, 1) from an index.
+/// A deterministic pseudo-random number in [-1, 1) from an index (splitmix64's finaliser,
+/// so that consecutive indices are unrelated).
 pub(crate) fn jitter(k: usize) -> f64 {
-    let x = (k as u64 + 1)
-        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .rotate_left(17);
+    let mut x = (k as u64)
+        .wrapping_add(1)
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^= x >> 31;
     (x >> 11) as f64 / (1u64 << 52) as f64 - 1.0
 }
 
