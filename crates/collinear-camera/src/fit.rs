@@ -20,6 +20,10 @@
 //! which cannot see z <= 0, and one fixed shape can leave Mei's xi-k1 trade-off in a local
 //! minimum. The fit is exact (to rounding) when the target family contains the
 //! source; otherwise the report's RMS and maximum residual say how well the target can mimic it.
+//!
+//! A splined target is fitted as mrcal fits one: its stereographic core by LM with the spline
+//! held at zero, then its spline values with the core held, by regularised linear least
+//! squares ([`crate::splined::fit`]), which also fills the knots no sample reaches.
 
 use collinear_geom::lm::{levenberg_marquardt, LeastSquaresProblem, LmOptions};
 use collinear_geom::GeomError;
@@ -307,8 +311,32 @@ pub fn fit_model(
 ) -> Result<FitReport> {
     source.validate()?;
     check_options(options)?;
+    let options = &sampling_for(&target_model, options);
     let samples = grid_samples(source, &target_model, options);
     fit_samples(source, target_model, &samples, &[], options.max_iterations)
+}
+
+/// Samples per knot along each axis that [`fit_model`] takes at least for a splined target:
+/// with fewer, the spline values between samples are the regulariser's, not the source's
+/// (a 23 x 17 cubic grid fitted at 30 x 20 samples to a perspective lens matches its samples
+/// to 0.005 px and is off by 0.05 px between them).
+pub const SPLINE_SAMPLES_PER_KNOT: usize = 4;
+
+/// `options` with the sample grid made dense enough for a splined `target`
+/// ([`SPLINE_SAMPLES_PER_KNOT`]); as they are for any other model.
+fn sampling_for(target: &LensModel, options: &FitOptions) -> FitOptions {
+    match *target {
+        LensModel::SplinedStereographic { nx, ny, .. } => FitOptions {
+            grid_cols: options
+                .grid_cols
+                .max(SPLINE_SAMPLES_PER_KNOT * usize::from(nx)),
+            grid_rows: options
+                .grid_rows
+                .max(SPLINE_SAMPLES_PER_KNOT * usize::from(ny)),
+            ..options.clone()
+        },
+        _ => options.clone(),
+    }
 }
 
 /// Fit `target_model` to `source` at the given pixels (for example where a calibration's
@@ -351,42 +379,99 @@ fn fit_samples(
             reason: format!("held parameter {i} is beyond the {n} parameters of {target_model}"),
         });
     }
-    if 2 * samples.len() < target_model.num_params() {
-        return Err(CameraError::FitFailed {
-            reason: format!(
-                "only {} usable samples for {} parameters; enlarge the grid or max_angle_deg",
-                samples.len(),
-                target_model.num_params()
-            ),
-        });
-    }
-    let mut start = start_params(source, &target_model, samples)?;
-    for &(i, value) in held {
-        start[i] = value;
-    }
-    let target = Camera::new(target_model, start, source.image_size)?;
-    let free: Vec<usize> = (0..n)
-        .filter(|i| !held.iter().any(|(h, _)| h == i))
-        .collect();
-    let problem = FitProblem {
-        target,
-        free,
+    let task = FitTask {
+        source,
+        target_model,
         samples,
-    };
-    let lm = LmOptions {
         max_iterations,
-        ..LmOptions::default()
     };
-    let x0 = DVector::from_iterator(
-        problem.free.len(),
-        problem.free.iter().map(|&i| problem.target.params[i]),
-    );
-    let summary = levenberg_marquardt(&problem, x0, &lm).map_err(|e| CameraError::FitFailed {
-        reason: format!("Levenberg-Marquardt failed: {e}"),
-    })?;
-    let camera = problem.camera_at(&summary.x);
-    camera.validate()?;
-    report(camera, samples, summary.iterations)
+    match target_model {
+        LensModel::SplinedStereographic { .. } => task.splined(held),
+        _ => task.lm(held, n),
+    }
+}
+
+/// Regularisation of a splined fit, as a fraction of the cost (see
+/// [`crate::splined::regularization`]): the samples are exact, so the roughness penalty is
+/// there only to fill knots without samples (whatever its weight, that is its linear
+/// extrapolation of the samples). Its bias where there are samples grows with it (at 30 x 20
+/// samples a 16 x 12 cubic fit to a fisheye was off by max 0.05 px at 1e-4, 0.0055 px at
+/// 1e-7).
+const SPLINE_FIT_FRACTION: f64 = 1e-6;
+
+/// One fit: what to fit, to which samples.
+struct FitTask<'a> {
+    source: &'a Camera,
+    target_model: LensModel,
+    samples: &'a [Sample],
+    max_iterations: usize,
+}
+
+impl FitTask<'_> {
+    /// A splined target, as mrcal fits one: the stereographic core first (the spline held at
+    /// zero, with LM), then the spline values with the core held, by regularised linear least
+    /// squares ([`crate::splined::fit`]). `held` may hold core parameters only.
+    fn splined(&self, held: &[(usize, f64)]) -> Result<FitReport> {
+        let model = self.target_model;
+        if let Some(&(i, _)) = held.iter().find(|(i, _)| *i >= 4) {
+            return Err(CameraError::FitFailed {
+                reason: format!(
+                    "a splined fit holds only fx fy cx cy, not parameter {i} ({})",
+                    model.param_names().get(i).copied().unwrap_or("?")
+                ),
+            });
+        }
+        let mut core_held = held.to_vec();
+        core_held.extend((4..model.num_params()).map(|i| (i, 0.0)));
+        let core = self.lm(&core_held, 4)?;
+        let pairs: Vec<_> = self.samples.iter().map(|s| (s.ray, s.px)).collect();
+        let camera =
+            crate::splined::fit::fit_spline_values(&core.camera, &pairs, SPLINE_FIT_FRACTION)?;
+        report(camera, self.samples, core.iterations)
+    }
+
+    /// The Levenberg-Marquardt fit of every parameter not in `held` (`fitted` of them).
+    fn lm(&self, held: &[(usize, f64)], fitted: usize) -> Result<FitReport> {
+        let (source, target_model, samples) = (self.source, self.target_model, self.samples);
+        let n = target_model.num_params();
+        if 2 * samples.len() < fitted {
+            return Err(CameraError::FitFailed {
+                reason: format!(
+                    "only {} usable samples for {fitted} parameters; enlarge the grid or \
+                     max_angle_deg",
+                    samples.len(),
+                ),
+            });
+        }
+        let mut start = start_params(source, &target_model, samples)?;
+        for &(i, value) in held {
+            start[i] = value;
+        }
+        let target = Camera::new(target_model, start, source.image_size)?;
+        let free: Vec<usize> = (0..n)
+            .filter(|i| !held.iter().any(|(h, _)| h == i))
+            .collect();
+        let problem = FitProblem {
+            target,
+            free,
+            samples,
+        };
+        let lm = LmOptions {
+            max_iterations: self.max_iterations,
+            ..LmOptions::default()
+        };
+        let x0 = DVector::from_iterator(
+            problem.free.len(),
+            problem.free.iter().map(|&i| problem.target.params[i]),
+        );
+        let summary =
+            levenberg_marquardt(&problem, x0, &lm).map_err(|e| CameraError::FitFailed {
+                reason: format!("Levenberg-Marquardt failed: {e}"),
+            })?;
+        let camera = problem.camera_at(&summary.x);
+        camera.validate()?;
+        report(camera, samples, summary.iterations)
+    }
 }
 
 fn report(camera: Camera, samples: &[Sample], iterations: usize) -> Result<FitReport> {
@@ -491,6 +576,166 @@ mod tests {
             fit_model(&cam, opencv(8), &narrow),
             Err(CameraError::FitFailed { .. })
         ));
+    }
+
+    fn splined_model(order: u8, nx: u16, ny: u16, fov_x_deg: u16) -> LensModel {
+        LensModel::SplinedStereographic {
+            order,
+            nx,
+            ny,
+            fov_x_deg,
+        }
+    }
+
+    /// A splined model fitted to a fisheye and to a perspective camera mimics them to well
+    /// below a pixel (rounding aside, the misfit is the spline's resolution and the 1e-6
+    /// regularisation), over every sample, and the fisheye's own family fitted back to the
+    /// splined camera recovers it to that misfit.
+    #[test]
+    fn splined_models_fit_and_are_fitted() {
+        let fisheye = named("kannala-brandt");
+        let spline = fit_model(&fisheye, splined_model(3, 16, 12, 200), &half_sphere()).unwrap();
+        let back = fit_model(&spline.camera, LensModel::KB4, &half_sphere()).unwrap();
+        let narrow = named("opencv5");
+        let options = FitOptions::default();
+        let spline_narrow = fit_model(&narrow, splined_model(3, 12, 10, 80), &options).unwrap();
+        let to_opencv8 = fit_model(&spline_narrow.camera, opencv(8), &options).unwrap();
+        let quadratic = fit_model(&narrow, splined_model(2, 12, 10, 80), &options).unwrap();
+        for (label, r) in [
+            ("kannala-brandt -> splined o3", &spline),
+            ("  -> kannala-brandt", &back),
+            ("opencv5 -> splined o3", &spline_narrow),
+            ("  -> opencv8", &to_opencv8),
+            ("opencv5 -> splined o2", &quadratic),
+        ] {
+            println!(
+                "{label}: rms {:.3e} px, max {:.3e} px, {} samples",
+                r.rms_px, r.max_px, r.num_samples
+            );
+            assert!(r.num_samples > 500 && r.rms_px <= r.max_px, "{label}");
+            // measured (at 4 samples per knot): fisheye 0.013 px, opencv5 0.124 px (its
+            // image corners, where the edge knots have samples on one side only), quadratic
+            // 0.26 px; asserted twice that. The convergence test above is the stricter one.
+            let bound = match label {
+                "kannala-brandt -> splined o3" | "  -> kannala-brandt" => 0.03,
+                "opencv5 -> splined o2" => 0.6,
+                _ => 0.25,
+            };
+            assert!(r.max_px < bound, "{label}: {}", r.max_px);
+        }
+        // the refitted fisheye is the original to within the spline's misfit
+        for (got, want) in back.camera.params.iter().zip(&fisheye.params).take(4) {
+            assert!((got - want).abs() < 0.05, "{got} vs {want}");
+        }
+        // holding a spline value is refused; holding the core is not
+        let held_value = fit_model_at_pixels(&fisheye, spline.camera.model, &[], &[(9, 0.0)], 10);
+        assert!(matches!(held_value, Err(CameraError::FitFailed { .. })));
+        let pixels = grid_pixels(fisheye.image_size, &FitOptions::default());
+        let held_core = fit_model_at_pixels(
+            &fisheye,
+            spline.camera.model,
+            &pixels,
+            &[(2, 639.2), (3, 481.4)],
+            50,
+        )
+        .unwrap();
+        assert_eq!(held_core.camera.params[2..4], [639.2, 481.4]);
+        assert!(held_core.max_px < 0.05, "{}", held_core.max_px);
+    }
+
+    /// Largest pixel distance between `source` and `fitted` over a 97 x 73 grid of pixels
+    /// (none of them a fit sample), each unprojected by the source and projected by the fit.
+    fn dense_misfit(source: &Camera, fitted: &Camera, max_angle_deg: f64) -> f64 {
+        let options = FitOptions {
+            grid_cols: 97,
+            grid_rows: 73,
+            ..FitOptions::default()
+        };
+        let mut max: f64 = 0.0;
+        for px in grid_pixels(source.image_size, &options) {
+            let ray = source.unproject(&px).unwrap();
+            if ray.z.acos().to_degrees() > max_angle_deg {
+                continue;
+            }
+            max = max.max((fitted.project(&ray).unwrap() - px).norm());
+        }
+        max
+    }
+
+    /// A B-spline of order k approximates a smooth map to O(h^(k+1)) in the knot spacing h.
+    /// Halving h (same field of view, (nx - 1 - m) doubled) must shrink the RMS misfit by
+    /// more than 4, i.e. better than second order, for both orders and for a perspective lens
+    /// and a fisheye (measured per halving: cubic 6.7 to 19, quadratic 6.1 to 8.4); a wrong
+    /// basis, knot layout or parameter order stalls at first order or does not converge.
+    /// Between the samples the fit is as close as at them (the dense grid's maximum within
+    /// 1.5 times the samples'), so the spline does not wiggle where no sample is.
+    #[test]
+    fn splined_fit_converges_with_the_knot_spacing() {
+        let fisheye = named("kannala-brandt");
+        let narrow = named("opencv5");
+        let cubic = [(8u16, 7u16), (13, 10), (23, 17)];
+        let quadratic = [(7u16, 6u16), (12, 9), (22, 16)];
+        for (source, options, fov) in [
+            (&narrow, FitOptions::default(), 80u16),
+            (&fisheye, FitOptions::default(), 200),
+        ] {
+            for (order, grids) in [(3u8, cubic), (2, quadratic)] {
+                let mut last_rms: Option<f64> = None;
+                for (nx, ny) in grids {
+                    let model = splined_model(order, nx, ny, fov);
+                    let r = fit_model(source, model, &options).unwrap();
+                    let dense = dense_misfit(source, &r.camera, options.max_angle_deg);
+                    println!(
+                        "{} -> {model}: {} samples, rms {:.3e} px, max {:.3e} px, dense max \
+                         {dense:.3e} px",
+                        source.model, r.num_samples, r.rms_px, r.max_px
+                    );
+                    assert!(
+                        r.num_samples >= SPLINE_SAMPLES_PER_KNOT.pow(2) * usize::from(nx * ny) / 2
+                    );
+                    assert!(dense <= 1.5 * r.max_px, "{model}: {dense} vs {}", r.max_px);
+                    if let Some(last) = last_rms {
+                        let ratio = last / r.rms_px;
+                        assert!(ratio > 4.0, "{} -> {model}: ratio {ratio}", source.model);
+                    }
+                    last_rms = Some(r.rms_px);
+                }
+            }
+        }
+    }
+
+    /// A splined model fitted to a splined camera of the same grid is that camera wherever the
+    /// image sees: the core differs, but an affine correction is exactly representable and
+    /// not rough, and every knot a pixel's patch uses has samples. Without the roughness pull
+    /// (fraction 1e-12, the linear solve alone) the fit is exact to the conditioning of the
+    /// least-sampled knots (measured 6e-11 and 1.2e-9 of f, asserted 1e-8 of f over a dense
+    /// grid); with the fit's 1e-6 pull it is biased where a knot has few
+    /// samples, most in the image corners (measured 3.9e-3 px on the fisheye with 1e-3 of
+    /// jitter per knot, the roughest correction; asserted 1e-2 px).
+    #[test]
+    fn splined_fit_to_a_splined_camera_is_exact() {
+        for source in crate::test_models::splined_cameras() {
+            let options = FitOptions::default();
+            let r = fit_model(&source, source.model, &options).unwrap();
+            let dense = dense_misfit(&source, &r.camera, 180.0);
+            let pairs: Vec<_> = grid_samples(
+                &source,
+                &source.model,
+                &sampling_for(&source.model, &options),
+            )
+            .iter()
+            .map(|s| (s.ray, s.px))
+            .collect();
+            let linear = crate::splined::fit::fit_spline_values(&r.camera, &pairs, 1e-12).unwrap();
+            let exact = dense_misfit(&source, &linear, 180.0);
+            println!(
+                "{} -> itself: rms {:.2e} px, max {:.2e} px, dense max {dense:.2e} px; \
+                 unregularised dense max {exact:.2e} px",
+                source.model, r.rms_px, r.max_px
+            );
+            assert!(dense < 1e-2 && r.max_px < 1e-2, "{}: {dense}", source.model);
+            assert!(exact < 1e-8 * source.params[0], "{}: {exact}", source.model);
+        }
     }
 
     /// The four wide-angle families over a 180-degree field (rays within 90 degrees of the

@@ -17,6 +17,7 @@
 //! u + d(u) = ((px - c) / f), then ray = (u, 1 - |u|^2 / 4) / (1 + |u|^2 / 4).
 //! Details, the regulariser and the knot rule: `docs/splined.md`.
 
+pub(crate) mod fit;
 pub mod knots;
 pub mod regularization;
 
