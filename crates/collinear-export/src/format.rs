@@ -22,7 +22,8 @@ pub enum ExportFormat {
     /// COLMAP `cameras.txt` ([`crate::colmap_cameras_txt`]): pinhole, OPENCV, FULL_OPENCV,
     /// OPENCV_FISHEYE (KB4).
     Colmap,
-    /// mrcal `.cameramodel` ([`crate::mrcal_cameramodel`]): LENSMODEL_PINHOLE and OPENCV4..12.
+    /// mrcal `.cameramodel` ([`crate::mrcal_cameramodel`]): LENSMODEL_PINHOLE, OPENCV4..12
+    /// and SPLINED_STEREOGRAPHIC.
     Mrcal,
     /// Kalibr camchain ([`crate::kalibr_camchain`]): pinhole-radtan (opencv4), pinhole-equi
     /// (KB4), omni-radtan (Mei), ds-none, eucm-none.
@@ -75,8 +76,24 @@ impl ExportFormat {
     /// perspective ones. Every model listed is one [`ExportFormat::holds`] accepts for any
     /// parameters, except mrcal's and COLMAP's perspective models, which cannot see at or
     /// beyond 90 degrees (the caller checks that the image needs no such ray).
+    ///
+    /// A splined camera may be a narrow lens or a fisheye (its parameters decide), so it gets
+    /// the perspective models first and then the wide-angle ones.
     pub fn fit_models(&self, camera: &Camera) -> Vec<LensModel> {
-        let wide = camera.model.can_project_behind_camera();
+        if let LensModel::SplinedStereographic { .. } = camera.model {
+            let mut models = self.fit_models_for(false);
+            for model in self.fit_models_for(true) {
+                if !models.contains(&model) {
+                    models.push(model);
+                }
+            }
+            return models;
+        }
+        self.fit_models_for(camera.model.can_project_behind_camera())
+    }
+
+    /// [`ExportFormat::fit_models`] for a wide-angle (`wide`) or perspective camera.
+    fn fit_models_for(&self, wide: bool) -> Vec<LensModel> {
         match (self, wide) {
             (ExportFormat::OpenCvYaml, true) => vec![LensModel::KB4, LensModel::Mei],
             (ExportFormat::OpenCvStereo | ExportFormat::Colmap, true) => vec![LensModel::KB4],

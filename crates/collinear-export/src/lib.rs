@@ -5,7 +5,7 @@
 //! | --- | --- | --- |
 //! | OpenCV YAML (`cv::FileStorage`, as OpenCV's calibration sample saves it; cv::fisheye for KB4, cv::omnidir for Mei) | [`opencv_yaml`] | [`parse_opencv_yaml`] |
 //! | COLMAP `cameras.txt` line | [`colmap_cameras_txt`], [`colmap_camera_line`] | [`parse_colmap_camera_line`] |
-//! | mrcal `.cameramodel` | [`mrcal_cameramodel`] | [`parse_mrcal_cameramodel`] |
+//! | mrcal `.cameramodel` (pinhole, OpenCV 4..12, splined stereographic) | [`mrcal_cameramodel`] | [`parse_mrcal_cameramodel`] |
 //! | OpenCV image points (FileStorage YAML or XML: the calibration sample's `image_points`, OpenCV's test corner files and lists, one matrix per image) | [`opencv_points_yaml`] | [`read_opencv_points`], [`parse_opencv_points`] |
 //! | Kalibr camchain YAML | [`kalibr_camchain`], [`kalibr_rig_camchain`] (rigs) | - |
 //! | Basalt `calibration.json` | [`basalt_calibration`] | [`parse_basalt_calibration`] |

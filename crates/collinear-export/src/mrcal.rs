@@ -1,5 +1,6 @@
 //! mrcal's `.cameramodel`: a Python dict literal with `lensmodel`, `intrinsics`
-//! (`fx fy cx cy distortion...`, OpenCV's coefficient order), `extrinsics` (`rt_fromref`, zero
+//! (`fx fy cx cy distortion...`, OpenCV's coefficient order; for a splined model the spline
+//! values, whose order collinear's parameters share, see `docs/splined.md`), `extrinsics` (`rt_fromref`, zero
 //! for a camera at the reference) and `imagersize`. mrcal's pixel origin is collinear's.
 //! The reader takes values nested at most [`crate::MAX_NESTING_DEPTH`] levels deep.
 
@@ -18,11 +19,65 @@ fn not_representable(camera: &Camera, reason: String) -> ExportError {
     }
 }
 
+const SPLINED: &str = "LENSMODEL_SPLINED_STEREOGRAPHIC_";
+
+/// mrcal's name of a splined model: LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=16_Ny=12_fov_x_deg=150.
+fn splined_name(order: u8, nx: u16, ny: u16, fov_x_deg: u16) -> String {
+    format!("{SPLINED}order={order}_Nx={nx}_Ny={ny}_fov_x_deg={fov_x_deg}")
+}
+
+/// `key` and the integer after it at the start of `rest`, and what follows the integer.
+fn keyed_number<'a>(rest: &'a str, key: &str) -> Option<(u16, &'a str)> {
+    let rest = rest.strip_prefix(key)?;
+    let end = rest.find('_').unwrap_or(rest.len());
+    Some((rest[..end].parse().ok()?, &rest[end..]))
+}
+
+/// The configuration fields of a splined name, when it is the canonical one.
+fn splined_fields(name: &str) -> Option<LensModel> {
+    let (order, rest) = keyed_number(name.strip_prefix(SPLINED)?, "order=")?;
+    let (nx, rest) = keyed_number(rest, "_Nx=")?;
+    let (ny, rest) = keyed_number(rest, "_Ny=")?;
+    let (fov_x_deg, rest) = keyed_number(rest, "_fov_x_deg=")?;
+    let order = u8::try_from(order).ok()?;
+    (rest.is_empty() && splined_name(order, nx, ny, fov_x_deg) == name).then_some(
+        LensModel::SplinedStereographic {
+            order,
+            nx,
+            ny,
+            fov_x_deg,
+        },
+    )
+}
+
+/// The splined model of an mrcal name (the exact inverse of [`splined_name`]); `Err` says why
+/// a LENSMODEL_SPLINED_STEREOGRAPHIC name is not one collinear reads.
+fn parse_splined_name(name: &str) -> std::result::Result<LensModel, String> {
+    let model = splined_fields(name).ok_or_else(|| {
+        format!("{name} is not of the form {SPLINED}order=O_Nx=X_Ny=Y_fov_x_deg=D (integers)")
+    })?;
+    model.check_config().map(|()| model)
+}
+
 /// mrcal's lens model and intrinsics for `camera`: LENSMODEL_PINHOLE for pinhole models,
-/// LENSMODEL_OPENCV4/5/8/12 for OpenCV and Brown (converted exactly). Errors: Kannala-Brandt,
-/// Double Sphere, EUCM and Mei (mrcal has no such models), a non-zero tilt, skew, or what
-/// OpenCV cannot hold.
+/// LENSMODEL_OPENCV4/5/8/12 for OpenCV and Brown (converted exactly),
+/// LENSMODEL_SPLINED_STEREOGRAPHIC_... for a splined camera (its parameters as they are).
+/// Errors: Kannala-Brandt, Double Sphere, EUCM and Mei (mrcal has no such models), a non-zero
+/// tilt, skew, or what OpenCV cannot hold.
 pub(crate) fn mrcal_model(camera: &Camera) -> Result<(String, Vec<f64>)> {
+    if let LensModel::SplinedStereographic {
+        order,
+        nx,
+        ny,
+        fov_x_deg,
+    } = camera.model
+    {
+        camera.validate()?;
+        return Ok((
+            splined_name(order, nx, ny, fov_x_deg),
+            camera.params.clone(),
+        ));
+    }
     if camera.model.can_project_behind_camera() {
         return Err(not_representable(
             camera,
@@ -264,9 +319,11 @@ fn numbers(value: &Literal, key: &str) -> Result<Vec<f64>> {
         .collect()
 }
 
-/// Reads a `.cameramodel` (LENSMODEL_PINHOLE -> pinhole, LENSMODEL_OPENCV4/5/8/12 -> opencv4/5/8/12).
-/// Other lens models (splined, CAHVOR, stereographic, ...) are an error that names them; the
-/// extrinsics are not returned (a camera's intrinsics are what `compare` needs).
+/// Reads a `.cameramodel` (LENSMODEL_PINHOLE -> pinhole, LENSMODEL_OPENCV4/5/8/12 -> opencv4/5/8/12,
+/// LENSMODEL_SPLINED_STEREOGRAPHIC_order=O_Nx=X_Ny=Y_fov_x_deg=D -> splined-stereographic-oO-XxY-fovD
+/// with the intrinsics as they are). Other lens models (CAHVOR, stereographic, ...) are an
+/// error that names them; the extrinsics are not returned (a camera's intrinsics are what
+/// `compare` needs).
 pub fn parse_mrcal_cameramodel(text: &str) -> Result<Camera> {
     let mut tokens = Tokens { text, pos: 0 };
     let Literal::Dict(entries) = tokens.value(1)? else {
@@ -303,6 +360,9 @@ pub fn parse_mrcal_cameramodel(text: &str) -> Result<Camera> {
     };
     let model = match lensmodel.as_str() {
         "LENSMODEL_PINHOLE" => LensModel::Pinhole { skew: false },
+        name if name.starts_with(SPLINED) => {
+            parse_splined_name(name).map_err(|why| mrcal_error(0, why))?
+        }
         name => {
             let terms = name
                 .strip_prefix("LENSMODEL_OPENCV")
@@ -312,7 +372,7 @@ pub fn parse_mrcal_cameramodel(text: &str) -> Result<Camera> {
                 .ok_or_else(|| {
                     mrcal_error(
                         0,
-                        format!("lens model {name} is not read (LENSMODEL_PINHOLE and LENSMODEL_OPENCV4/5/8/12 are)"),
+                        format!("lens model {name} is not read (LENSMODEL_PINHOLE, LENSMODEL_OPENCV4/5/8/12 and LENSMODEL_SPLINED_STEREOGRAPHIC_... are)"),
                     )
                 })?;
             LensModel::OpenCv(terms)

@@ -87,6 +87,10 @@ pub fn opencv_form(camera: &Camera) -> Result<OpenCvForm> {
             camera,
             "neither OpenCV's perspective model nor cv::fisheye holds this lens model".to_string(),
         )),
+        LensModel::SplinedStereographic { .. } => Err(not_representable(
+            camera,
+            "OpenCV has no splined model (only mrcal's .cameramodel holds one)".to_string(),
+        )),
     }
 }
 

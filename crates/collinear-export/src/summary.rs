@@ -42,6 +42,11 @@ fn as_brown(camera: &Camera) -> Result<Camera> {
                 "a fisheye (Kannala-Brandt, Double Sphere, EUCM or Mei) camera has no Brown form; the summary describes perspective cameras".into(),
             ))
         }
+        LensModel::SplinedStereographic { .. } => {
+            return Err(refuse(
+                "a splined (mrcal) camera has no Brown form; the summary describes parametric perspective cameras".into(),
+            ))
+        }
     };
     converted.map_err(|e| refuse(e.to_string()))
 }

@@ -793,3 +793,185 @@ fn export_formats_say_what_they_hold() {
         );
     }
 }
+
+// mrcal's LENSMODEL_SPLINED_STEREOGRAPHIC in `.cameramodel` files: written and read back bit
+// for bit, names parsed strictly, and the splined models of mrcal's test data checked against
+// the OPENCV8 models mrcal fitted them to.
+
+/// A splined camera fitted to a fisheye (Kannala-Brandt, ~95 degrees in the corners).
+fn splined_fisheye() -> Camera {
+    let size = ImageSize {
+        width: 1280,
+        height: 960,
+    };
+    let kb4 = Camera::new(
+        LensModel::KB4,
+        vec![401.3, 400.6, 639.2, 481.4, 0.021, -0.0032, 4.1e-4, -2.8e-5],
+        size,
+    )
+    .unwrap();
+    let model = LensModel::from_name("splined-stereographic-o3-16x12-fov200").unwrap();
+    collinear_camera::fit::fit_model(&kb4, model, &collinear_camera::fit::FitOptions::default())
+        .unwrap()
+        .camera
+}
+
+#[test]
+fn splined_cameramodel_round_trips_bit_for_bit() {
+    let cam = splined_fisheye();
+    let text = mrcal_cameramodel(&cam).unwrap();
+    assert!(
+        text.contains(
+            "'lensmodel':  'LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=16_Ny=12_fov_x_deg=200'"
+        ),
+        "{text}"
+    );
+    let back = parse_mrcal_cameramodel(&text).unwrap();
+    assert_eq!(back, cam);
+    assert!(ExportFormat::Mrcal.holds(&cam).is_ok());
+    // a quadratic grid too, and the name's strictness
+    let mut quadratic = cam.clone();
+    quadratic.model = LensModel::from_name("splined-stereographic-o2-16x12-fov200").unwrap();
+    let text = mrcal_cameramodel(&quadratic).unwrap();
+    assert!(text.contains("LENSMODEL_SPLINED_STEREOGRAPHIC_order=2_Nx=16_Ny=12_fov_x_deg=200"));
+    assert_eq!(parse_mrcal_cameramodel(&text).unwrap(), quadratic);
+    let with = |name: &str, n: usize| {
+        format!(
+            "{{ 'lensmodel': '{name}', 'intrinsics': [{}], 'imagersize': [1280, 960] }}",
+            vec!["100"; n].join(",")
+        )
+    };
+    for bad in [
+        "LENSMODEL_SPLINED_STEREOGRAPHIC_order=4_Nx=16_Ny=12_fov_x_deg=200",
+        "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=3_Ny=12_fov_x_deg=200",
+        "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Ny=12_Nx=16_fov_x_deg=200",
+        "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=16_Ny=12_fov_x_deg=200.5",
+        "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=16_Ny=12_fov_x_deg=200_",
+        "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=016_Ny=12_fov_x_deg=200",
+        "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=16_Ny=12",
+    ] {
+        let err = parse_mrcal_cameramodel(&with(bad, 388))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("splined") || err.contains("SPLINED"),
+            "{bad}: {err}"
+        );
+    }
+}
+
+/// The other formats hold no splined camera, name why, and list models to fit that they do
+/// hold (the perspective ones first: whether a splined camera is a fisheye depends on its
+/// parameters).
+#[test]
+fn other_formats_fit_a_splined_camera() {
+    let cam = splined_fisheye();
+    for format in [
+        ExportFormat::OpenCvYaml,
+        ExportFormat::OpenCvStereo,
+        ExportFormat::Colmap,
+        ExportFormat::Kalibr,
+        ExportFormat::Basalt,
+    ] {
+        let err = format.holds(&cam).unwrap_err();
+        assert!(
+            matches!(&err, ExportError::NotRepresentable { format: f, .. } if *f == format.name()),
+            "{format:?}: {err}"
+        );
+        let models = format.fit_models(&cam);
+        assert!(!models.is_empty(), "{format:?}");
+        let first_wide = models.iter().position(|m| m.can_project_behind_camera());
+        let last_perspective = models.iter().rposition(|m| m.is_perspective());
+        if let (Some(w), Some(p)) = (first_wide, last_perspective) {
+            assert!(p < w, "{format:?}: {models:?}");
+        }
+    }
+    let err = photogrammetric_summary(&result_of(&cam), None)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("splined"), "{err}");
+}
+
+/// The `'extrinsics'` (rt_fromref: Rodrigues vector then translation) of a `.cameramodel`.
+fn extrinsics(text: &str) -> (nalgebra::Rotation3<f64>, nalgebra::Vector3<f64>) {
+    let start = text.find("'extrinsics'").unwrap();
+    let open = start + text[start..].find('[').unwrap();
+    let close = open + text[open..].find(']').unwrap();
+    let v: Vec<f64> = text[open + 1..close]
+        .split(',')
+        .map(|s| s.trim().parse().unwrap())
+        .collect();
+    (
+        nalgebra::Rotation3::new(nalgebra::Vector3::new(v[0], v[1], v[2])),
+        nalgebra::Vector3::new(v[3], v[4], v[5]),
+    )
+}
+
+/// mrcal's test data holds two splined models that `mrcal-convert-lensmodel --sampled
+/// --distance 5` fitted to the OPENCV8 models beside them (their headers say so), each with
+/// its own extrinsics (the fit's implied transform). Each point seen by the OPENCV8 camera 5 m
+/// away, moved into the splined camera's frame, must project to the same pixel: within the
+/// fit's own misfit, which an independent evaluation of mrcal's definition measures at
+/// rms 0.06 / 0.04 px, max 0.20 / 0.12 px over a 21 x 11 grid (asserted: rms 0.1, max 0.3 px;
+/// any mistake in the knot layout, the spline basis or the parameter order is off by
+/// hundreds of pixels, as is the OPENCV8 camera without the implied transform). The file
+/// also round-trips bit for bit and unprojects consistently over the image.
+#[test]
+fn mrcal_splined_test_models_match_their_opencv8_sources() {
+    for cam in ["cam0", "cam1"] {
+        let (Some(splined_path), Some(opencv_path)) = (
+            shared(&format!("mrcal/test/data/{cam}.splined.cameramodel")),
+            shared(&format!("mrcal/test/data/{cam}.opencv8.cameramodel")),
+        ) else {
+            continue;
+        };
+        let splined_text = std::fs::read_to_string(&splined_path).unwrap();
+        let opencv_text = std::fs::read_to_string(&opencv_path).unwrap();
+        let splined = parse_mrcal_cameramodel(&splined_text).unwrap();
+        let opencv8 = parse_mrcal_cameramodel(&opencv_text).unwrap();
+        assert_eq!(
+            splined.model.name(),
+            "splined-stereographic-o3-16x11-fov120"
+        );
+        assert_eq!(splined.params.len(), 4 + 2 * 16 * 11);
+        let (r_s, t_s) = extrinsics(&splined_text);
+        let (r_o, t_o) = extrinsics(&opencv_text);
+        let (w, h) = (
+            f64::from(opencv8.image_size.width),
+            f64::from(opencv8.image_size.height),
+        );
+        let (mut sum_sq, mut max, mut n): (f64, f64, usize) = (0.0, 0.0, 0);
+        for row in 0..11 {
+            for col in 0..21 {
+                let px = nalgebra::Vector2::new(
+                    (w - 1.0) * f64::from(col) / 20.0,
+                    (h - 1.0) * f64::from(row) / 10.0,
+                );
+                let p_in_opencv = opencv8.unproject(&px).unwrap() * 5.0;
+                let p_in_ref = r_o.inverse() * (p_in_opencv - t_o);
+                let p_in_splined = r_s * p_in_ref + t_s;
+                let d = (splined.project(&p_in_splined).unwrap() - px).norm();
+                sum_sq += d * d;
+                max = max.max(d);
+                n += 1;
+            }
+        }
+        let rms = (sum_sq / n as f64).sqrt();
+        println!("{cam}: splined vs opencv8 rms {rms:.3} px, max {max:.3} px");
+        assert!(rms < 0.1 && max < 0.3, "{cam}: rms {rms}, max {max}");
+        // written back and read again: the same camera, bit for bit
+        let again = parse_mrcal_cameramodel(&mrcal_cameramodel(&splined).unwrap()).unwrap();
+        assert_eq!(again, splined);
+        // unprojection over the image is the inverse of projection
+        for row in 0..=10 {
+            for col in 0..=20 {
+                let px = nalgebra::Vector2::new(
+                    (w - 1.0) * f64::from(col) / 20.0,
+                    (h - 1.0) * f64::from(row) / 10.0,
+                );
+                let ray = splined.unproject(&px).unwrap();
+                assert!((splined.project(&ray).unwrap() - px).norm() < 1e-9);
+            }
+        }
+    }
+}
