@@ -25,10 +25,20 @@ pub fn run(args: &ModelsArgs) -> anyhow::Result<ExitCode> {
                 "{:<18} {:>3}  {}",
                 m.name(),
                 m.num_params(),
-                m.param_names().join(" ")
+                shown_names(&m.param_names())
             );
         }
-        println!("\nOther OpenCV combinations are named like opencv(k3,rational,thin_prism,tilt); Brown models like brown-k4-p-b.");
+        println!("\nOther OpenCV combinations are named like opencv(k3,rational,thin_prism,tilt); Brown models like brown-k4-p-b; splined models like splined-stereographic-o3-16x12-fov150 (any valid grid).");
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The parameter names, with the middle of a splined model's hundreds elided.
+fn shown_names(names: &[&str]) -> String {
+    match names {
+        [head @ .., tail_a, tail_b] if head.len() > 14 => {
+            format!("{} ... {tail_a} {tail_b}", head[..8].join(" "))
+        }
+        _ => names.join(" "),
+    }
 }
