@@ -21,6 +21,8 @@ pub enum CalibError {
         total: usize,
         hint: String,
     },
+    #[error("lens model {model} cannot be calibrated here: {reason}")]
+    UnsupportedModel { model: String, reason: String },
     #[error(transparent)]
     Geom(#[from] collinear_geom::GeomError),
     #[error(transparent)]

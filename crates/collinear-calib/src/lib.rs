@@ -72,7 +72,9 @@ pub use psc::{
     calibrate_psc, radial_residual_bins, BoardWarpTest, PscCalibration, PscOptions, RadialBin,
     RejectedObservation, SnoopingTest, WarpHalvesTest,
 };
-pub use refine::{refine_calibration, Calibration, ImageResidualStats, RefineOptions};
+pub use refine::{
+    check_adjustable, refine_calibration, Calibration, ImageResidualStats, RefineOptions,
+};
 pub use rig::{calibrate_rig, RigCalibration, RigCamera, RigCameraStart, RigFrame, RigOptions};
 pub use selection::{
     first_pixel_without_ray, fold_note, group_significance, is_rational, pick_candidate,
@@ -107,6 +109,7 @@ pub fn calibrate_planar(
     model: LensModel,
     options: &RefineOptions,
 ) -> Result<Calibration> {
+    refine::check_adjustable(&model)?;
     let names = model.param_names();
     let held: Vec<usize> = (0..names.len())
         .filter(|&i| options.fixed.iter().any(|f| f == names[i]))

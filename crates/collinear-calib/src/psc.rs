@@ -316,6 +316,9 @@ impl PscOptions {
         if self.candidates.is_empty() {
             return bad("no candidate lens models");
         }
+        for model in self.candidates.iter().chain(&self.cleaning_model) {
+            crate::refine::check_adjustable(model)?;
+        }
         if let Some(s) = self.sigma_px {
             if !(s.is_finite() && s > 0.0) {
                 return bad("sigma_px must be positive");

@@ -4,7 +4,7 @@
 //! the a posteriori variance factor is sigma0^2 = 2 cost / (m - n) (m residuals, n unknowns) and
 //! the covariance of the estimates is sigma0^2 (J^T J)^-1.
 
-use collinear_camera::Camera;
+use collinear_camera::{Camera, LensModel};
 use collinear_geom::transform::Rigid3;
 use collinear_geom::{levenberg_marquardt, ArrowLayout, LmOptions};
 use collinear_io::{ObservationSet, TargetField};
@@ -71,6 +71,24 @@ pub struct Calibration {
     /// Whether the adjustment converged (stopped by a tolerance, not by its iteration limit
     /// or for want of a cost-reducing step).
     pub converged: bool,
+}
+
+/// Whether the adjustments here can calibrate `model`: every model but the splined
+/// stereographic one, whose hundreds of local parameters need a sparse adjustment with the
+/// regulariser of `collinear_camera::splined::regularization`, which these dense adjustments
+/// do not have. Errors: [`CalibError::UnsupportedModel`], naming the way round.
+pub fn check_adjustable(model: &LensModel) -> Result<()> {
+    match model {
+        LensModel::SplinedStereographic { .. } => Err(CalibError::UnsupportedModel {
+            model: model.name(),
+            reason: "a splined model needs a regularised sparse adjustment, which collinear's \
+                     calibrations do not have yet; calibrate with a parametric model (e.g. \
+                     kannala-brandt) and fit a splined model to the result \
+                     (collinear_camera::fit::fit_model)"
+                .to_string(),
+        }),
+        _ => Ok(()),
+    }
 }
 
 /// Refines `camera` and the initial poses (one per image, `None` to leave an image out) on the
@@ -153,6 +171,7 @@ pub(crate) fn refine_core(
     initial_poses: &[Option<Rigid3>],
     setup: &RefineSetup,
 ) -> Result<Refined> {
+    check_adjustable(&camera.model)?;
     let names = camera.model.param_names();
     let default_sigma_px = match setup.weighting {
         Weighting::PerObservation { default_sigma_px } => default_sigma_px,

@@ -240,6 +240,26 @@ fn bad_requests_are_clear_errors() {
     let err =
         calibrate_planar(&empty, &sim.target, OPENCV5, &RefineOptions::default()).unwrap_err();
     assert!(matches!(err, CalibError::TooFewImages { .. }), "{err}");
+
+    // a splined model needs an adjustment these calibrations do not have: a typed refusal
+    let splined = LensModel::from_name("splined-stereographic-o3-16x12-fov150").unwrap();
+    let err = calibrate_planar(
+        &sim.observations,
+        &sim.target,
+        splined,
+        &RefineOptions::default(),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(err, CalibError::UnsupportedModel { .. }) && err.to_string().contains("fit"),
+        "{err}"
+    );
+    let psc = collinear_calib::PscOptions {
+        candidates: vec![OPENCV5, splined],
+        ..collinear_calib::PscOptions::default()
+    };
+    let err = collinear_calib::calibrate_psc(&sim.observations, &sim.target, &psc).unwrap_err();
+    assert!(matches!(err, CalibError::UnsupportedModel { .. }), "{err}");
 }
 
 /// A fisheye (about 190 degrees across the diagonal) from nothing but the image size: the
