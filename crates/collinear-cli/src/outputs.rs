@@ -590,6 +590,66 @@ mod tests {
         }
     }
 
+    /// A splined camera (fitted to a fisheye): camera.cameramodel holds it exactly and reads
+    /// back to it bit for bit; every other export holds a fitted model, or is left out, with
+    /// the warning that says how close (recomputed here) or why.
+    #[test]
+    fn a_splined_camera_is_exported_exactly_to_mrcal_and_fitted_elsewhere() {
+        let kb4 = wide(
+            "kannala-brandt",
+            &[420.5, 421.0, 640.1, 479.2, 0.012, 0.0026, -0.0058, 0.0012],
+        );
+        let model = LensModel::from_name("splined-stereographic-o3-16x12-fov200").unwrap();
+        let source = fit_model(&kb4, model, &FitOptions::default())
+            .unwrap()
+            .camera;
+        let result = CalibrationResult {
+            camera: CameraRecord::from(&source),
+            ..Default::default()
+        };
+        let outputs = build_outputs(&result, &OutputOptions::default()).unwrap();
+        let mrcal = collinear_export::parse_mrcal_cameramodel(
+            file(&outputs, "camera.cameramodel").unwrap(),
+        )
+        .unwrap();
+        assert_eq!(mrcal, source);
+        let back: CalibrationResult =
+            serde_json::from_str(file(&outputs, "calibration.json").unwrap()).unwrap();
+        assert!(!back
+            .warnings
+            .iter()
+            .any(|w| w.message.contains("camera.cameramodel")));
+        let yml = file(&outputs, "camera.yml").unwrap();
+        let fitted = collinear_export::parse_opencv_yaml(yml)
+            .unwrap()
+            .camera(None)
+            .unwrap();
+        let warning = back
+            .warnings
+            .iter()
+            .find(|w| w.code == "exports-fitted" && w.message.contains(" camera.yml"))
+            .unwrap();
+        assert!(
+            warning.message.contains(&fitted.model.name()),
+            "{}",
+            warning.message
+        );
+        let (rms, max) = rms_max(&warning.message);
+        let (rms2, max2) = recompute(&source, &fitted);
+        assert!(
+            (rms - rms2).abs() <= 1e-5 && (max - max2).abs() <= 1e-5,
+            "warning {rms} {max}, recomputed {rms2} {max2}"
+        );
+        println!("splined: camera.yml: {}", warning.message);
+        for export in ["cameras.txt", "basalt.json", "camchain.yaml"] {
+            let said = back.warnings.iter().any(|w| {
+                (w.code == "exports-fitted" || w.code == "export-left-out")
+                    && w.message.contains(export)
+            });
+            assert!(said, "{export}: no warning");
+        }
+    }
+
     /// A lens that sees beyond 90 degrees inside the image cannot be an OPENCV8 camera: no
     /// camera.cameramodel, and the reason says so.
     #[test]
