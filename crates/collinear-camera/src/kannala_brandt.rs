@@ -326,7 +326,16 @@ pub(crate) fn invert_2d(
     target: &Vector2<f64>,
     f: impl Fn(&Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>),
 ) -> (Vector2<f64>, Matrix2<f64>, usize) {
-    let mut x = *target;
+    invert_2d_from(target, target, f)
+}
+
+/// [`invert_2d`] from the start `start` instead of `target`.
+pub(crate) fn invert_2d_from(
+    start: &Vector2<f64>,
+    target: &Vector2<f64>,
+    f: impl Fn(&Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>),
+) -> (Vector2<f64>, Matrix2<f64>, usize) {
+    let mut x = *start;
     let (mut fx, mut jac) = f(&x);
     let mut residual = (fx - target).norm();
     let mut iterations = 0;

@@ -899,7 +899,9 @@ fn extrinsics(text: &str) -> (nalgebra::Rotation3<f64>, nalgebra::Vector3<f64>) 
     let close = open + text[open..].find(']').unwrap();
     let v: Vec<f64> = text[open + 1..close]
         .split(',')
-        .map(|s| s.trim().parse().unwrap())
+        .map(str::trim)
+        .filter(|s| !s.is_empty()) // Python's trailing comma
+        .map(|s| s.parse().unwrap())
         .collect();
     (
         nalgebra::Rotation3::new(nalgebra::Vector3::new(v[0], v[1], v[2])),

@@ -24,8 +24,12 @@ pub mod regularization;
 use nalgebra::{DMatrix, Matrix2, Matrix2x3, Matrix2x4, Vector2, Vector3};
 
 use crate::error::{CameraError, Result};
-use crate::kannala_brandt::invert_2d;
+use crate::kannala_brandt::{invert_2d, invert_2d_from};
 use crate::model::LensModel;
+
+/// Steps of the continuation [`unproject`] falls back on when Newton's method from the
+/// uncorrected value ends on a fold.
+const UNPROJECT_CONTINUATION_STEPS: u32 = 16;
 
 /// Largest support of one patch along one axis (cubic: 4 knots).
 const MAX_SUPPORT: usize = 4;
@@ -345,10 +349,23 @@ pub(crate) fn unproject(c: &Coeffs, px: &Vector2<f64>) -> Result<(Vector3<f64>, 
             what: format!("pixel ({}, {}) gives ({}, {})", px.x, px.y, m.x, m.y),
         });
     }
-    let (u, jac, iterations) = invert_2d(&m, |u| {
+    let corrected = |u: &Vector2<f64>| {
         let (q, jac, _) = c.corrected(u);
         (q, jac)
-    });
+    };
+    let (mut u, mut jac, mut iterations) = invert_2d(&m, corrected);
+    if !(jac.determinant() > 0.0 && (corrected(&u).0 - m).norm() <= 1e-12 * (1.0 + m.norm())) {
+        // The uncorrected start lies beyond a fold (a correction that is large where the edge
+        // patch is extrapolated): continue from the centre along the segment to m instead,
+        // each solve starting from the last, which stays on the unfolded sheet.
+        u = Vector2::zeros();
+        for k in 1..=UNPROJECT_CONTINUATION_STEPS {
+            let target = m * (f64::from(k) / f64::from(UNPROJECT_CONTINUATION_STEPS));
+            let (next, next_jac, used) = invert_2d_from(&u, &target, corrected);
+            (u, jac) = (next, next_jac);
+            iterations += used;
+        }
+    }
     check_unfolded(&jac, &u)?;
     let h = 0.25 * u.norm_squared();
     let ray = Vector3::new(u.x, u.y, 1.0 - h) / (1.0 + h);
