@@ -82,9 +82,10 @@ pub fn check_adjustable(model: &LensModel) -> Result<()> {
         LensModel::SplinedStereographic { .. } => Err(CalibError::UnsupportedModel {
             model: model.name(),
             reason: "a splined model needs a regularised sparse adjustment, which collinear's \
-                     calibrations do not have yet; calibrate with a parametric model (e.g. \
-                     kannala-brandt) and fit a splined model to the result \
-                     (collinear_camera::fit::fit_model)"
+                     calibrations do not have yet; calibrate with a parametric model instead \
+                     (psc's default candidates, or --model kannala-brandt); a splined model can \
+                     be fitted to the result with the library's collinear_camera::fit::fit_model, \
+                     not yet with a command"
                 .to_string(),
         }),
         _ => Ok(()),
