@@ -162,7 +162,11 @@
 //! the criterion measures the fit where the points are, not what a model does between and
 //! beyond them. On the real 960 x 600 fisheye pairs (fisheye_stereo_sourishg) opencv8 led by
 //! AIC 16-25 with k1-k4 correlated at 1.000 (a valley along which all six coefficients scale)
-//! and a projection sigma of 2.4-6 px over the image; its halves differed by 13 px.
+//! and a projection sigma of 2.4-6 px over the image; its halves differed by 13 px. When no
+//! acceptable candidate is determined, one that is determined and fails the radial test only,
+//! by a bias (its largest |bin mean|) smaller than the acceptable ones' smallest projection
+//! sigma, is accepted instead: on 15 views of that lens opencv8 alone passed, at 8 px over the
+//! image, while kb-k1 failed by 0.05 px in the innermost bin.
 //!
 //! Snooping uses the largest candidate without the rational denominator (or
 //! [`PscOptions::cleaning_model`]): a too small model leaves systematic residuals at the image
@@ -669,6 +673,7 @@ pub fn calibrate_psc(
             }
         }
     }
+    accept_determined_near_misses(&mut model_table, fold_disqualifies);
     prefer_determined(&mut model_table);
     prefer_perspective_on_a_tie(&mut model_table, options.model_rule.criterion);
     let (chosen, mut chosen_reason) =
@@ -1649,14 +1654,23 @@ fn determined(t: &ModelTrial) -> bool {
         .is_some_and(|s| s <= MAX_PROJECTION_SIGMA_PX)
 }
 
-/// When some acceptable candidate's projection is determined over the image, marks the
-/// acceptable ones whose projection is not as not acceptable (module header, "Precision").
+/// The largest |mean| of a trial's radial bins: the size of the systematic radial error its
+/// radial test measures, pixels (0 without bins).
+fn radial_bias_px(t: &ModelTrial) -> f64 {
+    t.radial_bins
+        .iter()
+        .map(|b| b.mean_px.abs())
+        .fold(0.0, f64::max)
+}
+
+/// The precision rule's first half (module header, "Precision"): when some acceptable
+/// candidate's projection is determined over the image, the acceptable ones whose projection
+/// is not are not accepted.
 fn prefer_determined(table: &mut [ModelTrial]) {
     let Some(best) = table
         .iter()
-        .filter(|t| t.acceptable && determined(t))
+        .find(|t| t.acceptable && determined(t))
         .map(|t| t.model.name())
-        .next()
     else {
         return;
     };
@@ -1667,6 +1681,38 @@ fn prefer_determined(table: &mut [ModelTrial]) {
             .map_or("unknown".to_string(), |s| format!("{s:.2} px"));
         t.note.push_str(&format!(
             "; not accepted: its projection is not determined over the image (rms sigma {sigma}, limit {MAX_PROJECTION_SIGMA_PX} px) and {best}'s is"
+        ));
+    }
+}
+
+/// The precision rule's second half, once every family has been adjusted: when no acceptable
+/// candidate is determined over the image, a determined one that fails the radial test only,
+/// by a radial bias smaller than the smallest projection sigma of the acceptable ones, is
+/// accepted (its error is the smaller one); [`prefer_determined`] then rules out the others.
+fn accept_determined_near_misses(table: &mut [ModelTrial], fold_disqualifies: bool) {
+    if table.iter().any(|t| t.acceptable && determined(t)) {
+        return;
+    }
+    let Some(undetermined_px) = table
+        .iter()
+        .filter(|t| t.acceptable)
+        .map(|t| t.image_sigma_px.unwrap_or(f64::INFINITY))
+        .min_by(f64::total_cmp)
+    else {
+        return;
+    };
+    for t in table.iter_mut().filter(|t| {
+        t.sigma0.is_some()
+            && !t.radial_test_passed
+            && t.terms_significant
+            && (t.one_to_one || !fold_disqualifies)
+            && determined(t)
+            && radial_bias_px(t) < undetermined_px
+    }) {
+        t.acceptable = true;
+        t.note.push_str(&format!(
+            "; accepted: its radial bias ({:.3} px) is smaller than the {undetermined_px:.2} px projection sigma over the image of the models that pass the radial test, which are not determined there",
+            radial_bias_px(t)
         ));
     }
 }
@@ -2118,5 +2164,63 @@ mod tests {
         ];
         prefer_determined(&mut table);
         assert!(table[0].acceptable && table[1].acceptable && !table[2].acceptable);
+    }
+
+    fn near_miss(name: &str, image_sigma_px: f64, bias_px: f64) -> ModelTrial {
+        ModelTrial {
+            sigma0: Some(1.0),
+            terms_significant: true,
+            one_to_one: true,
+            radial_bins: vec![RadialBin {
+                r_min_px: 0.0,
+                r_max_px: 50.0,
+                count: 100,
+                mean_px: -bias_px,
+                std_error_px: bias_px / 4.0,
+            }],
+            ..trial(name, Some(image_sigma_px), false)
+        }
+    }
+
+    #[test]
+    fn a_determined_near_miss_replaces_undetermined_acceptable_models_only() {
+        let limit = MAX_PROJECTION_SIGMA_PX;
+        // The sourishg half of the module header: opencv8 alone passes, at 4 x the limit; the
+        // fisheye families fail the radial test by hundredths of a pixel.
+        let mut table = vec![
+            trial("opencv8", Some(4.0 * limit), true),
+            near_miss("kb-k1", 0.2 * limit, 0.05),
+            near_miss("kb-k6-p", 30.0 * limit, 0.03),
+            near_miss("mei", 0.3 * limit, 5.0 * limit),
+        ];
+        table[0].sigma0 = Some(1.0);
+        accept_determined_near_misses(&mut table, true);
+        prefer_determined(&mut table);
+        let acceptable: Vec<bool> = table.iter().map(|t| t.acceptable).collect();
+        assert_eq!(acceptable, [false, true, false, false]);
+        assert!(
+            table[1].note.contains("radial bias (0.050 px)"),
+            "{}",
+            table[1].note
+        );
+
+        // A fold rules a near miss out where folds disqualify.
+        let mut folded = vec![
+            trial("opencv8", Some(4.0 * limit), true),
+            ModelTrial {
+                one_to_one: false,
+                ..near_miss("kb-k1", 0.2 * limit, 0.05)
+            },
+        ];
+        accept_determined_near_misses(&mut folded, true);
+        assert!(folded[0].acceptable && !folded[1].acceptable);
+
+        // With a determined acceptable model nothing is promoted.
+        let mut settled = vec![
+            trial("kb-k3", Some(0.2 * limit), true),
+            near_miss("kb-k1", 0.1 * limit, 0.01),
+        ];
+        accept_determined_near_misses(&mut settled, true);
+        assert!(settled[0].acceptable && !settled[1].acceptable);
     }
 }

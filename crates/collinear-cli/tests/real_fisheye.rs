@@ -6,15 +6,18 @@ mod common;
 
 use common::{collinear, s, scratch_dir, shared_data, stderr, stdout};
 
-use collinear_io::{read_json, CalibrationResult};
+use std::path::Path;
+use std::process::Output;
+
+use collinear_io::{read_json, write_json, CalibrationResult, ObservationSet};
 
 /// The largest rms projection sigma over the image a determined calibration has (the verdict's
 /// precision limit, collinear_calib::verdict::MAX_PROJECTION_SIGMA_PX).
 const DETERMINED_PX: f64 = 2.0;
 
-/// psc's choice on each camera: a projection determined over the image, and halves whose
-/// difference is within the bound of the field-of-view sweep (2.5 times the prediction plus
-/// 0.05 px; docs/fov-sweep.md). Before the precision rule psc took opencv8 on both, with a
+/// psc's choice on each camera, and on half of its views: a projection determined over the
+/// image, and (full set) halves whose difference is within the bound of the field-of-view
+/// sweep (2.5 times the prediction plus 0.05 px; docs/fov-sweep.md). Before the precision rule psc took opencv8 on both, with a
 /// projection sigma of 6.1 and 2.4 px, halves 13 px apart on the right camera and halves that
 /// could not be compared on the left one.
 #[test]
@@ -44,34 +47,9 @@ fn psc_on_real_fisheye_pairs_gives_halves_that_agree_as_predicted() {
         let out = collinear(&args);
         assert!(out.status.success(), "{}", stderr(&out));
 
-        let result_dir = work.join(side);
-        let out = collinear(&[
-            "calibrate",
-            "--observations",
-            s(&observations),
-            "--target",
-            s(&target),
-            "-o",
-            s(&result_dir),
-        ]);
-        assert!(out.status.success(), "{side}: {}", stderr(&out));
-        let result: CalibrationResult =
-            read_json(&result_dir.join("calibration.json")).expect("calibration.json");
+        let (out, result) = calibrate(&observations, &target, &work.join(side));
         let table = stdout(&out);
-        assert!(
-            result.verdict.as_ref().is_some_and(|v| v.usable),
-            "{side}: {table}"
-        );
-        let precision = result
-            .projection_uncertainty
-            .as_ref()
-            .expect("a projection uncertainty");
-        assert!(
-            precision.rms_px <= DETERMINED_PX,
-            "{side}: {} chosen, projection sigma {} px over the image\n{table}",
-            result.camera.model,
-            precision.rms_px
-        );
+        assert_determined(side, &result, &table);
         let cv = result
             .cross_validation
             .as_ref()
@@ -83,5 +61,50 @@ fn psc_on_real_fisheye_pairs_gives_halves_that_agree_as_predicted() {
             result.camera.model,
             cv.rms_px
         );
+
+        // Half of the views (the analysis's alternating half A): opencv8 alone used to pass
+        // every test there on the right camera, at 8 px of projection sigma over the image,
+        // and the two halves calibrated on their own differed by 62 px.
+        let mut half: ObservationSet = read_json(&observations).expect("the observations");
+        half.images.sort_by(|a, b| a.name.cmp(&b.name));
+        half.images = half.images.into_iter().step_by(2).collect();
+        let half_path = work.join(format!("{side}_half_obs.json"));
+        write_json(&half_path, &half).expect("the half is written");
+        let (out, result) = calibrate(&half_path, &target, &work.join(format!("{side}_half")));
+        assert_determined(&format!("{side}, half A"), &result, &stdout(&out));
     }
+}
+
+/// `collinear calibrate` with its defaults; asserts exit 0 and reads the result.
+fn calibrate(observations: &Path, target: &Path, dir: &Path) -> (Output, CalibrationResult) {
+    let out = collinear(&[
+        "calibrate",
+        "--observations",
+        s(observations),
+        "--target",
+        s(target),
+        "-o",
+        s(dir),
+    ]);
+    assert!(out.status.success(), "{}: {}", dir.display(), stderr(&out));
+    let result = read_json(&dir.join("calibration.json")).expect("calibration.json");
+    (out, result)
+}
+
+/// A usable verdict and a projection determined over the image.
+fn assert_determined(what: &str, result: &CalibrationResult, table: &str) {
+    assert!(
+        result.verdict.as_ref().is_some_and(|v| v.usable),
+        "{what}: {table}"
+    );
+    let precision = result
+        .projection_uncertainty
+        .as_ref()
+        .expect("a projection uncertainty");
+    assert!(
+        precision.rms_px <= DETERMINED_PX,
+        "{what}: {} chosen, projection sigma {} px over the image\n{table}",
+        result.camera.model,
+        precision.rms_px
+    );
 }
