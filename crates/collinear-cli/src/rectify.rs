@@ -1,6 +1,9 @@
 //! `collinear rectify RIG.json IMAGES... -o DIR`: rectified stereo pairs (Bouguet's
 //! rectification, the maps of OpenCV's stereoRectify + initUndistortRectifyMap), in which a
 //! scene point has the same row in both images (the same column for a vertical rig).
+//! `--projection latlon` rectifies into latitude-longitude views about the baseline instead,
+//! which hold fisheye pairs beyond 180 degrees (rows are epipolar planes; a column difference
+//! is an angular disparity).
 //!
 //! Pairs: when every image name starts with one of the two cameras' names, images pair up by
 //! frame key as in `collinear calibrate --rig` (left01.jpg with right01.jpg); otherwise the
@@ -13,12 +16,13 @@ use std::process::ExitCode;
 use anyhow::{bail, Context};
 use clap::Args;
 use collinear_io::{read_json, RigResult};
+use collinear_rectify::{horizontal_fov_deg, stereo_rotations, UndistortMap, View, ViewProjection};
 
 use crate::limits;
 use crate::output_set::OutputSet;
 use crate::paths::{check_distinct_output_names, check_image_names, image_name, PathPlan};
 use crate::rig::{camera_and_frame, relative_pose, rig_cameras, stereo_matrices};
-use crate::undistort::remap_image;
+use crate::undistort::{parse_projection, remap_image};
 
 #[derive(Args)]
 pub struct RectifyArgs {
@@ -33,9 +37,17 @@ pub struct RectifyArgs {
     #[arg(short, long)]
     output: PathBuf,
     /// 0: the rectified images show only valid pixels; 1: they keep every source pixel (black
-    /// where there is none). As OpenCV's stereoRectify.
-    #[arg(long, default_value_t = 0.0)]
-    alpha: f64,
+    /// where there is none). As OpenCV's stereoRectify; pinhole views only [default: 0].
+    #[arg(long)]
+    alpha: Option<f64>,
+    /// pinhole (OpenCV's rectification) or latlon (latitude about the baseline, longitude
+    /// across it: fisheye pairs up to 180 degrees of longitude).
+    #[arg(long, default_value = "pinhole", value_parser = parse_projection)]
+    projection: ViewProjection,
+    /// Longitude range of a latlon view, degrees [default: the left lens's horizontal field of
+    /// view, at most 179].
+    #[arg(long)]
+    fov_deg: Option<f64>,
     /// The two cameras of the pair, by name, left first [default: the rig's first two].
     #[arg(long, value_name = "LEFT,RIGHT")]
     cameras: Option<String>,
@@ -100,13 +112,92 @@ fn pairs(images: &[PathBuf], names: [&str; 2]) -> anyhow::Result<Vec<(PathBuf, P
         .collect()
 }
 
-pub fn run(args: &RectifyArgs) -> anyhow::Result<ExitCode> {
-    if !(0.0..=1.0).contains(&args.alpha) {
-        bail!(
-            "--alpha {} is outside 0..1 (0: only valid pixels, 1: all source pixels)",
-            args.alpha
-        );
+/// The rectified view: `Some(fov)` for latlon, `None` for pinhole with its alpha.
+fn rectified_view(args: &RectifyArgs) -> anyhow::Result<Option<Option<f64>>> {
+    match args.projection {
+        ViewProjection::Pinhole => {
+            if args.fov_deg.is_some() {
+                bail!("--fov-deg sets a latlon view's longitude range; a pinhole rectification takes --alpha");
+            }
+            let alpha = args.alpha.unwrap_or(0.0);
+            if !(0.0..=1.0).contains(&alpha) {
+                bail!(
+                    "--alpha {alpha} is outside 0..1 (0: only valid pixels, 1: all source pixels)"
+                );
+            }
+            Ok(None)
+        }
+        ViewProjection::LatLon => {
+            if args.alpha.is_some() {
+                bail!("--alpha applies to pinhole rectification; a latlon view takes --fov-deg");
+            }
+            if let Some(fov) = args.fov_deg {
+                if !(fov > 0.0 && fov < 180.0) {
+                    bail!("--fov-deg {fov}: a latlon view spans more than 0 and less than 180 degrees of longitude");
+                }
+            }
+            Ok(Some(args.fov_deg))
+        }
+        other => bail!(
+            "--projection {}: stereo pairs are rectified into pinhole or latlon views (rows must be epipolar planes)",
+            other.name()
+        ),
     }
+}
+
+/// The two maps and their description, pinhole (alpha) or latlon.
+fn rectification_maps(
+    left: &collinear_camera::Camera,
+    right: &collinear_camera::Camera,
+    right_from_left: &collinear_geom::Rigid3,
+    view: Option<Option<f64>>,
+    alpha: f64,
+    units: &str,
+) -> anyhow::Result<(UndistortMap, UndistortMap, String)> {
+    let Some(fov) = view else {
+        let (_, rect) = stereo_matrices(left, right, right_from_left, alpha)
+            .context("rectifying the pair (for a fisheye pair, --projection latlon)")?;
+        let (left_map, right_map) = rect
+            .maps(left, right)
+            .context("computing the rectification maps")?;
+        let p = &rect.left_camera.params;
+        let text = format!(
+            "(pinhole, alpha {alpha}): f {:.3}, left principal point ({:.3}, {:.3}), right ({:.3}, {:.3}), baseline {:.5} {units}{}",
+            p[0],
+            p[2],
+            p[3],
+            rect.right_camera.params[2],
+            rect.right_camera.params[3],
+            rect.right_rect_from_left_rect.translation.norm(),
+            if rect.vertical { " (vertical rig: columns align)" } else { "" }
+        );
+        return Ok((left_map, right_map, text));
+    };
+    let rotations = stereo_rotations(right_from_left).context("rectifying the pair")?;
+    let fov = match fov {
+        Some(f) => f,
+        None => horizontal_fov_deg(left)
+            .context("measuring the left lens's field of view")?
+            .min(179.0),
+    };
+    let view =
+        View::with_fov(ViewProjection::LatLon, fov, left.image_size).context("the latlon view")?;
+    let (left_map, right_map) = rotations
+        .view_maps(left, right, &view)
+        .context("computing the rectification maps")?;
+    let text = format!(
+        "(latlon, {fov:.1} degrees of longitude): {:.3} px per radian, centre ({:.3}, {:.3}), baseline {:.5} {units}; a column difference d px is an angular disparity d / {:.3} rad",
+        view.fx,
+        view.cx,
+        view.cy,
+        rotations.baseline.norm(),
+        view.fx
+    );
+    Ok((left_map, right_map, text))
+}
+
+pub fn run(args: &RectifyArgs) -> anyhow::Result<ExitCode> {
+    let view = rectified_view(args)?;
     check_image_names(&args.images)?;
     PathPlan::new()
         .input(&args.rig, "rig")
@@ -155,25 +246,17 @@ pub fn run(args: &RectifyArgs) -> anyhow::Result<ExitCode> {
         limits::check_image_size(camera.image_size, &args.rig.display().to_string())?;
     }
     let (left, right) = (&cameras[a], &cameras[b]);
-    let (_, rect) = stereo_matrices(left, right, &relative_pose(&rig, a, b), args.alpha)
-        .context("rectifying the pair")?;
-    let (left_map, right_map) = rect
-        .maps(left, right)
-        .context("computing the rectification maps")?;
-    let p = &rect.left_camera.params;
+    let (left_map, right_map, description) = rectification_maps(
+        left,
+        right,
+        &relative_pose(&rig, a, b),
+        view,
+        args.alpha.unwrap_or(0.0),
+        &rig.units,
+    )?;
     println!(
-        "rectified cameras {} | {} (pinhole, alpha {}): f {:.3}, left principal point ({:.3}, {:.3}), right ({:.3}, {:.3}), baseline {:.5} {}{}",
-        names[0],
-        names[1],
-        args.alpha,
-        p[0],
-        p[2],
-        p[3],
-        rect.right_camera.params[2],
-        rect.right_camera.params[3],
-        rect.right_rect_from_left_rect.translation.norm(),
-        rig.units,
-        if rect.vertical { " (vertical rig: columns align)" } else { "" }
+        "rectified cameras {} | {} {description}",
+        names[0], names[1]
     );
     let mut written = Vec::new();
     let mut failures = Vec::new();
@@ -225,7 +308,7 @@ fn rectified_name(path: &Path) -> anyhow::Result<String> {
 /// The rectified image of `path`: its output name (`<stem>.png`) and PNG bytes.
 fn rectify_one(
     path: &Path,
-    map: &collinear_rectify::UndistortMap,
+    map: &UndistortMap,
     size: collinear_camera::ImageSize,
 ) -> anyhow::Result<(String, Vec<u8>)> {
     let name = rectified_name(path)?;

@@ -1,6 +1,7 @@
 //! `collinear undistort CALIB IMAGES... -o DIR`: undistorted images through the pinhole camera
 //! of OpenCV's getOptimalNewCameraMatrix (alpha 0: only valid pixels, 1: every source pixel
-//! kept).
+//! kept), or through a view of a chosen projection and field of view (`--projection`,
+//! `--fov-deg`: equirectangular, cylindrical, stereographic, latlon, pinhole) for wide lenses.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -9,7 +10,9 @@ use anyhow::{bail, Context};
 use clap::Args;
 use collinear_camera::ImageSize;
 use collinear_export::read_camera_file;
-use collinear_rectify::{optimal_new_camera, remap, UndistortMap};
+use collinear_rectify::{
+    horizontal_fov_deg, optimal_new_camera, remap, UndistortMap, View, ViewProjection,
+};
 
 use crate::calibrate::parse_size;
 use crate::limits;
@@ -28,21 +31,134 @@ pub struct UndistortArgs {
     #[arg(short, long)]
     output: PathBuf,
     /// 0: the undistorted image shows only valid pixels; 1: it keeps every source pixel (black
-    /// where there is none). As OpenCV's getOptimalNewCameraMatrix.
-    #[arg(long, default_value_t = 0.0)]
-    alpha: f64,
+    /// where there is none). As OpenCV's getOptimalNewCameraMatrix; pinhole views without
+    /// --fov-deg only [default: 0].
+    #[arg(long)]
+    alpha: Option<f64>,
+    /// The output view: pinhole (straight lines straight, below 180 degrees across),
+    /// stereographic, equirectangular or cylindrical (panoramas, up to 360), latlon (up to
+    /// 180; rows are planes through the x axis).
+    #[arg(long, default_value = "pinhole", value_parser = parse_projection)]
+    projection: ViewProjection,
+    /// Horizontal field of view of the output, degrees [default: pinhole: by --alpha; the
+    /// other projections: the lens's own, measured along the principal point's row].
+    #[arg(long)]
+    fov_deg: Option<f64>,
     /// Image size WxH for calibration files that do not store it.
     #[arg(long, value_parser = parse_size)]
     image_size: Option<ImageSize>,
 }
 
-pub fn run(args: &UndistortArgs) -> anyhow::Result<ExitCode> {
-    if !(0.0..=1.0).contains(&args.alpha) {
-        bail!(
-            "--alpha {} is outside 0..1 (0: only valid pixels, 1: all source pixels)",
-            args.alpha
-        );
+/// A `--projection` value.
+pub fn parse_projection(text: &str) -> Result<ViewProjection, String> {
+    ViewProjection::from_name(text).ok_or_else(|| {
+        let names: Vec<&str> = ViewProjection::ALL.iter().map(|p| p.name()).collect();
+        format!(
+            "unknown projection {text:?}: give one of {}",
+            names.join(", ")
+        )
+    })
+}
+
+/// How the output's focal length is chosen.
+enum OutputView {
+    /// OpenCV's alpha rule, pinhole.
+    Alpha(f64),
+    /// A projection with a horizontal field of view (None: the lens's own).
+    Fov(ViewProjection, Option<f64>),
+}
+
+fn output_view(args: &UndistortArgs) -> anyhow::Result<OutputView> {
+    if let Some(alpha) = args.alpha {
+        if !(0.0..=1.0).contains(&alpha) {
+            bail!("--alpha {alpha} is outside 0..1 (0: only valid pixels, 1: all source pixels)");
+        }
+        if args.projection != ViewProjection::Pinhole || args.fov_deg.is_some() {
+            bail!(
+                "--alpha chooses a pinhole view's focal length; with --projection {} or --fov-deg give the field of view instead (drop --alpha)",
+                args.projection.name()
+            );
+        }
     }
+    if let Some(fov) = args.fov_deg {
+        let one_pixel = ImageSize {
+            width: 1,
+            height: 1,
+        };
+        if let Err(e) = View::with_fov(args.projection, fov, one_pixel) {
+            bail!("--fov-deg {fov}: {e}");
+        }
+    }
+    Ok(match (args.projection, args.fov_deg) {
+        (ViewProjection::Pinhole, None) => OutputView::Alpha(args.alpha.unwrap_or(0.0)),
+        (projection, fov) => OutputView::Fov(projection, fov),
+    })
+}
+
+/// The map and its description for the output view of `camera`.
+fn undistort_map(
+    camera: &collinear_camera::Camera,
+    view: OutputView,
+) -> anyhow::Result<(UndistortMap, String)> {
+    let size = camera.image_size;
+    match view {
+        OutputView::Alpha(alpha) => {
+            let rectified = optimal_new_camera(camera, alpha, size).with_context(|| {
+                match horizontal_fov_deg(camera) {
+                    Ok(fov) if fov >= 150.0 => format!(
+                        "computing the undistorted camera: this lens sees {fov:.0} degrees across, more than a pinhole view holds; give --projection equirectangular (or stereographic, cylindrical), or a pinhole --fov-deg below 180"
+                    ),
+                    _ => "computing the undistorted camera".to_string(),
+                }
+            })?;
+            let map =
+                UndistortMap::new(camera, &rectified, None).context("computing the pixel map")?;
+            let p = &rectified.params;
+            Ok((
+                map,
+                format!(
+                    "undistorted camera (pinhole, alpha {alpha}): fx {:.3} fy {:.3} cx {:.3} cy {:.3}, {}x{} px",
+                    p[0], p[1], p[2], p[3], size.width, size.height
+                ),
+            ))
+        }
+        OutputView::Fov(projection, fov) => {
+            let fov = match fov {
+                Some(f) => f,
+                None => lens_fov_for(camera, projection)?,
+            };
+            let view = View::with_fov(projection, fov, size).context("the output view")?;
+            let map =
+                UndistortMap::for_view(camera, &view, None).context("computing the pixel map")?;
+            Ok((
+                map,
+                format!(
+                    "undistorted view ({}, {fov:.1} degrees across): fx {:.3} fy {:.3} cx {:.3} cy {:.3} px per radian or plane unit, {}x{} px",
+                    projection.name(),
+                    view.fx,
+                    view.fy,
+                    view.cx,
+                    view.cy,
+                    size.width,
+                    size.height
+                ),
+            ))
+        }
+    }
+}
+
+/// The lens's horizontal field of view, a degree inside what `projection` can hold.
+fn lens_fov_for(
+    camera: &collinear_camera::Camera,
+    projection: ViewProjection,
+) -> anyhow::Result<f64> {
+    let lens = horizontal_fov_deg(camera).context("measuring the lens's field of view")?;
+    let max = projection.max_fov_deg();
+    Ok(if lens < max { lens } else { max - 1.0 })
+}
+
+pub fn run(args: &UndistortArgs) -> anyhow::Result<ExitCode> {
+    let view = output_view(args)?;
     if let Some(size) = args.image_size {
         limits::check_image_size(size, "--image-size")?;
     }
@@ -56,19 +172,8 @@ pub fn run(args: &UndistortArgs) -> anyhow::Result<ExitCode> {
     let mut set = OutputSet::begin(&args.output, "undistort")?;
     let camera = read_camera_file(&args.calibration, args.image_size)?;
     limits::check_image_size(camera.image_size, &args.calibration.display().to_string())?;
-    let rectified = optimal_new_camera(&camera, args.alpha, camera.image_size)
-        .context("computing the undistorted camera")?;
-    let map = UndistortMap::new(&camera, &rectified, None).context("computing the pixel map")?;
-    println!(
-        "undistorted camera (pinhole, alpha {}): fx {:.3} fy {:.3} cx {:.3} cy {:.3}, {}x{} px",
-        args.alpha,
-        rectified.params[0],
-        rectified.params[1],
-        rectified.params[2],
-        rectified.params[3],
-        rectified.image_size.width,
-        rectified.image_size.height
-    );
+    let (map, description) = undistort_map(&camera, view)?;
+    println!("{description}");
     let mut written = Vec::new();
     for path in &args.images {
         let format = image::ImageFormat::from_path(path)

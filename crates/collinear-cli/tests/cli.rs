@@ -691,6 +691,36 @@ fn calibrate_images_then_report_compare_undistort() {
     let name = Path::new(&images[0]).file_name().unwrap();
     let written = image::open(undistorted.join(name)).unwrap();
     assert_eq!((written.width(), written.height()), (640, 480));
+
+    // Views of other projections: written at the image size; the focal length is chosen one
+    // way only, and out-of-range fields of view are named.
+    let camera = out_dir.join("camera.yml");
+    let view = |extra: &[&str]| {
+        let target = dir.join("view");
+        let mut args = vec!["undistort", camera.to_str().unwrap(), &images[0], "-o"];
+        args.push(target.to_str().unwrap());
+        args.extend_from_slice(extra);
+        (collinear(&args), target)
+    };
+    for projection in ["equirectangular", "cylindrical", "stereographic", "latlon"] {
+        let (out, target) = view(&["--projection", projection, "--fov-deg", "100"]);
+        assert!(out.status.success(), "{projection}: {}", stderr(&out));
+        assert!(stdout(&out).contains(projection), "{}", stdout(&out));
+        let written = image::open(target.join(name)).unwrap();
+        assert_eq!((written.width(), written.height()), (640, 480));
+    }
+    for (extra, says) in [
+        (
+            &["--projection", "cylindrical", "--alpha", "0.5"][..],
+            "--alpha",
+        ),
+        (&["--fov-deg", "180"][..], "--fov-deg 180"),
+        (&["--projection", "fisheye"][..], "unknown projection"),
+    ] {
+        let (out, _) = view(extra);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(says), "{extra:?}: {}", stderr(&out));
+    }
     std::fs::remove_dir_all(dir).unwrap();
 }
 

@@ -27,17 +27,7 @@ fn psc_on_real_fisheye_pairs_gives_halves_that_agree_as_predicted() {
     };
     let work = scratch_dir("real-fisheye");
     for side in ["left", "right"] {
-        let mut images: Vec<String> = std::fs::read_dir(&dir)
-            .expect("the image folder is readable")
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| {
-                p.file_name()
-                    .and_then(|n| n.to_str())
-                    .is_some_and(|n| n.starts_with(side) && n.ends_with(".jpg"))
-            })
-            .map(|p| p.display().to_string())
-            .collect();
-        images.sort();
+        let images = jpgs(&dir, side);
         assert_eq!(images.len(), 29, "{side} images");
         let observations = work.join(format!("{side}_obs.json"));
         let target = work.join("target.json");
@@ -75,6 +65,22 @@ fn psc_on_real_fisheye_pairs_gives_halves_that_agree_as_predicted() {
     }
 }
 
+/// The paths of the .jpg files of `dir` whose names start with `prefix`, sorted.
+fn jpgs(dir: &Path, prefix: &str) -> Vec<String> {
+    let mut images: Vec<String> = std::fs::read_dir(dir)
+        .expect("the image folder is readable")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with(prefix) && n.ends_with(".jpg"))
+        })
+        .map(|p| p.display().to_string())
+        .collect();
+    images.sort();
+    images
+}
+
 /// `collinear calibrate` with its defaults; asserts exit 0 and reads the result.
 fn calibrate(observations: &Path, target: &Path, dir: &Path) -> (Output, CalibrationResult) {
     let out = collinear(&[
@@ -106,5 +112,107 @@ fn assert_determined(what: &str, result: &CalibrationResult, table: &str) {
         "{what}: {} chosen, projection sigma {} px over the image\n{table}",
         result.camera.model,
         precision.rms_px
+    );
+}
+
+/// `calibrate --rig` then `rectify --projection latlon` on the real fisheye pairs: the same
+/// corner lies on the same row of both rectified images. The rows' difference is predicted
+/// from the rig's own residual: each row carries the per-coordinate rms (rms / sqrt 2) scaled
+/// by the view's pixels per radian over the lens's focal length, and a difference sqrt 2
+/// times that. The test allows twice the prediction. (The rig's residual, 0.47 px, is 2.7 times
+/// the single cameras': the pairs' frames are not taken at one instant.)
+#[test]
+fn latlon_rectification_of_the_real_fisheye_pair_aligns_rows() {
+    let Some(dir) = shared_data("fisheye_stereo_sourishg/imgs") else {
+        return;
+    };
+    let work = scratch_dir("real-fisheye-latlon");
+    let images = jpgs(&dir, "");
+    let rig_dir = work.join("rig");
+    let mut args = vec![
+        "calibrate",
+        "--rig",
+        "left,right",
+        "--target",
+        "chessboard:9x6:24.23mm",
+        "-o",
+        s(&rig_dir),
+    ];
+    args.extend(images.iter().map(String::as_str));
+    let out = collinear(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let rig: collinear_io::RigResult = read_json(&rig_dir.join("rig.json")).expect("rig.json");
+
+    let rectified = work.join("rectified");
+    let rig_path = rig_dir.join("rig.json");
+    let mut args = vec![
+        "rectify",
+        s(&rig_path),
+        "--projection",
+        "latlon",
+        "-o",
+        s(&rectified),
+    ];
+    args.extend(images.iter().map(String::as_str));
+    let out = collinear(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let printed = stdout(&out);
+    let px_per_radian: f64 = printed
+        .split(" px per radian")
+        .next()
+        .and_then(|head| head.rsplit(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no px per radian in {printed}"));
+
+    let detect = |name: &str| {
+        let image = collinear_detect::load_gray(rectified.join(name)).expect("a rectified image");
+        collinear_detect::detect_chessboard(
+            &image,
+            9,
+            6,
+            &collinear_detect::ChessboardOptions::default(),
+        )
+        .expect("detection runs")
+    };
+    let mut squares = Vec::new();
+    for frame in 1..=29 {
+        let (Some(left), Some(right)) = (
+            detect(&format!("left{frame}.png")),
+            detect(&format!("right{frame}.png")),
+        ) else {
+            continue;
+        };
+        // A symmetric board may be numbered from the other corner in one image: the pairing
+        // with the smaller row difference is the right one.
+        let n = left.corners.len().min(right.corners.len());
+        let rows = |flip: bool| -> Vec<f64> {
+            (0..n)
+                .map(|k| left.corners[k].y - right.corners[if flip { n - 1 - k } else { k }].y)
+                .collect()
+        };
+        let sum = |d: &[f64]| d.iter().map(|x| x * x).sum::<f64>();
+        let (straight, flipped) = (rows(false), rows(true));
+        squares.extend(if sum(&straight) <= sum(&flipped) {
+            straight
+        } else {
+            flipped
+        });
+    }
+    assert!(
+        squares.len() > 20 * 54,
+        "{} corners compared",
+        squares.len()
+    );
+    let rms = (squares.iter().map(|d| d * d).sum::<f64>() / squares.len() as f64).sqrt();
+    let focal = rig
+        .cameras
+        .iter()
+        .map(|c| c.camera.parameters["fx"].as_f64().expect("a focal length"))
+        .sum::<f64>()
+        / rig.cameras.len() as f64;
+    let predicted = rig.rms_px * px_per_radian / focal;
+    assert!(
+        rms <= 2.0 * predicted,
+        "rows differ by {rms:.3} px rms, predicted {predicted:.3} px"
     );
 }

@@ -4,6 +4,8 @@
 //!   any lens model (alpha 0: only valid pixels, 1: every source pixel kept).
 //! - [`UndistortMap`]: for every rectified pixel, the distorted pixel it samples (OpenCV's
 //!   `initUndistortRectifyMap`).
+//! - [`View`]: output views for wide lenses (equirectangular, cylindrical, stereographic,
+//!   latlon, pinhole at a chosen field of view), mapped by [`UndistortMap::for_view`].
 //! - [`remap`]: bilinear resampling of 8/16-bit grey or colour images through a map.
 //! - [`stereo_rectify`]: Bouguet's rectification of a calibrated stereo pair (OpenCV's
 //!   `stereoRectify`); [`StereoRectification::maps`] gives both rectification maps
@@ -28,9 +30,11 @@ mod map;
 mod new_camera;
 mod remap;
 mod stereo;
+mod view;
 
 pub use error::{RectifyError, Result};
 pub use map::UndistortMap;
 pub use new_camera::{optimal_new_camera, optimal_new_camera_with, NewCameraOptions};
 pub use remap::remap;
-pub use stereo::{stereo_rectify, StereoRectification};
+pub use stereo::{stereo_rectify, stereo_rotations, StereoRectification, StereoRotations};
+pub use view::{horizontal_fov_deg, latlon_range, View, ViewProjection};

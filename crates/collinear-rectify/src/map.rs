@@ -5,6 +5,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use rayon::prelude::*;
 
 use crate::error::{RectifyError, Result};
+use crate::view::View;
 
 /// Largest accepted deviation of a rotation matrix from orthonormality (max |R^T R - I|).
 const ROTATION_TOLERANCE: f64 = 1e-9;
@@ -43,11 +44,38 @@ impl UndistortMap {
             cam.validate()
                 .map_err(|source| RectifyError::InvalidCamera { which, source })?;
         }
-        let distorted_from_rectified = match rectified_from_distorted {
-            Some(r) => Some(check_rotation(r)?.transpose()),
-            None => None,
+        let rays = RectifiedRays::new(rectified, inverse_rotation(rectified_from_distorted)?)?;
+        Self::from_rays(distorted, &rays, rectified.image_size)
+    }
+
+    /// The map from the pixels of `view` (any [`crate::ViewProjection`]: equirectangular,
+    /// cylindrical, stereographic, latlon, pinhole) to `distorted` pixels, with the rotation
+    /// as in [`UndistortMap::new`]. The map has `view.size`. Errors as [`UndistortMap::new`].
+    pub fn for_view(
+        distorted: &Camera,
+        view: &View,
+        rectified_from_distorted: Option<&Matrix3<f64>>,
+    ) -> Result<UndistortMap> {
+        distorted
+            .validate()
+            .map_err(|source| RectifyError::InvalidCamera {
+                which: "distorted",
+                source,
+            })?;
+        let rays = RectifiedRays::View {
+            view: *view,
+            rotation: inverse_rotation(rectified_from_distorted)?,
         };
-        let rays = RectifiedRays::new(rectified, distorted_from_rectified)?;
+        Self::from_rays(distorted, &rays, view.size)
+    }
+
+    /// For every pixel of an image of `size`, the `distorted` pixel that its ray in `rays`
+    /// projects to.
+    fn from_rays(
+        distorted: &Camera,
+        rays: &RectifiedRays,
+        size: ImageSize,
+    ) -> Result<UndistortMap> {
         // Validated once here: per-pixel `Camera::project` re-validates and re-unpacks the
         // parameters, which was most of the cost of a map. Same pixels bit for bit.
         let source = distorted
@@ -56,7 +84,6 @@ impl UndistortMap {
                 which: "distorted",
                 source,
             })?;
-        let size = rectified.image_size;
         let source_size = distorted.image_size;
         let width = size.width as usize;
         let mut data = vec![[f32::NAN; 2]; width * size.height as usize];
@@ -74,7 +101,7 @@ impl UndistortMap {
                         None => [f32::NAN; 2],
                     };
                 };
-                match &rays {
+                match rays {
                     // The pinhole case as its own closure, free of the per-pixel match,
                     // vectorises.
                     RectifiedRays::Pinhole(m) => source.project_each(
@@ -83,14 +110,15 @@ impl UndistortMap {
                         store,
                     ),
                     // A pixel without a ray gets a NaN point, which projects to `None`.
-                    RectifiedRays::General { .. } => source.project_each(
-                        width,
-                        |col| {
-                            rays.ray(&Vector2::new(col as f64, v))
-                                .unwrap_or(Vector3::repeat(f64::NAN))
-                        },
-                        store,
-                    ),
+                    RectifiedRays::General { .. } | RectifiedRays::View { .. } => source
+                        .project_each(
+                            width,
+                            |col| {
+                                rays.ray(&Vector2::new(col as f64, v))
+                                    .unwrap_or(Vector3::repeat(f64::NAN))
+                            },
+                            store,
+                        ),
                 }
             });
         Ok(UndistortMap {
@@ -156,6 +184,11 @@ enum RectifiedRays<'a> {
         camera: Projector<'a>,
         rotation: Option<Matrix3<f64>>,
     },
+    /// An output view ([`View`]).
+    View {
+        view: View,
+        rotation: Option<Matrix3<f64>>,
+    },
 }
 
 impl<'a> RectifiedRays<'a> {
@@ -199,8 +232,21 @@ impl<'a> RectifiedRays<'a> {
                 let ray = camera.unproject(px).ok()?;
                 Some(rotation.map_or(ray, |r| r * ray))
             }
+            RectifiedRays::View { view, rotation } => {
+                let ray = view.ray(px)?;
+                Some(rotation.map_or(ray, |r| r * ray))
+            }
         }
     }
+}
+
+/// `distorted_from_rectified` from `rectified_from_distorted`, checked to be a rotation.
+fn inverse_rotation(
+    rectified_from_distorted: Option<&Matrix3<f64>>,
+) -> Result<Option<Matrix3<f64>>> {
+    rectified_from_distorted
+        .map(|r| check_rotation(r).map(|r| r.transpose()))
+        .transpose()
 }
 
 /// Whether a distorted pixel lies in the image area [-0.5, W-0.5] x [-0.5, H-0.5].

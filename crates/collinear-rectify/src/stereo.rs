@@ -22,6 +22,7 @@ use nalgebra::{Matrix3, Matrix4, Vector2, Vector3};
 use crate::error::{RectifyError, Result};
 use crate::map::check_rotation;
 use crate::new_camera::{check_alpha, pinhole, undistorted_bounds, Rect, UndistortedBounds};
+use crate::view::{View, ViewProjection};
 use crate::UndistortMap;
 
 /// The result of [`stereo_rectify`].
@@ -66,20 +67,53 @@ impl StereoRectification {
     }
 }
 
-/// Rectifies the stereo pair `left`, `right` with `right_from_left`
-/// (`p_in_right = R p_in_left + t`, the R, T of OpenCV's `stereoCalibrate`); `alpha` in [0, 1] as in
-/// [`crate::optimal_new_camera`]. Both rectified images have the left image's size.
-///
-/// Errors: `InvalidArgument` for alpha outside [0, 1] or a rotation that is not one;
-/// `Degenerate` for a zero baseline; `NotInvertible` when a border pixel cannot be unprojected
-/// or looks 90 degrees or more away from the rectified axis; `InvalidCamera`.
-pub fn stereo_rectify(
-    left: &Camera,
-    right: &Camera,
-    right_from_left: &Rigid3,
-    alpha: f64,
-) -> Result<StereoRectification> {
-    check_alpha(alpha)?;
+/// The rotations of a rectification without its cameras ([`stereo_rotations`]): enough for
+/// rectified views that a pinhole cannot hold ([`StereoRotations::view_maps`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StereoRotations {
+    /// Rotation `left_rect_from_left` (OpenCV's `R1`).
+    pub left_rect_from_left: Matrix3<f64>,
+    /// Rotation `right_rect_from_right` (OpenCV's `R2`).
+    pub right_rect_from_right: Matrix3<f64>,
+    /// The translation of `right_rect_from_left_rect` (whose rotation is the identity): along
+    /// x, or y for a vertical rig, in the units of the input translation.
+    pub baseline: Vector3<f64>,
+    /// Whether the baseline is vertical (y) rather than horizontal (x).
+    pub vertical: bool,
+}
+
+impl StereoRotations {
+    /// The two maps through one output `view` instead of the pinhole cameras, with the same
+    /// rotations: a [`crate::ViewProjection::LatLon`] view gives rectified images of a fisheye
+    /// pair beyond the 180 degrees a pinhole can hold, with every epipolar plane on one row of
+    /// both (column differences are angular disparities, [`crate::latlon_range`]).
+    ///
+    /// Errors: `InvalidArgument` for a latlon view of a vertical rig (its rows are planes
+    /// through the x axis, and the baseline is on y); otherwise as [`UndistortMap::new`].
+    pub fn view_maps(
+        &self,
+        left: &Camera,
+        right: &Camera,
+        view: &View,
+    ) -> Result<(UndistortMap, UndistortMap)> {
+        if self.vertical && view.projection == ViewProjection::LatLon {
+            return Err(RectifyError::InvalidArgument {
+                name: "view",
+                value: view.projection.name().into(),
+                reason: "latlon rows are planes through the x axis; a vertical rig's baseline is on y (use a pinhole view)".into(),
+            });
+        }
+        Ok((
+            UndistortMap::for_view(left, view, Some(&self.left_rect_from_left))?,
+            UndistortMap::for_view(right, view, Some(&self.right_rect_from_right))?,
+        ))
+    }
+}
+
+/// Bouguet's rotations of the pair (module header) for `right_from_left` as in
+/// [`stereo_rectify`]. Errors: `InvalidArgument` for a rotation that is not one, `Degenerate`
+/// for a zero baseline.
+pub fn stereo_rotations(right_from_left: &Rigid3) -> Result<StereoRotations> {
     let rotation = check_rotation(&right_from_left.rotation)?;
     let t = right_from_left.translation;
     if !(t.norm() > 0.0) {
@@ -95,13 +129,39 @@ pub fn stereo_rectify(
         angle_axis_to_matrix(&(-0.5 * collinear_geom::rotation::matrix_to_angle_axis(&rotation)));
     let t_half = half_back * t;
     let vertical = t_half.y.abs() > t_half.x.abs();
-    let axis = usize::from(vertical);
     let mut target = Vector3::zeros();
-    target[axis] = t_half[axis].signum();
+    target[usize::from(vertical)] = t_half[usize::from(vertical)].signum();
     let align = align_rotation(&t_half, &target);
-    let left_rect_from_left = align * half_back.transpose();
     let right_rect_from_right = align * half_back;
-    let baseline = right_rect_from_right * t;
+    Ok(StereoRotations {
+        left_rect_from_left: align * half_back.transpose(),
+        right_rect_from_right,
+        baseline: right_rect_from_right * t,
+        vertical,
+    })
+}
+
+/// Rectifies the stereo pair `left`, `right` with `right_from_left`
+/// (`p_in_right = R p_in_left + t`, the R, T of OpenCV's `stereoCalibrate`); `alpha` in [0, 1] as in
+/// [`crate::optimal_new_camera`]. Both rectified images have the left image's size.
+///
+/// Errors: `InvalidArgument` for alpha outside [0, 1] or a rotation that is not one;
+/// `Degenerate` for a zero baseline; `NotInvertible` when a border pixel cannot be unprojected
+/// or looks 90 degrees or more away from the rectified axis; `InvalidCamera`.
+pub fn stereo_rectify(
+    left: &Camera,
+    right: &Camera,
+    right_from_left: &Rigid3,
+    alpha: f64,
+) -> Result<StereoRectification> {
+    check_alpha(alpha)?;
+    let StereoRotations {
+        left_rect_from_left,
+        right_rect_from_right,
+        baseline,
+        vertical,
+    } = stereo_rotations(right_from_left)?;
+    let axis = usize::from(vertical);
 
     let size = left.image_size;
     let bounds = [

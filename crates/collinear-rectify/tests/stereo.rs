@@ -5,7 +5,10 @@
 use collinear_camera::{Camera, ImageSize, LensModel, OpenCvTerms};
 use collinear_geom::rotation::angle_axis_to_matrix;
 use collinear_geom::Rigid3;
-use collinear_rectify::{stereo_rectify, RectifyError, UndistortMap};
+use collinear_rectify::{
+    latlon_range, stereo_rectify, stereo_rotations, RectifyError, UndistortMap, View,
+    ViewProjection,
+};
 use nalgebra::{Vector2, Vector3, Vector4};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -292,4 +295,101 @@ fn bilinear(map: &UndistortMap, px: &Vector2<f64>) -> Option<Vector2<f64>> {
     };
     let (a, b, d, e) = (at(0, 0)?, at(1, 0)?, at(0, 1)?, at(1, 1)?);
     Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (d * (1.0 - fx) + e * fx) * fy)
+}
+
+/// A fisheye pair that sees 200 degrees across (Kannala-Brandt, r = f theta), 10 cm apart with
+/// a small relative rotation.
+fn fisheye_pair() -> (Camera, Camera, Rigid3) {
+    let size = ImageSize {
+        width: 1000,
+        height: 1000,
+    };
+    let f = 500.0 / 100f64.to_radians();
+    let kb = |cx: f64, k1: f64| {
+        Camera::new(
+            LensModel::from_name("kannala-brandt").unwrap(),
+            vec![f, f * 1.001, cx, 499.0, k1, 0.0, 0.0, 0.0],
+            size,
+        )
+        .unwrap()
+    };
+    let right_from_left = Rigid3::new(
+        angle_axis_to_matrix(&Vector3::new(0.02, -0.03, 0.01)),
+        Vector3::new(-0.1, 0.004, 0.002),
+    );
+    (kb(501.0, 0.01), kb(497.0, -0.01), right_from_left)
+}
+
+#[test]
+fn latlon_rectification_puts_epipolar_planes_on_rows_beyond_180_degrees() {
+    let (left, right, right_from_left) = fisheye_pair();
+    let rotations = stereo_rotations(&right_from_left).unwrap();
+    let view = View::with_fov(ViewProjection::LatLon, 179.0, left.image_size).unwrap();
+    let (left_map, right_map) = rotations.view_maps(&left, &right, &view).unwrap();
+    let baseline = rotations.baseline.norm();
+    let mut rng = StdRng::seed_from_u64(5);
+    let mut checked = 0;
+    while checked < 50 {
+        // Points all round the front hemisphere and beyond, 0.5-5 m away.
+        let direction = Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-0.3..1.0),
+        );
+        let p_left = direction.normalize() * rng.random_range(0.5..5.0);
+        let p_right = right_from_left.apply(&p_left);
+        let (Some(l), Some(r)) = (
+            view.project(&(rotations.left_rect_from_left * p_left)),
+            view.project(&(rotations.right_rect_from_right * p_right)),
+        ) else {
+            continue;
+        };
+        assert!((l.y - r.y).abs() < 1e-9, "rows {} and {}", l.y, r.y);
+        // The column difference gives the range (the triangle in the epipolar plane).
+        let a = |px: &Vector2<f64>| (px.x - view.cx) / view.fx;
+        let range = latlon_range(a(&l), a(&r), baseline).unwrap();
+        assert!(
+            (range - p_left.norm()).abs() < 1e-9 * p_left.norm(),
+            "{range}"
+        );
+        // The maps sample the original images where the point lies there.
+        for (map, camera, px, p) in [
+            (&left_map, &left, l, p_left),
+            (&right_map, &right, r, p_right),
+        ] {
+            let (col, row) = (px.x.round(), px.y.round());
+            if !(0.0..f64::from(view.size.width)).contains(&col)
+                || !(0.0..f64::from(view.size.height)).contains(&row)
+            {
+                continue;
+            }
+            let Some(sample) = map.get(col as u32, row as u32).filter(|s| s[0].is_finite()) else {
+                continue;
+            };
+            let source = camera.project(&p).unwrap();
+            // Within the pixel of rounding, scaled by the local magnification (below 2).
+            let offset = Vector2::new(f64::from(sample[0]), f64::from(sample[1])) - source;
+            assert!(offset.norm() < 2.0, "{offset}");
+        }
+        checked += 1;
+    }
+    // Rays more than 90 degrees off both axes exist on a 200-degree lens: a pinhole
+    // rectification refuses the pair, latlon does not.
+    assert!(stereo_rectify(&left, &right, &right_from_left, 0.0).is_err());
+}
+
+#[test]
+fn latlon_views_of_a_vertical_rig_are_refused() {
+    let rotations = stereo_rotations(&Rigid3::new(
+        angle_axis_to_matrix(&Vector3::zeros()),
+        Vector3::new(0.0, -0.1, 0.0),
+    ))
+    .unwrap();
+    assert!(rotations.vertical);
+    let (left, right, _) = fisheye_pair();
+    let view = View::with_fov(ViewProjection::LatLon, 170.0, left.image_size).unwrap();
+    assert!(matches!(
+        rotations.view_maps(&left, &right, &view),
+        Err(RectifyError::InvalidArgument { .. })
+    ));
 }
