@@ -380,7 +380,7 @@ pub(crate) fn linearise(
     );
     let x = problem.pack(&calibration.camera, &poses);
     let mut residuals = nalgebra::DVector::zeros(m);
-    let mut jacobian = with_jacobian.then(|| DMatrix::zeros(m, n));
+    let mut jacobian = with_jacobian.then(|| collinear_geom::lm::zeroed_matrix(m, n));
     collinear_geom::LeastSquaresProblem::evaluate(&problem, &x, &mut residuals, jacobian.as_mut())?;
     Ok(Linearisation {
         keys,

@@ -323,6 +323,14 @@ enum StepOutcome {
     Stop(Termination),
 }
 
+/// An m x n matrix of zeros in memory the system hands out zeroed (calloc), whose pages are
+/// only touched where they are written; `DMatrix::zeros` writes every entry (a memset of the
+/// whole matrix, and a page fault per page). For large, mostly structurally zero Jacobians.
+/// Aborts as `vec!` does when the memory is refused (`JacobianBuffer::allocate` asks first).
+pub fn zeroed_matrix(m: usize, n: usize) -> DMatrix<f64> {
+    DMatrix::from_vec(m, n, vec![0.0; m * n])
+}
+
 /// The damping state carried between iterations.
 struct Solver {
     lambda: f64,
@@ -351,10 +359,16 @@ impl JacobianBuffer {
             estimate_gib: dense_memory_bytes(m, n) as f64 / (1u64 << 30) as f64,
         };
         let len = m.checked_mul(n).ok_or_else(refused)?;
-        let mut entries = Vec::new();
-        entries.try_reserve_exact(len).map_err(|_| refused())?;
-        entries.resize(len, 0.0);
-        self.matrix = DMatrix::from_vec(m, n, entries);
+        // The reservation asks the system for the memory and answers a refusal with an error;
+        // it is given back untouched, and `vec!` of zeros then takes memory the system hands
+        // out already zeroed (calloc), whose pages are only touched where the Jacobian is
+        // written: a calibration's layout writes about 1/30 of a 70-view Jacobian's pages,
+        // where filling the reservation with zeros wrote all of them (profiled: a third of
+        // psc's time was page faults and memset).
+        Vec::<f64>::new()
+            .try_reserve_exact(len)
+            .map_err(|_| refused())?;
+        self.matrix = zeroed_matrix(m, n);
         Ok(())
     }
 
@@ -374,7 +388,7 @@ impl JacobianBuffer {
                 // The slice's fill is a memset; the matrix's goes through an iterator.
                 self.matrix.as_mut_slice().fill(0.0);
             } else {
-                self.matrix = DMatrix::zeros(m, n);
+                self.matrix = zeroed_matrix(m, n);
             }
         }
         &mut self.matrix
