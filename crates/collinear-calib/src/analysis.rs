@@ -364,6 +364,11 @@ fn analyse(
                         });
                     }
                 }
+                let full_px = result.projection_uncertainty.as_ref().map(|u| u.rms_px);
+                warnings.extend(uninformative_cross_validation(
+                    run.predicted_rms_px,
+                    full_px,
+                ));
                 result.cross_validation = Some(run);
             }
             Err(e) => warnings.push(Warning {
@@ -376,6 +381,32 @@ fn analyse(
     result.warnings = warnings;
     result.verdict = Some(verdict(measured, used, target, calibration, &result));
     Ok(result)
+}
+
+/// How far (rms ratio) the halves' predicted difference may exceed what the full set's own
+/// precision implies before the cross-validation is called uninformative.
+const UNINFORMATIVE_FACTOR: f64 = 3.0;
+
+/// A warning when the halves' predicted difference (`predicted_px`, from their own
+/// covariances) is more than [`UNINFORMATIVE_FACTOR`] times what the full set implies: each
+/// half has about half the data, so about twice the full set's covariance, and the difference
+/// of two halves four times it, an rms of 2 `full_px` (the full set's rms projection sigma over
+/// the image). A half whose own covariance is far larger does not determine the model alone
+/// (a valley its adjustment wandered along), and the verdict's cross-validation check, judged
+/// against that prediction, then has no power.
+fn uninformative_cross_validation(
+    predicted_px: Option<f64>,
+    full_px: Option<f64>,
+) -> Option<Warning> {
+    let (predicted, full) = (predicted_px?, full_px?);
+    let implied = 2.0 * full;
+    (predicted > UNINFORMATIVE_FACTOR * implied).then(|| Warning {
+        code: "cross-validation-uninformative".into(),
+        message: format!(
+            "the cross-validation cannot judge this result: the halves' own covariances predict {predicted:.3} px between them, where the full set's precision implies {implied:.3} px; a half alone does not determine the lens model, so the halves' agreement says little"
+        ),
+        remedy: "use a lens model with fewer terms (psc chooses among them), or add views so that each half determines the model".into(),
+    })
 }
 
 /// A small deterministic normal generator (splitmix64 and Box-Muller) for the Monte Carlo
@@ -537,5 +568,23 @@ fn correlation_matrix(calibration: &Calibration) -> CorrelationMatrix {
     CorrelationMatrix {
         names: free.iter().map(|&i| names[i].to_string()).collect(),
         values,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cross_validation_predicted_far_beyond_the_full_set_is_uninformative() {
+        // EuRoC cam0 with opencv8: the halves predicted 1158 px, the full set 0.146 px.
+        let w = uninformative_cross_validation(Some(1158.0), Some(0.146)).unwrap();
+        assert_eq!(w.code, "cross-validation-uninformative");
+        // sourishg right with kb-k1: 0.73 px predicted, 0.25 px over the image.
+        assert!(uninformative_cross_validation(Some(0.73), Some(0.25)).is_none());
+        // At the factor: 3 x 2 x full.
+        assert!(uninformative_cross_validation(Some(5.9), Some(1.0)).is_none());
+        assert!(uninformative_cross_validation(Some(6.1), Some(1.0)).is_some());
+        assert!(uninformative_cross_validation(None, Some(1.0)).is_none());
     }
 }
