@@ -156,17 +156,13 @@
 //! rational candidate, then the largest fisheye candidate, the first whose solution passes the
 //! radial test cleaning (a perspective model cannot even see rays beyond 90 degrees).
 //!
-//! Precision: each trial's projection standard deviation over the image (its own covariance,
-//! the analysis's grid) is computed, and when some acceptable candidate's rms is within the
-//! verdict's limit [`MAX_PROJECTION_SIGMA_PX`], the acceptable ones beyond it are not accepted:
-//! the criterion measures the fit where the points are, not what a model does between and
-//! beyond them. On the real 960 x 600 fisheye pairs (fisheye_stereo_sourishg) opencv8 led by
-//! AIC 16-25 with k1-k4 correlated at 1.000 (a valley along which all six coefficients scale)
-//! and a projection sigma of 2.4-6 px over the image; its halves differed by 13 px. When no
-//! acceptable candidate is determined, one that is determined and fails the radial test only,
-//! by a bias (its largest |bin mean|) smaller than the acceptable ones' smallest projection
-//! sigma, is accepted instead: on 15 views of that lens opencv8 alone passed, at 8 px over the
-//! image, while kb-k1 failed by 0.05 px in the innermost bin.
+//! Precision: each trial's rms projection standard deviation over the image (its own
+//! covariance, the analysis's grid) is computed. When some acceptable candidate's is within
+//! the verdict's limit [`MAX_PROJECTION_SIGMA_PX`], the acceptable ones beyond it are not
+//! accepted; when none is, a determined candidate that fails only the radial test, by a bias
+//! (largest |bin mean|) below the acceptable ones' smallest sigma, is accepted in their place.
+//! The criterion measures the fit where the points are, not what a model does beyond them
+//! (docs/fov-sweep.md, "Real fisheye pairs": opencv8 along a valley of its six coefficients).
 //!
 //! Snooping uses the largest candidate without the rational denominator (or
 //! [`PscOptions::cleaning_model`]): a too small model leaves systematic residuals at the image
