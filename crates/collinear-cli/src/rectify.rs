@@ -16,13 +16,13 @@ use std::process::ExitCode;
 use anyhow::{bail, Context};
 use clap::Args;
 use collinear_io::{read_json, RigResult};
-use collinear_rectify::{horizontal_fov_deg, stereo_rotations, UndistortMap, View, ViewProjection};
+use collinear_rectify::{stereo_rotations, UndistortMap, View, ViewProjection};
 
 use crate::limits;
 use crate::output_set::OutputSet;
 use crate::paths::{check_distinct_output_names, check_image_names, image_name, PathPlan};
 use crate::rig::{camera_and_frame, relative_pose, rig_cameras, stereo_matrices};
-use crate::undistort::{parse_projection, remap_image};
+use crate::undistort::{check_fov_arg, lens_fov_for, parse_projection, remap_image};
 
 #[derive(Args)]
 pub struct RectifyArgs {
@@ -132,9 +132,7 @@ fn rectified_view(args: &RectifyArgs) -> anyhow::Result<Option<Option<f64>>> {
                 bail!("--alpha applies to pinhole rectification; a latlon view takes --fov-deg");
             }
             if let Some(fov) = args.fov_deg {
-                if !(fov > 0.0 && fov < 180.0) {
-                    bail!("--fov-deg {fov}: a latlon view spans more than 0 and less than 180 degrees of longitude");
-                }
+                check_fov_arg(ViewProjection::LatLon, fov)?;
             }
             Ok(Some(args.fov_deg))
         }
@@ -176,9 +174,7 @@ fn rectification_maps(
     let rotations = stereo_rotations(right_from_left).context("rectifying the pair")?;
     let fov = match fov {
         Some(f) => f,
-        None => horizontal_fov_deg(left)
-            .context("measuring the left lens's field of view")?
-            .min(179.0),
+        None => lens_fov_for(left, ViewProjection::LatLon)?,
     };
     let view =
         View::with_fov(ViewProjection::LatLon, fov, left.image_size).context("the latlon view")?;

@@ -81,13 +81,7 @@ fn output_view(args: &UndistortArgs) -> anyhow::Result<OutputView> {
         }
     }
     if let Some(fov) = args.fov_deg {
-        let one_pixel = ImageSize {
-            width: 1,
-            height: 1,
-        };
-        if let Err(e) = View::with_fov(args.projection, fov, one_pixel) {
-            bail!("--fov-deg {fov}: {e}");
-        }
+        check_fov_arg(args.projection, fov)?;
     }
     Ok(match (args.projection, args.fov_deg) {
         (ViewProjection::Pinhole, None) => OutputView::Alpha(args.alpha.unwrap_or(0.0)),
@@ -147,14 +141,20 @@ fn undistort_map(
     }
 }
 
-/// The lens's horizontal field of view, a degree inside what `projection` can hold.
-fn lens_fov_for(
+/// A `--fov-deg` value `projection` can span, or the error naming the option.
+pub(crate) fn check_fov_arg(projection: ViewProjection, fov: f64) -> anyhow::Result<()> {
+    projection
+        .check_fov(fov)
+        .with_context(|| format!("--fov-deg {fov}"))
+}
+
+/// The lens's horizontal field of view, at most a degree inside what `projection` can hold.
+pub(crate) fn lens_fov_for(
     camera: &collinear_camera::Camera,
     projection: ViewProjection,
 ) -> anyhow::Result<f64> {
     let lens = horizontal_fov_deg(camera).context("measuring the lens's field of view")?;
-    let max = projection.max_fov_deg();
-    Ok(if lens < max { lens } else { max - 1.0 })
+    Ok(lens.min(projection.max_fov_deg() - 1.0))
 }
 
 pub fn run(args: &UndistortArgs) -> anyhow::Result<ExitCode> {

@@ -4,7 +4,9 @@
 
 mod common;
 
-use common::{collinear, s, scratch_dir, shared_data, stderr, stdout};
+use common::{
+    chessboard_9x6_corners, collinear, row_differences, s, scratch_dir, shared_data, stderr, stdout,
+};
 
 use std::path::Path;
 use std::process::Output;
@@ -164,46 +166,20 @@ fn latlon_rectification_of_the_real_fisheye_pair_aligns_rows() {
         .and_then(|v| v.parse().ok())
         .unwrap_or_else(|| panic!("no px per radian in {printed}"));
 
-    let detect = |name: &str| {
-        let image = collinear_detect::load_gray(rectified.join(name)).expect("a rectified image");
-        collinear_detect::detect_chessboard(
-            &image,
-            9,
-            6,
-            &collinear_detect::ChessboardOptions::default(),
-        )
-        .expect("detection runs")
-    };
-    let mut squares = Vec::new();
+    let mut differences = Vec::new();
     for frame in 1..=29 {
-        let (Some(left), Some(right)) = (
-            detect(&format!("left{frame}.png")),
-            detect(&format!("right{frame}.png")),
-        ) else {
-            continue;
-        };
-        // A symmetric board may be numbered from the other corner in one image: the pairing
-        // with the smaller row difference is the right one.
-        let n = left.corners.len().min(right.corners.len());
-        let rows = |flip: bool| -> Vec<f64> {
-            (0..n)
-                .map(|k| left.corners[k].y - right.corners[if flip { n - 1 - k } else { k }].y)
-                .collect()
-        };
-        let sum = |d: &[f64]| d.iter().map(|x| x * x).sum::<f64>();
-        let (straight, flipped) = (rows(false), rows(true));
-        squares.extend(if sum(&straight) <= sum(&flipped) {
-            straight
-        } else {
-            flipped
-        });
+        let corners =
+            |side: &str| chessboard_9x6_corners(&rectified.join(format!("{side}{frame}.png")));
+        if let (Some(left), Some(right)) = (corners("left"), corners("right")) {
+            differences.extend(row_differences(&left, &right));
+        }
     }
     assert!(
-        squares.len() > 20 * 54,
+        differences.len() > 20 * 54,
         "{} corners compared",
-        squares.len()
+        differences.len()
     );
-    let rms = (squares.iter().map(|d| d * d).sum::<f64>() / squares.len() as f64).sqrt();
+    let rms = (differences.iter().map(|d| d * d).sum::<f64>() / differences.len() as f64).sqrt();
     let focal = rig
         .cameras
         .iter()

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{collinear, opencv_stereo, scratch, stderr};
+use common::{chessboard_9x6_corners, collinear, opencv_stereo, row_differences, scratch, stderr};
 
 use std::path::Path;
 
@@ -198,35 +198,18 @@ fn calibrate_rig_then_rectify_the_opencv_pairs() {
     for frame in [
         "01", "02", "03", "04", "05", "06", "07", "08", "09", "11", "12", "13", "14",
     ] {
-        let detect = |side: &str| {
+        let corners = |side: &str| {
             let path = rectified.join(format!("{side}{frame}.png"));
-            let image = collinear_detect::load_gray(&path).expect("a rectified image");
-            assert_eq!((image.width(), image.height()), (640, 480));
-            collinear_detect::detect_chessboard(
-                &image,
-                9,
-                6,
-                &collinear_detect::ChessboardOptions::default(),
-            )
-            .unwrap()
+            let size = image::image_dimensions(&path).expect("a rectified image");
+            assert_eq!(size, (640, 480));
+            chessboard_9x6_corners(&path)
         };
-        let (Some(left), Some(right)) = (detect("left"), detect("right")) else {
+        let (Some(left), Some(right)) = (corners("left"), corners("right")) else {
             continue;
         };
-        // A symmetric board may be numbered from the other corner in one image; the pairing
-        // with the smaller row difference is the right one (the wrong one differs by the
-        // board's height).
-        let n = left.corners.len();
-        let sq = |flip: bool| -> f64 {
-            (0..n)
-                .map(|k| {
-                    let r = if flip { n - 1 - k } else { k };
-                    (left.corners[k].y - right.corners[r].y).powi(2)
-                })
-                .sum()
-        };
-        sum += sq(false).min(sq(true));
-        count += n;
+        let differences = row_differences(&left, &right);
+        sum += differences.iter().map(|d| d * d).sum::<f64>();
+        count += differences.len();
         pairs += 1;
     }
     let rms = (sum / count as f64).sqrt();

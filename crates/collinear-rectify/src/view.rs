@@ -71,6 +71,28 @@ impl ViewProjection {
         }
     }
 
+    /// Whether a view of this projection can span `horizontal_fov_deg` across: more than 0
+    /// and below [`ViewProjection::max_fov_deg`], or up to it where the maximum is 360 and the
+    /// projection holds the whole circle (all but stereographic). Errors: `InvalidArgument`.
+    pub fn check_fov(self, horizontal_fov_deg: f64) -> Result<()> {
+        let max = self.max_fov_deg();
+        let closed = max == 360.0 && self != ViewProjection::Stereographic;
+        let within = horizontal_fov_deg > 0.0
+            && (horizontal_fov_deg < max || (closed && horizontal_fov_deg == max));
+        if within {
+            return Ok(());
+        }
+        Err(RectifyError::InvalidArgument {
+            name: "horizontal_fov_deg",
+            value: horizontal_fov_deg.to_string(),
+            reason: format!(
+                "a {} view spans more than 0 and {} {max} degrees",
+                self.name(),
+                if closed { "at most" } else { "less than" }
+            ),
+        })
+    }
+
     /// The ray of the coordinates (a, b); `None` outside the projection's domain.
     fn ray(self, a: f64, b: f64) -> Option<Vector3<f64>> {
         use std::f64::consts::{FRAC_PI_2, PI};
@@ -141,28 +163,14 @@ impl View {
     /// The view of `size` whose width spans `horizontal_fov_deg` symmetrically about the axis,
     /// with fy = fx and the centre in the middle of the image.
     ///
-    /// Errors: `InvalidArgument` for a field of view outside (0, [`ViewProjection::max_fov_deg`])
-    /// (360 itself is allowed where the maximum is 360) or an empty size.
+    /// Errors: `InvalidArgument` for a field of view [`ViewProjection::check_fov`] refuses or
+    /// an empty size.
     pub fn with_fov(
         projection: ViewProjection,
         horizontal_fov_deg: f64,
         size: ImageSize,
     ) -> Result<View> {
-        let max = projection.max_fov_deg();
-        let closed = max == 360.0 && projection != ViewProjection::Stereographic;
-        let within = horizontal_fov_deg > 0.0
-            && (horizontal_fov_deg < max || (closed && horizontal_fov_deg == max));
-        if !within {
-            return Err(RectifyError::InvalidArgument {
-                name: "horizontal_fov_deg",
-                value: horizontal_fov_deg.to_string(),
-                reason: format!(
-                    "a {} view spans more than 0 and {} {max} degrees",
-                    projection.name(),
-                    if closed { "at most" } else { "less than" }
-                ),
-            });
-        }
+        projection.check_fov(horizontal_fov_deg)?;
         if size.width == 0 || size.height == 0 {
             return Err(RectifyError::InvalidArgument {
                 name: "size",

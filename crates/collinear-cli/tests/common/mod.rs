@@ -102,3 +102,38 @@ pub fn shared_data(relative: &str) -> Option<PathBuf> {
 pub fn opencv_stereo() -> Option<PathBuf> {
     shared_data("opencv_chessboard_stereo")
 }
+
+/// The corners (board order) of the 9 x 6 chessboard found in the image at `path`, or None.
+pub fn chessboard_9x6_corners(path: &Path) -> Option<Vec<nalgebra::Vector2<f64>>> {
+    let image = collinear_detect::load_gray(path).expect("a readable image");
+    collinear_detect::detect_chessboard(
+        &image,
+        9,
+        6,
+        &collinear_detect::ChessboardOptions::default(),
+    )
+    .expect("detection runs")
+    .map(|d| d.corners)
+}
+
+/// v_left - v_right of each corner of a rectified pair, for the pairing of the two corner lists
+/// with the smaller sum of squares: a symmetric board may be numbered from the other corner in
+/// one image, and the wrong pairing differs by the board's height.
+pub fn row_differences(
+    left: &[nalgebra::Vector2<f64>],
+    right: &[nalgebra::Vector2<f64>],
+) -> Vec<f64> {
+    let n = left.len().min(right.len());
+    let rows = |flip: bool| -> Vec<f64> {
+        (0..n)
+            .map(|k| left[k].y - right[if flip { n - 1 - k } else { k }].y)
+            .collect()
+    };
+    let sum_sq = |d: &[f64]| d.iter().map(|x| x * x).sum::<f64>();
+    let (straight, flipped) = (rows(false), rows(true));
+    if sum_sq(&straight) <= sum_sq(&flipped) {
+        straight
+    } else {
+        flipped
+    }
+}
