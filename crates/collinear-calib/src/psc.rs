@@ -768,13 +768,13 @@ fn clean_by_ladder(
     .flatten()
     .collect();
     ladder.dedup();
-    let mut first_error = None;
+    let mut errors = Vec::new();
     let mut best: Option<(LensModel, (Cleaning, Option<BoardWarpTest>))> = None;
     for model in ladder {
         let stage = match clean(base, target, starts, model, options) {
             Ok(stage) => stage,
             Err(e) => {
-                first_error.get_or_insert(e);
+                errors.push(e);
                 continue;
             }
         };
@@ -788,11 +788,24 @@ fn clean_by_ladder(
             best = Some((model, stage));
         }
     }
-    match (best, first_error) {
-        (Some(best), _) => Ok(best),
-        (None, Some(e)) => Err(e),
-        (None, None) => Err(CalibError::InvalidInput("no candidate lens models".into())),
+    match best {
+        Some(best) => Ok(best),
+        None => Err(ladder_error(errors)),
     }
+}
+
+/// The error of a ladder on which no cleaning model got through: a snooping verdict of too
+/// many outliers when a rung reached it (a model that started and fitted; its verdict is the
+/// data's), else the first rung's error (on a fisheye, a perspective rung may not even start).
+fn ladder_error(mut errors: Vec<CalibError>) -> CalibError {
+    if errors.is_empty() {
+        return CalibError::InvalidInput("no candidate lens models".into());
+    }
+    let i = errors
+        .iter()
+        .position(|e| matches!(e, CalibError::TooManyOutliers { .. }))
+        .unwrap_or(0);
+    errors.swap_remove(i)
 }
 
 /// The outcome of the robust stage and data snooping with one cleaning model.
@@ -2126,6 +2139,26 @@ mod tests {
         assert!(matches!(opencv, LensModel::OpenCv(_)));
         assert!(same_family(&brown, &PscOptions::default().candidates[7]));
         assert!(!same_family(&brown, &opencv));
+    }
+
+    #[test]
+    fn a_ladder_that_fails_reports_the_snooping_verdict_before_a_start_failure() {
+        let start = || CalibError::Undetermined("non-finite value at the initial point".into());
+        let outliers = || CalibError::TooManyOutliers {
+            rejected: 171,
+            total: 840,
+            hint: String::new(),
+        };
+        let chosen = ladder_error(vec![start(), outliers(), start()]);
+        assert!(matches!(
+            chosen,
+            CalibError::TooManyOutliers { rejected: 171, .. }
+        ));
+        assert!(matches!(
+            ladder_error(vec![start()]),
+            CalibError::Undetermined(_)
+        ));
+        assert!(matches!(ladder_error(vec![]), CalibError::InvalidInput(_)));
     }
 
     fn trial(name: &str, image_sigma_px: Option<f64>, acceptable: bool) -> ModelTrial {
