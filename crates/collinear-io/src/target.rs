@@ -357,9 +357,18 @@ pub struct TargetPoint {
 }
 
 impl TargetField {
-    /// The point with this id.
+    /// The point with this id (a linear search: use [`TargetField::points_by_id`] in loops).
     pub fn point(&self, id: u32) -> Option<&TargetPoint> {
         self.points.iter().find(|p| p.id == id)
+    }
+
+    /// The listed points by id (the first where an id repeats, as [`TargetField::point`]).
+    pub fn points_by_id(&self) -> std::collections::HashMap<u32, &TargetPoint> {
+        let mut by_id = std::collections::HashMap::with_capacity(self.points.len());
+        for p in &self.points {
+            by_id.entry(p.id).or_insert(p);
+        }
+        by_id
     }
 
     /// The ids observations may measure: the listed points', or, for a board listed without

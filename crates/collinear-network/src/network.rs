@@ -18,7 +18,9 @@ use crate::correction::CorrectionCamera;
 use crate::error::{camera as camera_err, NetworkError, Result};
 use crate::init::{initialise, ImageMarks, Start};
 use crate::scale::{check_bars, scale_to_bars, BarContext};
-use crate::snooping::{snoop, NetworkRejection, SnoopingReport};
+use crate::snooping::{
+    leave_out_undetermined, snoop, undetermined_points, NetworkRejection, SnoopingReport,
+};
 use crate::stats::{check_analysis, CheckAnalysis};
 
 /// What is measured: the images of one camera and the target field with point roles.
@@ -93,6 +95,10 @@ pub struct NetworkOptions {
     /// Snooping gives up with [`NetworkError::TooManyOutliers`] beyond this fraction of
     /// rejected observations (a wrong model, ids or sigmas rather than gross errors).
     pub max_rejected_fraction: f64,
+    /// `initial_camera` and `initial_poses` are a converged adjustment of these observations
+    /// (another candidate model's): the distortion-free first stage, which only gives the
+    /// full model a start, is skipped.
+    pub warm_start: bool,
 }
 
 impl Default for NetworkOptions {
@@ -117,6 +123,7 @@ impl Default for NetworkOptions {
             snooping_alpha: 1e-3,
             snooping_test: SnoopingTest::Tau,
             max_rejected_fraction: 0.2,
+            warm_start: false,
         }
     }
 }
@@ -301,9 +308,10 @@ fn build_problem(
         }
     }
     let mut point_index = HashMap::new();
+    let target_points = input.target.points_by_id();
     for (id, x) in &start.points {
         let mut block = PointBlock::free(*x);
-        if let Some(tp) = input.target.point(*id) {
+        if let Some(tp) = target_points.get(id) {
             if tp.role == PointRole::Control {
                 let surveyed = Vector3::from(tp.xyz);
                 match (options.control, tp.sigma) {
@@ -437,11 +445,11 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
     let mut warnings = Vec::new();
     let (marks, sigmas) = without_marks_behind(input, &start, marks, sigmas, &mut warnings)?;
     // Control held or weighted is placed by the survey; any other point needs two rays.
+    let target_points = input.target.points_by_id();
     let anchored = |id: u32| {
         options.control != ControlUse::FreeNetwork
-            && input
-                .target
-                .point(id)
+            && target_points
+                .get(&id)
                 .is_some_and(|p| p.role == PointRole::Control)
     };
     drop_weak_points(&mut start, &marks, anchored, &mut warnings);
@@ -459,10 +467,12 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
     let (mut problem, mut layout) =
         build_problem(input, options, &start, &marks, &sigmas, &stage_one_free);
     let scale = 3.0 * input.default_sigma_px.max(1.0);
-    solve(
-        &mut problem,
-        &solver_options(options, Loss::Cauchy(scale), CovarianceRequest::default()),
-    )?;
+    if !(options.warm_start && options.initial_camera.is_some()) {
+        solve(
+            &mut problem,
+            &solver_options(options, Loss::Cauchy(scale), CovarianceRequest::default()),
+        )?;
+    }
 
     // Stage 2: the full model.
     for (block, free) in problem.intrinsics[0]
@@ -500,7 +510,7 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
                 options,
                 &mut problem,
                 &mut layout,
-                &robust_summary,
+                (robust, &robust_summary),
                 &mut warnings,
             )?;
             (Loss::Trivial, Some(report))
@@ -508,17 +518,27 @@ pub fn adjust_network(input: &NetworkInput, options: &NetworkOptions) -> Result<
     } else {
         (options.loss, None)
     };
-    let covariance = CovarianceRequest {
-        intrinsics: true,
-        poses: Vec::new(),
-        points: if options.control == ControlUse::FreeNetwork {
-            Vec::new()
-        } else {
-            (0..problem.points.len()).collect()
-        },
+    let (summary, final_solver) = loop {
+        let covariance = CovarianceRequest {
+            intrinsics: true,
+            poses: Vec::new(),
+            points: if options.control == ControlUse::FreeNetwork {
+                Vec::new()
+            } else {
+                (0..problem.points.len()).collect()
+            },
+        };
+        let final_solver = solver_options(options, final_loss, covariance);
+        match solve(&mut problem, &final_solver) {
+            Ok(summary) => break (summary, final_solver),
+            Err(e) => {
+                let Some(points) = undetermined_points(&e, &problem) else {
+                    return Err(e.into());
+                };
+                leave_out_undetermined(&mut problem, &mut layout, &points, &mut warnings);
+            }
+        }
     };
-    let final_solver = solver_options(options, final_loss, covariance);
-    let summary = solve(&mut problem, &final_solver)?;
     if !summary.termination.converged() {
         warnings.push(format!(
             "the bundle stopped without converging ({:?}); the statistics describe the last \
@@ -727,15 +747,15 @@ fn finish(
             })
             .collect()
     });
+    let target_points = input.target.points_by_id();
     let points: Vec<AdjustedPoint> = problem
         .points
         .iter()
         .enumerate()
         .map(|(i, b)| AdjustedPoint {
             id: layout.ids[i],
-            role: input
-                .target
-                .point(layout.ids[i])
+            role: target_points
+                .get(&layout.ids[i])
                 .map_or(PointRole::Free, |p| p.role),
             xyz: b.p_in_world,
             sigma: point_cov

@@ -29,9 +29,12 @@ use collinear_calib::{
     radial_verdict, strongest_correlation, t_values, InformationCriterion, ModelRule, ModelTrial,
     Pick, PscOptions, RadialBin, ShearTest, TermTests,
 };
+use std::collections::{HashMap, HashSet};
+
 use collinear_camera::{Camera, LensModel};
+use collinear_io::ImageObservations;
 use collinear_solve::Loss;
-use nalgebra::{DMatrix, Vector2};
+use nalgebra::{DMatrix, Vector2, Vector3};
 
 use crate::error::{camera as camera_err, NetworkError, Result};
 use crate::network::{
@@ -185,13 +188,18 @@ pub fn select_network_model(
         .as_ref()
         .map(|c| without(input, &c.rejected, c.snooping.as_ref()));
     let trial_input = cleaned_input.as_ref().unwrap_or(input);
+    // The candidates start from the cleaning fit, which is close to each of their solutions.
+    let trial_options = cleaning.as_ref().map_or_else(
+        || options.clone(),
+        |c| started_from(options, &c.result, trial_input),
+    );
     let Trials {
         mut trials,
         mut results,
         mut first_error,
     } = adjust_candidates(
         trial_input,
-        options,
+        &trial_options,
         candidates,
         cleaning.as_ref(),
         rule,
@@ -225,18 +233,7 @@ pub fn select_network_model(
             let Some(free) = results[i].as_ref() else {
                 continue;
             };
-            // The free solution's poses, and the user's where it has none.
-            let user_poses = options.initial_poses.as_deref().unwrap_or(&[]);
-            let poses = poses_in_input_order(&free.images, trial_input)
-                .into_iter()
-                .enumerate()
-                .map(|(k, pose)| pose.or_else(|| user_poses.get(k).copied().flatten()))
-                .collect();
-            let held_options = NetworkOptions {
-                initial_camera: Some(free.camera.clone()),
-                initial_poses: Some(poses),
-                ..options.clone()
-            };
+            let held_options = started_from(options, free, trial_input);
             let held = adjust_candidates(trial_input, &held_options, &[model], None, rule, true)?;
             if let (Some(trial), Some(result)) = (
                 held.trials.into_iter().next(),
@@ -321,6 +318,27 @@ pub fn select_network_model(
         result,
         shear_test,
     })
+}
+
+/// `options` started from the adjustment `from` of `input`: its camera (carried into each
+/// candidate's model by [`candidate_options`]) and its poses, the user's where it has none.
+fn started_from(
+    options: &NetworkOptions,
+    from: &NetworkResult,
+    input: &NetworkInput,
+) -> NetworkOptions {
+    let user_poses = options.initial_poses.as_deref().unwrap_or(&[]);
+    let poses = poses_in_input_order(&from.images, input)
+        .into_iter()
+        .enumerate()
+        .map(|(k, pose)| pose.or_else(|| user_poses.get(k).copied().flatten()))
+        .collect();
+    NetworkOptions {
+        initial_camera: Some(from.camera.clone()),
+        initial_poses: Some(poses),
+        warm_start: true,
+        ..options.clone()
+    }
 }
 
 /// The trials of [`adjust_candidates`], in the candidates' order.
@@ -541,13 +559,16 @@ fn without(
     rejected: &[NetworkRejection],
     snooping: Option<&SnoopingReport>,
 ) -> NetworkInput {
-    let dropped: &[u32] = snooping.map_or(&[], |s| s.dropped_points.as_slice());
+    let dropped: HashSet<u32> = snooping
+        .map(|s| s.dropped_points.iter().copied().collect())
+        .unwrap_or_default();
+    // Ids are unique per image, so (image, id) names exactly one observation.
+    let rejected: HashSet<(usize, u32)> = rejected.iter().map(|r| (r.image_index, r.id)).collect();
     let mut out = input.clone();
     for (i, image) in out.observations.images.iter_mut().enumerate() {
-        // Ids are unique per image, so (image, id) names exactly one observation.
-        image.points.retain(|p| {
-            !dropped.contains(&p.id) && !rejected.iter().any(|r| r.image_index == i && r.id == p.id)
-        });
+        image
+            .points
+            .retain(|p| !dropped.contains(&p.id) && !rejected.contains(&(i, p.id)));
     }
     out
 }
@@ -566,27 +587,33 @@ impl NetworkResult {
     /// its point adjusted, not rejected by snooping), per adjusted image in
     /// [`NetworkResult::images`] order.
     pub fn image_residuals(&self, input: &NetworkInput) -> Vec<Vec<NetworkResidual>> {
+        let adjusted: HashMap<u32, &Vector3<f64>> =
+            self.points.iter().map(|a| (a.id, &a.xyz)).collect();
+        let rejected: HashSet<(&str, u32)> = self
+            .rejected
+            .iter()
+            .map(|r| (r.image.as_str(), r.id))
+            .collect();
+        let images: HashMap<&str, &ImageObservations> = input
+            .observations
+            .images
+            .iter()
+            .rev()
+            .map(|i| (i.name.as_str(), i))
+            .collect();
         self.images
             .iter()
             .map(|(name, cam_from_world)| {
-                let Some(image) = input.observations.images.iter().find(|i| &i.name == name) else {
+                let Some(image) = images.get(name.as_str()) else {
                     return Vec::new();
                 };
                 image
                     .points
                     .iter()
-                    .filter(|p| {
-                        !self
-                            .rejected
-                            .iter()
-                            .any(|r| &r.image == name && r.id == p.id)
-                    })
+                    .filter(|p| !rejected.contains(&(name.as_str(), p.id)))
                     .filter_map(|p| {
-                        let point = self.points.iter().find(|a| a.id == p.id)?;
-                        let projected = self
-                            .camera
-                            .project(&cam_from_world.apply(&point.xyz))
-                            .ok()?;
+                        let xyz = adjusted.get(&p.id)?;
+                        let projected = self.camera.project(&cam_from_world.apply(xyz)).ok()?;
                         let observed_px = Vector2::new(p.u, p.v);
                         Some(NetworkResidual {
                             id: p.id,

@@ -407,6 +407,56 @@ fn snooping_rejects_planted_gross_errors() {
     assert!(plain.rejected.is_empty() && plain.snooping.is_none());
 }
 
+/// 5% planted gross errors (about 7 per image): the screening of the robust solution rejects
+/// those the robust loss ignores (beyond 9 px here, 3 Cauchy scales: about 80% of the 5-30 px
+/// errors) at once, so the least-squares rounds, one rejection per image each, handle only the
+/// small ones: at most their largest per-image count plus the last round (which rejects
+/// nothing) and one for a coupled pair, where one rejection per image and round would need
+/// the largest per-image count of all the errors plus one. Nothing is missed and nothing good
+/// is taken.
+#[test]
+fn screening_leaves_the_rounds_only_the_small_gross_errors() {
+    let sim = simulate_with(33, gross(0.05));
+    let planted = &sim.truth.outliers;
+    let most_in_one_image = |min_px: f64, max_px: f64| {
+        let mut per_image: std::collections::HashMap<&str, usize> = Default::default();
+        for o in planted
+            .iter()
+            .filter(|o| o.error_px >= min_px && o.error_px <= max_px)
+        {
+            *per_image.entry(o.image.as_str()).or_default() += 1;
+        }
+        per_image.values().copied().max().unwrap_or(0)
+    };
+    let (most, most_small) = (most_in_one_image(0.0, 30.0), most_in_one_image(0.0, 9.0));
+    let options = NetworkOptions {
+        model: model(),
+        ..NetworkOptions::default()
+    };
+    let r = adjust_network(&input(&sim), &options).unwrap();
+    let report = r.snooping.as_ref().unwrap();
+    let screened = r.rejected.iter().filter(|x| x.round == 0).count();
+    let (missed, false_alarms) =
+        common::misses_and_false_alarms(&sim, &r, 8.0 * sim.truth.noise_sigma_px);
+    eprintln!(
+        "{} planted (at most {most} in one image, {most_small} up to 9 px), {} rejected: {screened} by the \
+         screening, the rest in {} rounds; {missed} missed, {false_alarms} false",
+        planted.len(),
+        r.rejected.len(),
+        report.rounds
+    );
+    assert!(most >= 8, "{most}");
+    assert_eq!(missed, 0);
+    assert!(false_alarms <= 1, "{false_alarms}");
+    let beyond_9px = planted.iter().filter(|o| o.error_px > 9.0).count();
+    assert!(
+        screened + 2 >= beyond_9px,
+        "{screened} screened, {beyond_9px} beyond 9 px"
+    );
+    assert!(report.rounds <= most_small + 2, "{} rounds", report.rounds);
+    assert!(report.rounds < most + 1, "{} rounds", report.rounds);
+}
+
 /// Clean networks: snooping rejects nothing. With the familywise alpha = 0.001 the expected
 /// number of false rejections over these 4 captures is at most 4 * 0.001 = 0.004; two use the
 /// tau test, two Baarda's with the true sigma asserted.
