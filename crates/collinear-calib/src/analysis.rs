@@ -26,7 +26,7 @@ use crate::uncertainty::{
     calibration_uncertainty, calibration_uncertainty_at_distance, centre_displacement,
     UNCERTAINTY_GRID,
 };
-use crate::verdict::verdict;
+use crate::verdict::{noisy_images_warning, verdict};
 use crate::{projection_difference, CalibError, Calibration, PscCalibration, Result};
 
 /// What to analyse and how.
@@ -378,6 +378,7 @@ fn analyse(
             }),
         }
     }
+    warnings.extend(noisy_images_warning(measured, target, calibration));
     result.warnings = warnings;
     result.verdict = Some(verdict(measured, used, target, calibration, &result));
     Ok(result)

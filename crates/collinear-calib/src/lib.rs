@@ -62,8 +62,8 @@ pub use init::{
     initialise_planar_holding, PlanarInit, PlanarStarts, PROBE_MODEL,
 };
 pub use local_noise::{
-    gross_error_threshold_px, measure_local_noise, measure_local_noise_about, LocalNoise,
-    GROSS_ERROR_SIGMAS, MIN_GROSS_ERROR_PX,
+    gross_error_threshold_px, measure_local_noise, measure_local_noise_about, ImageNoise,
+    LocalNoise, GROSS_ERROR_SIGMAS, MAX_IMAGE_NOISE_RATIO, MIN_GROSS_ERROR_PX,
 };
 pub use opencv::{
     calibrate_opencv, calibrate_opencv_with, OpenCvCalibration, OpenCvFlags, OPENCV_INTRINSIC_NAMES,
@@ -87,8 +87,8 @@ pub use uncertainty::{
     projection_uncertainty_at_distance, ProjectionUncertaintyMap,
 };
 pub use verdict::{
-    first_fold_in_observed_region, observed_projection_sigma_px, verdict, FAR_FACTOR,
-    MAX_CORNER_NOISE_PX, MAX_GROSS_ERROR_FRACTION, MAX_PROJECTION_SIGMA_PX,
+    first_fold_in_observed_region, noisy_images_warning, observed_projection_sigma_px, verdict,
+    FAR_FACTOR, MAX_CORNER_NOISE_PX, MAX_GROSS_ERROR_FRACTION, MAX_PROJECTION_SIGMA_PX,
 };
 pub use warp::{BoardWarp, BoardWarpEstimate};
 pub use zhang::{

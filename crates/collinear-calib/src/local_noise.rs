@@ -14,8 +14,18 @@
 //!   [`INLIER_SIGMAS`] of the trimmed fit, and the centre's prediction
 //!   residual e, with leverage h, gives z^2 = |e|^2 / (1 + h), distributed as noise^2
 //!   chi-square(2) for a clean point. A point is a *gross error* when z exceeds
-//!   [`GROSS_ERROR_SIGMAS`] noise sigmas and [`MIN_GROSS_ERROR_PX`]; the noise is the median of z^2 over the other points
-//!   over the median of chi-square(2), 2 ln 2, which holds for any layout of points.
+//!   [`GROSS_ERROR_SIGMAS`] times its image's noise sigma and [`MIN_GROSS_ERROR_PX`]; a noise
+//!   is the median of z^2 over the other points over the median of chi-square(2), 2 ln 2,
+//!   which holds for any layout of points: the capture's over all images' points, an image's
+//!   own over its points.
+//! - Blur and defocus vary the noise between the images of one capture, so each image's
+//!   points are tested at its own noise, s_i^2 = (n own^2 + [`PRIOR_PATCHES`] capture^2) /
+//!   (n + [`PRIOR_PATCHES`]) over its n clean centres (shrunk toward the capture's where its
+//!   own median rests on few points), at most [`MAX_IMAGE_NOISE_RATIO`] times the capture's:
+//!   an image of gross errors or of a wrong detection cannot hide them by inflating its own
+//!   scale, and is named ([`LocalNoise::capped_images`]). The refits still choose their inliers
+//!   at the capture's noise: at an image's own, raised by its gross errors, they let them in
+//!   (30% planted then read 36%).
 //!
 //! No camera is fitted, so neither number can be inflated by the errors it counts while most
 //! patches hold at most `PATCH - KEPT` of them (up to about 35% gross errors); beyond that the
@@ -61,6 +71,19 @@ pub const GROSS_ERROR_SIGMAS: f64 = 5.0;
 /// a detector's corner errors are systematic (aliasing, blur, the pattern's phase against the
 /// pixels) rather than Gaussian, and their tail is no mistake that could spoil a calibration.
 pub const MIN_GROSS_ERROR_PX: f64 = 0.5;
+/// Patches' worth of weight the capture's noise has in an image's: with n clean centres the
+/// image's own median-based variance has a relative standard deviation of about 1.44 / sqrt(n)
+/// (the median of an exponential sample), 46% at n = 10, so an image of a few tested points is
+/// held near the capture's noise and one of 36 (EuRoC, 144 points sampled one in four) is 78%
+/// its own.
+const PRIOR_PATCHES: f64 = 10.0;
+/// Largest ratio of an image's noise scale to the capture's: blur and defocus vary a
+/// detector's noise between the images of one capture (EuRoC cam0: 0.10-1.13 px per image
+/// against 0.26 px for the capture, three images above 3 times), but an image whose
+/// own scale is more than 3 times the capture's (9 times in variance, no estimation scatter
+/// at tens of patches) is not measured like the others, or is mostly gross errors, and must not
+/// hide them by inflating its own scale: it is tested at the cap and named.
+pub const MAX_IMAGE_NOISE_RATIO: f64 = 3.0;
 
 /// The residual beyond which a point is a gross error, for corner noise `noise_px`.
 pub fn gross_error_threshold_px(noise_px: f64) -> f64 {
@@ -70,12 +93,16 @@ pub fn gross_error_threshold_px(noise_px: f64) -> f64 {
 /// What the patches measured.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LocalNoise {
-    /// Corner noise per pixel coordinate, pixels.
+    /// Corner noise per pixel coordinate over the whole capture (all images' clean centres
+    /// pooled), pixels.
     pub noise_px: f64,
     /// Patches measured (one per sampled point).
     pub patches: usize,
-    /// Of the sampled points, those whose residual exceeds [`gross_error_threshold_px`].
+    /// Of the sampled points, those whose residual exceeds [`gross_error_threshold_px`] of
+    /// their image's noise ([`ImageNoise::noise_px`]).
     pub gross_errors: usize,
+    /// Each image measured (those with more than [`PATCH`] points), in the observations' order.
+    pub images: Vec<ImageNoise>,
 }
 
 impl LocalNoise {
@@ -83,6 +110,30 @@ impl LocalNoise {
     pub fn gross_error_fraction(&self) -> f64 {
         self.gross_errors as f64 / self.patches.max(1) as f64
     }
+
+    /// The images whose noise (their own, shrunk toward the capture's) exceeds
+    /// [`MAX_IMAGE_NOISE_RATIO`] times the capture's.
+    pub fn capped_images(&self) -> impl Iterator<Item = &ImageNoise> {
+        self.images.iter().filter(|i| i.capped)
+    }
+}
+
+/// One image's share of [`LocalNoise`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImageNoise {
+    /// The image's index in the observation set.
+    pub image: usize,
+    /// Its sampled points whose centre residual was tested.
+    pub tested: usize,
+    /// Of those, the gross errors.
+    pub gross_errors: usize,
+    /// The image's own noise estimate (median of its clean centres), pixels.
+    pub own_px: f64,
+    /// The noise its points are tested at: `own_px` shrunk toward the capture's and capped at
+    /// [`MAX_IMAGE_NOISE_RATIO`] times it, pixels.
+    pub noise_px: f64,
+    /// Whether the cap held the image's noise down.
+    pub capped: bool,
 }
 
 /// The corner noise and gross-error count of `observations` of a planar `target` (all points
@@ -116,8 +167,8 @@ pub fn measure_local_noise_about(
     measure_pairs(&pairs)
 }
 
-/// One image's (target x y, pixel) pairs.
-type ImagePairs = Vec<(Vector2<f64>, Vector2<f64>)>;
+/// One image's (target x y, pixel) pairs, with the image's index in the observation set.
+type ImagePairs = (usize, Vec<(Vector2<f64>, Vector2<f64>)>);
 
 /// Per image with more than [`PATCH`] usable points, (target x y, pixel - `prediction`) of each
 /// point; `prediction(image index, target xyz)` returning `None` leaves the point out. `None`
@@ -136,7 +187,7 @@ fn target_pixel_pairs(
             .iter()
             .enumerate()
             .map(|(index, image)| {
-                image
+                let pairs = image
                     .points
                     .iter()
                     .filter_map(|p| {
@@ -147,52 +198,141 @@ fn target_pixel_pairs(
                             Vector2::new(p.u, p.v) - predicted,
                         ))
                     })
-                    .collect::<Vec<_>>()
+                    .collect::<Vec<_>>();
+                (index, pairs)
             })
-            .filter(|pairs| pairs.len() > PATCH)
+            .filter(|(_, pairs)| pairs.len() > PATCH)
             .collect(),
     )
 }
 
-/// The noise and gross errors of the (target, pixel) pairs of each image.
+/// The noise and gross errors of the (target, pixel) pairs of each image (module header).
 fn measure_pairs(images: &[ImagePairs]) -> Option<LocalNoise> {
-    let total: usize = images.iter().map(Vec::len).sum();
-    if total == 0 {
-        return None;
+    let patches = sample_patches(images);
+    let mut first: Vec<f64> = patches.iter().map(|(_, p)| p.trimmed_variance).collect();
+    let mut global_px = (median(&mut first)? * CONSISTENCY).sqrt();
+    let mut states: Vec<ImageState> = (0..images.len())
+        .map(|slot| ImageState::first(slot, &patches, global_px))
+        .collect();
+    let mut tests = Vec::new();
+    for _ in 0..REFINEMENTS {
+        tests = patches
+            .iter()
+            .filter_map(|(slot, p)| {
+                let z2 = p.centre_z2(global_px)?;
+                let limit = gross_error_threshold_px(states[*slot].tested_px(global_px));
+                Some((*slot, z2, z2 > limit * limit))
+            })
+            .collect();
+        let mut clean: Vec<f64> = tests.iter().filter(|t| !t.2).map(|t| t.1).collect();
+        global_px = (median(&mut clean)? / MEDIAN_CHI2_2).sqrt();
+        for state in &mut states {
+            state.refine(&tests);
+        }
     }
-    let stride = total.div_ceil(MAX_PATCHES);
+    let images: Vec<ImageNoise> = states
+        .iter()
+        .zip(images)
+        .map(|(state, (index, _))| state.report(*index, &tests, global_px))
+        .collect();
+    Some(LocalNoise {
+        noise_px: global_px,
+        patches: patches.len(),
+        gross_errors: images.iter().map(|i| i.gross_errors).sum(),
+        images,
+    })
+}
+
+/// The trimmed patch fits of the points sampled (at most [`MAX_PATCHES`], evenly spread), each
+/// with its image's slot in `images`.
+fn sample_patches(images: &[ImagePairs]) -> Vec<(usize, PatchFit)> {
+    let total: usize = images.iter().map(|(_, pairs)| pairs.len()).sum();
+    let stride = total.div_ceil(MAX_PATCHES).max(1);
     let mut random = SplitMix64::new(SEED);
     let mut patches = Vec::new();
     let mut k = 0usize;
-    for pairs in images {
+    for (slot, (_, pairs)) in images.iter().enumerate() {
         for centre in 0..pairs.len() {
             k += 1;
             if k % stride != 0 {
                 continue;
             }
             if let Some(patch) = trimmed_patch_fit(pairs, centre, &mut random) {
-                patches.push(patch);
+                patches.push((slot, patch));
             }
         }
     }
-    let mut variances: Vec<f64> = patches.iter().map(|p| p.trimmed_variance).collect();
-    let mut noise_px = (median(&mut variances)? * CONSISTENCY).sqrt();
-    let mut gross_errors = 0;
-    for _ in 0..REFINEMENTS {
-        let z2: Vec<f64> = patches
+    patches
+}
+
+/// A classified centre: its image's slot, z^2, and whether it is a gross error.
+type CentreTest = (usize, f64, bool);
+
+/// One image's own noise while it is refined.
+struct ImageState {
+    slot: usize,
+    /// The image's own estimate (no shrinkage, no clamp), pixels.
+    own_px: f64,
+    /// The centres it rests on.
+    support: usize,
+}
+
+impl ImageState {
+    /// The start from the trimmed variances of the image's patches (the capture's noise for an
+    /// image without one).
+    fn first(slot: usize, patches: &[(usize, PatchFit)], global_px: f64) -> Self {
+        let mut variances: Vec<f64> = patches
             .iter()
-            .filter_map(|p| p.centre_z2(noise_px))
+            .filter(|(s, _)| *s == slot)
+            .map(|(_, p)| p.trimmed_variance * CONSISTENCY)
             .collect();
-        let limit = gross_error_threshold_px(noise_px).powi(2);
-        let mut clean: Vec<f64> = z2.iter().copied().filter(|z| *z <= limit).collect();
-        gross_errors = z2.len() - clean.len();
-        noise_px = (median(&mut clean)? / MEDIAN_CHI2_2).sqrt();
+        ImageState {
+            slot,
+            own_px: median(&mut variances).map_or(global_px, f64::sqrt),
+            support: variances.len(),
+        }
     }
-    Some(LocalNoise {
-        noise_px,
-        patches: patches.len(),
-        gross_errors,
-    })
+
+    /// A new own estimate from the image's clean centres in `tests` (kept when it has none:
+    /// an image whose patches no refit could predict).
+    fn refine(&mut self, tests: &[CentreTest]) {
+        let mut clean: Vec<f64> = tests
+            .iter()
+            .filter(|t| t.0 == self.slot && !t.2)
+            .map(|t| t.1)
+            .collect();
+        if let Some(m) = median(&mut clean) {
+            self.own_px = (m / MEDIAN_CHI2_2).sqrt();
+            self.support = clean.len();
+        }
+    }
+
+    /// The own noise shrunk toward the capture's `global_px` in variance,
+    /// (n own^2 + [`PRIOR_PATCHES`] global^2) / (n + [`PRIOR_PATCHES`]) over its n centres.
+    fn shrunk_px(&self, global_px: f64) -> f64 {
+        let n = self.support as f64;
+        let own = self.own_px;
+        ((n * own * own + PRIOR_PATCHES * global_px * global_px) / (n + PRIOR_PATCHES)).sqrt()
+    }
+
+    /// The noise the image's points are tested at: [`ImageState::shrunk_px`], at most
+    /// [`MAX_IMAGE_NOISE_RATIO`] times the capture's `global_px` (module header).
+    fn tested_px(&self, global_px: f64) -> f64 {
+        self.shrunk_px(global_px)
+            .min(MAX_IMAGE_NOISE_RATIO * global_px)
+    }
+
+    fn report(&self, image: usize, tests: &[CentreTest], global_px: f64) -> ImageNoise {
+        let mine = tests.iter().filter(|t| t.0 == self.slot);
+        ImageNoise {
+            image,
+            tested: mine.clone().count(),
+            gross_errors: mine.filter(|t| t.2).count(),
+            own_px: self.own_px,
+            noise_px: self.tested_px(global_px),
+            capped: self.shrunk_px(global_px) > MAX_IMAGE_NOISE_RATIO * global_px,
+        }
+    }
 }
 
 /// The median of `values` (reordered); `None` when empty.
@@ -359,4 +499,33 @@ fn squared_residual(
     coefficients: &SMatrix<f64, TERMS, 2>,
 ) -> f64 {
     (coefficients.transpose() * terms - pixel).norm_squared()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(own_px: f64, support: usize) -> ImageState {
+        ImageState {
+            slot: 0,
+            own_px,
+            support,
+        }
+    }
+
+    /// 36 centres at 0.9 px against a capture of 0.3 px: 36 / 46 of the variance its own
+    /// (0.80 px), and likewise below the capture's; far above, at the cap, and flagged; with no
+    /// centres of its own, at the capture's.
+    #[test]
+    fn an_image_is_tested_at_its_own_noise_shrunk_and_clamped() {
+        let expected = ((36.0 * 0.81 + 10.0 * 0.09) / 46.0_f64).sqrt();
+        assert!((state(0.9, 36).tested_px(0.3) - expected).abs() < 1e-12);
+        let sharp = ((36.0 * 0.01 + 10.0 * 0.09) / 46.0_f64).sqrt();
+        assert!((state(0.1, 36).tested_px(0.3) - sharp).abs() < 1e-12);
+        assert!((state(0.9, 0).tested_px(0.3) - 0.3).abs() < 1e-12);
+        let bad = state(5.0, 36);
+        assert!((bad.tested_px(0.3) - MAX_IMAGE_NOISE_RATIO * 0.3).abs() < 1e-12);
+        assert!(bad.report(4, &[], 0.3).capped);
+        assert!(!state(0.9, 36).report(4, &[], 0.3).capped);
+    }
 }

@@ -8,7 +8,10 @@
 //!    trimmed local quadratics on its nearest target points, over the pixels or over the
 //!    fitted camera's residuals, whichever fits better) exceeds [`MAX_CORNER_NOISE_PX`];
 //! 4. *gross errors*: more than [`MAX_GROSS_ERROR_FRACTION`] of the points adjusted lie beyond
-//!    5 noise sigmas from their neighbours' fit, a count that no fitted camera can hide;
+//!    5 noise sigmas of their own image from their neighbours' fit, a count that no fitted
+//!    camera can hide (an image's noise is its own, shrunk toward the capture's and at most
+//!    [`MAX_IMAGE_NOISE_RATIO`] times it: blur varies the noise between images; an image at
+//!    that cap is named by [`noisy_images_warning`], which is no reason of the verdict);
 //! 5. *not converged*: the adjustment stopped at its iteration limit;
 //! 6. *fold*: the lens model has no ray at some pixel of the observed region (the observed
 //!    pixels and the segments from the principal point to the outermost of them in every
@@ -31,7 +34,7 @@ use crate::degenerate::{copied_images, distinct_views, MIN_DISTINCT_VIEWS};
 use crate::diagnostics::used_pixels;
 use crate::local_noise::{
     gross_error_threshold_px, measure_local_noise, measure_local_noise_about, LocalNoise,
-    GROSS_ERROR_SIGMAS, MIN_GROSS_ERROR_PX,
+    GROSS_ERROR_SIGMAS, MAX_IMAGE_NOISE_RATIO, MIN_GROSS_ERROR_PX,
 };
 use crate::Calibration;
 
@@ -114,6 +117,38 @@ fn corner_noise(
     }
 }
 
+/// A warning naming the images of `measured` (every observation, those psc rejected included)
+/// whose own corner noise exceeds [`MAX_IMAGE_NOISE_RATIO`] times the capture's: tested at that
+/// cap, their larger errors count as gross errors, but an image whose points snooping removed
+/// is in no count of the verdict and would pass unseen.
+pub fn noisy_images_warning(
+    measured: &ObservationSet,
+    target: &TargetField,
+    calibration: &Calibration,
+) -> Option<Warning> {
+    let noise = corner_noise(measured, target, calibration)?;
+    let capped: Vec<String> = noise
+        .capped_images()
+        .map(|i| {
+            let name = measured
+                .images
+                .get(i.image)
+                .map_or("?", |m| m.name.as_str());
+            format!("{name} ({:.2} px)", i.own_px)
+        })
+        .collect();
+    (!capped.is_empty()).then(|| Warning {
+        code: "noisy-images".into(),
+        message: format!(
+            "{} image(s) have a corner noise, measured from each point's neighbours, more than {MAX_IMAGE_NOISE_RATIO} times the capture's {:.3} px: {}; their points are tested for gross errors at {MAX_IMAGE_NOISE_RATIO} times the capture's noise",
+            capped.len(),
+            noise.noise_px,
+            capped.join(", ")
+        ),
+        remedy: "look at these images: motion blur, defocus or a wrong detection; remove them if they are not sharp views of the target".into(),
+    })
+}
+
 fn copies_reason(measured: &ObservationSet) -> Option<Warning> {
     let copies = copied_images(measured);
     let (copy, original) = copies.first()?;
@@ -171,12 +206,20 @@ fn gross_error_reason(noise: &LocalNoise, mode: &str) -> Option<Warning> {
             "use psc mode (the default), which finds and removes gross errors, or clean the observations",
         )
     };
+    let (lo, hi) = noise
+        .images
+        .iter()
+        .map(|i| i.noise_px)
+        .fold((f64::INFINITY, 0.0_f64), |(lo, hi), n| {
+            (lo.min(n), hi.max(n))
+        });
     (fraction > MAX_GROSS_ERROR_FRACTION).then(|| Warning {
         code: "unusable-gross-errors".into(),
         message: format!(
-            "{:.1}% of the observations adjusted are gross errors (more than {:.2} px from their neighbours' fit: {GROSS_ERROR_SIGMAS} times the {:.3} px corner noise measured from the neighbours, and at least {MIN_GROSS_ERROR_PX} px; limit {:.0}%): {what}",
+            "{:.1}% of the observations adjusted are gross errors (farther from their neighbours' fit than {GROSS_ERROR_SIGMAS} times the corner noise of their image measured from the neighbours, and at least {MIN_GROSS_ERROR_PX} px: {:.2}-{:.2} px over images of {lo:.3}-{hi:.3} px noise, the capture's {:.3} px; limit {:.0}%): {what}",
             100.0 * fraction,
-            gross_error_threshold_px(noise.noise_px),
+            gross_error_threshold_px(lo),
+            gross_error_threshold_px(hi),
             noise.noise_px,
             100.0 * MAX_GROSS_ERROR_FRACTION
         ),

@@ -317,9 +317,10 @@ fn an_adjustment_that_did_not_converge_is_unusable() {
 
 /// A wide fisheye (1920 x 1080, fx 520, about 125 degrees across) with 15% gross errors, all of
 /// which snooping removes: the quadratic patches over the pixels cannot follow the lens's
-/// curvature where gross errors were cut from them, and count clean points as gross errors
-/// (over 2% of the cleaned set); over the fitted camera's residuals they do not, and the
-/// verdict takes that measure.
+/// curvature where gross errors were cut from them, and read it as noise (with one noise scale
+/// for the capture they counted clean points as gross errors, over 2% of the cleaned set);
+/// over the fitted camera's residuals they read the simulated noise and no gross errors, and
+/// the verdict takes that measure.
 #[test]
 fn a_wide_fisheye_cleaned_by_snooping_is_not_refused_for_gross_errors() {
     let truth = Camera::new(
@@ -360,10 +361,10 @@ fn a_wide_fisheye_cleaned_by_snooping_is_not_refused_for_gross_errors() {
         "raw {raw:?}, about the camera {about:?}, rejected {}",
         psc.rejected.len()
     );
-    assert!(
-        raw.gross_error_fraction() > MAX_GROSS_ERROR_FRACTION,
-        "{raw:?}"
-    );
+    // Over the pixels the curvature reads as noise: the capture's, and each image's own,
+    // whose scale then hides its clean points' misfit (before per-image scales, over 2% of the
+    // cleaned set were counted as gross errors).
+    assert!(raw.noise_px > 1.5 * about.noise_px, "{raw:?}");
     assert!(
         about.gross_error_fraction() < 0.5 * MAX_GROSS_ERROR_FRACTION,
         "{about:?}"
