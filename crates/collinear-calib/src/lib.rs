@@ -87,8 +87,9 @@ pub use uncertainty::{
     projection_uncertainty_at_distance, ProjectionUncertaintyMap,
 };
 pub use verdict::{
-    first_fold_in_observed_region, noisy_images_warning, observed_projection_sigma_px, verdict,
-    FAR_FACTOR, MAX_CORNER_NOISE_PX, MAX_GROSS_ERROR_FRACTION, MAX_PROJECTION_SIGMA_PX,
+    first_fold_in_observed_region, network_verdict, noisy_images_warning,
+    observed_projection_sigma_px, verdict, FAR_FACTOR, MAX_CORNER_NOISE_PX,
+    MAX_GROSS_ERROR_FRACTION, MAX_PROJECTION_SIGMA_PX,
 };
 pub use warp::{BoardWarp, BoardWarpEstimate};
 pub use zhang::{

@@ -94,6 +94,57 @@ pub fn verdict(
     }
 }
 
+/// The verdict on a network adjustment's `result` with its `camera` (a 3D field: no board
+/// neighbours to measure the noise from), with the pixels it adjusted (`observed`), whether its bundle
+/// `converged`, and the a priori sigma of its marks (`sigma_px`). Checks 5, 6 and 9 as for a
+/// board, and lack of fit against the a priori sigma: the rms residual per coordinate beyond
+/// [`FAR_FACTOR`] times that sigma and beyond [`MAX_CORNER_NOISE_PX`], residuals no mark
+/// measurement makes and that only a wrong start, wrong ids or a wrong model leave. The
+/// cross-validation (check 7) stays a warning here: on DBAT's prague2016 D4 network, which
+/// DBAT and PhotoModeler adjust to the same parameters, the halves differ by 8.0 px against
+/// the 0.79 px their covariances allow, so the network halves' prediction is not yet one a
+/// refusal can rest on (docs/verdict.md).
+pub fn network_verdict(
+    result: &CalibrationResult,
+    camera: &Camera,
+    observed: &[Vector2<f64>],
+    converged: bool,
+    sigma_px: f64,
+) -> Verdict {
+    let reasons: Vec<Warning> = [
+        (!converged).then(|| Warning {
+            code: "unusable-not-converged".into(),
+            message: "the bundle adjustment stopped without converging: the result is not a minimum of the cost".into(),
+            remedy: "the start was far from the solution: give control points that orient the images, an initial camera (--hold-camera or a calibration file), or check the point ids".into(),
+        }),
+        fold_reason(camera, observed),
+        network_lack_of_fit_reason(result, sigma_px),
+        precision_reason(observed, result),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    Verdict {
+        usable: reasons.is_empty(),
+        reasons,
+        rules: format!(
+            "unusable when the adjustment did not converge, the model folds inside the observed region, the rms residual per coordinate exceeds both {FAR_FACTOR} times the marks' a priori sigma and {MAX_CORNER_NOISE_PX} px, or the rms projection sigma over the observed region exceeds {MAX_PROJECTION_SIGMA_PX} px"
+        ),
+    }
+}
+
+fn network_lack_of_fit_reason(result: &CalibrationResult, sigma_px: f64) -> Option<Warning> {
+    let per_coordinate = result.rms_px / std::f64::consts::SQRT_2;
+    (per_coordinate > FAR_FACTOR * sigma_px && per_coordinate > MAX_CORNER_NOISE_PX).then(|| Warning {
+        code: "unusable-lack-of-fit".into(),
+        message: format!(
+            "the residuals (rms {per_coordinate:.3} px per coordinate, sigma0 {:.3}) are far beyond what marks measure ({sigma_px} px a priori): the adjustment sits in a wrong minimum or the marks do not belong together",
+            result.sigma0
+        ),
+        remedy: "check the point ids and the control file (does it belong to these images?), give control that orients at least two images, or start from a known camera".into(),
+    })
+}
+
 /// The local measure of the corner noise and gross errors (check 3 and 4), on the observed
 /// pixels and on the calibration's residual field, whichever reads the smaller noise: the two
 /// differ only by a smooth function, so both count the same gross errors, and the smaller

@@ -5,8 +5,8 @@ mod common;
 
 use collinear_calib::{
     analyse_calibration, analyse_psc, calibrate_planar, calibrate_psc, measure_local_noise,
-    verdict, AnalysisOptions, Calibration, PscOptions, RefineOptions, MAX_GROSS_ERROR_FRACTION,
-    MAX_PROJECTION_SIGMA_PX, MIN_GROSS_ERROR_PX,
+    network_verdict, verdict, AnalysisOptions, Calibration, PscOptions, RefineOptions,
+    MAX_GROSS_ERROR_FRACTION, MAX_PROJECTION_SIGMA_PX, MIN_GROSS_ERROR_PX,
 };
 use collinear_camera::{Camera, ImageSize, LensModel};
 use collinear_io::CalibrationResult;
@@ -378,4 +378,26 @@ fn a_wide_fisheye_cleaned_by_snooping_is_not_refused_for_gross_errors() {
     let r = analyse_psc(&sim.observations, &sim.target, &psc, &options).unwrap();
     let verdict = r.verdict.as_ref().unwrap();
     assert!(verdict.usable, "{:?}", codes(verdict));
+}
+
+/// The network verdict on a good result is usable; residuals three times the marks' sigma are
+/// unusable only beyond 3 px as well (a user's too small sigma is no wrong minimum), and an
+/// unconverged bundle is unusable whatever its residuals.
+#[test]
+fn network_verdict_limits() {
+    let (_, cal, mut r) = calibrated(common::OPENCV5, 8, false);
+    let observed: Vec<nalgebra::Vector2<f64>> = vec![nalgebra::Vector2::new(600.0, 400.0)];
+    let good = network_verdict(&r, &cal.camera, &observed, true, 1.0);
+    assert!(good.usable, "{:?}", codes(&good));
+    // rms 2.5 px per coordinate against a claimed 0.1 px: 25 times, but within what marks do.
+    r.rms_px = 2.5 * std::f64::consts::SQRT_2;
+    assert!(network_verdict(&r, &cal.camera, &observed, true, 0.1).usable);
+    r.rms_px = 3.5 * std::f64::consts::SQRT_2;
+    let far = network_verdict(&r, &cal.camera, &observed, true, 1.0);
+    assert_eq!(codes(&far), vec!["unusable-lack-of-fit".to_string()]);
+    // 3.5 px against a claimed 1.5 px is within 3 times it.
+    assert!(network_verdict(&r, &cal.camera, &observed, true, 1.5).usable);
+    r.rms_px = 0.3;
+    let stopped = network_verdict(&r, &cal.camera, &observed, false, 1.0);
+    assert_eq!(codes(&stopped), vec!["unusable-not-converged".to_string()]);
 }

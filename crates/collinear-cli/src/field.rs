@@ -17,8 +17,8 @@ use std::collections::HashSet;
 
 use anyhow::{bail, Context};
 use collinear_calib::{
-    capture_diagnostics_of, projection_uncertainty, sigma0_test, AnalysisOptions, DiagnosedCamera,
-    DiagnosticsOptions, PscOptions,
+    capture_diagnostics_of, network_verdict, projection_uncertainty, sigma0_test, AnalysisOptions,
+    DiagnosedCamera, DiagnosticsOptions, PscOptions,
 };
 use collinear_camera::LensModel;
 use collinear_io::{
@@ -30,6 +30,7 @@ use collinear_network::{
     cross_validate_network, poses_in_input_order, select_network_model, ControlUse, NetworkError,
     NetworkInput, NetworkOptions, NetworkResult, NetworkSelection, SnoopingTest, MIN_HALF_IMAGES,
 };
+use nalgebra::Vector2;
 
 use crate::calibrate::{print_model_table, Inputs, Mode, ModelRow, Settings};
 
@@ -310,6 +311,20 @@ pub fn calibrate_field(
             remedy: "for a start from the image size alone, survey 6 or more control points off one plane, or take convergent, tilted images".into(),
         });
     }
+    let observed: Vec<Vector2<f64>> = selection
+        .result
+        .image_residuals(&input)
+        .into_iter()
+        .flatten()
+        .map(|r| r.observed_px)
+        .collect();
+    result.verdict = Some(network_verdict(
+        &result,
+        &selection.result.camera,
+        &observed,
+        selection.result.summary.termination.converged(),
+        input.default_sigma_px,
+    ));
     Ok(result)
 }
 

@@ -219,6 +219,49 @@ fn riva2014_networks_self_calibrate() {
     }
 }
 
+/// riva2014 net5 with the control file of another network (`ctrlpts-3d-1.txt`, whose ids
+/// match a few of net5's by chance) lands in a wrong minimum, sigma0 about 400: the network
+/// verdict calls it unusable (lack of fit, fold, precision), exit 1, and says so first on
+/// stderr; the files are still written, the result file leading with the reasons.
+#[test]
+fn a_network_in_a_wrong_minimum_is_unusable() {
+    let Some(dir) = shared_data("dbat/data/riva2014") else {
+        return;
+    };
+    let out = scratch("dbat-riva-net5-wrong-control");
+    let result = collinear(&[
+        "calibrate",
+        "--observations",
+        dir.join("pmexports/net5-canon5d-3d.txt").to_str().unwrap(),
+        "--target",
+        dir.join("ctrlpts-3d-1.txt").to_str().unwrap(),
+        "--free-network",
+        "--mode",
+        "joint",
+        "--model",
+        "brown-k2",
+        "--no-snooping",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    let err = stderr(&result);
+    assert_eq!(result.status.code(), Some(1), "{err}");
+    assert!(err.contains("RESULT UNUSABLE"), "{err}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("calibration.json")).unwrap())
+            .unwrap();
+    let _ = std::fs::remove_dir_all(&out);
+    let verdict = &json["verdict"];
+    assert_eq!(verdict["usable"], false);
+    let codes: Vec<&str> = verdict["reasons"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|r| r["code"].as_str())
+        .collect();
+    assert!(codes.contains(&"unusable-lack-of-fit"), "{codes:?}");
+}
+
 /// hamburg2017's C5_reduced export states no image size: without --image-size the error
 /// names the file, the line and the fix.
 #[test]
