@@ -115,7 +115,7 @@ pub fn projection_difference_at_pixels(
 }
 
 /// The cell centres of a `cols` x `rows` grid over the image.
-fn grid_pixels(camera: &Camera, cols: usize, rows: usize) -> Result<Vec<Vector2<f64>>> {
+pub(crate) fn grid_pixels(camera: &Camera, cols: usize, rows: usize) -> Result<Vec<Vector2<f64>>> {
     if cols < 2 || rows < 2 {
         return Err(CalibError::InvalidInput(
             "the comparison grid needs at least 2 x 2 pixels".into(),

@@ -26,6 +26,7 @@
 
 mod analysis;
 mod compare;
+mod compare_stats;
 mod crossval;
 mod degenerate;
 mod diagnostics;
@@ -50,6 +51,12 @@ pub use analysis::{analyse_calibration, analyse_psc, AnalysisOptions};
 pub use compare::{
     projection_difference, projection_difference_at_pixels, projection_difference_where_valid,
     ProjectionDifference,
+};
+pub use compare_stats::{
+    compare_calibrations, compare_parameters, f_sf, hotelling, jennrich_test,
+    normal_two_sided_critical, projection_test, regularized_beta, CalibrationComparison,
+    CompareOptions, CorrelationTest, HotellingTest, ParameterComparison, ParameterDifference,
+    ParameterEstimate, ProjectionTest,
 };
 pub use crossval::compare_halves;
 pub use degenerate::{copied_images, distinct_views, MIN_DISTINCT_VIEWS};
