@@ -31,6 +31,7 @@ mod crossval;
 mod degenerate;
 mod diagnostics;
 mod error;
+mod history;
 mod init;
 mod local_noise;
 mod opencv;
@@ -64,6 +65,10 @@ pub use diagnostics::{
     capture_diagnostics, capture_diagnostics_of, tilt_roll_deg, DiagnosedCamera, DiagnosticsOptions,
 };
 pub use error::{CalibError, Result};
+pub use history::{
+    analyse_history, analyse_parameter, DriftTest, History, HistoryOptions, ParameterHistory,
+    StepTest, Trend,
+};
 pub use init::{
     camera_from_pinhole, initialise_planar, initialise_planar_closed_form,
     initialise_planar_holding, PlanarInit, PlanarStarts, PROBE_MODEL,
