@@ -16,6 +16,7 @@
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+mod compared;
 mod distortion;
 pub mod html;
 mod numbers;
@@ -30,6 +31,9 @@ use collinear_io::CalibrationResult;
 
 use crate::html::escape;
 
+pub use crate::compared::{
+    compared_with_section, render_history_page, write_history_page, ComparedWith,
+};
 pub use crate::rig::{render_rig_report, write_rig_report, RIG_PLOT_NAMES};
 
 /// What can go wrong making a report.
@@ -58,6 +62,9 @@ pub struct ReportOptions {
     /// Pixel pitch of the sensor, mm per pixel, for the photogrammetric view in millimetres;
     /// `None`: that view is given in pixels.
     pub pixel_pitch_mm: Option<f64>,
+    /// The comparison with a reference calibration (`--reference`): a "compared with"
+    /// section.
+    pub compared_with: Option<ComparedWith>,
 }
 
 /// Number of reprojection overlays when [`ReportOptions::max_overlays`] is `None`.
@@ -121,7 +128,7 @@ pub fn render_report(
             result.camera.model
         )),
     };
-    let sections: Vec<(&str, &str, String)> = vec![
+    let mut sections: Vec<(&str, &str, String)> = vec![
         ("warnings", "Warnings", numbers::warnings(result)),
         ("summary", "Summary", numbers::summary(result)),
         (
@@ -183,6 +190,16 @@ pub fn render_report(
             numbers::check_points(result) + &numbers::scale_bars(result),
         ),
     ];
+    if let Some(compared) = &options.compared_with {
+        sections.insert(
+            2,
+            (
+                "compared-with",
+                "Compared with",
+                compared::compared_with_section(compared),
+            ),
+        );
+    }
     Ok(page(
         &title,
         &sections,
