@@ -1,16 +1,23 @@
 //! `collinear compare A B`: how far apart two calibrations of one camera project, over the
 //! image, optionally after fitting the rotation between the two camera frames (as mrcal's
 //! projection diff does). A and B: collinear results, OpenCV YAML or mrcal .cameramodel.
+//! When both are collinear calibration.json files (they carry covariances), the statistics of
+//! [`collinear_calib::compare_calibrations`] too: Hotelling's T^2, z-scores, Jennrich's
+//! correlation test and the projection difference against its predicted sigma. The
+//! statistics are the library's; here they are only printed (`--json`: one JSON object).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use clap::Args;
-use collinear_calib::{projection_difference, ProjectionDifference};
+use collinear_calib::{
+    compare_calibrations, projection_difference, CalibrationComparison, CompareOptions,
+    ParameterEstimate, ProjectionDifference,
+};
 use collinear_camera::{Camera, ImageSize};
 use collinear_export::read_camera_file;
-use collinear_io::write_atomic;
+use collinear_io::{read_json, write_atomic, CalibrationResult};
 
 use crate::calibrate::parse_size;
 use crate::limits;
@@ -34,6 +41,45 @@ pub struct CompareArgs {
     /// Write the difference over the image as a heat map (.svg or .png).
     #[arg(long)]
     map: Option<PathBuf>,
+    /// Write the difference in units of its predicted sigma (sqrt of each point's Mahalanobis
+    /// distance) as a heat map (.svg or .png); needs both files' covariances.
+    #[arg(long)]
+    sigma_map: Option<PathBuf>,
+    /// Significance level of the verdict "the cameras differ".
+    #[arg(long, default_value_t = 0.01)]
+    alpha: f64,
+    /// Print one JSON object (projection difference and statistics) instead of the text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// A calibration's estimate with covariance, or why there is none.
+pub(crate) fn read_estimate(path: &Path) -> Result<ParameterEstimate, String> {
+    let result: CalibrationResult = read_json(path).map_err(|_| {
+        format!(
+            "{} is not a collinear calibration.json, which carries the covariances",
+            path.display()
+        )
+    })?;
+    ParameterEstimate::from_result(&result, &path.display().to_string()).map_err(|e| e.to_string())
+}
+
+/// The statistics of a comparison when both files carry covariances, else the reason.
+fn statistics(
+    args: &CompareArgs,
+    options: &CompareOptions,
+) -> anyhow::Result<Result<CalibrationComparison, String>> {
+    let (a, b) = match (read_estimate(&args.a), read_estimate(&args.b)) {
+        (Ok(a), Ok(b)) => (a, b),
+        (Err(e), _) | (_, Err(e)) => return Ok(Err(e)),
+    };
+    Ok(Ok(compare_calibrations(&a, &b, options).with_context(|| {
+        format!(
+            "comparing {} and {} with their covariances",
+            args.a.display(),
+            args.b.display()
+        )
+    })?))
 }
 
 /// Reads both cameras; a file without an image size takes the other's.
@@ -64,7 +110,7 @@ fn read_pair(args: &CompareArgs) -> anyhow::Result<(Camera, Camera)> {
 }
 
 /// rms, median and max of `values`.
-fn stats(values: &[f64]) -> (f64, f64, f64) {
+fn stats_of(values: &[f64]) -> (f64, f64, f64) {
     if values.is_empty() {
         return (f64::NAN, f64::NAN, f64::NAN);
     }
@@ -92,24 +138,37 @@ fn check_args(args: &CompareArgs) -> anyhow::Result<()> {
     if let Some(size) = args.image_size {
         limits::check_image_size(size, "--image-size")?;
     }
-    let Some(map) = &args.map else {
-        return Ok(());
-    };
-    PathPlan::new()
-        .input(&args.a, "calibration")
-        .input(&args.b, "calibration")
-        .output_file(map, "--map")
-        .check()?;
+    if !(args.alpha > 0.0 && args.alpha < 1.0) {
+        bail!("--alpha {}: give a significance level between 0 and 1, e.g. 0.01", args.alpha);
+    }
+    let mut plan = PathPlan::new();
+    plan.input(&args.a, "calibration").input(&args.b, "calibration");
+    for (map, flag) in [(&args.map, "--map"), (&args.sigma_map, "--sigma-map")] {
+        if let Some(map) = map {
+            plan.output_file(map, flag);
+        }
+    }
+    plan.check()?;
+    for (map, flag) in [(&args.map, "--map"), (&args.sigma_map, "--sigma-map")] {
+        if let Some(map) = map {
+            check_map(map, flag, args.grid)?;
+        }
+    }
+    Ok(())
+}
+
+/// A map's format and, for SVG, the grid's size limit.
+fn check_map(map: &Path, flag: &str, grid: ImageSize) -> anyhow::Result<()> {
     let svg = map
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("svg"));
     let side = limits::MAX_SVG_GRID_SIDE;
-    if svg && (args.grid.width > side || args.grid.height > side) {
+    if svg && (grid.width > side || grid.height > side) {
         bail!(
-            "--map {}: an SVG map draws one rectangle per grid cell, at most {side}x{side} (--grid is {}x{}); give a .png map or a smaller --grid",
+            "{flag} {}: an SVG map draws one rectangle per grid cell, at most {side}x{side} (--grid is {}x{}); give a .png map or a smaller --grid",
             map.display(),
-            args.grid.width,
-            args.grid.height
+            grid.width,
+            grid.height
         );
     }
     Ok(())
@@ -121,6 +180,54 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<ExitCode> {
     let (cols, rows) = (args.grid.width as usize, args.grid.height as usize);
     let d = projection_difference(&a, &b, cols, rows, args.fit_rotation)
         .context("comparing the projections")?;
+    let options = CompareOptions {
+        grid: (cols, rows),
+        fit_rotation: args.fit_rotation,
+        alpha: args.alpha,
+    };
+    let stats = statistics(args, &options)?;
+    if args.sigma_map.is_some() {
+        if let Err(why) = &stats {
+            bail!("--sigma-map needs both files' covariances: {why}");
+        }
+    }
+    if args.json {
+        println!("{}", json_report(args, &a, &b, &d, &stats));
+    } else {
+        print_text(args, &a, &b, &d, &stats);
+    }
+    if let Some(path) = &args.map {
+        let values = cells(&d.pixels, &d.differences_px, d.grid, a.image_size);
+        write_map(path, &values, d.grid, a.image_size, "|projection difference|", "px")?;
+        if !args.json {
+            println!("wrote {}", path.display());
+        }
+    }
+    if let (Some(path), Ok(c)) = (&args.sigma_map, &stats) {
+        let pt = &c.projection;
+        let pixels: Vec<_> = pt.pixels.iter().map(|p| nalgebra::Vector2::new(p[0], p[1])).collect();
+        let sigmas: Vec<f64> = pt.mahalanobis.iter().map(|m| m.sqrt()).collect();
+        let values = cells(&pixels, &sigmas, pt.grid, a.image_size);
+        write_map(path, &values, pt.grid, a.image_size, "projection difference / predicted sigma", "sigma")?;
+        if !args.json {
+            println!("wrote {}", path.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The rotation angle of a rotation matrix, degrees.
+fn angle_deg(r: &nalgebra::Matrix3<f64>) -> f64 {
+    ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+fn print_text(
+    args: &CompareArgs,
+    a: &Camera,
+    b: &Camera,
+    d: &ProjectionDifference,
+    stats: &Result<CalibrationComparison, String>,
+) {
     println!(
         "A: {} ({}), B: {} ({}), {}x{} px, {} x {} grid ({} pixels compared)",
         args.a.display(),
@@ -129,17 +236,12 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<ExitCode> {
         b.model.name(),
         a.image_size.width,
         a.image_size.height,
-        cols,
-        rows,
+        d.grid.0,
+        d.grid.1,
         d.pixels.len()
     );
     if args.fit_rotation {
-        let r = d.b_from_a;
-        let angle = ((r.trace() - 1.0) / 2.0)
-            .clamp(-1.0, 1.0)
-            .acos()
-            .to_degrees();
-        println!("fitted rotation b_from_a: {angle:.4} degrees");
+        println!("fitted rotation b_from_a: {:.4} degrees", angle_deg(&d.b_from_a));
     }
     println!(
         "{:<22} {:>10} {:>10} {:>10}",
@@ -147,23 +249,139 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<ExitCode> {
     );
     for (label, values) in [
         ("whole image", d.differences_px.clone()),
-        ("inner 80%", inner(&d, a.image_size)),
+        ("inner 80%", inner(d, a.image_size)),
     ] {
-        let (rms, median, max) = stats(&values);
+        let (rms, median, max) = stats_of(&values);
         println!("{label:<22} {rms:>10.4} {median:>10.4} {max:>10.4}");
     }
-    if let Some(path) = &args.map {
-        write_map(path, &d, a.image_size)?;
-        println!("wrote {}", path.display());
+    match stats {
+        Ok(c) => print_statistics(c),
+        Err(why) => println!("statistics: none ({why})"),
     }
-    Ok(ExitCode::SUCCESS)
 }
 
-/// Grid cell values (row-major, NaN where a pixel could not be compared) from the sampled pixels.
-fn cells(d: &ProjectionDifference, size: ImageSize) -> Vec<f64> {
-    let (cols, rows) = d.grid;
+fn p_text(p: f64) -> String {
+    if p < 1e-4 {
+        format!("{p:.2e}")
+    } else {
+        format!("{p:.4}")
+    }
+}
+
+fn print_statistics(c: &CalibrationComparison) {
+    if let Some(p) = &c.parameters {
+        println!("{:<10} {:>14} {:>14} {:>12} {:>10} {:>7}", "parameter", "A", "B", "B - A", "sigma", "z");
+        for d in &p.parameters {
+            println!(
+                "{:<10} {:>14.6} {:>14.6} {:>12.4e} {:>10.3e} {:>+7.2}",
+                d.name, d.a, d.b, d.difference, d.sigma, d.z
+            );
+        }
+        if !p.not_compared.is_empty() {
+            println!("held, not compared: {}", p.not_compared.join(", "));
+        }
+        let h = &p.hotelling;
+        match h.dof2 {
+            Some(nu) => println!(
+                "Hotelling T^2 {:.3}, F {:.3} on ({}, {:.1}) dof, p = {}",
+                h.t2, h.f, h.dof1, nu, p_text(h.p_value)
+            ),
+            None => println!(
+                "Hotelling T^2 {:.3} on chi-square({}) (a redundancy is unknown), p = {}",
+                h.t2, h.dof1, p_text(h.p_value)
+            ),
+        }
+        if let Some(r) = &p.correlation {
+            println!(
+                "Jennrich correlation test chi2 {:.3} on {} dof (n {} and {} images), p = {} (network geometry; not in the verdict)",
+                r.chi_square, r.dof, r.n_a, r.n_b, p_text(r.p_value)
+            );
+        }
+    }
+    let pt = &c.projection;
+    println!(
+        "projection: rms {:.4} px against {:.4} px predicted; chi2 {:.3} on {} dof, p = {}; unexplained rms {:.2e} px; points beyond chi2(2) 99%: {} of {}",
+        pt.rms_px,
+        pt.predicted_rms_px,
+        pt.chi_square,
+        pt.dof,
+        p_text(pt.p_value),
+        pt.unexplained_rms_px,
+        pt.mahalanobis.iter().filter(|m| **m > 9.21).count(),
+        pt.mahalanobis.len()
+    );
+    for note in &c.notes {
+        println!("note: {note}");
+    }
+    println!(
+        "verdict: {} (p = {}, alpha {})",
+        if c.different { "the calibrations differ" } else { "consistent with one camera" },
+        p_text(c.p_value),
+        c.alpha
+    );
+}
+
+fn json_report(
+    args: &CompareArgs,
+    a: &Camera,
+    b: &Camera,
+    d: &ProjectionDifference,
+    stats: &Result<CalibrationComparison, String>,
+) -> String {
+    let (rms, median, max) = stats_of(&d.differences_px);
+    let mut object = serde_json::json!({
+        "a": args.a.display().to_string(),
+        "b": args.b.display().to_string(),
+        "model_a": a.model.name(),
+        "model_b": b.model.name(),
+        "image_size": [a.image_size.width, a.image_size.height],
+        "projection_difference": {
+            "grid": [d.grid.0, d.grid.1],
+            "fit_rotation": args.fit_rotation,
+            "rotation_deg": angle_deg(&d.b_from_a),
+            "pixels_compared": d.pixels.len(),
+            "rms_px": rms,
+            "median_px": median,
+            "max_px": max,
+        },
+    });
+    match stats {
+        Ok(c) => {
+            let mut value = serde_json::to_value(c).unwrap_or(serde_json::Value::Null);
+            if let (Some(map), Some(p)) = (value.as_object_mut(), &c.parameters) {
+                // The names at the top level too: hotelling {t2, f, dof1, dof2, p_value}.
+                map.insert("hotelling".into(), serde_json::to_value(&p.hotelling).unwrap_or_default());
+            }
+            object["statistics"] = value;
+        }
+        Err(why) => {
+            object["statistics"] = serde_json::Value::Null;
+            object["statistics_note"] = why.clone().into();
+        }
+    }
+    serde_json::to_string_pretty(&finite(object)).unwrap_or_default()
+}
+
+/// JSON has no NaN or infinity: such numbers become null.
+fn finite(value: serde_json::Value) -> serde_json::Value {
+    use serde_json::Value;
+    match value {
+        Value::Array(items) => Value::Array(items.into_iter().map(finite).collect()),
+        Value::Object(map) => Value::Object(map.into_iter().map(|(k, v)| (k, finite(v))).collect()),
+        other => other,
+    }
+}
+
+/// Grid cell values (row-major, NaN where a pixel could not be compared) from the sampled
+/// pixels and their values.
+fn cells(
+    pixels: &[nalgebra::Vector2<f64>],
+    values_at: &[f64],
+    (cols, rows): (usize, usize),
+    size: ImageSize,
+) -> Vec<f64> {
     let mut values = vec![f64::NAN; cols * rows];
-    for (p, v) in d.pixels.iter().zip(&d.differences_px) {
+    for (p, v) in pixels.iter().zip(values_at) {
         let c = ((p.x + 0.5) / f64::from(size.width) * cols as f64 - 0.5).round();
         let r = ((p.y + 0.5) / f64::from(size.height) * rows as f64 - 0.5).round();
         if c >= 0.0 && r >= 0.0 && (c as usize) < cols && (r as usize) < rows {
@@ -197,22 +415,40 @@ fn colour(t: f64) -> [u8; 3] {
     out
 }
 
-fn write_map(path: &Path, d: &ProjectionDifference, size: ImageSize) -> anyhow::Result<()> {
-    let values = cells(d, size);
-    let max = d.max_px.max(1e-12);
+fn write_map(
+    path: &Path,
+    values: &[f64],
+    grid: (usize, usize),
+    size: ImageSize,
+    what: &str,
+    unit: &str,
+) -> anyhow::Result<()> {
+    let max = values
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max)
+        .max(1e-12);
     let extension = path
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
     let bytes = match extension.as_str() {
-        "svg" => svg_map(&values, d.grid, size, max).into_bytes(),
-        "png" => png_map(&values, d.grid, max)?,
+        "svg" => svg_map(values, grid, size, max, what, unit).into_bytes(),
+        "png" => png_map(values, grid, max)?,
         _ => bail!("{}: the map is written as .svg or .png", path.display()),
     };
     Ok(write_atomic(path, &bytes)?)
 }
 
-fn svg_map(values: &[f64], (cols, rows): (usize, usize), size: ImageSize, max: f64) -> String {
+fn svg_map(
+    values: &[f64],
+    (cols, rows): (usize, usize),
+    size: ImageSize,
+    max: f64,
+    what: &str,
+    unit: &str,
+) -> String {
     let width = 640.0;
     let cell = width / cols as f64;
     let height = width * f64::from(size.height) / f64::from(size.width);
@@ -237,7 +473,7 @@ fn svg_map(values: &[f64], (cols, rows): (usize, usize), size: ImageSize, max: f
                 r as f64 * cell_h,
                 cell + 0.3,
                 cell_h + 0.3,
-                if v.is_finite() { format!("{v:.4} px") } else { "not compared".into() }
+                if v.is_finite() { format!("{v:.4} {unit}") } else { "not compared".into() }
             ));
         }
     }
@@ -252,7 +488,7 @@ fn svg_map(values: &[f64], (cols, rows): (usize, usize), size: ImageSize, max: f
         ));
     }
     svg.push_str(&format!(
-        "<text x=\"{}\" y=\"12\">{max:.3} px</text><text x=\"{}\" y=\"{:.0}\">0 px</text>\n<text x=\"0\" y=\"{:.0}\">|projection difference| over the {}x{} image</text>\n</svg>\n",
+        "<text x=\"{}\" y=\"12\">{max:.3} {unit}</text><text x=\"{}\" y=\"{:.0}\">0 {unit}</text>\n<text x=\"0\" y=\"{:.0}\">{what} over the {}x{} image</text>\n</svg>\n",
         width + 30.0,
         width + 30.0,
         height,
@@ -287,8 +523,8 @@ mod tests {
 
     #[test]
     fn stats_of_odd_and_even_counts() {
-        assert_eq!(stats(&[3.0, 1.0, 2.0]).1, 2.0);
-        let (rms, median, max) = stats(&[1.0, 3.0]);
+        assert_eq!(stats_of(&[3.0, 1.0, 2.0]).1, 2.0);
+        let (rms, median, max) = stats_of(&[1.0, 3.0]);
         assert_eq!((median, max), (2.0, 3.0));
         assert!((rms - 5.0f64.sqrt()).abs() < 1e-15);
     }
