@@ -9,6 +9,7 @@ mod compare;
 mod demo;
 mod detect;
 mod field;
+mod history;
 mod limits;
 mod models;
 mod output_set;
@@ -51,8 +52,11 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// (Re)make the HTML report of a calibration result.
     Report(report::ReportArgs),
-    /// Compare two calibrations: their projection difference over the image.
+    /// Compare two calibrations: their projection difference over the image and, with
+    /// covariances, whether they are the same camera (Hotelling's T^2, z-scores).
     Compare(compare::CompareArgs),
+    /// A series of calibrations of one camera: control charts, step and drift per parameter.
+    History(history::HistoryArgs),
     /// Write undistorted images.
     Undistort(undistort::UndistortArgs),
     /// Write rectified stereo pairs (rows aligned) with a rig calibration (rig.json).
@@ -88,6 +92,7 @@ fn main() -> ExitCode {
         Command::Calibrate(args) => calibrate::run(&args),
         Command::Report(args) => report::run(&args),
         Command::Compare(args) => compare::run(&args),
+        Command::History(args) => history::run(&args),
         Command::Undistort(args) => undistort::run(&args),
         Command::Rectify(args) => rectify::run(&args),
         Command::Simulate(args) => simulate::run(&args),

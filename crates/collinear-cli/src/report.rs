@@ -1,12 +1,15 @@
-//! `collinear report RESULT`: (re)makes the HTML report from a result file alone.
+//! `collinear report RESULT`: (re)makes the HTML report from a result file alone; with
+//! `--reference CALIB`, a "compared with" section tests whether the two are the same camera
+//! ([`collinear_calib::compare_calibrations`], the reference as A).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use clap::Args;
+use collinear_calib::{compare_calibrations, CompareOptions, ParameterEstimate};
 use collinear_io::{read_json, CalibrationResult};
-use collinear_report::{write_report, ReportOptions};
+use collinear_report::{write_report, ComparedWith, ReportOptions};
 
 use crate::paths::PathPlan;
 
@@ -23,6 +26,47 @@ pub struct ReportArgs {
     /// Pixel pitch of the sensor in mm, for the photogrammetric view in millimetres.
     #[arg(long)]
     pixel_pitch_mm: Option<f64>,
+    /// A calibration.json of the same camera to compare with (a "compared with" section).
+    #[arg(long)]
+    reference: Option<PathBuf>,
+    /// Significance level of the comparison's verdict.
+    #[arg(long, default_value_t = 0.01)]
+    alpha: f64,
+}
+
+/// The comparison of `result` (B) with the reference calibration (A).
+fn compared_with(
+    reference: &std::path::Path,
+    result: &CalibrationResult,
+    result_path: &std::path::Path,
+    alpha: f64,
+) -> anyhow::Result<ComparedWith> {
+    if !(alpha > 0.0 && alpha < 1.0) {
+        bail!("--alpha {alpha}: give a significance level between 0 and 1, e.g. 0.01");
+    }
+    let reference_result: CalibrationResult = read_json(reference).with_context(|| {
+        format!(
+            "--reference {}: give a collinear calibration.json (it carries the covariances)",
+            reference.display()
+        )
+    })?;
+    let a = ParameterEstimate::from_result(&reference_result, &reference.display().to_string())?;
+    let b = ParameterEstimate::from_result(result, &result_path.display().to_string())?;
+    let comparison = compare_calibrations(
+        &a,
+        &b,
+        &CompareOptions {
+            alpha,
+            ..CompareOptions::default()
+        },
+    )
+    .with_context(|| format!("comparing with --reference {}", reference.display()))?;
+    let size = b.camera.image_size;
+    Ok(ComparedWith {
+        reference: reference.display().to_string(),
+        image_size: (size.width, size.height),
+        comparison,
+    })
 }
 
 pub fn run(args: &ReportArgs) -> anyhow::Result<ExitCode> {
@@ -36,6 +80,9 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ExitCode> {
         .output_file(&output, "-o");
     if let Some(dir) = &args.images {
         plan.input(dir, "--images");
+    }
+    if let Some(reference) = &args.reference {
+        plan.input(reference, "--reference");
     }
     plan.check()?;
     if output.is_dir() {
@@ -68,9 +115,14 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ExitCode> {
         }
         None => Vec::new(),
     };
+    let compared_with = match &args.reference {
+        Some(reference) => Some(compared_with(reference, &result, &args.result, args.alpha)?),
+        None => None,
+    };
     let options = ReportOptions {
         overlay_images,
         pixel_pitch_mm: args.pixel_pitch_mm,
+        compared_with,
         ..ReportOptions::default()
     };
     write_report(&output, &result, &options)
