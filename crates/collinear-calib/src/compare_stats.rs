@@ -21,7 +21,8 @@
 //!   `v_k = unproject_A(q_k)`, `e_k = project_B(v_k) - q_k`. To first order
 //!   `de_k = G_B,k dx_B - M_k G_A,k dx_A`, `G` = d px / d intrinsics,
 //!   `M_k = J_B,k J_A,k^+` (J = d px / d point; both vanish along `v_k`). Stacking,
-//!   `e ~ N(0, H Sigma H^T)`, `H = [-M G_A | G_B]`, `Sigma = diag(Sigma_A, Sigma_B)`; with a
+//!   `e ~ N(0, H Sigma H^T)`, `H = [-M G_A | G_B]`, `Sigma = diag(Sigma_A, Sigma_B)` (for one
+//!   model, `G_B (Sigma_A + Sigma_B) G_B^T`, of the rank of the free parameters); with a
 //!   rotation fit, `e` and `H` are first multiplied by `P = I - R (R^T R)^-1 R^T` (R: d e /
 //!   d rotation). With `K = H Sigma^(1/2) = U s V^T`, the summary `e^T (K K^T)^+ e =
 //!   sum (u_i^T e / s_i)^2 ~ chi2(rank K)`; per point `e_k^T C_k^-1 e_k ~ chi2(2)`, `C_k` its
@@ -697,7 +698,7 @@ fn pseudo_mahalanobis(
 /// Regularised incomplete beta `I_x(a, b)` (Numerical Recipes 6.4: the continued fraction,
 /// on the side of the symmetry `I_x(a, b) = 1 - I_{1-x}(b, a)` where it converges fast).
 pub fn regularized_beta(x: f64, a: f64, b: f64) -> f64 {
-    if !(a > 0.0 && b > 0.0) || !(0.0..=1.0).contains(&x) {
+    if !(a > 0.0 && b > 0.0 && (0.0..=1.0).contains(&x)) {
         return f64::NAN;
     }
     if x == 0.0 || x == 1.0 {

@@ -242,7 +242,9 @@ pub fn analyse_parameter(
             (k >= b).then(|| (values[k] - reference) / (sigmas[k].powi(2) + reference_var).sqrt())
         })
         .collect();
-    let first_alarm = z.iter().position(|z| z.is_some_and(|z| z.abs() > z_critical));
+    let first_alarm = z
+        .iter()
+        .position(|z| z.is_some_and(|z| z.abs() > z_critical));
     let (_, chi2_0) = weighted_mean(&values, &weights);
     let step = step_test(&values, &weights, chi2_0);
     let drift = drift_test(&values, &weights, chi2_0);
@@ -409,7 +411,11 @@ mod tests {
         // Before the step the alarm is a false one: at most alpha of the series.
         assert!(early as f64 / n as f64 <= 0.01 + 3.0 * (0.01f64 * 0.99 / n as f64).sqrt());
         let late: Vec<_> = delays.iter().filter(|d| **d >= 0).collect();
-        assert!(*late[late.len() / 2] <= 1, "median delay {}", late[late.len() / 2]);
+        assert!(
+            *late[late.len() / 2] <= 1,
+            "median delay {}",
+            late[late.len() / 2]
+        );
     }
 
     /// A linear drift of 0.5 sigma per calibration over 12 (slope statistic
@@ -436,6 +442,9 @@ mod tests {
         let right = analyse(v.clone(), vec![1.0; 400], 0.01).dispersion;
         let half = analyse(v, vec![0.5; 400], 0.01).dispersion;
         // chi2(399) / 399 has sd sqrt(2 / 399) = 0.071.
-        assert!((right - 1.0).abs() < 0.21 && (half - 4.0).abs() < 0.85, "{right} {half}");
+        assert!(
+            (right - 1.0).abs() < 0.21 && (half - 4.0).abs() < 0.85,
+            "{right} {half}"
+        );
     }
 }

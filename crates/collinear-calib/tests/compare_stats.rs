@@ -135,9 +135,14 @@ fn a_result_file_carries_the_covariance() {
         cross_validation: false,
         ..AnalysisOptions::default()
     };
-    let result =
-        analyse_calibration(&sim.observations, &sim.target, &calibration, "joint", &options)
-            .unwrap();
+    let result = analyse_calibration(
+        &sim.observations,
+        &sim.target,
+        &calibration,
+        "joint",
+        &options,
+    )
+    .unwrap();
     let from_file = ParameterEstimate::from_result(&result, "calibration.json").unwrap();
     let in_memory = ParameterEstimate::from_calibration(&calibration);
     assert_eq!(from_file.free, in_memory.free);

@@ -53,6 +53,20 @@ pub struct CompareArgs {
     json: bool,
 }
 
+/// Largest side of the grid the statistics are computed on.
+const MAX_STATS_GRID_SIDE: usize = 64;
+
+/// The grid of the statistics: `cols` x `rows` scaled down, aspect kept, to at most
+/// [`MAX_STATS_GRID_SIDE`] a side.
+fn stats_grid(cols: usize, rows: usize) -> (usize, usize) {
+    let side = cols.max(rows);
+    if side <= MAX_STATS_GRID_SIDE {
+        return (cols, rows);
+    }
+    let scale = |n: usize| (n * MAX_STATS_GRID_SIDE).div_ceil(side).max(2);
+    (scale(cols), scale(rows))
+}
+
 /// A calibration's estimate with covariance, or why there is none.
 pub(crate) fn read_estimate(path: &Path) -> Result<ParameterEstimate, String> {
     let result: CalibrationResult = read_json(path).map_err(|_| {
@@ -73,13 +87,15 @@ fn statistics(
         (Ok(a), Ok(b)) => (a, b),
         (Err(e), _) | (_, Err(e)) => return Ok(Err(e)),
     };
-    Ok(Ok(compare_calibrations(&a, &b, options).with_context(|| {
-        format!(
-            "comparing {} and {} with their covariances",
-            args.a.display(),
-            args.b.display()
-        )
-    })?))
+    Ok(Ok(compare_calibrations(&a, &b, options).with_context(
+        || {
+            format!(
+                "comparing {} and {} with their covariances",
+                args.a.display(),
+                args.b.display()
+            )
+        },
+    )?))
 }
 
 /// Reads both cameras; a file without an image size takes the other's.
@@ -139,10 +155,14 @@ fn check_args(args: &CompareArgs) -> anyhow::Result<()> {
         limits::check_image_size(size, "--image-size")?;
     }
     if !(args.alpha > 0.0 && args.alpha < 1.0) {
-        bail!("--alpha {}: give a significance level between 0 and 1, e.g. 0.01", args.alpha);
+        bail!(
+            "--alpha {}: give a significance level between 0 and 1, e.g. 0.01",
+            args.alpha
+        );
     }
     let mut plan = PathPlan::new();
-    plan.input(&args.a, "calibration").input(&args.b, "calibration");
+    plan.input(&args.a, "calibration")
+        .input(&args.b, "calibration");
     for (map, flag) in [(&args.map, "--map"), (&args.sigma_map, "--sigma-map")] {
         if let Some(map) = map {
             plan.output_file(map, flag);
@@ -180,12 +200,22 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<ExitCode> {
     let (cols, rows) = (args.grid.width as usize, args.grid.height as usize);
     let d = projection_difference(&a, &b, cols, rows, args.fit_rotation)
         .context("comparing the projections")?;
+    // The statistics linearise every grid point (a 2 x parameters block each, then an SVD):
+    // a finer grid than this adds nothing to a test of a few parameters.
     let options = CompareOptions {
-        grid: (cols, rows),
+        grid: stats_grid(cols, rows),
         fit_rotation: args.fit_rotation,
         alpha: args.alpha,
     };
-    let stats = statistics(args, &options)?;
+    let mut stats = statistics(args, &options)?;
+    if let Ok(c) = &mut stats {
+        if options.grid != (cols, rows) {
+            c.notes.push(format!(
+                "the statistics use a {}x{} grid (at most {MAX_STATS_GRID_SIDE} a side)",
+                options.grid.0, options.grid.1
+            ));
+        }
+    }
     if args.sigma_map.is_some() {
         if let Err(why) = &stats {
             bail!("--sigma-map needs both files' covariances: {why}");
@@ -198,17 +228,35 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(path) = &args.map {
         let values = cells(&d.pixels, &d.differences_px, d.grid, a.image_size);
-        write_map(path, &values, d.grid, a.image_size, "|projection difference|", "px")?;
+        write_map(
+            path,
+            &values,
+            d.grid,
+            a.image_size,
+            "|projection difference|",
+            "px",
+        )?;
         if !args.json {
             println!("wrote {}", path.display());
         }
     }
     if let (Some(path), Ok(c)) = (&args.sigma_map, &stats) {
         let pt = &c.projection;
-        let pixels: Vec<_> = pt.pixels.iter().map(|p| nalgebra::Vector2::new(p[0], p[1])).collect();
+        let pixels: Vec<_> = pt
+            .pixels
+            .iter()
+            .map(|p| nalgebra::Vector2::new(p[0], p[1]))
+            .collect();
         let sigmas: Vec<f64> = pt.mahalanobis.iter().map(|m| m.sqrt()).collect();
         let values = cells(&pixels, &sigmas, pt.grid, a.image_size);
-        write_map(path, &values, pt.grid, a.image_size, "projection difference / predicted sigma", "sigma")?;
+        write_map(
+            path,
+            &values,
+            pt.grid,
+            a.image_size,
+            "projection difference / predicted sigma",
+            "sigma",
+        )?;
         if !args.json {
             println!("wrote {}", path.display());
         }
@@ -218,7 +266,10 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<ExitCode> {
 
 /// The rotation angle of a rotation matrix, degrees.
 fn angle_deg(r: &nalgebra::Matrix3<f64>) -> f64 {
-    ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
+    ((r.trace() - 1.0) / 2.0)
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
 }
 
 fn print_text(
@@ -241,7 +292,10 @@ fn print_text(
         d.pixels.len()
     );
     if args.fit_rotation {
-        println!("fitted rotation b_from_a: {:.4} degrees", angle_deg(&d.b_from_a));
+        println!(
+            "fitted rotation b_from_a: {:.4} degrees",
+            angle_deg(&d.b_from_a)
+        );
     }
     println!(
         "{:<22} {:>10} {:>10} {:>10}",
@@ -270,7 +324,10 @@ fn p_text(p: f64) -> String {
 
 fn print_statistics(c: &CalibrationComparison) {
     if let Some(p) = &c.parameters {
-        println!("{:<10} {:>14} {:>14} {:>12} {:>10} {:>7}", "parameter", "A", "B", "B - A", "sigma", "z");
+        println!(
+            "{:<10} {:>14} {:>14} {:>12} {:>10} {:>7}",
+            "parameter", "A", "B", "B - A", "sigma", "z"
+        );
         for d in &p.parameters {
             println!(
                 "{:<10} {:>14.6} {:>14.6} {:>12.4e} {:>10.3e} {:>+7.2}",
@@ -284,11 +341,17 @@ fn print_statistics(c: &CalibrationComparison) {
         match h.dof2 {
             Some(nu) => println!(
                 "Hotelling T^2 {:.3}, F {:.3} on ({}, {:.1}) dof, p = {}",
-                h.t2, h.f, h.dof1, nu, p_text(h.p_value)
+                h.t2,
+                h.f,
+                h.dof1,
+                nu,
+                p_text(h.p_value)
             ),
             None => println!(
                 "Hotelling T^2 {:.3} on chi-square({}) (a redundancy is unknown), p = {}",
-                h.t2, h.dof1, p_text(h.p_value)
+                h.t2,
+                h.dof1,
+                p_text(h.p_value)
             ),
         }
         if let Some(r) = &p.correlation {
@@ -315,7 +378,11 @@ fn print_statistics(c: &CalibrationComparison) {
     }
     println!(
         "verdict: {} (p = {}, alpha {})",
-        if c.different { "the calibrations differ" } else { "consistent with one camera" },
+        if c.different {
+            "the calibrations differ"
+        } else {
+            "consistent with one camera"
+        },
         p_text(c.p_value),
         c.alpha
     );
@@ -350,7 +417,10 @@ fn json_report(
             let mut value = serde_json::to_value(c).unwrap_or(serde_json::Value::Null);
             if let (Some(map), Some(p)) = (value.as_object_mut(), &c.parameters) {
                 // The names at the top level too: hotelling {t2, f, dof1, dof2, p_value}.
-                map.insert("hotelling".into(), serde_json::to_value(&p.hotelling).unwrap_or_default());
+                map.insert(
+                    "hotelling".into(),
+                    serde_json::to_value(&p.hotelling).unwrap_or_default(),
+                );
             }
             object["statistics"] = value;
         }
@@ -527,6 +597,13 @@ mod tests {
         let (rms, median, max) = stats_of(&[1.0, 3.0]);
         assert_eq!((median, max), (2.0, 3.0));
         assert!((rms - 5.0f64.sqrt()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn stats_grid_keeps_small_grids_and_the_aspect_of_large_ones() {
+        assert_eq!(stats_grid(32, 24), (32, 24));
+        assert_eq!(stats_grid(1000, 800), (64, 52));
+        assert_eq!(stats_grid(4096, 2), (64, 2));
     }
 
     #[test]

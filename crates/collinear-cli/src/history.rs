@@ -4,7 +4,7 @@
 //! with a control chart per parameter. The order is the files' top-level `"date"` strings
 //! (ISO 8601, sorted as text) when every file has one, else the order of the arguments.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
@@ -54,7 +54,7 @@ struct Entry {
     estimate: ParameterEstimate,
 }
 
-fn read_entry(path: &PathBuf) -> anyhow::Result<Entry> {
+fn read_entry(path: &Path) -> anyhow::Result<Entry> {
     let result: CalibrationResult = read_json(path)?;
     let label = path.display().to_string();
     let estimate = ParameterEstimate::from_result(&result, &label)?;
@@ -69,7 +69,10 @@ fn read_entry(path: &PathBuf) -> anyhow::Result<Entry> {
 
 /// The entries in time order, and how that order was found.
 fn ordered(mut entries: Vec<Entry>, order: Order) -> anyhow::Result<(Vec<Entry>, &'static str)> {
-    let undated = entries.iter().find(|e| e.date.is_none()).map(|e| e.label.clone());
+    let undated = entries
+        .iter()
+        .find(|e| e.date.is_none())
+        .map(|e| e.label.clone());
     match (order, undated) {
         (Order::Args, _) | (Order::Auto, Some(_)) => Ok((entries, "argument order")),
         (Order::Date, Some(label)) => bail!(
@@ -92,12 +95,15 @@ pub fn run(args: &HistoryArgs) -> anyhow::Result<ExitCode> {
     }
     plan.check()?;
     if !(args.alpha > 0.0 && args.alpha < 1.0) {
-        bail!("--alpha {}: give a significance level between 0 and 1, e.g. 0.01", args.alpha);
+        bail!(
+            "--alpha {}: give a significance level between 0 and 1, e.g. 0.01",
+            args.alpha
+        );
     }
     let entries = args
         .calibrations
         .iter()
-        .map(read_entry)
+        .map(|p| read_entry(p))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let (entries, how) = ordered(entries, args.order)?;
     let labels: Vec<String> = entries.iter().map(|e| e.label.clone()).collect();

@@ -68,7 +68,10 @@ fn compare_json_tells_one_camera_from_a_changed_one() {
     assert!(h["p_value"].as_f64().unwrap() > 1e-4, "{h}");
     assert_eq!(same["statistics"]["different"], Value::Bool(false));
     let projection = &same["statistics"]["projection"];
-    assert!(projection["p_value"].as_f64().unwrap() > 1e-4, "{projection}");
+    assert!(
+        projection["p_value"].as_f64().unwrap() > 1e-4,
+        "{projection}"
+    );
 
     let sigma_a = json_of(&a)["sigmas"]["cx"].as_f64().unwrap();
     let sigma_b = json_of(&b)["sigmas"]["cx"].as_f64().unwrap();
@@ -86,7 +89,11 @@ fn compare_json_tells_one_camera_from_a_changed_one() {
     let top = parameters
         .iter()
         .max_by(|x, y| {
-            x["z"].as_f64().unwrap().abs().total_cmp(&y["z"].as_f64().unwrap().abs())
+            x["z"]
+                .as_f64()
+                .unwrap()
+                .abs()
+                .total_cmp(&y["z"].as_f64().unwrap().abs())
         })
         .unwrap();
     assert_eq!(top["name"], "cx");
@@ -94,7 +101,10 @@ fn compare_json_tells_one_camera_from_a_changed_one() {
     let yml = a.with_file_name("camera.yml");
     let plain = compare_json(&yml, &b);
     assert!(plain["statistics"].is_null());
-    assert!(plain["statistics_note"].as_str().unwrap().contains("camera.yml"));
+    assert!(plain["statistics_note"]
+        .as_str()
+        .unwrap()
+        .contains("camera.yml"));
 }
 
 /// Bad input exits 2 with the file and the fix named; no partial map is left.
@@ -119,7 +129,14 @@ fn compare_and_history_refuse_bad_input() {
     assert!(stderr(&out).contains("camera.yml"), "{}", stderr(&out));
     let out = collinear(&["history", s(&a), s(&a)]);
     assert_eq!(out.status.code(), Some(2));
-    let out = collinear(&["report", s(&a), "--reference", s(&yml), "-o", s(&dir.join("r.html"))]);
+    let out = collinear(&[
+        "report",
+        s(&a),
+        "--reference",
+        s(&yml),
+        "-o",
+        s(&dir.join("r.html")),
+    ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("--reference") && !dir.join("r.html").exists());
 }

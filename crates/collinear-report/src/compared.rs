@@ -147,7 +147,13 @@ fn mahalanobis_map(c: &ComparedWith) -> String {
         ..Margins::default()
     };
     let mut plot = Plot::sensor(640.0, margins, w, h);
-    plot.heatmap(cols, rows, &values, ((-0.5, w - 0.5), (-0.5, h - 0.5)), &scale);
+    plot.heatmap(
+        cols,
+        rows,
+        &values,
+        ((-0.5, w - 0.5), (-0.5, h - 0.5)),
+        &scale,
+    );
     plot.axes("u (px)", "v (px)");
     plot.colour_bar(&scale, "sigmas");
     figure(
@@ -168,8 +174,12 @@ fn control_chart(h: &History, p: &ParameterHistory) -> String {
     let mut lo = f64::INFINITY;
     let mut hi = f64::NEG_INFINITY;
     for k in 0..t {
-        lo = lo.min(p.values[k] - p.sigmas[k]).min(p.reference - limit(k));
-        hi = hi.max(p.values[k] + p.sigmas[k]).max(p.reference + limit(k));
+        lo = lo
+            .min(p.values[k] - p.sigmas[k])
+            .min(p.reference - limit(k));
+        hi = hi
+            .max(p.values[k] + p.sigmas[k])
+            .max(p.reference + limit(k));
     }
     // A tenth of the span (or of the value, for a constant series) of room above and below.
     let pad = 0.1 * (hi - lo).max(1e-12 * p.reference.abs().max(1.0));
@@ -182,28 +192,53 @@ fn control_chart(h: &History, p: &ParameterHistory) -> String {
         (lo, hi),
     );
     let xs: Vec<f64> = (0..t).map(|k| k as f64).collect();
-    let upper: Vec<(f64, f64)> = xs.iter().map(|&x| (x, p.reference + limit(x as usize))).collect();
-    let lower: Vec<(f64, f64)> = xs.iter().map(|&x| (x, p.reference - limit(x as usize))).collect();
+    let upper: Vec<(f64, f64)> = xs
+        .iter()
+        .map(|&x| (x, p.reference + limit(x as usize)))
+        .collect();
+    let lower: Vec<(f64, f64)> = xs
+        .iter()
+        .map(|&x| (x, p.reference - limit(x as usize)))
+        .collect();
     plot.line(&upper, "#d55e00", 1.0, true);
     plot.line(&lower, "#d55e00", 1.0, true);
-    plot.line(&[(-0.5, p.reference), (t as f64 - 0.5, p.reference)], "#555", 1.0, false);
+    plot.line(
+        &[(-0.5, p.reference), (t as f64 - 0.5, p.reference)],
+        "#555",
+        1.0,
+        false,
+    );
     for k in 0..t {
         let x = k as f64;
         plot.line(
-            &[(x, p.values[k] - p.sigmas[k]), (x, p.values[k] + p.sigmas[k])],
+            &[
+                (x, p.values[k] - p.sigmas[k]),
+                (x, p.values[k] + p.sigmas[k]),
+            ],
             "#0072b2",
             1.5,
             false,
         );
         let alarm = p.z[k].is_some_and(|z| z.abs() > h.z_critical);
-        plot.circle(x, p.values[k], 3.5, if alarm { "#d55e00" } else { "#0072b2" }, "none");
+        plot.circle(
+            x,
+            p.values[k],
+            3.5,
+            if alarm { "#d55e00" } else { "#0072b2" },
+            "none",
+        );
     }
     match p.verdict {
         Trend::Step => {
             if let Some(s) = &p.step {
                 let edge = s.index as f64 - 0.5;
                 plot.line(&[(-0.5, s.before), (edge, s.before)], "#009e73", 2.0, false);
-                plot.line(&[(edge, s.after), (t as f64 - 0.5, s.after)], "#009e73", 2.0, false);
+                plot.line(
+                    &[(edge, s.after), (t as f64 - 0.5, s.after)],
+                    "#009e73",
+                    2.0,
+                    false,
+                );
             }
         }
         Trend::Drift => {
@@ -213,7 +248,12 @@ fn control_chart(h: &History, p: &ParameterHistory) -> String {
                 let tm = xs.iter().zip(&w).map(|(x, w)| x * w).sum::<f64>() / sw;
                 let xm = p.values.iter().zip(&w).map(|(x, w)| x * w).sum::<f64>() / sw;
                 let at = |x: f64| xm + d.slope * (x - tm);
-                plot.line(&[(0.0, at(0.0)), ((t - 1) as f64, at((t - 1) as f64))], "#009e73", 2.0, false);
+                plot.line(
+                    &[(0.0, at(0.0)), ((t - 1) as f64, at((t - 1) as f64))],
+                    "#009e73",
+                    2.0,
+                    false,
+                );
             }
         }
         Trend::Stable => {}
@@ -258,14 +298,23 @@ pub fn render_history_page(h: &History, title: &str) -> String {
                     format!("at {} ({})", h.labels[s.index], p_text(s.p_value))
                 }),
                 p.drift.as_ref().map_or("-".into(), |d| {
-                    format!("{} ± {} ({})", sig(d.slope, 3), sig(d.slope_sigma, 2), p_text(d.p_value))
+                    format!(
+                        "{} ± {} ({})",
+                        sig(d.slope, 3),
+                        sig(d.slope_sigma, 2),
+                        p_text(d.p_value)
+                    )
                 }),
                 p.first_alarm.map_or("-".into(), |k| h.labels[k].clone()),
                 verdict_word(p.verdict).into(),
             ]
         })
         .collect();
-    let hi: Vec<bool> = h.parameters.iter().map(|p| p.verdict != Trend::Stable).collect();
+    let hi: Vec<bool> = h
+        .parameters
+        .iter()
+        .map(|p| p.verdict != Trend::Stable)
+        .collect();
     let mut body = format!(
         "<p>{} calibrations of model {}, in this order: {}.</p><p class=\"{}\">{}</p>",
         h.labels.len(),
@@ -308,7 +357,11 @@ pub fn render_history_page(h: &History, title: &str) -> String {
     for p in &h.parameters {
         body += &control_chart(h, p);
     }
-    crate::page(title, &[("history", "Parameters over time", body)], "Made by collinear history.")
+    crate::page(
+        title,
+        &[("history", "Parameters over time", body)],
+        "Made by collinear history.",
+    )
 }
 
 /// Writes the history page whole or not at all.
