@@ -150,3 +150,48 @@ fn a_result_file_carries_the_covariance() {
     let scale = in_memory.covariance.abs().max();
     assert!((&from_file.covariance - &in_memory.covariance).abs().max() < 1e-9 * scale);
 }
+
+/// A history of 12 real calibrations (fresh 8-image captures): of the camera as it is, the
+/// camera-level verdict is "no change" (a false alarm has probability at most alpha = 0.01);
+/// with cx moved by 6 sqrt(2) pilot sigmas from calibration 6 on, cx is a step located at 6,
+/// its sequential alarm fires at 6 or 7, and at most one of the 8 other parameters is called
+/// non-stable (each at most alpha = 0.01: P(two or more) < 0.3%).
+#[test]
+fn history_of_real_calibrations_finds_a_step() {
+    if cfg!(debug_assertions) {
+        eprintln!("skipped in debug mode; run with --release");
+        return;
+    }
+    use collinear_calib::{analyse_history, HistoryOptions, Trend};
+    let truth = common::true_camera();
+    let pilot = calibrate(&truth, 8999);
+    let mut moved = truth.clone();
+    moved.params[2] += 6.0 * 2f64.sqrt() * pilot.sigma_of(2);
+    let labels: Vec<String> = (0..12).map(|k| format!("c{k}")).collect();
+    let options = HistoryOptions::default();
+    let stable: Vec<_> = (0..12).map(|k| calibrate(&truth, 9000 + k)).collect();
+    let h = analyse_history(&labels, &stable, &options).unwrap();
+    assert!(
+        !h.camera_changed,
+        "{:?}",
+        h.parameters.iter().map(|p| p.verdict).collect::<Vec<_>>()
+    );
+    let stepped: Vec<_> = (0..12)
+        .map(|k| calibrate(if k >= 6 { &moved } else { &truth }, 9100 + k))
+        .collect();
+    let h = analyse_history(&labels, &stepped, &options).unwrap();
+    let cx = h.parameters.iter().find(|p| p.name == "cx").unwrap();
+    assert_eq!(cx.verdict, Trend::Step);
+    assert_eq!(cx.step.as_ref().unwrap().index, 6);
+    assert!(
+        matches!(cx.first_alarm, Some(6 | 7)),
+        "{:?}",
+        cx.first_alarm
+    );
+    let others = h
+        .parameters
+        .iter()
+        .filter(|p| p.name != "cx" && p.verdict != Trend::Stable)
+        .count();
+    assert!(others <= 1, "{others} other parameters flagged");
+}

@@ -369,3 +369,80 @@ pub fn write_history_page(path: &Path, h: &History, title: &str) -> Result<(), R
     collinear_io::write_atomic(path, render_history_page(h, title).as_bytes())
         .map_err(|e| ReportError::Invalid(e.to_string()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use collinear_calib::{analyse_history, HistoryOptions, ParameterEstimate};
+    use collinear_camera::{Camera, ImageSize, LensModel, OpenCvTerms};
+    use nalgebra::DMatrix;
+
+    fn estimate(fx: f64, name_marker: &str) -> (String, ParameterEstimate) {
+        let model = LensModel::OpenCv(OpenCvTerms {
+            k3: false,
+            rational: false,
+            thin_prism: false,
+            tilt: false,
+        });
+        let camera = Camera::new(
+            model,
+            vec![fx, 600.0, 320.0, 240.0, -0.1, 0.01, 0.0, 0.0],
+            ImageSize {
+                width: 640,
+                height: 480,
+            },
+        )
+        .unwrap();
+        let sigmas: [f64; 8] = [0.5, 0.5, 0.4, 0.4, 1e-3, 2e-3, 1e-4, 1e-4];
+        let covariance =
+            DMatrix::from_fn(8, 8, |i, j| if i == j { sigmas[i].powi(2) } else { 0.0 });
+        (
+            format!("<{name_marker}>.json"),
+            ParameterEstimate {
+                camera,
+                free: (0..8).collect(),
+                covariance,
+                redundancy: Some(500),
+                num_images: Some(10),
+            },
+        )
+    }
+
+    /// Every SVG of the page parses as XML, names from files are escaped, and a stepped fx
+    /// gets its chart with the step drawn.
+    #[test]
+    fn history_page_is_well_formed_and_escaped() {
+        let (labels, series): (Vec<String>, Vec<ParameterEstimate>) = (0..8)
+            .map(|k| estimate(if k >= 4 { 605.0 } else { 600.0 }, &format!("c{k}")))
+            .unzip();
+        let h = analyse_history(&labels, &series, &HistoryOptions::default()).unwrap();
+        let page = render_history_page(&h, "t");
+        assert!(page.contains("&lt;c0&gt;.json") && !page.contains("<c0>"));
+        let mut count = 0;
+        for part in page.split("<svg").skip(1) {
+            let svg = format!("<svg{}</svg>", part.split("</svg>").next().unwrap());
+            roxmltree::Document::parse(&svg).unwrap_or_else(|e| panic!("{e}"));
+            count += 1;
+        }
+        assert_eq!(count, 8, "one chart per parameter");
+        assert!(page.contains("data-plot=\"history-fx\""));
+    }
+
+    /// The compared-with section shows the verdict, the tests and a well-formed map.
+    #[test]
+    fn compared_with_section_is_well_formed() {
+        let (_, a) = estimate(600.0, "a");
+        let (_, b) = estimate(606.0, "b");
+        let comparison =
+            collinear_calib::compare_calibrations(&a, &b, &Default::default()).unwrap();
+        let html = compared_with_section(&ComparedWith {
+            reference: "ref<1>.json".into(),
+            image_size: (640, 480),
+            comparison,
+        });
+        assert!(html.contains("Differs from ref&lt;1&gt;.json") && html.contains("Hotelling"));
+        let part = html.split("<svg").nth(1).unwrap();
+        let svg = format!("<svg{}</svg>", part.split("</svg>").next().unwrap());
+        roxmltree::Document::parse(&svg).unwrap();
+    }
+}
