@@ -261,15 +261,15 @@ fn control_chart(h: &History, p: &ParameterHistory) -> String {
     plot.axes("calibration (in order)", &p.name);
     let caption = format!(
         "{}: each calibration with its 1-sigma bar (orange: beyond the alarm limit), the \
-         reference (grey, weighted mean of the first {}), the alarm limits at |z| = {} (dashed), \
-         and the fitted {} (green). Verdict: {}.",
+         reference (grey, weighted mean of the first {}), the alarm limits at |z| = {} \
+         (dashed){}. Verdict: {}.",
         p.name,
         h.baseline,
         sig(h.z_critical, 3),
         match p.verdict {
-            Trend::Step => "step",
-            Trend::Drift => "drift",
-            Trend::Stable => "model (none: stable)",
+            Trend::Step => " and the fitted step (green)",
+            Trend::Drift => " and the fitted drift (green)",
+            Trend::Stable => "",
         },
         verdict_word(p.verdict)
     );
