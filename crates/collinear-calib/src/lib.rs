@@ -26,10 +26,12 @@
 
 mod analysis;
 mod compare;
+mod compare_stats;
 mod crossval;
 mod degenerate;
 mod diagnostics;
 mod error;
+mod history;
 mod init;
 mod local_noise;
 mod opencv;
@@ -51,12 +53,22 @@ pub use compare::{
     projection_difference, projection_difference_at_pixels, projection_difference_where_valid,
     ProjectionDifference,
 };
+pub use compare_stats::{
+    compare_calibrations, compare_parameters, f_sf, hotelling, jennrich_test,
+    normal_two_sided_critical, projection_test, regularized_beta, CalibrationComparison,
+    CompareOptions, CorrelationTest, HotellingTest, ParameterComparison, ParameterDifference,
+    ParameterEstimate, ProjectionTest,
+};
 pub use crossval::compare_halves;
 pub use degenerate::{copied_images, distinct_views, MIN_DISTINCT_VIEWS};
 pub use diagnostics::{
     capture_diagnostics, capture_diagnostics_of, tilt_roll_deg, DiagnosedCamera, DiagnosticsOptions,
 };
 pub use error::{CalibError, Result};
+pub use history::{
+    analyse_history, analyse_parameter, DriftTest, History, HistoryOptions, ParameterHistory,
+    StepTest, Trend,
+};
 pub use init::{
     camera_from_pinhole, initialise_planar, initialise_planar_closed_form,
     initialise_planar_holding, PlanarInit, PlanarStarts, PROBE_MODEL,
