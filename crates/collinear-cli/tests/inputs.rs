@@ -487,7 +487,17 @@ fn free_network_takes_its_scale_from_scale_bars() {
             .unwrap()
             .factor
     };
-    assert!((factor(&scaled) / factor(&result) - 1.002).abs() < 1e-6);
+    // The two adjustments differ only where the solver stops (each candidate from its own
+    // warm start): a small fraction of the scale's precision.
+    assert!(
+        (factor(&scaled) / factor(&result) - 1.002).abs() < 0.1 * scale.relative_sigma,
+        "{} / {} (relative sigma {}; {} / {})",
+        factor(&scaled),
+        factor(&result),
+        scale.relative_sigma,
+        scaled.camera.model,
+        result.camera.model
+    );
     // Bars 1% long agree with each other, so only the control can tell: about 20 sigmas of
     // the control's and the bars' scale, a warning that names the disagreement.
     let wrong_unit = dir.join("one-percent");
@@ -716,7 +726,8 @@ fn detect_accepts_a_target_file() {
 /// A PhotoModeler export for DBAT with DBAT's control file (prague2016/sxb: 5 nadir images, 16
 /// control points nearly in one plane) goes through the field route. Nadir views of a planar
 /// control field cannot give the principal distance, so the start falls back to the export's
-/// camera, and the result says so.
+/// camera, and the result says so; the self-calibration they give is unusable (its projection
+/// sigma over the observed region is hundreds of pixels): exit 1, the files written.
 #[test]
 fn photomodeler_exports_calibrate_through_the_field_route() {
     let data =
@@ -736,8 +747,16 @@ fn photomodeler_exports_calibrate_through_the_field_route() {
         "-o",
         s(&out_dir),
     ]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     let result: CalibrationResult = read_json(&out_dir.join("calibration.json")).unwrap();
+    let verdict = result.verdict.as_ref().unwrap();
+    assert!(
+        verdict
+            .reasons
+            .iter()
+            .any(|r| r.code == "unusable-precision"),
+        "{verdict:?}"
+    );
     assert_eq!(result.mode, "network");
     assert_eq!(result.images.len(), 5);
     assert!(result.images.iter().all(|i| i.cam_from_world.is_some()));

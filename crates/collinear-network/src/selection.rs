@@ -32,6 +32,7 @@ use collinear_calib::{
 use std::collections::{HashMap, HashSet};
 
 use collinear_camera::{Camera, LensModel};
+use collinear_geom::Rigid3;
 use collinear_io::ImageObservations;
 use collinear_solve::Loss;
 use nalgebra::{DMatrix, Vector2, Vector3};
@@ -322,16 +323,31 @@ pub fn select_network_model(
 
 /// `options` started from the adjustment `from` of `input`: its camera (carried into each
 /// candidate's model by [`candidate_options`]) and its poses, the user's where it has none.
+/// A free network that scale bars scaled by s starts at its size before that (translations
+/// divided by s: the same rays), so that each candidate's bar factor is measured from the
+/// same size as the first adjustment's.
 fn started_from(
     options: &NetworkOptions,
     from: &NetworkResult,
     input: &NetworkInput,
 ) -> NetworkOptions {
+    let bar_factor = from
+        .scale_bars
+        .as_ref()
+        .and_then(|b| b.scale.as_ref())
+        .map_or(1.0, |s| s.factor);
+    let unscaled = |mut pose: Rigid3| {
+        pose.translation /= bar_factor;
+        pose
+    };
     let user_poses = options.initial_poses.as_deref().unwrap_or(&[]);
     let poses = poses_in_input_order(&from.images, input)
         .into_iter()
         .enumerate()
-        .map(|(k, pose)| pose.or_else(|| user_poses.get(k).copied().flatten()))
+        .map(|(k, pose)| {
+            pose.map(unscaled)
+                .or_else(|| user_poses.get(k).copied().flatten())
+        })
         .collect();
     NetworkOptions {
         initial_camera: Some(from.camera.clone()),
