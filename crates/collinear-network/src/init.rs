@@ -195,15 +195,40 @@ fn triangulate_new(
     }
     let mut added = 0;
     for (id, (cams, qs)) in rays {
-        if cams.len() < 2 {
+        if cams.len() < 2 || widest_ray_angle_deg(&cams, &qs) < MIN_TRIANGULATION_ANGLE_DEG {
             continue;
         }
-        if let Ok(x) = triangulate_linear(&cams, &qs) {
+        let Ok(x) = triangulate_linear(&cams, &qs) else {
+            continue;
+        };
+        if cams.iter().all(|c| c.apply(&x).z > 0.0) {
             points.insert(id, x);
             added += 1;
         }
     }
     added
+}
+
+/// Widest angle between two rays of a point to triangulate it at the start, degrees: nearly
+/// parallel rays put it at an arbitrary depth (and later resections on it), so it waits for a
+/// ray from farther away; incremental SfM uses 1-2 degrees.
+pub const MIN_TRIANGULATION_ANGLE_DEG: f64 = 1.0;
+
+/// The widest angle between any two of the rays (normalized image points `qs` of the cameras
+/// `cams`), in world directions, degrees.
+fn widest_ray_angle_deg(cams: &[Rigid3], qs: &[Vector2<f64>]) -> f64 {
+    let directions: Vec<Vector3<f64>> = cams
+        .iter()
+        .zip(qs)
+        .map(|(c, q)| (c.rotation.transpose() * Vector3::new(q.x, q.y, 1.0)).normalize())
+        .collect();
+    let mut widest: f64 = 0.0;
+    for (i, a) in directions.iter().enumerate() {
+        for b in &directions[i + 1..] {
+            widest = widest.max(a.dot(b).clamp(-1.0, 1.0).acos());
+        }
+    }
+    widest.to_degrees()
 }
 
 /// Fewest points two images must share to start a network by relative orientation.
@@ -380,6 +405,59 @@ pub(crate) fn initialise(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two cameras 1 apart looking along z at a point 10 away (and one 100 away): the rays
+    /// meet at 2 atan(0.5 / 10) = 5.7 degrees (0.57): the near point is triangulated, the far
+    /// one waits for a wider ray.
+    #[test]
+    fn the_widest_ray_angle_decides_triangulation() {
+        let cams = [
+            Rigid3 {
+                rotation: Matrix3::identity(),
+                translation: Vector3::new(0.5, 0.0, 0.0),
+            },
+            Rigid3 {
+                rotation: Matrix3::identity(),
+                translation: Vector3::new(-0.5, 0.0, 0.0),
+            },
+        ];
+        let seen = |depth: f64| -> Vec<Vector2<f64>> {
+            cams.iter()
+                .map(|c| {
+                    let x = c.apply(&Vector3::new(0.0, 0.0, depth));
+                    Vector2::new(x.x / x.z, x.y / x.z)
+                })
+                .collect()
+        };
+        let near = widest_ray_angle_deg(&cams, &seen(10.0));
+        assert!(
+            (near - 2.0 * 0.05f64.atan().to_degrees()).abs() < 1e-9,
+            "{near}"
+        );
+        let far = widest_ray_angle_deg(&cams, &seen(100.0));
+        assert!(near > MIN_TRIANGULATION_ANGLE_DEG && far < MIN_TRIANGULATION_ANGLE_DEG);
+        let mut points = BTreeMap::new();
+        let images: Vec<ImageMarks> = (0..2)
+            .map(|k| {
+                vec![
+                    (1, Vector2::new(seen(10.0)[k].x, seen(10.0)[k].y)),
+                    (2, Vector2::new(seen(100.0)[k].x, seen(100.0)[k].y)),
+                ]
+            })
+            .collect();
+        let camera = Camera::new(
+            LensModel::Pinhole { skew: false },
+            vec![1.0, 1.0, 0.0, 0.0],
+            collinear_camera::ImageSize {
+                width: 100,
+                height: 100,
+            },
+        )
+        .unwrap();
+        let poses = cams.map(Some);
+        assert_eq!(triangulate_new(&camera, &images, &poses, &mut points), 1);
+        assert!((points[&1] - Vector3::new(0.0, 0.0, 10.0)).norm() < 1e-9);
+    }
 
     #[test]
     fn principal_frame_detects_planes() {
