@@ -26,7 +26,8 @@ use collinear_io::{
     CalibrationResult, ObservationSet, ScaleBar, TargetField, VnlOptions,
 };
 use collinear_io::{read_control_points, read_pm_export_sized};
-use collinear_network::{network_from_pm, to_brown, CorrectionCamera};
+use collinear_network::{network_from_pm, to_brown, CorrectionCamera, NetworkError};
+use collinear_solve::{BlockId, SolveError};
 
 use crate::detect::{detect_images, grid_of, load_target, DetectOptions};
 use crate::field::{calibrate_field, is_field, FieldSettings, PM_CAMERA_MODEL};
@@ -421,20 +422,37 @@ pub(crate) fn verdict_exit_code(result: &CalibrationResult) -> ExitCode {
 }
 
 /// Exit code 1, the reason first on stderr, when the data were read but cannot give a usable
-/// calibration (psc's data snooping found more gross errors than it tolerates): there is no
-/// result, so nothing is written and `output` is left as it was. Any other error stays an
-/// error (exit 2).
+/// calibration (psc's data snooping found more gross errors than it tolerates, on a board or
+/// a network; a network adjustment that ended with image orientations undetermined, a start
+/// that led nowhere): there is no result, so nothing is written and `output` is left as it
+/// was. Any other error stays an error (exit 2).
 fn unusable_data(err: anyhow::Error, output: &Path) -> anyhow::Result<ExitCode> {
-    match err.downcast_ref::<CalibError>() {
-        Some(reason @ CalibError::TooManyOutliers { .. }) => {
-            eprintln!(
-                "RESULT UNUSABLE: {reason}\n  no calibration to write: nothing was written to {}",
-                output.display()
-            );
-            Ok(ExitCode::from(1))
+    let reason = match (
+        err.downcast_ref::<CalibError>(),
+        err.downcast_ref::<NetworkError>(),
+    ) {
+        (Some(reason @ CalibError::TooManyOutliers { .. }), _) => reason.to_string(),
+        (_, Some(reason @ NetworkError::TooManyOutliers { .. })) => reason.to_string(),
+        (
+            _,
+            Some(NetworkError::Solve(SolveError::RankDeficient {
+                blocks, details, ..
+            })),
+        ) if blocks.iter().any(|b| matches!(b, BlockId::Pose(_))) => {
+            format!(
+                "the network adjustment reached no determined solution from its start: {details}; \
+                 the start was probably wrong (resections chained from a guessed camera): give \
+                 control that orients more of the images, an initial camera, or orientations \
+                 (a PhotoModeler export's), and check the point ids"
+            )
         }
-        _ => Err(err),
-    }
+        _ => return Err(err),
+    };
+    eprintln!(
+        "RESULT UNUSABLE: {reason}\n  no calibration to write: nothing was written to {}",
+        output.display()
+    );
+    Ok(ExitCode::from(1))
 }
 
 /// The verdict in words: "RESULT UNUSABLE" and each reason with its remedy.

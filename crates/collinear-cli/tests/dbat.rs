@@ -262,6 +262,31 @@ fn a_network_in_a_wrong_minimum_is_unusable() {
     assert!(codes.contains(&"unusable-lack-of-fit"), "{codes:?}");
 }
 
+/// The same in psc's default mode: snooping and the model trials start from that wrong
+/// start, and the adjustment ends with image orientations undetermined. There is no result:
+/// exit 1, the reason first, nothing written (an error of the start, not of the input).
+#[test]
+fn a_network_start_that_leads_nowhere_is_unusable_not_an_input_error() {
+    let Some(dir) = shared_data("dbat/data/riva2014") else {
+        return;
+    };
+    let out = scratch("dbat-riva-net5-psc");
+    let result = collinear(&[
+        "calibrate",
+        "--observations",
+        dir.join("pmexports/net5-canon5d-3d.txt").to_str().unwrap(),
+        "--target",
+        dir.join("ctrlpts-3d-1.txt").to_str().unwrap(),
+        "--free-network",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    let err = stderr(&result);
+    assert_eq!(result.status.code(), Some(1), "{err}");
+    assert!(err.contains("RESULT UNUSABLE"), "{err}");
+    assert!(!out.exists());
+}
+
 /// hamburg2017's C5_reduced export states no image size: without --image-size the error
 /// names the file, the line and the fix.
 #[test]
