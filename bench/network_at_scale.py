@@ -20,6 +20,7 @@ def main():
     ap.add_argument("--work", default=None, help="folder to keep the inputs and outputs in")
     a = ap.parse_args()
     work = a.work or tempfile.mkdtemp(prefix="network_at_scale_")
+    os.makedirs(work, exist_ok=True)
     full = os.path.join(work, "full")
     subprocess.run([a.collinear, "simulate", "network", "-o", full, "--stations", str(a.stations),
                     "--points", str(a.points), "--seed", str(a.seed)], check=True,
