@@ -19,6 +19,7 @@ use collinear_io::{
 use crate::compare::projection_difference_at_distance;
 use crate::crossval::cross_validate;
 use crate::diagnostics::{capture_diagnostics, DiagnosticsOptions};
+use crate::jackknife::{image_level_covariance, MIN_JACKKNIFE_IMAGES};
 use crate::random::SplitMix64;
 use crate::refine::{linearise, refine_core, RefineSetup, Weighting};
 use crate::stats::sigma0_test;
@@ -42,6 +43,9 @@ pub struct AnalysisOptions {
     pub alpha: f64,
     /// Calibrate disjoint halves and compare them.
     pub cross_validation: bool,
+    /// Re-calibrate without each image in turn for the image-level (jackknife) covariance
+    /// ([`crate::jackknife`]), and warn when the formal one understates it.
+    pub image_level: bool,
     /// Thresholds of the capture diagnostics.
     pub diagnostics: DiagnosticsOptions,
     /// Number of Monte Carlo re-calibrations that check the projection uncertainty (0: none):
@@ -73,6 +77,7 @@ impl Default for AnalysisOptions {
             sigma_px: None,
             alpha: 0.05,
             cross_validation: true,
+            image_level: true,
             diagnostics: DiagnosticsOptions::default(),
             monte_carlo_runs: 0,
             monte_carlo_seed: 1,
@@ -375,6 +380,21 @@ fn analyse(
                 code: "cross-validation-skipped".into(),
                 message: format!("cross-validation was not possible: {e}"),
                 remedy: "add images: each half of the capture must calibrate on its own".into(),
+            }),
+        }
+    }
+    if options.image_level {
+        match image_level_covariance(used, target, calibration, weighting, &options.lm) {
+            Ok((covariance, warning)) => {
+                result.image_level = Some(covariance);
+                warnings.extend(warning);
+            }
+            Err(e) => warnings.push(Warning {
+                code: "image-level-covariance-skipped".into(),
+                message: format!("the image-level (jackknife) covariance was not computed: {e}"),
+                remedy: format!(
+                    "it needs at least {MIN_JACKKNIFE_IMAGES} posed images, each of which the others can do without"
+                ),
             }),
         }
     }

@@ -125,6 +125,46 @@ impl ParameterEstimate {
         })
     }
 
+    /// The image-level estimate of a result file, when it carries one ([`CalibrationResult`]'s
+    /// `image_level`, a leave-one-image-out jackknife): the formal covariance with each free
+    /// parameter's sigma scaled by `max(1, ratio)`, `ratio` the jackknife sigma over the formal
+    /// one, so `Sigma' = D Sigma D`, `D = diag(max(1, ratio_i))`. The formal correlations are
+    /// kept: the jackknife's own have rank at most n - 1 (fewer than the parameters of a
+    /// capture of a dozen images) and would make `S` singular; the larger of the two sigmas
+    /// per parameter never makes a correct formal covariance smaller. The redundancy becomes
+    /// `n - 1`, the degrees of freedom of a jackknife variance, so that Hotelling's F
+    /// reference allows for how well the scaled sigmas are known. `Ok(None)` without one.
+    pub fn image_level_from_result(
+        result: &CalibrationResult,
+        what: &str,
+    ) -> Result<Option<ParameterEstimate>> {
+        let Some(image_level) = &result.image_level else {
+            return Ok(None);
+        };
+        let mut estimate = ParameterEstimate::from_result(result, what)?;
+        let names = estimate.camera.model.param_names();
+        let scale: Vec<f64> = estimate
+            .free
+            .iter()
+            .map(|&i| {
+                image_level
+                    .ratio_to_formal
+                    .get(names[i])
+                    .and_then(serde_json::Value::as_f64)
+                    .filter(|r| r.is_finite())
+                    .map_or(1.0, |r| r.max(1.0))
+            })
+            .collect();
+        let m = estimate.free.len();
+        for a in 0..m {
+            for b in 0..m {
+                estimate.covariance[(a, b)] *= scale[a] * scale[b];
+            }
+        }
+        estimate.redundancy = (image_level.num_images > 1).then(|| image_level.num_images - 1);
+        Ok(Some(estimate))
+    }
+
     /// From a calibration in memory.
     pub fn from_calibration(calibration: &Calibration) -> ParameterEstimate {
         let s = &calibration.param_sigmas;

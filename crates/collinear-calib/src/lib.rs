@@ -33,6 +33,7 @@ mod diagnostics;
 mod error;
 mod history;
 mod init;
+mod jackknife;
 mod local_noise;
 mod opencv;
 mod problem;
@@ -72,6 +73,9 @@ pub use history::{
 pub use init::{
     camera_from_pinhole, initialise_planar, initialise_planar_closed_form,
     initialise_planar_holding, PlanarInit, PlanarStarts, PROBE_MODEL,
+};
+pub use jackknife::{
+    understated_limit, JACKKNIFE_SCATTER_FACTOR, MIN_JACKKNIFE_IMAGES, UNDERSTATED_ALPHA,
 };
 pub use local_noise::{
     gross_error_threshold_px, measure_local_noise, measure_local_noise_about, ImageNoise,

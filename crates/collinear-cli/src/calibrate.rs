@@ -371,10 +371,12 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
         .target
         .validate()
         .map_err(|e| anyhow::anyhow!("target {}: {e}", inputs.target_spec))?;
-    let result = match calibrate_with(&inputs, &settings, &field) {
+    let mut result = match calibrate_with(&inputs, &settings, &field) {
         Ok(result) => result,
         Err(err) => return unusable_data(err, &args.output),
     };
+    result.date = Some(crate::dates::now_rfc3339_utc());
+    result.capture_date = crate::dates::capture_date(&inputs.images);
     let options = OutputOptions {
         pixel_pitch_mm: args.pixel_pitch_mm,
         images: inputs.images.clone(),
@@ -1011,6 +1013,19 @@ fn print_analysis(result: &CalibrationResult) {
             cv.max_px,
             cv.predicted_rms_px
                 .map_or(String::new(), |p| format!(" (predicted {p:.4} px)"))
+        );
+    }
+    if let Some(jk) = &result.image_level {
+        println!(
+            "image-level (jackknife over {} images) sigma / formal sigma: {} (largest {:.2}, limit {:.2})",
+            jk.num_images,
+            jk.ratio_to_formal
+                .iter()
+                .map(|(name, r)| format!("{name} {:.2}", r.as_f64().unwrap_or(f64::NAN)))
+                .collect::<Vec<_>>()
+                .join(", "),
+            jk.max_ratio,
+            jk.limit
         );
     }
     for w in &result.warnings {

@@ -67,35 +67,78 @@ fn stats_grid(cols: usize, rows: usize) -> (usize, usize) {
     (scale(cols), scale(rows))
 }
 
-/// A calibration's estimate with covariance, or why there is none.
-pub(crate) fn read_estimate(path: &Path) -> Result<ParameterEstimate, String> {
+/// A calibration's estimate with its formal covariance and, when the file carries one, with
+/// its image-level covariance ([`ParameterEstimate::image_level_from_result`]), or why there
+/// is none.
+pub(crate) fn read_estimate(
+    path: &Path,
+) -> Result<(ParameterEstimate, Option<ParameterEstimate>), String> {
     let result: CalibrationResult = read_json(path).map_err(|_| {
         format!(
             "{} is not a collinear calibration.json, which carries the covariances",
             path.display()
         )
     })?;
-    ParameterEstimate::from_result(&result, &path.display().to_string()).map_err(|e| e.to_string())
+    let what = path.display().to_string();
+    let formal = ParameterEstimate::from_result(&result, &what).map_err(|e| e.to_string())?;
+    let image_level =
+        ParameterEstimate::image_level_from_result(&result, &what).map_err(|e| e.to_string())?;
+    Ok((formal, image_level))
 }
 
-/// The statistics of a comparison when both files carry covariances, else the reason.
+/// The comparison the verdict rests on and, when that is the image-level one, the comparison
+/// with the formal covariances alone.
+struct Statistics {
+    verdict: CalibrationComparison,
+    formal: Option<CalibrationComparison>,
+}
+
+/// The statistics of a comparison when both files carry covariances, else the reason. When
+/// both also carry an image-level covariance the verdict rests on it.
 fn statistics(
     args: &CompareArgs,
     options: &CompareOptions,
-) -> anyhow::Result<Result<CalibrationComparison, String>> {
-    let (a, b) = match (read_estimate(&args.a), read_estimate(&args.b)) {
+) -> anyhow::Result<Result<Statistics, String>> {
+    let ((a, a_image), (b, b_image)) = match (read_estimate(&args.a), read_estimate(&args.b)) {
         (Ok(a), Ok(b)) => (a, b),
         (Err(e), _) | (_, Err(e)) => return Ok(Err(e)),
     };
-    Ok(Ok(compare_calibrations(&a, &b, options).with_context(
-        || {
-            format!(
-                "comparing {} and {} with their covariances",
-                args.a.display(),
-                args.b.display()
-            )
-        },
-    )?))
+    let context = || {
+        format!(
+            "comparing {} and {} with their covariances",
+            args.a.display(),
+            args.b.display()
+        )
+    };
+    let formal = compare_calibrations(&a, &b, options).with_context(context)?;
+    Ok(Ok(match (a_image, b_image) {
+        (Some(a_image), Some(b_image)) => {
+            let mut verdict =
+                compare_calibrations(&a_image, &b_image, options).with_context(context)?;
+            verdict.notes.insert(
+                0,
+                format!(
+                    "image-level covariances: each parameter's sigma is the larger of its formal and its jackknife (leave-one-image-out) sigma, the formal correlations kept, Hotelling's F on the jackknife's n - 1 dof; with the formal covariances alone Hotelling's p = {:.3e}, the projection test's p = {:.3e}",
+                    formal.parameters.as_ref().map_or(f64::NAN, |p| p.hotelling.p_value),
+                    formal.projection.p_value
+                ),
+            );
+            Statistics {
+                verdict,
+                formal: Some(formal),
+            }
+        }
+        _ => {
+            let mut verdict = formal;
+            verdict.notes.push(
+                "formal covariances only (a file lacks the image-level covariance: recalibrate with this version of collinear calibrate); they leave out errors shared by the corners of one image".into(),
+            );
+            Statistics {
+                verdict,
+                formal: None,
+            }
+        }
+    }))
 }
 
 /// Reads both cameras; a file without an image size takes the other's.
@@ -207,7 +250,9 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<ExitCode> {
         fit_rotation: args.fit_rotation,
         alpha: args.alpha,
     };
-    let mut stats = statistics(args, &options)?;
+    let statistics = statistics(args, &options)?;
+    let formal = statistics.as_ref().ok().and_then(|s| s.formal.clone());
+    let mut stats = statistics.map(|s| s.verdict);
     if let Ok(c) = &mut stats {
         if options.grid != (cols, rows) {
             c.notes.push(format!(
@@ -222,9 +267,12 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<ExitCode> {
         }
     }
     if args.json {
-        println!("{}", json_report(args, &a, &b, &d, &stats));
+        println!("{}", json_report(args, &a, &b, &d, &stats, formal.as_ref()));
     } else {
         print_text(args, &a, &b, &d, &stats);
+        if let Some(f) = &formal {
+            print_formal(f);
+        }
     }
     if let Some(path) = &args.map {
         let values = cells(&d.pixels, &d.differences_px, d.grid, a.image_size);
@@ -388,12 +436,34 @@ fn print_statistics(c: &CalibrationComparison) {
     );
 }
 
+/// The formal-only Hotelling and projection tests, below an image-level verdict.
+fn print_formal(c: &CalibrationComparison) {
+    if let Some(p) = &c.parameters {
+        println!(
+            "formal covariances only: Hotelling T^2 {:.3}, p = {}",
+            p.hotelling.t2,
+            p_text(p.hotelling.p_value)
+        );
+    }
+    println!(
+        "formal covariances only: projection chi2 {:.3} on {} dof, p = {}",
+        c.projection.chi_square,
+        c.projection.dof,
+        p_text(c.projection.p_value)
+    );
+}
+
+/// The JSON object: `statistics` is the comparison the verdict rests on, with `covariance`
+/// naming it ("image-level" or "formal"); with image-level covariances `statistics.formal` is
+/// the comparison with the formal ones alone and `statistics.image_level` repeats the
+/// verdict's tests.
 fn json_report(
     args: &CompareArgs,
     a: &Camera,
     b: &Camera,
     d: &ProjectionDifference,
     stats: &Result<CalibrationComparison, String>,
+    formal: Option<&CalibrationComparison>,
 ) -> String {
     let (rms, median, max) = stats_of(&d.differences_px);
     let mut object = serde_json::json!({
@@ -414,13 +484,33 @@ fn json_report(
     });
     match stats {
         Ok(c) => {
-            let mut value = serde_json::to_value(c).unwrap_or(serde_json::Value::Null);
-            if let (Some(map), Some(p)) = (value.as_object_mut(), &c.parameters) {
-                // The names at the top level too: hotelling {t2, f, dof1, dof2, p_value}.
+            let with_hotelling = |c: &CalibrationComparison| {
+                let mut value = serde_json::to_value(c).unwrap_or(serde_json::Value::Null);
+                if let (Some(map), Some(p)) = (value.as_object_mut(), &c.parameters) {
+                    // The names at the top level too: hotelling {t2, f, dof1, dof2,
+                    // p_value}.
+                    map.insert(
+                        "hotelling".into(),
+                        serde_json::to_value(&p.hotelling).unwrap_or_default(),
+                    );
+                }
+                value
+            };
+            let mut value = with_hotelling(c);
+            if let Some(map) = value.as_object_mut() {
                 map.insert(
-                    "hotelling".into(),
-                    serde_json::to_value(&p.hotelling).unwrap_or_default(),
+                    "covariance".into(),
+                    if formal.is_some() {
+                        "image-level"
+                    } else {
+                        "formal"
+                    }
+                    .into(),
                 );
+                if let Some(f) = formal {
+                    map.insert("formal".into(), with_hotelling(f));
+                    map.insert("image_level".into(), with_hotelling(c));
+                }
             }
             object["statistics"] = value;
         }

@@ -746,5 +746,8 @@ fn field_result(
         estimated_points: Vec::new(),
         scale_bars: r.scale_bars.clone(),
         warnings,
+        image_level: None,
+        date: None,
+        capture_date: None,
     })
 }

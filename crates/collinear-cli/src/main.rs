@@ -6,6 +6,7 @@
 mod bal;
 mod calibrate;
 mod compare;
+mod dates;
 mod demo;
 mod detect;
 mod field;

@@ -72,6 +72,15 @@ fn compare_json_tells_one_camera_from_a_changed_one() {
         projection["p_value"].as_f64().unwrap() > 1e-4,
         "{projection}"
     );
+    // The files carry the image-level covariance: the verdict rests on it, the formal-only
+    // comparison is kept beside it.
+    assert!(json_of(&a)["image_level"]["ratio_to_formal"]["fx"].is_number());
+    assert_eq!(same["statistics"]["covariance"], "image-level");
+    assert!(same["statistics"]["formal"]["hotelling"]["p_value"].is_number());
+    assert_eq!(
+        same["statistics"]["image_level"]["p_value"],
+        same["statistics"]["p_value"]
+    );
 
     let sigma_a = json_of(&a)["sigmas"]["cx"].as_f64().unwrap();
     let sigma_b = json_of(&b)["sigmas"]["cx"].as_f64().unwrap();
@@ -120,10 +129,17 @@ fn compare_and_history_refuse_bad_input() {
     assert!(!map.exists());
     let out = collinear(&["compare", "--alpha", "1.5", s(&a), s(&a)]);
     assert_eq!(out.status.code(), Some(2));
-    // history: a file without a date under --order date; a YAML camera; too few files.
-    let out = collinear(&["history", "--order", "date", s(&a), s(&a), s(&a)]);
+    // history: a file without a date under --order date (calibrate writes one: removed
+    // here); a YAML camera; too few files.
+    let mut undated: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&a).unwrap()).unwrap();
+    assert!(undated["date"].as_str().is_some_and(|d| d.ends_with('Z')));
+    undated.as_object_mut().unwrap().remove("date");
+    let undated_file = dir.join("undated-calibration.json");
+    std::fs::write(&undated_file, undated.to_string()).unwrap();
+    let out = collinear(&["history", "--order", "date", s(&a), s(&undated_file), s(&a)]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(stderr(&out).contains("date") && stderr(&out).contains("calibration.json"));
+    assert!(stderr(&out).contains("date") && stderr(&out).contains("undated-calibration.json"));
     let out = collinear(&["history", s(&a), s(&yml), s(&a)]);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("camera.yml"), "{}", stderr(&out));

@@ -61,6 +61,11 @@ pub struct CalibrationResult {
     /// Calibrations on disjoint halves of the images, compared.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cross_validation: Option<CrossValidation>,
+    /// The intrinsics' covariance from the scatter of leave-one-image-out re-calibrations (a
+    /// jackknife): it includes errors shared by the corners of one image (board flex, per-image
+    /// detection bias), which the formal covariance, of independent corners, leaves out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image_level: Option<ImageLevelCovariance>,
     /// Check points and distances against their surveyed values.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub check_points: Option<CheckPointReport>,
@@ -78,6 +83,13 @@ pub struct CalibrationResult {
     /// Every warning of the run, in plain words with the remedy.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<Warning>,
+    /// When the calibration was run (RFC 3339, UTC); `collinear history` orders by it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub date: Option<String>,
+    /// When the images were taken: the earliest EXIF DateTimeOriginal among them, as the
+    /// camera's clock wrote it (local time, no zone), `YYYY-MM-DDTHH:MM:SS`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub capture_date: Option<String>,
 }
 
 impl JsonDocument for CalibrationResult {
@@ -303,6 +315,33 @@ pub struct CrossValidation {
     /// Whether `rms_px` lies in `expected_range_px`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub consistent: Option<bool>,
+}
+
+/// The image-level (jackknife) covariance of the intrinsics: the calibration re-adjusted
+/// without each posed image in turn (warm-started, same model and observations), `theta_i`
+/// the intrinsics without image i, covariance `(n - 1) / n sum (theta_i - mean)(theta_i -
+/// mean)^T` over the `num_images` replicates.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ImageLevelCovariance {
+    /// How it was obtained, in words.
+    pub method: String,
+    /// Number of posed images (leave-one-out replicates).
+    pub num_images: usize,
+    /// Jackknife standard deviation of each estimated parameter, by name.
+    pub sigmas: serde_json::Map<String, serde_json::Value>,
+    /// Jackknife correlation matrix of the estimated parameters (of rank at most
+    /// `num_images - 1`).
+    pub correlations: CorrelationMatrix,
+    /// Jackknife sigma / formal sigma, by parameter name.
+    pub ratio_to_formal: serde_json::Map<String, serde_json::Value>,
+    /// The largest ratio and its parameter.
+    pub max_ratio: f64,
+    pub max_ratio_parameter: String,
+    /// The largest ratio a correct formal covariance exceeds with probability `limit_alpha`
+    /// (the jackknife's own scatter for this many images and parameters); above it the
+    /// `covariance-understated` warning is given.
+    pub limit: f64,
+    pub limit_alpha: f64,
 }
 
 /// Check points and distances: the free network transformed onto control, residuals at checks.

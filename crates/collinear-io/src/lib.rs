@@ -34,9 +34,9 @@ pub use atomic::write_atomic;
 pub use calibration::{
     BoardWarpRecord, CalibratedImage, CalibrationResult, CaptureDiagnostics, CheckPointReport,
     CheckPointResidual, CorrelationMatrix, CrossValidation, DistanceCheck, ImageGrid,
-    ModelTrialRecord, PointResidual, ProjectionUncertainty, RadialBinRecord, RejectedRecord,
-    SagEstimate, ScaleBarCheck, ScaleBarReport, ScaleFactor, Sigma0Test, Verdict, Warning,
-    WarpHalvesRecord,
+    ImageLevelCovariance, ModelTrialRecord, PointResidual, ProjectionUncertainty, RadialBinRecord,
+    RejectedRecord, SagEstimate, ScaleBarCheck, ScaleBarReport, ScaleFactor, Sigma0Test, Verdict,
+    Warning, WarpHalvesRecord,
 };
 pub use camera_record::{camera_as_record, CameraRecord};
 pub use checks::check_observations_against_target;
