@@ -194,3 +194,56 @@ fn the_understated_limit_grows_as_images_get_fewer() {
     // 2.3 sqrt(chi2_0.99889(12) / 12) = 2.3 x 1.649.
     assert!((l13 - 3.79).abs() < 0.01, "{l13}");
 }
+
+/// compare on pairs of independent captures of one camera (independent corners, or each
+/// image's board flexing by 1 mm), with the formal and with the image-level covariances: the
+/// rate of Hotelling's p below 0.2 and 0.01, and the mean p; then the power at 0.01 against cx
+/// moved by 7 sqrt(2) of its formal sigma (as tests/compare_stats.rs).
+/// `JACKKNIFE_COMPARE=pairs,images`.
+#[test]
+#[ignore]
+fn compare_false_alarms_monte_carlo() {
+    use collinear_calib::{compare_calibrations, CompareOptions, ParameterEstimate};
+    let spec = std::env::var("JACKKNIFE_COMPARE").unwrap_or_else(|_| "100,8".into());
+    let mut it = spec.split(',').map(|s| s.parse::<usize>().unwrap());
+    let (pairs, images) = (it.next().unwrap(), it.next().unwrap());
+    for (sag, shift) in [(0.0, 0.0), (1.0, 0.0), (0.0, 7.0 * 2f64.sqrt())] {
+        let mut rows = [[0.0; 3]; 2];
+        for k in 0..pairs {
+            let a = analysed(images, sag, 90_000 + 2 * k as u64);
+            let mut b = analysed(images, sag, 90_001 + 2 * k as u64);
+            let sigma_cx = b.sigmas["cx"].as_f64().unwrap();
+            let cx = b.camera.parameters["cx"].as_f64().unwrap();
+            b.camera.parameters["cx"] = (cx + shift * sigma_cx).into();
+            let estimates = [
+                (
+                    ParameterEstimate::from_result(&a, "a").unwrap(),
+                    ParameterEstimate::from_result(&b, "b").unwrap(),
+                ),
+                (
+                    ParameterEstimate::image_level_from_result(&a, "a")
+                        .unwrap()
+                        .unwrap(),
+                    ParameterEstimate::image_level_from_result(&b, "b")
+                        .unwrap()
+                        .unwrap(),
+                ),
+            ];
+            for (row, (ea, eb)) in rows.iter_mut().zip(&estimates) {
+                let c = compare_calibrations(ea, eb, &CompareOptions::default()).unwrap();
+                let p = c.parameters.unwrap().hotelling.p_value;
+                row[0] += f64::from(u8::from(p < 0.2));
+                row[1] += f64::from(u8::from(p < 0.01));
+                row[2] += p;
+            }
+        }
+        for (name, row) in ["formal", "image-level"].iter().zip(rows) {
+            eprintln!(
+                "sag {sag} mm, cx moved by {shift:.1} formal sigmas, {pairs} pairs of {images} images, {name}: p < 0.2 in {}, p < 0.01 in {}, mean p {:.3}",
+                row[0],
+                row[1],
+                row[2] / pairs as f64
+            );
+        }
+    }
+}
