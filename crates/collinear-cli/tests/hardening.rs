@@ -614,12 +614,19 @@ fn a_non_utf8_image_name_is_refused() {
     std::fs::remove_dir_all(root).unwrap();
 }
 
-/// The files of a set (its manifest left out) with their bytes.
+/// The files of a set (its manifest left out) with their bytes; the result file without its
+/// run date, the one thing two runs on the same inputs write differently.
 fn set_files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     files_in(dir)
         .into_iter()
         .map(|n| {
-            let bytes = std::fs::read(dir.join(&n)).unwrap();
+            let mut bytes = std::fs::read(dir.join(&n)).unwrap();
+            if n == "calibration.json" {
+                let mut json: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+                assert!(json["date"].is_string(), "{n} has no run date");
+                json.as_object_mut().unwrap().remove("date");
+                bytes = serde_json::to_vec(&json).unwrap();
+            }
             (n, bytes)
         })
         .collect()
