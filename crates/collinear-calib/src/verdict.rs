@@ -66,7 +66,7 @@ pub fn verdict(
 ) -> Verdict {
     let observed = used_pixels(used, target, &calibration.into());
     let noise = corner_noise(used, target, calibration);
-    let reasons: Vec<Warning> = [
+    let reasons = [
         copies_reason(measured),
         distinct_views_reason(calibration),
         noise.as_ref().and_then(noise_reason),
@@ -80,17 +80,24 @@ pub fn verdict(
             .as_ref()
             .and_then(|n| lack_of_fit_reason(n.noise_px, result)),
         precision_reason(&observed, result),
-    ]
-    .into_iter()
-    .flatten()
-    .collect();
-    Verdict {
-        usable: reasons.is_empty(),
+    ];
+    verdict_of(
         reasons,
-        rules: format!(
+        format!(
             "unusable when images are copies of one another, fewer than {MIN_DISTINCT_VIEWS} views differ in pose, the corner noise measured from each point's neighbours exceeds {MAX_CORNER_NOISE_PX} px, more than {:.0}% of the points kept are gross errors by that measure, the adjustment did not converge, the model folds inside the observed region, the cross-validation difference exceeds {FAR_FACTOR} times the upper end of its predicted range, the rms residual exceeds {FAR_FACTOR} times the measured corner noise, or the rms projection sigma over the observed region exceeds {MAX_PROJECTION_SIGMA_PX} px",
             100.0 * MAX_GROSS_ERROR_FRACTION
         ),
+    )
+}
+
+/// The verdict of the checks that fired among `reasons` (usable when none did), with the
+/// `rules` in words.
+fn verdict_of(reasons: impl IntoIterator<Item = Option<Warning>>, rules: String) -> Verdict {
+    let reasons: Vec<Warning> = reasons.into_iter().flatten().collect();
+    Verdict {
+        usable: reasons.is_empty(),
+        reasons,
+        rules,
     }
 }
 
@@ -111,7 +118,7 @@ pub fn network_verdict(
     converged: bool,
     sigma_px: f64,
 ) -> Verdict {
-    let reasons: Vec<Warning> = [
+    let reasons = [
         (!converged).then(|| Warning {
             code: "unusable-not-converged".into(),
             message: "the bundle adjustment stopped without converging: the result is not a minimum of the cost".into(),
@@ -120,17 +127,13 @@ pub fn network_verdict(
         fold_reason(camera, observed),
         network_lack_of_fit_reason(result, sigma_px),
         precision_reason(observed, result),
-    ]
-    .into_iter()
-    .flatten()
-    .collect();
-    Verdict {
-        usable: reasons.is_empty(),
+    ];
+    verdict_of(
         reasons,
-        rules: format!(
+        format!(
             "unusable when the adjustment did not converge, the model folds inside the observed region, the rms residual per coordinate exceeds both {FAR_FACTOR} times the marks' a priori sigma and {MAX_CORNER_NOISE_PX} px, or the rms projection sigma over the observed region exceeds {MAX_PROJECTION_SIGMA_PX} px"
         ),
-    }
+    )
 }
 
 fn network_lack_of_fit_reason(result: &CalibrationResult, sigma_px: f64) -> Option<Warning> {

@@ -229,24 +229,11 @@ fn a_network_in_a_wrong_minimum_is_unusable() {
         return;
     };
     let out = scratch("dbat-riva-net5-wrong-control");
-    let result = collinear(&[
-        "calibrate",
-        "--observations",
-        dir.join("pmexports/net5-canon5d-3d.txt").to_str().unwrap(),
-        "--target",
-        dir.join("ctrlpts-3d-1.txt").to_str().unwrap(),
-        "--free-network",
-        "--mode",
-        "joint",
-        "--model",
-        "brown-k2",
-        "--no-snooping",
-        "-o",
-        out.to_str().unwrap(),
-    ]);
-    let err = stderr(&result);
-    assert_eq!(result.status.code(), Some(1), "{err}");
-    assert!(err.contains("RESULT UNUSABLE"), "{err}");
+    net5_with_net4_control_is_unusable(
+        &dir,
+        &out,
+        &["--mode", "joint", "--model", "brown-k2", "--no-snooping"],
+    );
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("calibration.json")).unwrap())
             .unwrap();
@@ -271,20 +258,32 @@ fn a_network_start_that_leads_nowhere_is_unusable_not_an_input_error() {
         return;
     };
     let out = scratch("dbat-riva-net5-psc");
-    let result = collinear(&[
+    net5_with_net4_control_is_unusable(&dir, &out, &[]);
+    assert!(!out.exists());
+}
+
+/// `calibrate --free-network` of riva2014 net5 against ctrlpts-3d-1.txt (with `extra` flags)
+/// into `out` exits 1 and says "RESULT UNUSABLE" on stderr.
+fn net5_with_net4_control_is_unusable(riva: &Path, out: &Path, extra: &[&str]) {
+    let (export, control) = (
+        riva.join("pmexports/net5-canon5d-3d.txt"),
+        riva.join("ctrlpts-3d-1.txt"),
+    );
+    let mut args = vec![
         "calibrate",
         "--observations",
-        dir.join("pmexports/net5-canon5d-3d.txt").to_str().unwrap(),
+        export.to_str().unwrap(),
         "--target",
-        dir.join("ctrlpts-3d-1.txt").to_str().unwrap(),
+        control.to_str().unwrap(),
         "--free-network",
         "-o",
         out.to_str().unwrap(),
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    let result = collinear(&args);
     let err = stderr(&result);
     assert_eq!(result.status.code(), Some(1), "{err}");
     assert!(err.contains("RESULT UNUSABLE"), "{err}");
-    assert!(!out.exists());
 }
 
 /// hamburg2017's C5_reduced export states no image size: without --image-size the error
