@@ -306,6 +306,10 @@ pub fn select_network_model(
         NetworkError::InvalidInput("the chosen candidate has no adjustment".into())
     })?;
     if let Some(c) = cleaning {
+        // Every candidate started from the cleaning fit: how the network was first oriented
+        // is the cleaning's.
+        result.images_from_control = c.result.images_from_control;
+        result.init_rounds = c.result.init_rounds;
         result.rejected = c.rejected;
         result.snooping = c.snooping;
         let mut warnings = c.warnings;
